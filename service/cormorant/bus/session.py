@@ -1,0 +1,200 @@
+"""The Zenoh session of a Cormorant process, and typed publish/subscribe over it.
+
+:func:`zenoh_config` turns :class:`~cormorant.config.BusConfig` into a Zenoh config: peer mode on
+explicit endpoints by default, multicast scouting off, a short link lease so that a peer that
+vanishes is noticed within about a second. :class:`Bus` wraps one session for one dock.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import zenoh
+
+from cormorant.bus.codec import CodecError, Rejections, decode, encode
+from cormorant.bus.keys import Keys
+from cormorant.config import BusConfig
+from cormorant.msgs.stereo import StereoDecodeError, StereoPair, decode_stereo, encode_stereo
+from cormorant.msgs.types import Message
+
+M = TypeVar("M", bound=Message)
+log = logging.getLogger("cormorant.bus")
+
+
+class BusError(RuntimeError):
+    """The bus cannot be opened or used; the message says why in one line."""
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
+    conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    lease_ms = max(200, int(cfg.liveliness_timeout_s * 1000 * 0.8))
+    conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
+    if cfg.mode == "client":
+        conf.insert_json5("connect/timeout_ms", "3000")
+    return conf
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session or raise :class:`BusError` with a one-line reason."""
+    try:
+        return zenoh.open(zenoh_config(cfg))
+    except Exception as exc:  # zenoh raises ZError with a multi-line text
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        where = ", ".join(cfg.connect or cfg.listen) or "(no endpoint)"
+        raise BusError(f"cannot open the Zenoh session ({cfg.mode} at {where}): {first}") from exc
+
+
+class Bus:
+    """One dock's view of the bus: typed, validated publish and subscribe, liveliness tokens.
+
+    ``publish`` and ``subscribe`` take key *suffixes* (``"sensor/pressure"``) of this dock;
+    ``subscribe_key`` takes any key expression.
+    """
+
+    def __init__(self, cfg: BusConfig | None = None, dock: str = "dock1",
+                 session: zenoh.Session | None = None) -> None:
+        self.cfg = cfg or BusConfig()
+        self.keys = Keys(dock)
+        self._own_session = session is None
+        self.session = session if session is not None else open_session(self.cfg)
+        self.rejections = Rejections()
+        self._publishers: dict[str, Any] = {}
+        self._handles: list[Any] = []
+        self._lock = threading.Lock()
+        self._closed = False
+
+    # -- publishing -------------------------------------------------------------------------
+    def _publisher(self, key: str, encoding: zenoh.Encoding) -> Any:
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(key, encoding=encoding)
+                self._publishers[key] = pub
+            return pub
+
+    def publish(self, suffix: str, msg: Message) -> None:
+        """Publish a JSON message on this dock's ``suffix``."""
+        key = self.keys.key(suffix)
+        self._publisher(key, zenoh.Encoding.APPLICATION_JSON).put(encode(msg))
+
+    def publish_bytes(self, suffix: str, payload: bytes,
+                      encoding: zenoh.Encoding = zenoh.Encoding.APPLICATION_OCTET_STREAM) -> None:
+        key = self.keys.key(suffix)
+        self._publisher(key, encoding).put(payload)
+
+    def publish_stereo(self, pair: StereoPair, encoding: str = "bgr8") -> None:
+        from cormorant.bus.keys import STEREO
+
+        self.publish_bytes(STEREO, encode_stereo(pair, encoding))  # type: ignore[arg-type]
+
+    # -- subscribing ------------------------------------------------------------------------
+    def subscribe(self, suffix: str, msg_type: type[M], callback: Callable[[M], None]) -> Any:
+        """Call ``callback`` with every valid message on ``suffix``; reject and count the rest."""
+        return self.subscribe_key(self.keys.key(suffix), msg_type, callback)
+
+    def subscribe_key(self, key_expr: str, msg_type: type[M],
+                      callback: Callable[[M], None]) -> Any:
+        def handler(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            try:
+                msg = decode(sample.payload.to_bytes(), msg_type)
+            except CodecError as exc:
+                self.rejections.reject(key, str(exc))
+                return
+            self._call(callback, msg, key)
+
+        return self._declare(key_expr, handler)
+
+    def subscribe_stereo(self, callback: Callable[[StereoPair], None]) -> Any:
+        from cormorant.bus.keys import STEREO
+
+        key_expr = self.keys.key(STEREO)
+
+        def handler(sample: zenoh.Sample) -> None:
+            try:
+                pair = decode_stereo(sample.payload.to_bytes())
+            except StereoDecodeError as exc:
+                self.rejections.reject(key_expr, str(exc))
+                return
+            self._call(callback, pair, key_expr)
+
+        return self._declare(key_expr, handler)
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Any:
+        """Every sample under ``key_expr`` as (key, payload bytes), unvalidated."""
+
+        def handler(sample: zenoh.Sample) -> None:
+            self._call(callback, (str(sample.key_expr), sample.payload.to_bytes()), key_expr,
+                       star=True)
+
+        return self._declare(key_expr, handler)
+
+    def _declare(self, key_expr: str, handler: Callable[[zenoh.Sample], None]) -> Any:
+        sub = self.session.declare_subscriber(key_expr, handler)
+        with self._lock:
+            self._handles.append(sub)
+        return sub
+
+    @staticmethod
+    def _call(callback: Callable[..., None], arg: Any, key: str, star: bool = False) -> None:
+        try:
+            callback(*arg) if star else callback(arg)
+        except Exception:  # a subscriber's bug must not kill Zenoh's callback thread silently
+            log.exception("subscriber callback on %s failed", key)
+
+    # -- liveliness ---------------------------------------------------------------------------
+    def declare_alive(self, driver: str) -> Any:
+        """Hold the liveliness token ``cormorant/{dock}/alive/{driver}`` while the process lives."""
+        tok = self.session.liveliness().declare_token(self.keys.alive(driver))
+        with self._lock:
+            self._handles.append(tok)
+        return tok
+
+    def watch_alive(self, callback: Callable[[str, bool], None]) -> Any:
+        """Call ``callback(driver, alive)`` when a driver token appears or disappears."""
+        prefix = self.keys.alive("")
+
+        def handler(sample: zenoh.Sample) -> None:
+            driver = str(sample.key_expr)[len(prefix) :]
+            self._call(callback, (driver, sample.kind == zenoh.SampleKind.PUT), prefix, star=True)
+
+        sub = self.session.liveliness().declare_subscriber(
+            self.keys.alive("*"), handler, history=True
+        )
+        with self._lock:
+            self._handles.append(sub)
+        return sub
+
+    # -- lifetime -----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with self._lock:
+            handles, self._handles = self._handles, []
+            pubs, self._publishers = list(self._publishers.values()), {}
+        for h in handles + pubs:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        if self._own_session:
+            try:
+                self.session.close()
+            except Exception:
+                pass
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

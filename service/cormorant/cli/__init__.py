@@ -1,0 +1,73 @@
+"""The ``cormorant`` command line.
+
+Each room of the package registers its own commands from a module here, so this file only
+assembles them. Errors a user can fix are printed as one line with a non-zero exit, never a
+traceback (see :func:`fail`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+import typer
+
+app = typer.Typer(
+    name="cormorant",
+    help="Underwater docking station: simulate, perceive, decide, record, watch.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# one module a room; each defines register(app)
+_COMMAND_MODULES = [
+    "cormorant.cli.bus_tools",  # echo, pub, config
+    "cormorant.cli.demo",  # demo
+    "cormorant.cli.sim",  # sim
+    "cormorant.cli.driver",  # driver
+    "cormorant.cli.record",  # record, replay, trials
+    "cormorant.cli.perceive",  # perceive gear|marker|tactile, clamp-map, marker hue
+    "cormorant.cli.serve",  # serve
+    "cormorant.cli.dashboard",  # dashboard
+    "cormorant.cli.router",  # router
+    "cormorant.cli.bench",  # bench
+]
+
+
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Print a one-line error for the user and exit non-zero."""
+    typer.echo(f"cormorant: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+@app.callback()
+def _root(
+    config: Path | None = typer.Option(
+        None, "--config", "-c", help="YAML configuration file (else CORMORANT_CONFIG)"
+    ),
+    log_level: str = typer.Option("WARNING", "--log-level", help="DEBUG, INFO, WARNING, ERROR"),
+) -> None:
+    if config is not None:
+        if not config.is_file():
+            fail(f"config file {config} does not exist")
+        os.environ["CORMORANT_CONFIG"] = str(config)
+    logging.basicConfig(
+        level=getattr(logging, log_level.upper(), logging.WARNING),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+
+
+for _name in _COMMAND_MODULES:
+    importlib.import_module(_name).register(app)
+
+
+def main() -> None:
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)

@@ -1,0 +1,52 @@
+"""JSON Schema of every message and the generated part of docs/bus.md.
+
+``docs/bus.md`` holds, between the markers ``<!-- generated:begin -->`` and
+``<!-- generated:end -->``, exactly :func:`bus_markdown`; a test fails when they differ, so the doc
+and the types cannot drift apart. Regenerate with ``cormorant config --bus-doc``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from cormorant.msgs.types import MESSAGE_TYPES, Message
+
+BEGIN = "<!-- generated:begin -->"
+END = "<!-- generated:end -->"
+
+
+def json_schema(msg_type: type[Message]) -> dict[str, Any]:
+    schema = msg_type.model_json_schema()
+    schema["$id"] = f"cormorant/{msg_type.key}"
+    return schema
+
+
+def json_schema_bytes(msg_type: type[Message]) -> bytes:
+    return json.dumps(json_schema(msg_type), sort_keys=True).encode()
+
+
+def _type_name(ann: Any) -> str:
+    text = str(ann)
+    for prefix in ("typing.", "<class '", "'>"):
+        text = text.replace(prefix, "")
+    return text.replace("|", "or")
+
+
+def bus_markdown() -> str:
+    lines = ["| key | type | rate |", "| --- | --- | --- |"]
+    lines.append("| `cormorant/{dock}/sensor/stereo` | binary stereo pair (below) | 30 Hz |")
+    for suffix, t in MESSAGE_TYPES.items():
+        lines.append(f"| `cormorant/{{dock}}/{suffix}` | `{t.__name__}` | {t.rate} |")
+    lines.append("| `cormorant/{dock}/alive/{driver}` | liveliness token | — |")
+    lines.append("")
+    for suffix, t in MESSAGE_TYPES.items():
+        doc = (t.__doc__ or "").strip().splitlines()[0]
+        lines += [f"### `{t.__name__}` — `{suffix}`", "", doc, "", "| field | type | meaning |",
+                  "| --- | --- | --- |"]
+        for name, f in t.model_fields.items():
+            desc = (f.description or "").replace("|", "\\|")
+            req = "" if f.is_required() else " (optional)"
+            lines.append(f"| `{name}` | `{_type_name(f.annotation)}`{req} | {desc} |")
+        lines.append("")
+    return "\n".join(lines)

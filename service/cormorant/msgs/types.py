@@ -1,0 +1,275 @@
+"""The JSON messages of the bus.
+
+Every non-image message is a JSON object with a ``stamp`` (seconds since the epoch, or since the
+start of a virtual clock) and the fields below, in SI units and REP-103 / OpenCV optical frames.
+Field names carry their unit (``_m``, ``_n``, ``_rad``, ``_s``, ``_mps``). Unknown extra fields are
+ignored so that messages may grow; a missing or wrongly typed field makes the message invalid.
+
+The camera frame is the left camera's optical frame (x right, y down, z forward). The platform
+frame (``platform``) has its origin at the centre of the clamping region on the platform surface,
+x along the clamp axis (jaw travel), y along the skids' nominal direction, z up (REP-103).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+class Message(BaseModel):
+    """Base of every JSON message: a stamp in seconds."""
+
+    model_config = ConfigDict(extra="ignore", frozen=False)
+    #: the key suffix after ``cormorant/{dock}/`` this type travels on (documentation and lookup)
+    key: ClassVar[str] = ""
+    rate: ClassVar[str] = ""
+
+    stamp: float = Field(description="time of the measurement or decision, seconds")
+
+
+class PressureSample(Message):
+    """Four piezoresistive channels under the platform, one sample."""
+
+    key: ClassVar[str] = "sensor/pressure"
+    rate: ClassVar[str] = ">= 100 Hz"
+    forces_n: tuple[float, float, float, float] = Field(
+        description="force on sensors 1-4 (front-left, front-right, rear-left, rear-right), newtons"
+    )
+    seq: int = Field(0, description="sample counter of the sensor board, wraps at 2^32")
+
+
+class NavPose(Message):
+    """INS/DVL dead-reckoning pose of the vehicle in the ``odom`` frame (x forward, z up)."""
+
+    key: ClassVar[str] = "sensor/nav"
+    rate: ClassVar[str] = ">= 10 Hz"
+    position_m: Vec3 = Field(description="x, y, z in the odom frame, metres")
+    yaw_rad: float = Field(description="heading about z, radians")
+    velocity_mps: Vec3 = Field((0.0, 0.0, 0.0), description="body-frame velocity, m/s")
+    yaw_rate_radps: float = 0.0
+    mode: int = Field(30, description="control mode: 30 = INS/DVL navigation, 32 = visual servo")
+    resets: int = Field(0, description="how many times the INS error was reset")
+
+
+class NavReset(Message):
+    """Reset the integrated INS error: the vehicle is at a known pose (docked)."""
+
+    key: ClassVar[str] = "sensor/nav/reset"
+    rate: ClassVar[str] = "on docking"
+    position_m: Vec3
+    yaw_rad: float
+    reason: str = ""
+
+
+class ClampCmd(Message):
+    """Clamp target. The two jaws move symmetrically; ``gap_m`` is the distance between them."""
+
+    key: ClassVar[str] = "actuator/clamp/cmd"
+    rate: ClassVar[str] = "on change"
+    action: Literal["open", "close", "stop", "move"] = Field(
+        description="open: to the open limit; close: to target_gap_m (or until load); stop; "
+        "move: to target_gap_m"
+    )
+    target_gap_m: float | None = Field(None, ge=0.0, description="jaw gap to reach, metres")
+    speed_mps: float | None = Field(None, gt=0.0, description="jaw gap rate, m/s (capped)")
+    max_load_n: float | None = Field(None, gt=0.0, description="stop closing at this jaw load, N")
+    source: str = Field("service", description="who asked: service | operator | emergency")
+    reason: str = ""
+
+
+class ClampStatus(Message):
+    """Measured clamp state."""
+
+    key: ClassVar[str] = "actuator/clamp/status"
+    rate: ClassVar[str] = ">= 20 Hz"
+    gap_m: float = Field(description="measured jaw gap, metres")
+    target_gap_m: float | None = None
+    speed_mps: float = Field(0.0, description="signed gap rate, m/s (negative = closing)")
+    load_n: float = Field(0.0, description="jaw clamping load, newtons")
+    moving: bool = False
+    limit_open: bool = False
+    limit_closed: bool = False
+    fault: str | None = Field(None, description="None, or stall | limit | comm | driver text")
+
+
+class ThrusterCmd(Message):
+    """Desired body velocities for the vehicle's thrusters (the output of eqs 2-5 of seed 001)."""
+
+    key: ClassVar[str] = "actuator/thrusters/cmd"
+    rate: ClassVar[str] = "30 Hz"
+    surge_mps: float = 0.0
+    sway_mps: float = 0.0
+    heave_mps: float = 0.0
+    yaw_radps: float = 0.0
+    mode: int = Field(30, description="30 = navigation, 32 = visual servo, 0 = stop")
+
+
+class GearResult(Message):
+    """Landing gear seen by stereo (seed 000 II.C), in the camera frame."""
+
+    key: ClassVar[str] = "perception/gear"
+    rate: ClassVar[str] = "per frame"
+    detected: bool
+    center_m: Vec3 | None = Field(None, description="centre of the gear, camera frame, metres")
+    direction: Vec3 | None = Field(None, description="unit vector along the skids, camera frame")
+    spacing_m: float | None = Field(None, description="distance between the skid axes, metres")
+    points: int = Field(0, description="points used in the fit")
+    fit_rmse_m: float | None = None
+    center_platform_m: Vec3 | None = Field(None, description="centre in the platform frame")
+    yaw_platform_rad: float | None = Field(
+        None, description="angle theta of the skids against the platform's y axis, radians"
+    )
+    feasible: bool | None = Field(None, description="clamp feasibility Phi <= 0 (eqs 1-3)")
+    phi_m: float | None = Field(None, description="feasibility value Phi (eq 3), metres")
+    theta_max_rad: float | None = None
+    target_gap_m: float | None = Field(None, description="closure target for the clamp")
+    in_touchdown_zone: bool = False
+    rejected: str | None = Field(None, description="why a candidate was rejected (net, debris)")
+    frame_stamp: float | None = Field(None, description="stamp of the stereo pair it came from")
+    ms: float = Field(0.0, description="processing time, milliseconds")
+
+
+class MarkerResult(Message):
+    """3D marker pose from RM-GA (seeds 001/002): marker frame in the camera frame."""
+
+    key: ClassVar[str] = "perception/marker"
+    rate: ClassVar[str] = "per frame"
+    detected: bool = Field(description="fitness >= the recognition threshold (0.3)")
+    fitness: float
+    position_m: Vec3 | None = None
+    quaternion_xyzw: Quat | None = None
+    generations: int = 0
+    projected_left_px: list[tuple[float, float, float]] = Field(
+        default_factory=list, description="per sphere: u, v, radius in the left image, pixels"
+    )
+    projected_right_px: list[tuple[float, float, float]] = Field(default_factory=list)
+    frame_stamp: float | None = None
+    ms: float = 0.0
+
+
+class TactileEvent(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    t: float = Field(description="time of the event, seconds")
+    type: Literal["contact", "settled", "release_intent", "detached", "static_load"]
+    detail: dict[str, Any] = Field(default_factory=dict)
+
+
+class TactileResult(Message):
+    """Tactile interaction state (seed 000 II.D), one per pressure sample or decimated."""
+
+    key: ClassVar[str] = "perception/tactile"
+    rate: ClassVar[str] = "per sample (decimated to >= 50 Hz)"
+    state: Literal["empty", "contact", "stable", "interaction"] = Field(
+        description="empty: nothing on the platform; stable/interaction: eq 13"
+    )
+    total_n: float = Field(description="aggregate load of the valid channels, newtons")
+    eta: float = Field(0.0, description="relative variation |delta mu| / B (eq 12)")
+    baseline_n: float | None = Field(None, description="baseline load B (eq 11), newtons")
+    threshold: float = Field(0.0, description="relative threshold theta of eq 13")
+    mu_ref_n: float = 0.0
+    mu_det_n: float = 0.0
+    channels_ok: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    events: list[TactileEvent] = Field(default_factory=list, description="events since the last")
+
+
+class PointCloud(Message):
+    """Decimated gear point cloud for the dashboard, camera frame."""
+
+    key: ClassVar[str] = "perception/gear/cloud"
+    rate: ClassVar[str] = "<= 5 Hz"
+    points_m: list[Vec3] = Field(default_factory=list)
+
+
+class StateMsg(Message):
+    """Active statechart configuration."""
+
+    key: ClassVar[str] = "state"
+    rate: ClassVar[str] = "on change + 1 Hz"
+    profile: Literal["uaav", "auv"]
+    active: list[str] = Field(description="active states, outermost first")
+    leaf: str = Field(description="the innermost active state")
+    last_event: str | None = None
+    since: float = Field(description="when the leaf state was entered, seconds")
+    trial_id: str | None = None
+    lease_holder: str | None = Field(None, description="operator holding the control lease")
+
+
+class Event(Message):
+    """A decision with its reason: every transition and refusal."""
+
+    key: ClassVar[str] = "event"
+    rate: ClassVar[str] = "on change"
+    kind: str = Field(description="transition | refusal | emergency | operator | trial | info")
+    name: str = Field(description="the chart event or command")
+    source: str | None = Field(None, description="state left")
+    target: str | None = Field(None, description="state entered")
+    reason: str = ""
+    values: dict[str, Any] = Field(default_factory=dict, description="the values that decided it")
+    trial_id: str | None = None
+
+
+class OperatorCommand(Message):
+    """An operator's command as received by the service (also recorded)."""
+
+    key: ClassVar[str] = "operator/cmd"
+    rate: ClassVar[str] = "on command"
+    command: Literal["open", "close", "stop", "estop", "reset", "release", "start", "abort"]
+    target_gap_m: float | None = Field(None, ge=0.0)
+    operator: str = Field("operator", description="who (never the token)")
+    request_id: str | None = None
+
+
+class SimTruth(Message):
+    """Ground truth, simulator only."""
+
+    key: ClassVar[str] = "sim/truth"
+    rate: ClassVar[str] = "per step"
+    scenario: str
+    profile: Literal["uaav", "auv"]
+    gear_center_m: Vec3 | None = Field(None, description="gear centre, camera frame")
+    gear_direction: Vec3 | None = Field(None, description="along the skids, camera frame")
+    gear_spacing_m: float | None = None
+    gear_center_platform_m: Vec3 | None = None
+    gear_yaw_platform_rad: float | None = None
+    marker_position_m: Vec3 | None = Field(None, description="marker origin, camera frame")
+    marker_quaternion_xyzw: Quat | None = None
+    vehicle_position_m: Vec3 | None = Field(None, description="vehicle, world frame")
+    vehicle_yaw_rad: float | None = None
+    ins_error_m: float | None = None
+    clamp_gap_m: float | None = None
+    held: bool = Field(False, description="the clamp holds the gear / the poles are in the holes")
+    phase: str = Field("", description="what the simulated vehicle is doing")
+    extras: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("scenario")
+    @classmethod
+    def _nonempty(cls, v: str) -> str:
+        if not v:
+            raise ValueError("scenario must not be empty")
+        return v
+
+
+#: every JSON message type, by the key suffix it travels on
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    t.key: t
+    for t in (
+        PressureSample,
+        NavPose,
+        NavReset,
+        ClampCmd,
+        ClampStatus,
+        ThrusterCmd,
+        GearResult,
+        PointCloud,
+        MarkerResult,
+        TactileResult,
+        StateMsg,
+        Event,
+        OperatorCommand,
+        SimTruth,
+    )
+}
