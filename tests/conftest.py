@@ -6,7 +6,6 @@ import socket
 from collections.abc import Iterator
 
 import pytest
-
 from cormorant.bus.session import Bus
 from cormorant.config import BusConfig
 

@@ -14,9 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from cormorant.bus.codec import CodecError, decode, encode
 from cormorant.bus.keys import Keys, dock_of
 from cormorant.bus.liveliness import AliveWatcher
@@ -25,6 +22,8 @@ from cormorant.config import settings_markdown
 from cormorant.msgs.schema import BEGIN, END, bus_markdown, json_schema
 from cormorant.msgs.stereo import StereoDecodeError, StereoPair, decode_stereo, encode_stereo
 from cormorant.msgs.types import MESSAGE_TYPES, ClampCmd, PressureSample
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from .conftest import connect_config
 
@@ -168,7 +167,8 @@ CHILD = textwrap.dedent(
     bus.declare_alive("pressure")
     i = 0
     while True:
-        bus.publish("sensor/pressure", PressureSample(stamp=time.time(), forces_n=(1, 1, 1, 1), seq=i))
+        msg = PressureSample(stamp=time.time(), forces_n=(1, 1, 1, 1), seq=i)
+        bus.publish("sensor/pressure", msg)
         i += 1
         time.sleep(0.01)
     """
@@ -177,12 +177,18 @@ CHILD = textwrap.dedent(
 
 def test_two_processes_and_liveliness_loss_within_1s(zport: int) -> None:
     """A driver in another process publishes; SIGKILL it and its token is gone within 1 s."""
-    listener = Bus(connect_config(zport).model_copy(update={"connect": [],
-                   "listen": [f"tcp/127.0.0.1:{zport}"]}), dock="test")
+    listener = Bus(
+        connect_config(zport).model_copy(
+            update={"connect": [], "listen": [f"tcp/127.0.0.1:{zport}"]}
+        ),
+        dock="test",
+    )
     got: list[PressureSample] = []
     lost_at: list[float] = []
     listener.subscribe("sensor/pressure", PressureSample, got.append)
-    watcher = AliveWatcher(listener, on_change=lambda d, a: (not a) and lost_at.append(time.monotonic()))
+    watcher = AliveWatcher(
+        listener, on_change=lambda d, a: (not a) and lost_at.append(time.monotonic())
+    )
     env = dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-c", CHILD, f"tcp/127.0.0.1:{zport}"], env=env)
     try:

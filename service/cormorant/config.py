@@ -173,7 +173,7 @@ def settings_markdown() -> str:
             default = f.default_factory() if f.default_factory else f.default  # type: ignore[call-arg]
             if isinstance(default, SecretStr):
                 default = "(secret)"
-            env = "CORMORANT_" + "__".join((prefix + [name])).upper()
+            env = "CORMORANT_" + "__".join(prefix + [name]).upper()
             desc = (f.description or "").replace("|", "\\|")
             rows.append(f"| `{'.'.join(prefix + [name])}` | `{default!r}` | `{env}` | {desc} |")
         if rows:

@@ -26,6 +26,7 @@ TACTILE = "perception/tactile"
 STATE = "state"
 EVENT = "event"
 OPERATOR_CMD = "operator/cmd"
+SERVICE_COMMAND = "service/command"
 SIM_TRUTH = "sim/truth"
 ALIVE = "alive"
 
@@ -73,6 +74,7 @@ class Keys:
     state = property(lambda self: self.key(STATE))
     event = property(lambda self: self.key(EVENT))
     operator_cmd = property(lambda self: self.key(OPERATOR_CMD))
+    service_command = property(lambda self: self.key(SERVICE_COMMAND))
     sim_truth = property(lambda self: self.key(SIM_TRUTH))
 
     def alive(self, driver: str = "*") -> str:

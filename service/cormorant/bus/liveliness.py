@@ -16,8 +16,12 @@ class AliveWatcher:
     False, with the time it was lost, so the dashboard and the charts can say which one went.
     """
 
-    def __init__(self, bus: Bus, on_change: Callable[[str, bool], None] | None = None,
-                 clock: Clock | None = None) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        on_change: Callable[[str, bool], None] | None = None,
+        clock: Clock | None = None,
+    ) -> None:
         self._clock = clock or WallClock()
         self._lock = threading.Lock()
         self.alive: dict[str, bool] = {}
@@ -36,9 +40,7 @@ class AliveWatcher:
 
     def snapshot(self) -> dict[str, dict[str, object]]:
         with self._lock:
-            return {
-                d: {"alive": a, "since": self.changed_at.get(d)} for d, a in self.alive.items()
-            }
+            return {d: {"alive": a, "since": self.changed_at.get(d)} for d, a in self.alive.items()}
 
     def is_alive(self, driver: str) -> bool:
         with self._lock:

@@ -60,8 +60,12 @@ class Bus:
     ``subscribe_key`` takes any key expression.
     """
 
-    def __init__(self, cfg: BusConfig | None = None, dock: str = "dock1",
-                 session: zenoh.Session | None = None) -> None:
+    def __init__(
+        self,
+        cfg: BusConfig | None = None,
+        dock: str = "dock1",
+        session: zenoh.Session | None = None,
+    ) -> None:
         self.cfg = cfg or BusConfig()
         self.keys = Keys(dock)
         self._own_session = session is None
@@ -86,8 +90,12 @@ class Bus:
         key = self.keys.key(suffix)
         self._publisher(key, zenoh.Encoding.APPLICATION_JSON).put(encode(msg))
 
-    def publish_bytes(self, suffix: str, payload: bytes,
-                      encoding: zenoh.Encoding = zenoh.Encoding.APPLICATION_OCTET_STREAM) -> None:
+    def publish_bytes(
+        self,
+        suffix: str,
+        payload: bytes,
+        encoding: zenoh.Encoding = zenoh.Encoding.APPLICATION_OCTET_STREAM,
+    ) -> None:
         key = self.keys.key(suffix)
         self._publisher(key, encoding).put(payload)
 
@@ -101,8 +109,7 @@ class Bus:
         """Call ``callback`` with every valid message on ``suffix``; reject and count the rest."""
         return self.subscribe_key(self.keys.key(suffix), msg_type, callback)
 
-    def subscribe_key(self, key_expr: str, msg_type: type[M],
-                      callback: Callable[[M], None]) -> Any:
+    def subscribe_key(self, key_expr: str, msg_type: type[M], callback: Callable[[M], None]) -> Any:
         def handler(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
             try:
@@ -133,8 +140,9 @@ class Bus:
         """Every sample under ``key_expr`` as (key, payload bytes), unvalidated."""
 
         def handler(sample: zenoh.Sample) -> None:
-            self._call(callback, (str(sample.key_expr), sample.payload.to_bytes()), key_expr,
-                       star=True)
+            self._call(
+                callback, (str(sample.key_expr), sample.payload.to_bytes()), key_expr, star=True
+            )
 
         return self._declare(key_expr, handler)
 

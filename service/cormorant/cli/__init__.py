@@ -31,7 +31,10 @@ _COMMAND_MODULES = [
     "cormorant.cli.sim",  # sim
     "cormorant.cli.driver",  # driver
     "cormorant.cli.record",  # record, replay, trials
-    "cormorant.cli.perceive",  # perceive gear|marker|tactile, clamp-map, marker hue
+    "cormorant.cli.perceive",  # the `perceive` group and `marker` group
+    "cormorant.cli.perceive_gear",  # perceive gear, clamp-map
+    "cormorant.cli.perceive_marker",  # perceive marker, marker hue
+    "cormorant.cli.perceive_tactile",  # perceive tactile
     "cormorant.cli.serve",  # serve
     "cormorant.cli.dashboard",  # dashboard
     "cormorant.cli.router",  # router

@@ -42,8 +42,14 @@ def bus_markdown() -> str:
     lines.append("")
     for suffix, t in MESSAGE_TYPES.items():
         doc = (t.__doc__ or "").strip().splitlines()[0]
-        lines += [f"### `{t.__name__}` — `{suffix}`", "", doc, "", "| field | type | meaning |",
-                  "| --- | --- | --- |"]
+        lines += [
+            f"### `{t.__name__}` — `{suffix}`",
+            "",
+            doc,
+            "",
+            "| field | type | meaning |",
+            "| --- | --- | --- |",
+        ]
         for name, f in t.model_fields.items():
             desc = (f.description or "").replace("|", "\\|")
             req = "" if f.is_required() else " (optional)"

@@ -93,8 +93,14 @@ def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict, int]:
         header = json.loads(bytes(buf[8 : 8 + hlen]))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise StereoDecodeError(f"stereo header is not JSON: {exc}") from exc
-    for f, typ in (("stamp", (int, float)), ("width", int), ("height", int), ("encoding", str),
-                   ("left_len", int), ("right_len", int)):
+    for f, typ in (
+        ("stamp", (int, float)),
+        ("width", int),
+        ("height", int),
+        ("encoding", str),
+        ("left_len", int),
+        ("right_len", int),
+    ):
         if not isinstance(header.get(f), typ) or isinstance(header.get(f), bool):
             raise StereoDecodeError(f"stereo header field {f!r} missing or of the wrong type")
     if header["encoding"] not in ("bgr8", "mono8", "jpeg", "png"):

@@ -223,6 +223,23 @@ class OperatorCommand(Message):
     request_id: str | None = None
 
 
+class CommandReply(Message):
+    """The service's answer to an operator command (reply to a query on ``service/command``).
+
+    Operator commands go through the statechart, never around it: the dashboard (or any client)
+    sends an :class:`OperatorCommand` as the payload of a Zenoh query on
+    ``cormorant/{dock}/service/command`` and gets this back. A command the current state does not
+    allow is refused with the reason (the dashboard answers 409 with it).
+    """
+
+    key: ClassVar[str] = "service/command"
+    rate: ClassVar[str] = "query reply"
+    accepted: bool
+    reason: str = ""
+    state: str = Field("", description="leaf state after the command")
+    request_id: str | None = None
+
+
 class SimTruth(Message):
     """Ground truth, simulator only."""
 
@@ -270,6 +287,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         StateMsg,
         Event,
         OperatorCommand,
+        CommandReply,
         SimTruth,
     )
 }

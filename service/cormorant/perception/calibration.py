@@ -77,8 +77,15 @@ class StereoCalibration:
     def rectification(self) -> Rectification:
         size = self.size
         R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-            self.K_l, self.D_l, self.K_r, self.D_r, size, self.R, self.T,
-            flags=cv2.CALIB_ZERO_DISPARITY, alpha=0,
+            self.K_l,
+            self.D_l,
+            self.K_r,
+            self.D_r,
+            size,
+            self.R,
+            self.T,
+            flags=cv2.CALIB_ZERO_DISPARITY,
+            alpha=0,
         )
         ml = cv2.initUndistortRectifyMap(self.K_l, self.D_l, R1, P1, size, cv2.CV_16SC2)
         mr = cv2.initUndistortRectifyMap(self.K_r, self.D_r, R2, P2, size, cv2.CV_16SC2)
@@ -101,10 +108,13 @@ class StereoCalibration:
         try:
             fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
         except cv2.error as exc:
-            raise CalibrationError(f"calibration file {p} is not OpenCV FileStorage: {exc}") from exc
+            raise CalibrationError(
+                f"calibration file {p} is not OpenCV FileStorage: {exc}"
+            ) from exc
         if not fs.isOpened():
             raise CalibrationError(f"calibration file {p} cannot be read as OpenCV FileStorage")
         try:
+
             def mat(name: str, shape: tuple[int, ...] | None) -> np.ndarray:
                 node = fs.getNode(name)
                 if node.empty():
@@ -148,10 +158,24 @@ class StereoCalibration:
         fs.release()
 
     @classmethod
-    def ideal(cls, width: int = 640, height: int = 480, focal_px: float = 600.0,
-              baseline_m: float = 0.06, platform_T_camera: np.ndarray | None = None
-              ) -> StereoCalibration:
+    def ideal(
+        cls,
+        width: int = 640,
+        height: int = 480,
+        focal_px: float = 600.0,
+        baseline_m: float = 0.06,
+        platform_T_camera: np.ndarray | None = None,
+    ) -> StereoCalibration:
         """A distortion-free, already rectified rig (the simulator's default camera)."""
         K = np.array([[focal_px, 0, (width - 1) / 2], [0, focal_px, (height - 1) / 2], [0, 0, 1]])
-        return cls(width, height, K.copy(), np.zeros(5), K.copy(), np.zeros(5), np.eye(3),
-                   np.array([[-baseline_m], [0.0], [0.0]]), platform_T_camera)
+        return cls(
+            width,
+            height,
+            K.copy(),
+            np.zeros(5),
+            K.copy(),
+            np.zeros(5),
+            np.eye(3),
+            np.array([[-baseline_m], [0.0], [0.0]]),
+            platform_T_camera,
+        )
