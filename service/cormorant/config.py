@@ -61,6 +61,29 @@ class DriversConfig(BaseModel):
     clamp_status_rate_hz: float = 50.0
 
 
+class ClampConfig(BaseModel):
+    """The clamp: shovel-chamfer geometry of seed 000 (eqs 1-4) and the ball-screw mechanism.
+
+    Geometry (Fig. 3): ``d_eff_m`` width of the clamper, ``beta_deg`` shovel-chamfer angle (0 = the
+    flat design), ``l_m`` axial distance from the clampers' front tip to the centre of the clamping
+    region, ``w_m`` width of the landing gear used by eq 1. The jaws move symmetrically (one
+    bidirectional ball screw); ``gap`` is the distance between them.
+    """
+
+    d_eff_m: float = Field(0.08, gt=0, description="clamper width d_eff, metres")
+    beta_deg: float = Field(15.0, ge=0, lt=90, description="shovel-chamfer angle beta, degrees")
+    l_m: float = Field(0.15, gt=0, description="front tip to clamping centre l, metres")
+    w_m: float = Field(0.06, gt=0, description="landing-gear width w of eq 1, metres")
+    gap_open_m: float = Field(0.36, gt=0, description="jaw gap at the open limit switch, metres")
+    gap_min_m: float = Field(0.05, ge=0, description="jaw gap at the closed limit switch, metres")
+    speed_max_mps: float = Field(0.08, gt=0, description="fastest jaw gap rate, m/s")
+    close_speed_mps: float = Field(0.04, gt=0, description="gap rate when closing onto a gear")
+    hold_load_n: float = Field(20.0, gt=0, description="jaw load that holds a gear, newtons")
+    max_load_n: float = Field(40.0, gt=0, description="jaw load never to exceed, newtons")
+    stall_load_n: float = Field(60.0, gt=0, description="load at which the stepper stalls, N")
+    squeeze_m: float = Field(0.002, ge=0, description="closure beyond the measured gear width")
+
+
 class SimConfig(BaseModel):
     """The simulated world."""
 
@@ -105,6 +128,7 @@ class Settings(BaseSettings):
     log_level: str = "INFO"
     bus: BusConfig = Field(default_factory=BusConfig)
     drivers: DriversConfig = Field(default_factory=DriversConfig)
+    clamp: ClampConfig = Field(default_factory=ClampConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
     record: RecordConfig = Field(default_factory=RecordConfig)
     dashboard: DashboardConfig = Field(default_factory=DashboardConfig)
