@@ -1,9 +1,126 @@
-"""Commands of this room (registered by cormorant.cli)."""
+"""``cormorant demo``: the whole simulated station, service and dashboard in one process.
+
+This is what ``make demo`` runs. It opens one bus that listens on the documented demo endpoint (so
+outside Zenoh clients can watch and inject), starts the simulated station (world + driver twins),
+the perception nodes of the profile, the statechart service, the recorder and the dashboard, prints
+where to look, and keeps running trials one after another until interrupted.
+"""
 
 from __future__ import annotations
 
+import secrets
+import signal
+import threading
+from typing import Any
+
 import typer
+
+from cormorant.clock import ScaledClock, WallClock
+
+
+def _build_nodes(bus: Any, settings: Any, clock: Any, profile: str) -> list[Any]:
+    """The demo's nodes, in start order (stopped in reverse)."""
+    from cormorant.charts.service import ServiceNode
+    from cormorant.dashboard.node import DashboardNode
+    from cormorant.drivers.station import SimStation
+    from cormorant.record.recorder import RecorderNode
+
+    nodes: list[Any] = []
+    if settings.record.enabled:
+        nodes.append(RecorderNode(bus, settings, clock))
+    nodes.append(ServiceNode(bus, settings, clock, profile=profile))
+    if profile == "uaav":
+        from cormorant.perception.gear_node import GearNode
+        from cormorant.perception.tactile_node import TactileNode
+
+        nodes += [GearNode(bus, settings, clock), TactileNode(bus, settings, clock)]
+    else:
+        from cormorant.perception.marker_node import MarkerNode
+
+        nodes.append(MarkerNode(bus, settings, clock))
+    nodes.append(SimStation(bus, settings, clock))
+    nodes.append(DashboardNode(bus, settings, clock))
+    return nodes
 
 
 def register(app: typer.Typer) -> None:
-    """Add this room's commands to the cormorant app."""
+    @app.command()
+    def demo(
+        profile: str = typer.Option("uaav", "--profile", help="uaav (clamp platform) or auv"),
+        scenario: str = typer.Option(None, "--scenario", help="default: <profile>-nominal"),
+        seed: int = typer.Option(None, "--seed", help="random seed of the simulated world"),
+        speed: float = typer.Option(1.0, "--speed", help="1 = real time; 2 = twice as fast"),
+        host: str = typer.Option(None, "--host", help="dashboard host (default 127.0.0.1)"),
+        port: int = typer.Option(None, "--port", help="dashboard port (default 8000)"),
+        endpoint: str = typer.Option(None, "--endpoint", help="Zenoh endpoint to listen on"),
+    ) -> None:
+        """Run the simulated station, service, recorder and dashboard; print where to look."""
+        from cormorant.bus.session import Bus, BusError
+        from cormorant.cli import fail
+        from cormorant.config import ConfigError, load_settings
+
+        if profile not in ("uaav", "auv"):
+            fail("--profile must be uaav or auv")
+        try:
+            settings = load_settings()
+        except (ConfigError, ValueError) as exc:
+            fail(str(exc).splitlines()[0])
+        settings.sim.profile = profile  # type: ignore[assignment]
+        if scenario:
+            settings.sim.scenario = scenario
+        elif not settings.sim.scenario.startswith(profile):
+            settings.sim.scenario = "uaav-nominal" if profile == "uaav" else "auv-iterative"
+        if seed is not None:
+            settings.sim.seed = seed
+        settings.sim.speed = speed
+        if host:
+            settings.dashboard.host = host
+        if port:
+            settings.dashboard.port = port
+        listen = endpoint or settings.bus.demo_endpoint
+        settings.bus.listen = [listen]
+        settings.bus.connect = []
+        generated = settings.dashboard.operator_token is None
+        if generated:
+            from pydantic import SecretStr
+
+            settings.dashboard.operator_token = SecretStr(secrets.token_urlsafe(18))
+        try:
+            bus = Bus(settings.bus, settings.dock)
+        except BusError as exc:
+            fail(f"{exc} (is another demo running? use --endpoint)")
+        clock = WallClock() if speed == 1.0 else ScaledClock(speed)
+        stop = threading.Event()
+        nodes: list[Any] = []
+        try:
+            nodes = _build_nodes(bus, settings, clock, profile)
+            for n in nodes:
+                n.start()
+        except Exception as exc:  # a node that cannot start: say which and why, in one line
+            for n in reversed(nodes):
+                n.close()
+            bus.close()
+            fail(f"cannot start the demo: {exc}")
+        url = f"http://{settings.dashboard.host}:{settings.dashboard.port}/"
+        token = settings.dashboard.operator_token.get_secret_value()  # type: ignore[union-attr]
+        typer.echo(f"Cormorant demo: profile {profile}, scenario {settings.sim.scenario}")
+        typer.echo(f"  dashboard      {url}")
+        typer.echo(f"  REST / OpenAPI {url}docs")
+        typer.echo(f"  Zenoh bus      {listen}  (cormorant echo 'cormorant/**' -e {listen})")
+        typer.echo(f"  trial logs     {settings.record.directory}/")
+        if generated:
+            typer.echo(f"  operator token {token}  (generated; set CORMORANT_OPERATOR_TOKEN)")
+        typer.echo("Ctrl-C to stop.")
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        try:
+            while not stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        typer.echo("stopping…")
+        for n in reversed(nodes):
+            try:
+                n.close()
+            except Exception as exc:
+                typer.echo(f"cormorant: warning: {type(n).__name__} did not close cleanly: {exc}")
+        bus.close()
