@@ -97,10 +97,30 @@ class SimConfig(BaseModel):
 class RecordConfig(BaseModel):
     """Trial recording."""
 
-    enabled: bool = True
+    enabled: bool = Field(True, description="run the recorder in `cormorant demo` / `serve`")
     directory: Path = Field(Path("var/trials"), description="where MCAP files and index.sqlite go")
-    image_rate_hz: float = Field(5.0, description="stereo frames kept per second in the log")
-    jpeg_quality: int = Field(80, ge=10, le=100)
+    image_rate_hz: float = Field(5.0, gt=0, description="stereo frames kept per second in the log")
+    jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of logged images, 10-100")
+    compression: Literal["zstd", "lz4", "none"] = Field(
+        "zstd", description="MCAP chunk compression"
+    )
+    chunk_size_bytes: int = Field(
+        768 * 1024, ge=4096, description="an MCAP chunk is closed when it holds this many bytes"
+    )
+    chunk_max_s: float = Field(
+        1.0,
+        gt=0,
+        description="an open chunk is closed and flushed after this many seconds, so a killed "
+        "recorder loses at most this much",
+    )
+    queue_bytes: int = Field(
+        256 * 1024 * 1024,
+        ge=1024 * 1024,
+        description="bytes the recorder may hold queued before it drops messages (counted)",
+    )
+    preroll_s: float = Field(
+        2.0, ge=0, description="seconds of traffic before a trial start written into its file"
+    )
 
 
 class DashboardConfig(BaseModel):

@@ -1,9 +1,203 @@
-"""Commands of this room (registered by cormorant.cli)."""
+"""``cormorant record``, ``cormorant replay``, ``cormorant trials``: logs on demand and back.
+
+``record`` writes everything under a key expression (default: the dock's ``cormorant/{dock}/**``)
+into one MCAP file, for ``--duration`` seconds or until Ctrl-C / SIGTERM. ``replay`` republishes a
+file onto the bus at ``--speed``. Both connect to ``--connect`` (default: the demo endpoint) and
+stop with a one-line error when no Zenoh peer or router answers there.
+"""
 
 from __future__ import annotations
 
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+
 import typer
+
+from cormorant.bus.session import Bus
+from cormorant.clock import WallClock
+
+
+def wait_for_peer(bus: Bus, timeout_s: float) -> bool:
+    """True when the session has met at least one peer or router within ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while True:
+        info = bus.session.info
+        if list(info.peers_zid()) or list(info.routers_zid()):
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.05)
+
+
+def _connected_bus(connect: list[str] | None, dock: str | None, wait_s: float) -> Bus:
+    from cormorant.cli import fail
+    from cormorant.cli.bus_tools import _settings, open_bus
+
+    bus = open_bus(connect, dock)
+    if not wait_for_peer(bus, wait_s):
+        where = ", ".join(_settings(connect, dock).bus.connect) or "(no endpoint)"
+        bus.close()
+        fail(f"no Zenoh peer or router reachable at {where} within {wait_s:g} s")
+    return bus
+
+
+def _fmt_time(t: float | None) -> str:
+    if t is None:
+        return "-"
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
 
 
 def register(app: typer.Typer) -> None:
-    """Add this room's commands to the cormorant app."""
+    @app.command()
+    def record(
+        out: Path = typer.Option(..., "--out", "-o", help="MCAP file to write"),
+        duration: float = typer.Option(0.0, "--duration", help="stop after S seconds (0 = never)"),
+        connect: list[str] = typer.Option(None, "--connect", "-e", help="Zenoh endpoint(s)"),
+        dock: str = typer.Option(None, "--dock", help="dock id (default from config)"),
+        key: str = typer.Option(
+            None, "--key", help="key expression to record (default cormorant/{dock}/**)"
+        ),
+        wait: float = typer.Option(5.0, "--wait", help="seconds to wait for the bus to answer"),
+    ) -> None:
+        """Record the bus to one MCAP file (images decimated and JPEG-compressed)."""
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings
+        from cormorant.record.recorder import Capture
+
+        if duration < 0:
+            fail("--duration must be >= 0")
+        if out.exists() and out.is_dir():
+            fail(f"{out} is a directory")
+        if not out.parent.exists():
+            fail(f"folder {out.parent} does not exist")
+        settings = _settings(connect, dock)
+        bus = _connected_bus(connect, dock, wait)
+        try:
+            cap = Capture(bus, out, settings.record, WallClock(), key_expr=key)
+        except OSError as exc:
+            bus.close()
+            fail(f"cannot write {out}: {exc.strerror or exc}")
+        done = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        cap.start()
+        try:
+            done.wait(duration if duration > 0 else None)
+        except KeyboardInterrupt:
+            pass
+        cap.close()
+        bus.close()
+        total = sum(cap.counts.values())
+        dropped = cap.tap.dropped_total
+        typer.echo(
+            json.dumps(
+                {
+                    "file": str(out),
+                    "messages": total,
+                    "bytes": out.stat().st_size,
+                    "dropped": dropped,
+                    "per_topic": dict(sorted(cap.counts.items())),
+                }
+            )
+        )
+
+    @app.command()
+    def replay(
+        file: Path = typer.Argument(..., help="MCAP file recorded by Cormorant"),
+        speed: float = typer.Option(1.0, "--speed", help="1 = as recorded; 0 = flat out"),
+        connect: list[str] = typer.Option(None, "--connect", "-e", help="Zenoh endpoint(s)"),
+        dock: str = typer.Option(None, "--dock", help="republish under this dock id"),
+        include: list[str] = typer.Option(
+            None, "--only", help="key suffix pattern to replay, e.g. 'sensor/*' (repeatable)"
+        ),
+        exclude: list[str] = typer.Option(
+            None, "--exclude", help="key suffix pattern not to replay (repeatable)"
+        ),
+        sensors_only: bool = typer.Option(
+            False, "--sensors-only", help="only sensor/* and sim/truth: re-run the station's code"
+        ),
+        wait: float = typer.Option(5.0, "--wait", help="seconds to wait for the bus to answer"),
+    ) -> None:
+        """Republish a recorded trial onto the bus, preserving its timing."""
+        from cormorant.cli import fail
+        from cormorant.record.reader import LogReadError, iter_messages
+        from cormorant.record.replay import Replayer
+
+        if speed < 0:
+            fail("--speed must be >= 0")
+        if not file.is_file():
+            fail(f"{file} does not exist")
+        try:
+            next(iter(iter_messages(file)), None)
+        except LogReadError as exc:
+            fail(str(exc))
+        only = list(include or [])
+        if sensors_only:
+            only += ["sensor/**", "sim/truth"]
+        bus = _connected_bus(connect, None, wait)
+        time.sleep(0.3)  # let the subscribers' declarations reach us before the first put
+        rep = Replayer(bus, file, speed=speed, dock=dock, include=only, exclude=exclude)
+        signal.signal(signal.SIGTERM, lambda *_: rep.stop())
+        rep.start()
+        try:
+            while not rep.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            rep.stop()
+            rep.wait(2.0)
+        time.sleep(0.2)  # let the last samples leave
+        bus.close()
+        s = rep.stats
+        typer.echo(
+            json.dumps(
+                {
+                    "file": str(file),
+                    "published": s.published,
+                    "skipped": s.skipped,
+                    "errors": s.errors,
+                    "truncated": s.truncated,
+                    "seconds": round(s.duration_s, 3),
+                    "per_key": dict(sorted(s.per_key.items())),
+                }
+            )
+        )
+
+    @app.command()
+    def trials(
+        directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
+        as_json: bool = typer.Option(False, "--json", help="one JSON object per line"),
+        limit: int = typer.Option(50, "--limit", help="newest N trials (0 = all)"),
+    ) -> None:
+        """List the recorded trials (newest first) from the trial index."""
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings
+        from cormorant.record.index import TrialIndex
+
+        folder = directory or _settings(None, None).record.directory
+        if directory is not None and not directory.is_dir():
+            fail(f"{directory} is not a folder")
+        index = TrialIndex(folder)
+        try:
+            rows = index.list(limit or None)
+        except Exception as exc:  # sqlite3.DatabaseError on a file that is not an index
+            fail(f"cannot read the trial index {index.path}: {exc}")
+        if as_json:
+            for r in rows:
+                typer.echo(r.model_dump_json())
+            return
+        if not rows:
+            typer.echo(f"no trials in {index.path}")
+            return
+        typer.echo(
+            f"{'id':<28} {'start':<19} {'dur s':>7} {'profile':<7} {'scenario':<22} "
+            f"{'outcome':<12} {'MB':>7} {'msgs':>7}"
+        )
+        for r in rows:
+            dur = f"{r.duration_s:.1f}" if r.duration_s is not None else "-"
+            typer.echo(
+                f"{r.id:<28} {_fmt_time(r.start):<19} {dur:>7} {r.profile or '-':<7} "
+                f"{r.scenario or '-':<22} {r.outcome or '-':<12} {r.bytes / 1e6:>7.2f} "
+                f"{sum(r.counts.values()):>7}"
+            )

@@ -1,0 +1,102 @@
+"""Reading Cormorant MCAP files, including the truncated file a killed recorder leaves.
+
+A file that was closed properly has a summary and any ``mcap`` reader works. A file whose writer
+was killed has no summary and ends inside a record: ``mcap.reader.make_reader`` (the seeking
+reader) needs the footer and fails on it, while ``mcap.stream_reader.StreamReader`` reads record by
+record from the start and only fails at the torn end. :func:`iter_messages` therefore reads with
+``StreamReader`` and stops quietly at the first incomplete record, so every complete chunk is read.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+
+class LogReadError(ValueError):
+    """A file that is not a readable MCAP log; the message says why in one line."""
+
+
+@dataclass
+class LoggedMessage:
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+    encoding: str
+    schema_name: str
+
+
+@dataclass
+class ReadStatus:
+    """Filled while iterating: was the file complete, and its metadata."""
+
+    complete: bool = False
+    truncated: bool = False
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterator[LoggedMessage]:
+    """Every message of ``path`` in file order (= the order the recorder received them)."""
+    st = status if status is not None else ReadStatus()
+    try:
+        fh = open(path, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise LogReadError(f"cannot open {path}: {exc.strerror or exc}") from exc
+    with fh:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        reader = StreamReader(fh, record_size_limit=1 << 30)
+        records = reader.records
+        first = True
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except Exception as exc:  # EndOfFile, struct, zstd/lz4 errors on a torn record
+                if first:
+                    raise LogReadError(f"{path} is not an MCAP file: {_why(exc)}") from exc
+                st.truncated = True  # the torn end of a killed recorder's file
+                break
+            first = False
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Metadata):
+                st.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Footer):
+                st.complete = True
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    continue
+                sc = schemas.get(ch.schema_id)
+                yield LoggedMessage(
+                    topic=ch.topic,
+                    log_time_ns=rec.log_time,
+                    publish_time_ns=rec.publish_time,
+                    sequence=rec.sequence,
+                    data=rec.data,
+                    encoding=ch.message_encoding,
+                    schema_name=sc.name if sc else "",
+                )
+
+
+def _why(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def count_messages(path: Path | str) -> tuple[Counter[str], ReadStatus]:
+    """Messages per topic, and whether the file was complete."""
+    st = ReadStatus()
+    counts: Counter[str] = Counter(m.topic for m in iter_messages(path, st))
+    return counts, st
