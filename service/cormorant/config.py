@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, Field, SecretStr
+from pydantic import BaseModel, Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 
@@ -54,11 +54,40 @@ class DriversConfig(BaseModel):
     camera_right: str | None = Field(None, description="right camera; None = side-by-side frame")
     calibration: Path | None = Field(None, description="stereo calibration FileStorage YAML")
     serial_port: str = Field("/dev/ttyUSB0", description="ESP32 serial device (pressure + clamp)")
-    serial_baud: int = 921600
-    stereo_rate_hz: float = 30.0
-    pressure_rate_hz: float = 200.0
-    nav_rate_hz: float = 20.0
-    clamp_status_rate_hz: float = 50.0
+    serial_baud: int = Field(921600, description="ESP32 line speed, bit/s")
+    stereo_rate_hz: float = Field(30.0, gt=0, description="stereo pairs published per second")
+    stereo_encoding: Literal["bgr8", "jpeg", "png"] = Field(
+        "bgr8", description="payload encoding of sensor/stereo (jpeg: less bandwidth, more CPU)"
+    )
+    pressure_rate_hz: float = Field(
+        200.0, gt=0, description="pressure samples per second (ESP32 sample rate / sim twin)"
+    )
+    nav_rate_hz: float = Field(20.0, gt=0, description="nav poses published per second")
+    clamp_status_rate_hz: float = Field(
+        50.0, gt=0, description="clamp status per second (also published on every change)"
+    )
+    esp32_heartbeat_s: float = Field(0.1, gt=0, description="host keep-alive period, seconds")
+    esp32_watchdog_ms: int = Field(
+        500, ge=100, le=5000, description="firmware stops the stepper after this silence, ms"
+    )
+    comm_timeout_s: float = Field(
+        0.5, gt=0, description="a serial device silent this long is lost (clamp fault comm), s"
+    )
+    nav_port: str = Field("/dev/ttyUSB1", description="INS/DVL serial device")
+    nav_baud: int = Field(115200, description="INS/DVL line speed, bit/s")
+    thrusters_port: str = Field("/dev/ttyUSB2", description="thruster controller serial device")
+    thrusters_baud: int = Field(115200, description="thruster controller line speed, bit/s")
+    thrusters_timeout_s: float = Field(
+        0.3, gt=0, description="no thruster command for this long = zero thrust, seconds"
+    )
+    retry_backoff_s: float = Field(
+        0.5, gt=0, description="first wait before reopening a failed device, seconds (doubles)"
+    )
+    retry_backoff_max_s: float = Field(5.0, gt=0, description="longest wait between reopens, s")
+    station_dt_s: float = Field(
+        0.005, gt=0, le=0.005, description="physics step of the simulated station, seconds"
+    )
+    truth_rate_hz: float = Field(50.0, gt=0, description="sim/truth messages per second")
 
 
 class ClampConfig(BaseModel):
@@ -82,6 +111,266 @@ class ClampConfig(BaseModel):
     max_load_n: float = Field(40.0, gt=0, description="jaw load never to exceed, newtons")
     stall_load_n: float = Field(60.0, gt=0, description="load at which the stepper stalls, N")
     squeeze_m: float = Field(0.002, ge=0, description="closure beyond the measured gear width")
+
+
+class GearConfig(BaseModel):
+    """Landing-gear perception (seed 000 Sec. II.C): SGBM depth, DDMF masks, skid-model priors.
+
+    SGBM disparities are chosen from the depth range and the calibration (``d = f B / Z``). The
+    priors describe the gear (two parallel skids of equal radius, symmetric about the centre), never
+    a particular scene; a structure that breaks them (net, debris) is rejected.
+    """
+
+    depth_min_m: float = Field(0.25, gt=0, description="nearest depth SGBM searches, metres")
+    depth_max_m: float = Field(1.2, gt=0, description="farthest depth SGBM searches, metres")
+    block_size: int = Field(5, ge=1, le=11, description="SGBM block size, pixels (odd)")
+    sgbm_p1: int | None = Field(
+        None, ge=0, description="SGBM P1 of eq 5 (None = 8 * block_size^2), per disparity step 1"
+    )
+    sgbm_p2: int | None = Field(
+        None, ge=0, description="SGBM P2 of eq 5 (None = 32 * block_size^2), for steps > 1"
+    )
+    uniqueness_ratio: int = Field(5, ge=0, le=100, description="SGBM uniqueness margin, percent")
+    speckle_window_px: int = Field(100, ge=0, description="SGBM speckle filter window, pixels")
+    speckle_range_px: int = Field(2, ge=0, description="SGBM speckle disparity range, pixels")
+    disp12_max_diff_px: int = Field(1, description="SGBM left-right check, pixels (-1 = off)")
+    refraction_index: float | None = Field(
+        None,
+        gt=1.0,
+        description="flat-port refraction compensation: water/air index ratio (e.g. 1.333); "
+        "None = off (calibration made in water)",
+    )
+    tau: float = Field(0.5, ge=0, le=1, description="DDMF confidence threshold tau of eq 7")
+    onnx_model: Path | None = Field(
+        None, description="YOLO-seg ONNX model for the learned 2D mask source (None = classical)"
+    )
+    onnx_input_px: int = Field(640, ge=32, description="square input size of the ONNX model")
+    onnx_class: int | None = Field(None, description="class id of the gear (None = any class)")
+    height_min_m: float = Field(0.004, ge=0, description="3D mask: least height above platform")
+    height_max_m: float = Field(0.30, gt=0, description="3D mask: greatest height above platform")
+    plane_tol_px: float = Field(
+        0.5, gt=0, description="platform RANSAC inlier band, as disparity error in pixels"
+    )
+    skid_radius_min_m: float = Field(0.003, gt=0, description="prior: least skid radius, m")
+    skid_radius_max_m: float = Field(0.03, gt=0, description="prior: greatest skid radius, m")
+    skid_length_min_m: float = Field(0.06, gt=0, description="prior: least visible skid length")
+    spacing_min_m: float = Field(0.08, gt=0, description="prior: least skid spacing, metres")
+    spacing_max_m: float = Field(0.40, gt=0, description="prior: greatest skid spacing, metres")
+    parallel_tol_deg: float = Field(6.0, gt=0, description="prior: skids parallel within, deg")
+    radius_tol_m: float = Field(0.004, gt=0, description="prior: skid radii equal within, m")
+    symmetry_tol_m: float = Field(
+        0.04, gt=0, description="prior: skid mid-points level along the skids within, metres"
+    )
+    max_fit_rmse_m: float = Field(0.004, gt=0, description="reject a skid fit worse than this")
+    sor_neighbours: int = Field(8, ge=1, description="statistical outlier removal: neighbours k")
+    sor_std: float = Field(2.0, gt=0, description="SOR: drop points beyond mean + std * sigma")
+    max_points: int = Field(6000, ge=100, description="points kept for the fit (subsampled)")
+    touchdown_radius_m: float = Field(
+        0.15, gt=0, description="touchdown zone: centre within this of the platform origin"
+    )
+    touchdown_height_m: float = Field(
+        0.06, gt=0, description="touchdown zone: skid axes at most this above the platform"
+    )
+    cloud_rate_hz: float = Field(5.0, gt=0, description="point cloud published at most this often")
+    cloud_max_points: int = Field(2000, ge=1, description="points per published cloud")
+
+
+class MarkerConfig(BaseModel):
+    """3D marker tracking by model-based matching and RM-GA (seeds 001/002)."""
+
+    model: str = Field(
+        "seed001", description="marker model YAML file, or the name of a shipped one (seed001)"
+    )
+    calibration: Path | None = Field(
+        None,
+        description="stereo calibration; None = drivers.calibration, else the simulator's camera",
+    )
+    threshold: float = Field(0.3, description="fitness at or above which the marker is recognised")
+    population: int = Field(60, ge=8, description="assumed models (individuals) in the GA")
+    time_box_s: float = Field(
+        0.022, gt=0, description="evolution time per frame, seconds (frame period 33 ms)"
+    )
+    generations_per_frame: int | None = Field(
+        None, ge=1, description="fixed generations per frame instead of the time box (tests)"
+    )
+    max_generations: int = Field(400, ge=1, description="cap on generations per frame")
+    elite: int = Field(4, ge=1, description="best individuals copied unchanged each generation")
+    crossover_rate: float = Field(0.7, ge=0, le=1, description="probability of blend crossover")
+    mutation_rate: float = Field(0.4, ge=0, le=1, description="probability of mutating a child")
+    mutation_position_m: float = Field(0.01, gt=0, description="position mutation sigma, metres")
+    mutation_rotation_deg: float = Field(4.0, gt=0, description="rotation mutation sigma, degrees")
+    immigrants: float = Field(
+        0.1, ge=0, le=0.5, description="fraction of each generation drawn fresh from the volume"
+    )
+    lost_frames: int = Field(3, ge=1, description="frames below threshold before a full re-seed")
+    inner_points: int = Field(36, ge=4, description="sample points in each ball's inner disc")
+    outer_points: int = Field(24, ge=4, description="sample points on each ball's envelope ring")
+    outer_radius_ratio: float = Field(
+        1.4, gt=1, description="envelope ring radius over the ball's projected radius"
+    )
+    search_min_m: tuple[float, float, float] = Field(
+        (-0.35, -0.3, 0.15), description="search volume corner, camera frame x y z, metres"
+    )
+    search_max_m: tuple[float, float, float] = Field(
+        (0.35, 0.3, 1.3), description="opposite search volume corner, metres"
+    )
+    search_max_tilt_deg: float = Field(
+        35.0, gt=0, description="largest rotation from facing the camera squarely, degrees"
+    )
+    refine: bool = Field(True, description="sub-pixel local search on the best pose each frame")
+    refine_iterations: int = Field(40, ge=0, description="local search iterations per frame")
+    min_saturation: float = Field(
+        0.35, ge=0, le=1, description="HSV saturation (0-1) below which a pixel has no hue"
+    )
+    min_value: float = Field(
+        0.2, ge=0, le=1, description="HSV value (0-1) below which a pixel has no hue"
+    )
+    seed: int = Field(1, description="random seed of the GA (deterministic runs)")
+
+
+class ControlConfig(BaseModel):
+    """AUV docking control of seed 001: P control (eqs 2-5), docking conditions (eq 6), advance.
+
+    The relative pose is the marker seen from the vehicle: ``x`` forward distance, ``y`` offset to
+    the vehicle's left, ``z`` height above the camera, ``yaw`` the vehicle's heading away from
+    facing the marker squarely (counter-clockwise positive). Velocities are body-frame FLU.
+    """
+
+    kp_yaw: float = Field(0.4, description="k_p1 of eq 2, (rad/s) per rad of yaw error")
+    kp_surge: float = Field(0.5, description="k_p2 of eq 3, (m/s) per metre of surge error")
+    kp_sway: float = Field(0.4, description="k_p3 of eq 4, (m/s) per metre of sway error")
+    kp_heave: float = Field(1.0, description="k_p4 of eq 5, (m/s) per metre of heave error")
+    max_speed_mps: float = Field(0.15, gt=0, description="saturation of each linear velocity, m/s")
+    max_yaw_rate_radps: float = Field(0.3, gt=0, description="saturation of the yaw rate, rad/s")
+    y_d_m: float = Field(0.0, description="desired sway offset y_d of the marker, metres")
+    z_d_m: float = Field(0.0, description="desired heave offset z_d of the marker, metres")
+    yaw_d_deg: float = Field(0.0, description="desired yaw epsilon_3d, degrees")
+    d_s_m: float = Field(0.6, gt=0, description="start distance d_s of the docking advance, metres")
+    d_f_m: float = Field(0.22, gt=0, description="final (docked) distance d_f, metres")
+    r_s_m: float = Field(0.04, gt=0, description="sway/heave condition range r_s at d_s, metres")
+    r_f_m: float = Field(0.02, gt=0, description="sway/heave condition range r_f at d_f, metres")
+    yaw_tol_deg: float = Field(5.0, gt=0, description="|yaw error| bound of the conditions, deg")
+    hold_s: float = Field(0.165, ge=0, description="conditions held this long start the advance, s")
+    advance_mps: float = Field(0.03, gt=0, description="x_d = d_s - v t: the advance speed, m/s")
+    seated_tol_m: float = Field(0.03, gt=0, description="x within this of d_f = docked, metres")
+    docked_hold_s: float = Field(5.0, ge=0, description="time docked before launching, seconds")
+    launch_tol_m: float = Field(0.05, gt=0, description="x within this of d_s = launched, metres")
+    thruster_rate_hz: float = Field(30.0, gt=0, description="thruster command rate, Hz")
+    fitness_threshold: float = Field(0.3, description="RM-GA fitness that recognises the marker")
+    marker_lost_s: float = Field(1.0, gt=0, description="no recognised marker this long = lost, s")
+    approach_point_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="mode-30 waypoint in front of the dock, odom frame, metres"
+    )
+    approach_yaw_rad: float = Field(0.0, description="mode-30 heading at the waypoint, radians")
+    docked_position_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="known vehicle position when docked (INS reset), odom, m"
+    )
+    docked_yaw_rad: float = Field(0.0, description="known vehicle heading when docked, radians")
+    backoff_mps: float = Field(0.05, ge=0, description="emergency back-off surge speed, m/s")
+    backoff_s: float = Field(3.0, ge=0, description="emergency back-off duration, seconds")
+
+
+class ChartsConfig(BaseModel):
+    """The statechart service: timeouts the charts name, filters, and what is watched."""
+
+    charts_dir: Path | None = Field(None, description="folder of chart files; None = shipped")
+    vision_lost_s: float = Field(2.0, gt=0, description="T_v: no gear seen this long while locked")
+    vision_confirm_age_s: float = Field(
+        0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
+    )
+    touchdown_timeout_s: float = Field(
+        15.0, gt=0, description="gear in the zone but no contact this long: back to approach, s"
+    )
+    clamp_timeout_s: float = Field(12.0, gt=0, description="closing longer than this is a fault")
+    open_timeout_s: float = Field(10.0, gt=0, description="opening longer than this is a fault")
+    detach_timeout_s: float = Field(
+        15.0, gt=0, description="jaws open, no detachment this long: trial ends anyway, s"
+    )
+    preclose_margin_m: float = Field(
+        0.03, ge=0, description="after confirmation, fast close to target + margin, then slow, m"
+    )
+    skid_diameter_m: float = Field(
+        0.012, gt=0, description="skid tube diameter added to the axis spacing for the target, m"
+    )
+    state_period_s: float = Field(1.0, gt=0, description="state is republished this often, s")
+    tick_period_s: float = Field(0.01, gt=0, description="timer and control loop period, s")
+    watched_uaav: list[str] = Field(
+        default_factory=lambda: ["stereo", "pressure", "clamp"],
+        description="drivers whose liveliness loss is an emergency (uaav)",
+    )
+    watched_auv: list[str] = Field(
+        default_factory=lambda: ["stereo", "nav", "thrusters"],
+        description="drivers whose liveliness loss is an emergency (auv)",
+    )
+
+
+class TactileConfig(BaseModel):
+    """Tactile interaction-state recognition (seed 000 Sec. II.D-E, eqs 9-13).
+
+    Windows are in seconds of sample time (the detector runs on sample stamps, any rate >= 100 Hz).
+    Every event threshold is relative: to the baseline load B, to the noise measured in the
+    reference window, or to the load itself; only the channel-fault rules use sensor figures.
+    """
+
+    w_ref_s: float = Field(1.0, gt=0, description="reference window R length W_r (eq 9), seconds")
+    w_det_s: float = Field(0.04, gt=0, description="detection window D length W_d (eq 10), seconds")
+    theta: float = Field(
+        0.1, gt=0, lt=1, description="relative threshold theta of eq 13, fraction of B (1)"
+    )
+    k_sigma: float = Field(
+        6.0, gt=0, description="a sharp rise exceeds the reference mean by this many reference stds"
+    )
+    noise_floor_n: float = Field(
+        0.005, gt=0, description="smallest per-channel std assumed (sensor resolution), newtons"
+    )
+    confirm_s: float = Field(
+        0.05, gt=0, description="a contact rise must hold this long (> W_d: no spike confirms), s"
+    )
+    activation_window_s: float = Field(
+        0.15, gt=0, description="all healthy channels must activate within this time, seconds"
+    )
+    min_channels: int = Field(
+        3, ge=1, le=4, description="fewest healthy channels that can validate a contact"
+    )
+    intent_s: float = Field(
+        0.15, gt=0, description="a rise above (1 + theta) B held this long is a release intent, s"
+    )
+    intent_grace_s: float = Field(
+        0.3, gt=0, description="a rise that has not reached (1 + theta) B by then is dropped, s"
+    )
+    rearm_s: float = Field(
+        1.0, gt=0, description="back within theta of B this long after an intent: re-armed, s"
+    )
+    detach_s: float = Field(0.1, gt=0, description="load below theta B this long = detached, s")
+    static_s: float = Field(
+        2.0, gt=0, description="a load without live fluctuation this long is a static load, s"
+    )
+    live_fluctuation: float = Field(
+        0.01,
+        gt=0,
+        description="live-vehicle level: std beyond the empty platform's, over the load (1)",
+    )
+    dead_s: float = Field(
+        1.0, gt=0, description="a channel flat or reading zero this long is dead (and back), s"
+    )
+    flat_ratio: float = Field(
+        0.01, gt=0, description="flat = std below this fraction of the other channels' median (1)"
+    )
+    zero_n: float = Field(
+        0.002, gt=0, description="reads zero: |mean| below this while the others carry 50x, N"
+    )
+    publish_rate_hz: float = Field(
+        50.0, ge=50, description="tactile results per second of sample time (events: all), Hz"
+    )
+    use_chart_lock: bool = Field(
+        True, description="take the locked flag from the chart's state messages (leaf `locked`)"
+    )
+
+    @model_validator(mode="after")
+    def _confirm_longer_than_detection(self) -> TactileConfig:
+        if self.confirm_s <= self.w_det_s:
+            raise ValueError("tactile.confirm_s must be longer than tactile.w_det_s")
+        return self
 
 
 class SimConfig(BaseModel):
@@ -134,7 +423,37 @@ class DashboardConfig(BaseModel):
     )
     cors_origins: list[str] = Field(default_factory=list, description="CORS closed by default")
     viser_port: int = Field(8081, description="viser, bound to loopback and proxied by the door")
+    viser_enabled: bool = Field(True, description="serve the 3D scene (viser) under /viser/")
     lease_s: float = Field(30.0, description="operator control lease, renewed by each command")
+    command_timeout_s: float = Field(
+        2.0, gt=0, description="wait this long for the statechart service's reply, seconds"
+    )
+    stale_s: float = Field(2.0, gt=0, description="a stream silent this long is stale, seconds")
+    offline_s: float = Field(5.0, gt=0, description="a stream silent this long is offline, s")
+    live_tick_hz: float = Field(20.0, gt=0, description="WebSocket frames per second per client")
+    pressure_hz: float = Field(
+        50.0, gt=0, description="pressure and tactile samples per second sent to a client"
+    )
+    result_hz: float = Field(10.0, gt=0, description="gear, marker, clamp updates per second")
+    image_hz: float = Field(4.0, gt=0, description="left JPEG snapshots per second per client")
+    image_width_px: int = Field(480, gt=16, description="width of the JPEG snapshot, pixels")
+    send_timeout_s: float = Field(
+        2.0, gt=0, description="a client whose frame is not taken within this is dropped, seconds"
+    )
+    scene_hz: float = Field(5.0, gt=0, description="3D scene updates per second")
+
+    @model_validator(mode="after")
+    def _tokens_from_short_env(self) -> DashboardConfig:
+        """Accept ``CORMORANT_OPERATOR_TOKEN`` / ``CORMORANT_VIEWER_TOKEN`` (the names operators
+        know) when the nested ``CORMORANT_DASHBOARD__...`` form or the file did not set a token."""
+        for field, env in (
+            ("operator_token", "CORMORANT_OPERATOR_TOKEN"),
+            ("viewer_token", "CORMORANT_VIEWER_TOKEN"),
+        ):
+            value = os.environ.get(env)
+            if getattr(self, field) is None and value:
+                setattr(self, field, SecretStr(value))
+        return self
 
 
 class Settings(BaseSettings):
@@ -149,7 +468,12 @@ class Settings(BaseSettings):
     bus: BusConfig = Field(default_factory=BusConfig)
     drivers: DriversConfig = Field(default_factory=DriversConfig)
     clamp: ClampConfig = Field(default_factory=ClampConfig)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    charts: ChartsConfig = Field(default_factory=ChartsConfig)
+    gear: GearConfig = Field(default_factory=GearConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
+    marker: MarkerConfig = Field(default_factory=MarkerConfig)
+    tactile: TactileConfig = Field(default_factory=TactileConfig)
     record: RecordConfig = Field(default_factory=RecordConfig)
     dashboard: DashboardConfig = Field(default_factory=DashboardConfig)
 

@@ -1,0 +1,288 @@
+"""Model-based matching of the 3D marker: image preparation and the fitness of eq 1 (seed 001).
+
+We work on RECTIFIED images: each stereo pair is remapped once with the calibration's maps (or left
+as is when the rig is already rectified, like the simulator's), and candidate models are projected
+with ``P1``/``P2``. A marker-frame point ``X_m`` of a pose ``(p, q)`` lands at
+``X_c = R(q) X_m + p`` in the left optical frame, ``X_rect = R1 X_c`` in the rectified frame.
+
+Hue: OpenCV's H (0-179) times 2 gives degrees; a pixel has a hue only when its saturation and value
+pass the gates (``min_saturation``, ``min_value``), so dark water and grey haze never count. Each
+ball gets its own binary mask per camera, from its own hue range (Table 2: ranges differ by camera).
+
+Fitness (eq 1). Each ball of an assumed model is projected into each image as an inner disc
+``S_in`` of the ball's own projected radius and an envelope ring ``S_out`` around it, sampled at
+fixed points (36 inner + 24 outer by default, Fig. 7). An inner point scores ``p = +1`` when the
+pixel has the ball's hue and ``-1`` when it has not; an envelope point counts against the model
+when the pixel has the ball's hue. With ``N_in`` and ``N_out`` points::
+
+    F_cam = mean over balls of ( sum_in p / N_in  -  sum_out [hue] / N_out )
+    F     = (F_L + F_R) / 2                      clipped to [-1, 1]
+
+so a perfect overlap (ball inside, background around) gives 1, a model over empty water gives -1
+and a model lying inside a large blob of the right colour gives 0: a blob cannot be matched by a
+model that is too small or too far. (Eq 1 as printed divides both sums by one ``N``; normalising
+each region by its own point count is what makes "perfect overlap = 1, miss = -1" hold for any
+point counts, and keeps the paper's threshold of 0.3 meaningful.) Points outside the image have no
+hue. All of it is vectorised over the population.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import cv2
+import numpy as np
+
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.perception.marker_model import MarkerModel, hue_in_range
+from cormorant.perception.marker_pose import transform_points
+
+CAMERAS = ("left", "right")
+
+
+# -- geometry of the rectified rig ----
+class StereoGeometry:
+    """Rectification and projection of one calibration, computed once."""
+
+    def __init__(self, calib: StereoCalibration) -> None:
+        self.calib = calib
+        rect = calib.rectification
+        self.rect = rect
+        self.R1 = np.asarray(rect.R1, dtype=np.float64)
+        self.P = {"left": np.asarray(rect.P1, dtype=np.float64), "right": rect.P2.astype(float)}
+        self.focal_px = float(rect.P1[0, 0])
+        self.baseline_m = rect.baseline_m
+        self.size = calib.size
+
+    @cached_property
+    def identity(self) -> bool:
+        """True when rectification would not move a pixel (the rig is already rectified)."""
+        w, h = self.size
+        gx, gy = np.meshgrid(np.arange(w), np.arange(h))
+        for m in (self.rect.map_l, self.rect.map_r):
+            xy = m[0].astype(np.float64)  # CV_16SC2 integer part (fixed point, good to 1/32 px)
+            if np.abs(xy[..., 0] - gx).max() > 0 or np.abs(xy[..., 1] - gy).max() > 0:
+                return False
+            if m[1] is not None and np.count_nonzero(m[1]):
+                return False
+        return True
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.identity:
+            return left, right
+        return self.rect.rectify(left, right)
+
+    def to_rect(self, pts_cam: np.ndarray) -> np.ndarray:
+        """Left-optical points ``(..., 3)`` in the rectified left frame."""
+        return pts_cam @ self.R1.T
+
+    def project(self, pts_cam: np.ndarray, camera: str) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(..., 2)`` of left-optical points ``(..., 3)`` and their depth ``(...)``."""
+        xr = self.to_rect(pts_cam)
+        P = self.P[camera]
+        h = xr @ P[:, :3].T + P[:, 3]
+        z = h[..., 2]
+        zs = np.where(np.abs(z) > 1e-9, z, 1e-9)
+        return h[..., :2] / zs[..., None], xr[..., 2]
+
+
+# -- sample pattern (Fig. 7) ----
+def inner_pattern(n: int) -> np.ndarray:
+    """``n`` unit-disc points on concentric rings, denser outwards (radius 0.2-0.85)."""
+    rings = [0.25, 0.55, 0.85] if n >= 12 else [0.6]
+    weights = np.array(rings) / np.sum(rings)
+    counts = np.maximum(1, np.round(weights * n).astype(int))
+    counts[-1] += n - counts.sum()
+    pts = []
+    for k, (r, c) in enumerate(zip(rings, counts, strict=True)):
+        a = 2 * np.pi * (np.arange(c) + 0.5 * (k % 2)) / c
+        pts.append(np.stack([r * np.cos(a), r * np.sin(a)], axis=1))
+    return np.concatenate(pts)
+
+
+def outer_pattern(n: int, ratio: float) -> np.ndarray:
+    """``n`` points on the envelope ring at ``ratio`` times the ball radius."""
+    a = 2 * np.pi * (np.arange(n) + 0.5) / n
+    return ratio * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+# -- one prepared stereo pair ----
+@dataclass
+class HueGates:
+    min_saturation: float = 0.35
+    min_value: float = 0.2
+
+
+def hue_lut(lo_deg: float, hi_deg: float) -> np.ndarray:
+    """256-entry lookup over OpenCV hue 0-179 (2 degrees a step): 1 where the hue is in range."""
+    lut = np.zeros(256, dtype=np.uint8)
+    lut[:180] = hue_in_range(np.arange(180) * 2.0, lo_deg, hi_deg)
+    return lut
+
+
+def hue_masks(bgr: np.ndarray, model: MarkerModel, camera: str, gates: HueGates) -> np.ndarray:
+    """``(B, H, W)`` uint8 masks: 1 where a pixel has ball b's hue in this camera."""
+    if bgr.ndim != 3 or bgr.shape[2] != 3:
+        raise ValueError("marker matching needs colour (BGR) images")
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    lo = (0, int(round(gates.min_saturation * 255)), int(round(gates.min_value * 255)))
+    gate = cv2.inRange(hsv, lo, (255, 255, 255))  # 0 / 255
+    h = cv2.extractChannel(hsv, 0)
+    out = np.empty((len(model.spheres),) + h.shape, dtype=np.uint8)
+    for b, sph in enumerate(model.spheres):
+        cv2.bitwise_and(cv2.LUT(h, hue_lut(*sph.hue_deg(camera))), gate, dst=out[b])
+    return out
+
+
+@dataclass
+class MarkerFrame:
+    """A stereo pair ready for matching: rectified images and per-ball hue masks per camera."""
+
+    stamp: float
+    images: dict[str, np.ndarray]
+    masks: dict[str, np.ndarray]  # camera -> (B, H, W) uint8
+    prepare_ms: float = 0.0
+    _flat: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        h, w = self.masks["left"].shape[1:]
+        return w, h
+
+    def flat(self, camera: str) -> np.ndarray:
+        f = self._flat.get(camera)
+        if f is None:
+            f = self.masks[camera].reshape(-1)
+            self._flat[camera] = f
+        return f
+
+
+def prepare_frame(
+    left: np.ndarray,
+    right: np.ndarray,
+    geom: StereoGeometry,
+    model: MarkerModel,
+    gates: HueGates | None = None,
+    stamp: float = 0.0,
+) -> MarkerFrame:
+    """Rectify a raw pair (once) and build the hue masks every candidate will be scored on."""
+    t0 = time.perf_counter()
+    geom.calib.check_image(left, "left image")
+    geom.calib.check_image(right, "right image")
+    gates = gates or HueGates()
+    lr, rr = geom.rectify(left, right)
+    masks = {
+        "left": hue_masks(lr, model, "left", gates),
+        "right": hue_masks(rr, model, "right", gates),
+    }
+    ms = (time.perf_counter() - t0) * 1000.0
+    return MarkerFrame(stamp, {"left": lr, "right": rr}, masks, ms)
+
+
+# -- projection of candidate models ----
+@dataclass
+class Projection:
+    """Where each ball of each candidate lands: ``centres[cam]`` (N, B, 2), ``radius`` (N, B)."""
+
+    centres: dict[str, np.ndarray]
+    radius: dict[str, np.ndarray]
+    depth: np.ndarray  # (N, B) rectified z, metres
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.depth > 0.02
+
+
+def sphere_image_radius(dist_m: np.ndarray, radius_m: np.ndarray, focal_px: float) -> np.ndarray:
+    """Image radius of a sphere seen at distance ``dist`` (tangent of its angular radius)."""
+    d2 = np.maximum(dist_m * dist_m - radius_m * radius_m, 1e-6)
+    return focal_px * radius_m / np.sqrt(d2)
+
+
+def project_model(
+    positions_m: np.ndarray,
+    quats: np.ndarray,
+    model: MarkerModel,
+    geom: StereoGeometry,
+) -> Projection:
+    """Project the balls of poses ``(N, 3)``, ``(N, 4)`` into both rectified images."""
+    pts = transform_points(
+        np.atleast_2d(positions_m), np.atleast_2d(quats), model.positions_m
+    )  # (N, B, 3)
+    radii = model.radii_m[None, :]
+    centres, rad = {}, {}
+    depth = None
+    for cam in CAMERAS:
+        uv, z = geom.project(pts, cam)
+        centres[cam] = uv
+        # distance from this camera's centre (rectified frames share orientation)
+        xr = geom.to_rect(pts)
+        if cam == "right":
+            xr = xr.copy()
+            xr[..., 0] -= geom.baseline_m
+        rad[cam] = sphere_image_radius(np.linalg.norm(xr, axis=-1), radii, geom.focal_px)
+        depth = z
+    assert depth is not None
+    return Projection(centres, rad, depth)
+
+
+# -- the fitness of eq 1 ----
+class Fitness:
+    """Eq 1 for a whole population at once, on one :class:`MarkerFrame`."""
+
+    def __init__(
+        self,
+        model: MarkerModel,
+        geom: StereoGeometry,
+        inner_points: int = 36,
+        outer_points: int = 24,
+        outer_radius_ratio: float = 1.4,
+    ) -> None:
+        self.model = model
+        self.geom = geom
+        self.u_in = inner_pattern(inner_points)
+        self.u_out = outer_pattern(outer_points, outer_radius_ratio)
+        self.n_in = len(self.u_in)
+        self.n_out = len(self.u_out)
+        self.pattern = np.concatenate([self.u_in, self.u_out])  # (K, 2)
+        self.evaluations = 0
+
+    def sample_points(self, proj: Projection, cam: str) -> np.ndarray:
+        """``(N, B, K, 2)`` pixel coordinates of every sample point."""
+        c = proj.centres[cam][:, :, None, :]
+        r = proj.radius[cam][:, :, None, None]
+        return c + r * self.pattern[None, None, :, :]
+
+    def per_ball(self, frame: MarkerFrame, proj: Projection) -> dict[str, np.ndarray]:
+        """Score of each ball in each camera, ``(N, B)``, in [-2, 1]."""
+        w, h = frame.size
+        nb = len(self.model.spheres)
+        out = {}
+        for cam in CAMERAS:
+            pts = self.sample_points(proj, cam)
+            x = np.rint(pts[..., 0]).astype(np.int64)
+            y = np.rint(pts[..., 1]).astype(np.int64)
+            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            b = np.arange(nb)[None, :, None]
+            idx = (b * h + np.clip(y, 0, h - 1)) * w + np.clip(x, 0, w - 1)
+            hit = frame.flat(cam)[idx].astype(np.float32) * inside  # (N, B, K)
+            s_in = 2.0 * hit[..., : self.n_in].mean(axis=-1) - 1.0
+            s_out = hit[..., self.n_in :].mean(axis=-1)
+            out[cam] = s_in - s_out
+        return out
+
+    def __call__(
+        self, frame: MarkerFrame, positions_m: np.ndarray, quats: np.ndarray
+    ) -> np.ndarray:
+        """Fitness ``(N,)`` in [-1, 1] of poses ``(N, 3)``, ``(N, 4)``."""
+        proj = project_model(positions_m, quats, self.model, self.geom)
+        return self.from_projection(frame, proj)
+
+    def from_projection(self, frame: MarkerFrame, proj: Projection) -> np.ndarray:
+        balls = self.per_ball(frame, proj)
+        f = 0.5 * (balls["left"].mean(axis=1) + balls["right"].mean(axis=1))
+        f = np.where(proj.valid.all(axis=1), f, -1.0)
+        self.evaluations += len(f)
+        return np.clip(f, -1.0, 1.0)

@@ -1,0 +1,157 @@
+"""The marker pipeline on the bus: stereo pairs in, ``perception/marker`` out, every frame.
+
+``MarkerNode(bus, settings, clock)`` subscribes to ``sensor/stereo``, keeps only the newest pair
+(a pair that arrives while one is being processed replaces the waiting one: stale frames are
+dropped and counted, never queued), and on its own thread prepares the frame, evolves the RM-GA
+within the frame period on the wall clock (33 ms minus the time the image preparation took, unless
+``marker.generations_per_frame`` fixes the budget) and publishes a
+:class:`~cormorant.msgs.types.MarkerResult` with the pose, the fitness and the projected model
+(u, v, radius per ball in both rectified images) for the dashboard's overlay. It holds the
+liveliness token ``perception-marker``. The population is re-seeded when a trial starts.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+from cormorant.bus.keys import EVENT, MARKER
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.msgs.stereo import StereoPair
+from cormorant.msgs.types import Event, MarkerResult
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
+from cormorant.perception.marker_model import MarkerModel, load_marker_model
+from cormorant.perception.rmga import RMGA, MarkerEstimate
+
+log = logging.getLogger("cormorant.perception.marker")
+FRAME_PERIOD_S = 1.0 / 30.0
+LIVELINESS = "perception-marker"
+
+
+def calibration_for(settings: Settings) -> StereoCalibration:
+    """The marker's calibration: its own, the drivers', or the simulator's ideal camera."""
+    path: Path | None = settings.marker.calibration or settings.drivers.calibration
+    if path is None:
+        return StereoCalibration.ideal()
+    return StereoCalibration.load(path)
+
+
+def estimate_to_result(est: MarkerEstimate, stamp: float, frame_stamp: float) -> MarkerResult:
+    return MarkerResult(
+        stamp=stamp,
+        detected=est.detected,
+        fitness=float(est.fitness),
+        position_m=tuple(float(v) for v in est.position_m) if est.detected else None,
+        quaternion_xyzw=tuple(float(v) for v in est.quaternion_xyzw) if est.detected else None,
+        generations=est.generations,
+        projected_left_px=est.projected_px.get("left", []),
+        projected_right_px=est.projected_px.get("right", []),
+        frame_stamp=frame_stamp,
+        ms=est.ms,
+    )
+
+
+class MarkerNode:
+    """RM-GA marker tracking as a bus node (non-blocking start, idempotent close)."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        settings: Settings,
+        clock: Clock,
+        calibration: StereoCalibration | None = None,
+        model: MarkerModel | None = None,
+    ) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.clock = clock
+        cfg = settings.marker
+        self.model = model or load_marker_model(cfg.model)
+        self.calibration = calibration or calibration_for(settings)
+        self.geom = StereoGeometry(self.calibration)
+        self.gates = HueGates(cfg.min_saturation, cfg.min_value)
+        self.tracker = RMGA(self.model, self.geom, cfg)  # time box on the wall clock
+        self._pending: StereoPair | None = None
+        self._cond = threading.Condition()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._handles: list = []
+        self.frames = 0
+        self.dropped = 0
+        self.errors = 0
+        self._reset = False
+        self.last: MarkerResult | None = None
+
+    # -- bus side ----------------------------------------------------------------------------
+    def _on_pair(self, pair: StereoPair) -> None:
+        with self._cond:
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = pair
+            self._cond.notify()
+
+    def _on_event(self, ev: Event) -> None:
+        if ev.kind == "trial" and ev.name == "start":
+            with self._cond:
+                self._reset = True
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="marker-node", daemon=True)
+        self._thread.start()
+        self._handles.append(self.bus.subscribe_stereo(self._on_pair))
+        self._handles.append(self.bus.subscribe(EVENT, Event, self._on_event))
+        self._handles.append(self.bus.declare_alive(LIVELINESS))
+
+    def close(self) -> None:
+        with self._cond:
+            if self._stop and self._thread is None:
+                return
+            self._stop = True
+            self._cond.notify_all()
+        for h in self._handles:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        self._handles = []
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    # -- worker ------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait(timeout=0.5)
+                if self._stop:
+                    return
+                pair, self._pending = self._pending, None
+                reset, self._reset = self._reset, False
+            if reset:
+                self.tracker.reset()
+            try:
+                self.process(pair)
+            except Exception as exc:  # a bad frame must not stop tracking
+                self.errors += 1
+                log.warning("marker frame %s rejected: %s", pair.seq, exc)
+
+    def process(self, pair: StereoPair) -> MarkerResult:
+        """Track one pair and publish the result (also used directly by tests and tools)."""
+        t0 = time.perf_counter()
+        frame = prepare_frame(pair.left, pair.right, self.geom, self.model, self.gates, pair.stamp)
+        budget = max(0.002, FRAME_PERIOD_S - (time.perf_counter() - t0) - 0.006)
+        est = self.tracker.track(frame, budget_s=min(budget, self.settings.marker.time_box_s))
+        msg = estimate_to_result(est, self.clock.now(), pair.stamp)
+        self.bus.publish(MARKER, msg)
+        self.frames += 1
+        self.last = msg
+        return msg

@@ -1,0 +1,242 @@
+"""Real-time Multi-step GA (seed 001 §3.2, seed 002 §2.2): evolve marker poses frame after frame.
+
+A population of assumed models (poses: position + unit quaternion) is seeded in the search volume
+in front of the camera. Every stereo frame the population that survived the previous frame is
+re-scored on the new images (the marker moved little in 33 ms, so it starts near the answer) and
+evolved for the frame's budget: elitism, tournament selection, blend crossover (positions
+arithmetic, orientations by normalised lerp), Gaussian mutation at several scales, and a few
+immigrants drawn fresh from the volume each generation so a second peak is never out of reach. The
+budget is either a time box on a clock (the bus node: wall clock, 33 ms frame period minus the
+image preparation) or a fixed number of generations (tests and benchmarks: deterministic). The best
+individual is then polished by :mod:`cormorant.perception.marker_refine`. The marker is recognised
+when the fitness is >= the threshold (0.3); after ``lost_frames`` frames below it the population is
+re-seeded from the whole volume.
+
+Seeding draws a pixel uniformly over the left image and a range uniformly in the volume's depth,
+and back-projects: every seeded model is at least partly in view, which uniform sampling of a box
+does not give.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cormorant.clock import Clock
+from cormorant.config import MarkerConfig
+from cormorant.perception.marker_fitness import (
+    CAMERAS,
+    Fitness,
+    HueGates,
+    MarkerFrame,
+    StereoGeometry,
+    project_model,
+)
+from cormorant.perception.marker_model import MarkerModel
+from cormorant.perception.marker_pose import (
+    nlerp,
+    normalize_quat,
+    perturb_quat,
+    random_quat_near_identity,
+)
+from cormorant.perception.marker_refine import refine_pose
+
+
+class _PerfClock:
+    """Monotonic seconds for time boxes when no clock is given."""
+
+    def now(self) -> float:
+        return time.perf_counter()
+
+    def sleep(self, seconds: float) -> None:  # pragma: no cover - protocol completeness
+        time.sleep(max(0.0, seconds))
+
+
+@dataclass
+class MarkerEstimate:
+    """What one frame gave: the best model and how it was reached."""
+
+    detected: bool
+    fitness: float
+    position_m: np.ndarray
+    quaternion_xyzw: np.ndarray
+    generations: int
+    ms: float
+    prepare_ms: float = 0.0
+    refined: bool = False
+    reseeded: bool = False
+    projected_px: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
+
+    def as_json(self) -> dict:
+        """The offline tool's output (DESIGN.md): pose only when recognised."""
+        return {
+            "detected": self.detected,
+            "fitness": round(float(self.fitness), 4),
+            "position_m": [round(float(v), 5) for v in self.position_m] if self.detected else None,
+            "quaternion_xyzw": [round(float(v), 6) for v in self.quaternion_xyzw]
+            if self.detected
+            else None,
+            "generations": self.generations,
+            "ms": round(self.ms, 2),
+        }
+
+
+class RMGA:
+    """The tracker: one population carried from frame to frame (not thread-safe; one owner)."""
+
+    def __init__(
+        self,
+        model: MarkerModel,
+        geom: StereoGeometry,
+        cfg: MarkerConfig | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        self.model = model
+        self.geom = geom
+        self.cfg = cfg or MarkerConfig()
+        self.clock: Clock = clock or _PerfClock()
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.fitness = Fitness(
+            model,
+            geom,
+            self.cfg.inner_points,
+            self.cfg.outer_points,
+            self.cfg.outer_radius_ratio,
+        )
+        self.gates = HueGates(self.cfg.min_saturation, self.cfg.min_value)
+        self.lo = np.array(self.cfg.search_min_m, dtype=np.float64)
+        self.hi = np.array(self.cfg.search_max_m, dtype=np.float64)
+        if np.any(self.hi <= self.lo):
+            raise ValueError("marker search volume: search_max_m must exceed search_min_m")
+        self.max_tilt = np.radians(self.cfg.search_max_tilt_deg)
+        n = self.cfg.population
+        self.pos, self.quat = self.seed(n)
+        self.fit = np.full(n, -1.0)
+        self.lost = self.cfg.lost_frames  # start as lost: the first frame searches everywhere
+        self.frames = 0
+
+    # -- population ---------------------------------------------------------------------------
+    def seed(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` poses in view: a random left-image pixel at a random range, near-facing."""
+        w, h = self.geom.size
+        P = self.geom.P["left"]
+        f, cx, cy = P[0, 0], P[0, 2], P[1, 2]
+        u = self.rng.uniform(0, w, n)
+        v = self.rng.uniform(0, h, n)
+        z = self.rng.uniform(max(self.lo[2], 0.05), self.hi[2], n)
+        xr = np.stack([(u - cx) / f * z, (v - cy) / f * z, z], axis=1)
+        pos = np.clip(xr @ self.geom.R1, self.lo, self.hi)  # rectified -> left optical frame
+        quat = random_quat_near_identity(n, self.max_tilt, self.rng)
+        return pos, quat
+
+    def _clip(self, pos: np.ndarray) -> np.ndarray:
+        return np.clip(pos, self.lo, self.hi)
+
+    def _generation(self, frame: MarkerFrame) -> None:
+        cfg, rng = self.cfg, self.rng
+        n = len(self.fit)
+        order = np.argsort(-self.fit)
+        self.pos, self.quat, self.fit = self.pos[order], self.quat[order], self.fit[order]
+        n_elite = min(cfg.elite, n)
+        # while nothing is recognised, explore harder: a third of each generation is fresh
+        frac = cfg.immigrants if self.fit[0] >= cfg.threshold else max(cfg.immigrants, 0.3)
+        n_imm = int(round(frac * n))
+        n_child = n - n_elite - n_imm
+        # tournament selection (size 3) on the sorted population: lower index = fitter
+        a = rng.integers(0, n, (n_child, 3)).min(axis=1)
+        b = rng.integers(0, n, (n_child, 3)).min(axis=1)
+        pa, pb = self.pos[a], self.pos[b]
+        qa, qb = self.quat[a], self.quat[b]
+        cross = rng.random(n_child) < cfg.crossover_rate
+        alpha = rng.uniform(-0.25, 1.25, n_child)  # BLX-0.25
+        alpha = np.where(cross, alpha, 1.0)
+        c_pos = alpha[:, None] * pa + (1 - alpha[:, None]) * pb
+        c_quat = nlerp(qb, qa, np.clip(alpha, 0, 1))
+        # mutation at one of several scales, proportional to range (pixel-sized steps)
+        mut = rng.random(n_child) < cfg.mutation_rate
+        mut |= ~cross  # a plain copy of a parent is always mutated
+        scale = rng.choice([0.05, 0.2, 1.0, 3.0], n_child) * mut
+        depth = np.clip(c_pos[:, 2], 0.1, None) / 0.6
+        sig_p = cfg.mutation_position_m * scale * depth
+        c_pos = c_pos + rng.normal(size=(n_child, 3)) * sig_p[:, None] * np.array([1, 1, 2.5])
+        c_quat = perturb_quat(c_quat, np.radians(cfg.mutation_rotation_deg) * scale, rng)
+        i_pos, i_quat = self.seed(n_imm)
+        new_pos = np.vstack([self._clip(c_pos), i_pos])
+        new_quat = np.vstack([c_quat, i_quat])
+        new_fit = self.fitness(frame, new_pos, new_quat)
+        self.pos = np.vstack([self.pos[:n_elite], new_pos])
+        self.quat = np.vstack([self.quat[:n_elite], new_quat])
+        self.fit = np.concatenate([self.fit[:n_elite], new_fit])
+
+    # -- one frame ----------------------------------------------------------------------------
+    def track(self, frame: MarkerFrame, budget_s: float | None = None) -> MarkerEstimate:
+        """Evolve on one prepared frame and return the best model.
+
+        ``budget_s`` overrides the configured time box (the node subtracts the preparation time).
+        """
+        cfg = self.cfg
+        t0 = self.clock.now()
+        wall0 = time.perf_counter()
+        reseeded = False
+        if self.lost >= cfg.lost_frames:
+            # lost: the old population sits on a false peak or on nothing; start over
+            self.pos, self.quat = self.seed(cfg.population)
+            reseeded = True
+            self.lost = 0
+        self.fit = self.fitness(frame, self.pos, self.quat)
+        box = cfg.time_box_s if budget_s is None else budget_s
+        gens = 0
+        while True:
+            if cfg.generations_per_frame is not None:
+                if gens >= cfg.generations_per_frame:
+                    break
+            elif gens >= 1 and self.clock.now() - t0 >= box:
+                break
+            if gens >= cfg.max_generations:
+                break
+            self._generation(frame)
+            gens += 1
+        best = int(np.argmax(self.fit))
+        pos, quat, fit = self.pos[best].copy(), self.quat[best].copy(), float(self.fit[best])
+        refined = False
+        if cfg.refine and fit >= 0.5 * cfg.threshold:
+            r = refine_pose(frame, pos, quat, self.model, self.geom)
+            if r is not None:
+                rp, rq = r
+                rf = float(self.fitness(frame, rp[None], rq[None])[0])
+                if rf >= fit - 0.03 and np.all(rp >= self.lo) and np.all(rp <= self.hi):
+                    pos, quat, fit, refined = rp, rq, rf, True
+                    worst = int(np.argmin(self.fit))
+                    self.pos[worst], self.quat[worst], self.fit[worst] = rp, rq, rf
+        detected = fit >= cfg.threshold
+        self.lost = 0 if detected else self.lost + 1
+        self.frames += 1
+        proj = project_model(pos[None], quat[None], self.model, self.geom)
+        projected = {
+            cam: [
+                (float(u), float(v), float(r))
+                for (u, v), r in zip(proj.centres[cam][0], proj.radius[cam][0], strict=True)
+            ]
+            for cam in CAMERAS
+        }
+        ms = (time.perf_counter() - wall0) * 1000.0 + frame.prepare_ms
+        return MarkerEstimate(
+            detected=detected,
+            fitness=fit,
+            position_m=pos,
+            quaternion_xyzw=normalize_quat(quat),
+            generations=gens,
+            ms=ms,
+            prepare_ms=frame.prepare_ms,
+            refined=refined,
+            reseeded=reseeded,
+            projected_px=projected,
+        )
+
+    def reset(self) -> None:
+        """Forget the population (a new trial, a new vehicle)."""
+        self.pos, self.quat = self.seed(self.cfg.population)
+        self.fit = np.full(self.cfg.population, -1.0)
+        self.lost = self.cfg.lost_frames
