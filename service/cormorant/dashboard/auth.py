@@ -1,0 +1,164 @@
+"""Who may look and who may command: bearer tokens, two roles, one control lease.
+
+Roles: a *viewer* may read (REST GETs, the live stream, the 3D scene, log downloads); an
+*operator* may also command. Tokens come from :class:`~cormorant.config.DashboardConfig`
+(or ``CORMORANT_OPERATOR_TOKEN`` / ``CORMORANT_VIEWER_TOKEN``). With no viewer token set, viewing
+is open; with no operator token set, nobody can command (the door never runs control open).
+
+A browser cannot put an ``Authorization`` header on a page navigation, a WebSocket or an
+``<iframe>``, so :func:`login` also hands out an HttpOnly, SameSite=Strict cookie. The cookie is
+accepted for *viewing* only: control endpoints need the header, which a cross-site page cannot
+send, so the cookie opens no CSRF hole. Tokens are compared in constant time and never logged.
+"""
+
+from __future__ import annotations
+
+import hmac
+import re
+import threading
+from dataclasses import dataclass
+from typing import Literal
+
+from cormorant.clock import Clock
+from cormorant.config import DashboardConfig
+
+Role = Literal["viewer", "operator"]
+COOKIE = "cormorant_token"
+_NAME_RE = re.compile(r"^[A-Za-z0-9 ._@-]{1,40}$")
+
+
+class AuthError(Exception):
+    """Not allowed; ``status`` is 401 (who are you?) or 403 (not with that role)."""
+
+    def __init__(self, status: int, reason: str) -> None:
+        super().__init__(reason)
+        self.status = status
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Principal:
+    role: Role
+    name: str
+
+
+def _same(a: str, b: str) -> bool:
+    return hmac.compare_digest(a.encode(), b.encode())
+
+
+class Tokens:
+    """Checks bearer tokens against the configured ones."""
+
+    def __init__(self, cfg: DashboardConfig) -> None:
+        self._operator = cfg.operator_token.get_secret_value() if cfg.operator_token else None
+        self._viewer = cfg.viewer_token.get_secret_value() if cfg.viewer_token else None
+
+    @property
+    def control_enabled(self) -> bool:
+        return bool(self._operator)
+
+    @property
+    def viewing_open(self) -> bool:
+        return not self._viewer
+
+    def role_of(self, token: str | None) -> Role | None:
+        """The role a token grants, or None for a missing or unknown token."""
+        if not token:
+            return None
+        if self._operator and _same(token, self._operator):
+            return "operator"
+        if self._viewer and _same(token, self._viewer):
+            return "viewer"
+        return None
+
+
+def bearer(authorization: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer <token>`` header, or None."""
+    if not authorization:
+        return None
+    scheme, _, value = authorization.partition(" ")
+    if scheme.lower() != "bearer" or not value.strip():
+        return None
+    return value.strip()
+
+
+def operator_name(header: str | None) -> str:
+    """The operator's display name from ``X-Operator`` (never the token); 'operator' if none."""
+    if header is None or not header.strip():
+        return "operator"
+    name = header.strip()
+    if not _NAME_RE.match(name):
+        raise AuthError(422, "X-Operator must be 1-40 letters, digits, spaces or ._@-")
+    return name
+
+
+def authorize(
+    tokens: Tokens,
+    header_token: str | None,
+    cookie_token: str | None,
+    need: Role,
+    name: str = "operator",
+) -> Principal:
+    """Decide a request: the principal, or :class:`AuthError` with 401/403 and the reason."""
+    if need == "operator":
+        if not tokens.control_enabled:
+            raise AuthError(403, "control is disabled: no operator token is configured")
+        role = tokens.role_of(header_token)
+        if role is None:
+            if header_token is None:
+                raise AuthError(401, "control needs 'Authorization: Bearer <operator token>'")
+            raise AuthError(401, "unknown token")
+        if role != "operator":
+            raise AuthError(403, "this needs the operator role; the token is a viewer's")
+        return Principal("operator", name)
+    token = header_token or cookie_token
+    role = tokens.role_of(token)
+    if role is not None:
+        return Principal(role, name if role == "operator" else "viewer")
+    if tokens.viewing_open:
+        return Principal("viewer", "viewer")
+    if token is None:
+        raise AuthError(401, "viewing needs a viewer or operator token")
+    raise AuthError(401, "unknown token")
+
+
+class Lease:
+    """One operator holds control at a time; the lease lapses ``lease_s`` after its last use.
+
+    E-stop is not gated by the lease (any operator may stop the station); every other command
+    takes the lease when it is free and renews it when it is the holder's.
+    """
+
+    def __init__(self, clock: Clock, lease_s: float) -> None:
+        self._clock = clock
+        self._lease_s = lease_s
+        self._lock = threading.Lock()
+        self._holder: str | None = None
+        self._until = 0.0
+
+    def holder(self) -> tuple[str | None, float | None]:
+        """(who holds it, until when in clock seconds), or (None, None)."""
+        with self._lock:
+            if self._holder is not None and self._clock.now() >= self._until:
+                self._holder = None
+            return self._holder, (self._until if self._holder else None)
+
+    def acquire(self, name: str, force: bool = False) -> tuple[bool, str]:
+        """Take or renew the lease for ``name``; (False, reason) when another holds it."""
+        with self._lock:
+            now = self._clock.now()
+            if self._holder is not None and now >= self._until:
+                self._holder = None
+            if self._holder not in (None, name) and not force:
+                left = self._until - now
+                return False, f"control lease held by {self._holder} for {left:.0f} s more"
+            self._holder = name
+            self._until = now + self._lease_s
+            return True, ""
+
+    def release(self, name: str) -> bool:
+        with self._lock:
+            if self._holder == name:
+                self._holder = None
+                return True
+            return False

@@ -1,0 +1,255 @@
+"""What the door has heard on the bus, kept so that any number of clients can read it cheaply.
+
+The bus callbacks only validate a message, serialise it once and append it to a bounded ring (O(1)
+under a short lock): nothing a browser does can slow them, and so nothing a browser does can slow
+the service. Each client reads the rings at its own pace through cursors (:mod:`.live`).
+
+Streams have one of three policies:
+
+* ``all`` — every message (state, events): small and rare, a late joiner gets the recent ones;
+* ``batch`` — every message since the client's cursor, thinned to the client's rate (pressure,
+  tactile); a tactile result that carries events is never thinned away;
+* ``latest`` — only the newest one, at the client's rate (gear, marker, clamp, nav, image).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from cormorant.bus import keys as K
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock
+from cormorant.msgs.stereo import StereoDecodeError, decode_stereo
+from cormorant.msgs.types import (
+    ClampStatus,
+    Event,
+    GearResult,
+    MarkerResult,
+    Message,
+    NavPose,
+    OperatorCommand,
+    PointCloud,
+    PressureSample,
+    SimTruth,
+    StateMsg,
+    TactileResult,
+)
+
+Policy = Literal["all", "batch", "latest"]
+
+
+@dataclass
+class Item:
+    seq: int
+    t: float  # when the door received it (clock seconds)
+    json: str
+    msg: Any
+    keep: bool = False  # never thinned away
+
+
+@dataclass
+class Stream:
+    """One bounded ring of serialised messages."""
+
+    name: str
+    suffix: str
+    policy: Policy
+    maxlen: int
+    live: bool = True  # sent over the WebSocket
+    items: deque[Item] = field(default_factory=deque)
+    seq: int = 0
+    last_t: float | None = None
+    count: int = 0
+
+    def __post_init__(self) -> None:
+        self.items = deque(maxlen=self.maxlen)
+
+
+#: name, key suffix, message type, policy, ring length, sent on the live stream
+STREAMS: list[tuple[str, str, type[Message] | None, Policy, int, bool]] = [
+    ("state", K.STATE, StateMsg, "all", 50, True),
+    ("event", K.EVENT, Event, "all", 500, True),
+    ("operator", K.OPERATOR_CMD, OperatorCommand, "all", 100, True),
+    ("pressure", K.PRESSURE, PressureSample, "batch", 4000, True),
+    ("tactile", K.TACTILE, TactileResult, "batch", 4000, True),
+    ("gear", K.GEAR, GearResult, "latest", 4, True),
+    ("marker", K.MARKER, MarkerResult, "latest", 4, True),
+    ("clamp", K.CLAMP_STATUS, ClampStatus, "latest", 4, True),
+    ("nav", K.NAV, NavPose, "latest", 4, True),
+    ("cloud", K.GEAR_CLOUD, PointCloud, "latest", 2, False),
+    ("truth", K.SIM_TRUTH, SimTruth, "latest", 2, False),
+    ("image", K.STEREO, None, "latest", 2, True),
+    ("envelope", "", None, "latest", 4, True),  # derived from gear / marker (.envelope)
+]
+
+
+class Hub:
+    """Subscribes the door to the bus and keeps the recent past of every stream."""
+
+    def __init__(
+        self, bus: Bus, clock: Clock, image_width_px: int = 480, control_cfg: Any = None
+    ) -> None:
+        self.bus = bus
+        self.control_cfg = control_cfg
+        self.clock = clock
+        self.image_width_px = image_width_px
+        self._lock = threading.Lock()
+        self.streams: dict[str, Stream] = {}
+        for name, suffix, _t, policy, maxlen, live in STREAMS:
+            self.streams[name] = Stream(name, suffix, policy, maxlen, live)
+        self._raw_stereo: tuple[int, bytes] | None = None
+        self._jpeg: tuple[int, float, str] | None = None  # (stereo seq, encoded at, json)
+        self._jpeg_lock = threading.Lock()
+        self._subs: list[Any] = []
+
+    def start(self) -> None:
+        for name, suffix, msg_type, _p, _n, _l in STREAMS:
+            if msg_type is None:
+                continue
+            self._subs.append(self.bus.subscribe(suffix, msg_type, self._make_cb(name)))
+        self._subs.append(self.bus.subscribe_raw(self.bus.keys.stereo, self._on_stereo))
+
+    def _make_cb(self, name: str) -> Any:
+        def cb(msg: Message) -> None:
+            keep = bool(getattr(msg, "events", None))
+            self.push(name, msg.model_dump_json(), msg, keep)
+            if name in ("gear", "marker"):
+                self._envelope(msg)
+
+        return cb
+
+    def push(self, name: str, js: str, msg: Any, keep: bool = False) -> None:
+        """Append one serialised message to a stream (called from bus threads)."""
+        now = self.clock.now()
+        with self._lock:
+            s = self.streams[name]
+            s.seq += 1
+            s.count += 1
+            s.last_t = now
+            s.items.append(Item(s.seq, now, js, msg, keep))
+
+    def _envelope(self, msg: Message) -> None:
+        import json
+
+        from cormorant.dashboard.envelope import auv_envelope, uaav_envelope
+
+        try:
+            if isinstance(msg, MarkerResult):
+                if self.control_cfg is None:
+                    return
+                env = auv_envelope(msg, self.control_cfg)
+            elif isinstance(msg, GearResult):
+                env = uaav_envelope(msg)
+            else:
+                return
+        except Exception as exc:  # a bad value must not stop the stream it came with
+            env = {"go": False, "why": f"envelope not computable: {exc}", "rows": []}
+        self.push("envelope", json.dumps(env), env)
+
+    def _on_stereo(self, _key: str, payload: bytes) -> None:
+        # keep the raw payload only; decode and encode lazily, at the rate clients ask for
+        now = self.clock.now()
+        with self._lock:
+            s = self.streams["image"]
+            s.seq += 1
+            s.count += 1
+            s.last_t = now
+            self._raw_stereo = (s.seq, payload)
+
+    # -- reading ------------------------------------------------------------------------------
+    def since(self, name: str, cursor: int) -> list[Item]:
+        """Items of a stream newer than ``cursor`` (oldest first)."""
+        with self._lock:
+            s = self.streams[name]
+            if s.seq <= cursor:
+                return []
+            return [i for i in s.items if i.seq > cursor]
+
+    def latest(self, name: str) -> Item | None:
+        with self._lock:
+            s = self.streams[name]
+            return s.items[-1] if s.items else None
+
+    def seq(self, name: str) -> int:
+        with self._lock:
+            return self.streams[name].seq
+
+    def ages(self) -> dict[str, float | None]:
+        """Seconds since each stream's last message (None = never heard)."""
+        now = self.clock.now()
+        with self._lock:
+            return {
+                n: (None if s.last_t is None else max(0.0, now - s.last_t))
+                for n, s in self.streams.items()
+            }
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            return {n: s.count for n, s in self.streams.items()}
+
+    # -- images -------------------------------------------------------------------------------
+    def jpeg(self, min_period_s: float) -> tuple[int, bytes, dict[str, Any]] | None:
+        """The newest left image as JPEG (seq, bytes, info); encoded at most once a period."""
+        import base64
+        import json
+
+        with self._lock:
+            raw = self._raw_stereo
+        if raw is None:
+            return None
+        seq, payload = raw
+        with self._jpeg_lock:
+            now = self.clock.now()
+            cached = self._jpeg
+            if cached is not None and (cached[0] == seq or now - cached[1] < min_period_s):
+                return self._jpeg_bytes
+            try:
+                pair = decode_stereo(payload)
+            except StereoDecodeError as exc:
+                self.bus.rejections.reject(self.bus.keys.stereo, str(exc))
+                return None
+            left = pair.left
+            h, w = left.shape[:2]
+            scale = min(1.0, self.image_width_px / float(w))
+            if scale < 1.0:
+                left = cv2.resize(left, (int(w * scale), int(h * scale)), cv2.INTER_AREA)
+            if left.ndim == 2:
+                left = cv2.cvtColor(left, cv2.COLOR_GRAY2BGR)
+            ok, buf = cv2.imencode(
+                ".jpg", np.ascontiguousarray(left), [cv2.IMWRITE_JPEG_QUALITY, 70]
+            )
+            if not ok:
+                return None
+            data = buf.tobytes()
+            info = {
+                "stamp": pair.stamp,
+                "seq": pair.seq,
+                "width": w,
+                "height": h,
+                "scale": scale,
+            }
+            js = json.dumps({**info, "jpeg_b64": base64.b64encode(data).decode()})
+            self._jpeg = (seq, now, js)
+            self._jpeg_bytes = (seq, data, info)
+            return self._jpeg_bytes
+
+    def jpeg_json(self, min_period_s: float) -> tuple[int, str] | None:
+        """The newest left image as a JSON object with base64 JPEG, and its sequence number."""
+        got = self.jpeg(min_period_s)
+        if got is None or self._jpeg is None:
+            return None
+        return self._jpeg[0], self._jpeg[2]
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs = []

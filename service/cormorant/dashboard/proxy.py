@@ -1,0 +1,103 @@
+"""The 3D scene through the door: viser listens on loopback only; the door proxies it.
+
+viser serves one HTML file and a WebSocket on the same port; its page opens the WebSocket at its
+own URL without the trailing slash. So ``/viser/`` (HTTP) and ``/viser`` (WebSocket) are forwarded
+to ``127.0.0.1:<viser_port>`` and the viewer check of the door applies to both: the scene is never
+reachable around the door.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import websockets
+from fastapi import Depends, FastAPI, WebSocket
+from fastapi.responses import RedirectResponse, Response
+from starlette.websockets import WebSocketDisconnect
+
+log = logging.getLogger("cormorant.dashboard")
+_HOP = {"content-length", "transfer-encoding", "connection", "content-encoding", "keep-alive"}
+
+
+def add_viser_proxy(
+    app: FastAPI,
+    port: int,
+    viewer: Callable[..., Any],
+    ws_allowed: Callable[[WebSocket], bool],
+) -> None:
+    upstream = f"http://127.0.0.1:{port}"
+    client = httpx.AsyncClient(base_url=upstream, timeout=10.0)
+
+    @app.get("/viser", include_in_schema=False)
+    def viser_root() -> RedirectResponse:
+        return RedirectResponse("/viser/")
+
+    @app.get("/viser/{path:path}", include_in_schema=False)
+    async def viser_http(path: str, _: Any = Depends(viewer)) -> Response:
+        try:
+            r = await client.get("/" + path)
+        except httpx.HTTPError as exc:
+            return Response(f"3D scene unavailable: {exc}", status_code=502)
+        headers = {k: v for k, v in r.headers.items() if k.lower() not in _HOP}
+        return Response(r.content, status_code=r.status_code, headers=headers)
+
+    async def viser_ws(ws: WebSocket) -> None:
+        if not ws_allowed(ws):
+            await ws.close(code=1008, reason="viewing needs a token")
+            return
+        asked = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")]
+        asked = [p for p in asked if p]
+        try:
+            up = await websockets.connect(
+                f"ws://127.0.0.1:{port}",
+                subprotocols=asked or None,  # type: ignore[arg-type]
+                max_size=50 * 1024 * 1024,
+                compression=None,
+                open_timeout=5,
+            )
+        except Exception as exc:
+            log.warning("3D scene unreachable on loopback port %d: %s", port, exc)
+            await ws.close(code=1011, reason="3D scene unavailable")
+            return
+        await ws.accept(subprotocol=up.subprotocol)
+
+        async def down() -> None:
+            async for msg in up:
+                if isinstance(msg, bytes):
+                    await ws.send_bytes(msg)
+                else:
+                    await ws.send_text(msg)
+
+        async def upward() -> None:
+            while True:
+                m = await ws.receive()
+                if m["type"] == "websocket.disconnect":
+                    return
+                if m.get("bytes") is not None:
+                    await up.send(m["bytes"])
+                elif m.get("text") is not None:
+                    await up.send(m["text"])
+
+        tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
+        try:
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        except (WebSocketDisconnect, Exception):
+            pass
+        finally:
+            for t in tasks:
+                t.cancel()
+            for t in tasks:
+                with contextlib.suppress(BaseException):
+                    await t
+            with contextlib.suppress(Exception):
+                await up.close()
+            with contextlib.suppress(Exception):
+                await ws.close()
+
+    app.add_api_websocket_route("/viser", viser_ws)
+    app.add_api_websocket_route("/viser/", viser_ws)

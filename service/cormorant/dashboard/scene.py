@@ -1,0 +1,253 @@
+"""The 3D scene (viser): gear cloud, fitted skids, clamp jaws, marker and vehicle frames, camera.
+
+The world of the scene is the platform frame (x along the clamp axis, y along the skids' nominal
+direction, z up). The camera node ``/camera`` carries the left camera's optical frame at
+``platform_T_camera`` (from the calibration, else a default looking up from the platform centre
+for ``uaav`` or forward for ``auv``); everything measured in the camera frame hangs under it, so
+the scene shows exactly what the pipelines report in their own frames.
+
+viser is bound to 127.0.0.1 and reached only through the door's proxy (:mod:`.proxy`). A thread
+redraws at ``scene_hz`` what changed in the hub; it never touches the bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from cormorant.config import Settings
+from cormorant.dashboard.hub import Hub
+
+log = logging.getLogger("cormorant.dashboard")
+
+
+def default_camera_pose(profile: str) -> np.ndarray:
+    """platform_T_camera when no calibration says otherwise (4x4)."""
+    t = np.eye(4)
+    if profile == "auv":
+        # optical z forward = +x, optical x right = -y, optical y down = -z
+        t[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    else:
+        # at the platform centre, looking up: optical z = +z, x = +x, y = -y
+        t[:3, :3] = np.diag([1.0, -1.0, 1.0])
+        t[:3, 3] = (0.0, 0.0, 0.02)
+    return t
+
+
+def wxyz_of(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) of a rotation matrix."""
+    import viser.transforms as vtf
+
+    q = vtf.SO3.from_matrix(np.asarray(r, dtype=float)).wxyz
+    return float(q[0]), float(q[1]), float(q[2]), float(q[3])
+
+
+def skid_segments(
+    center: np.ndarray, direction: np.ndarray, spacing: float, up: np.ndarray, length: float = 0.3
+) -> np.ndarray:
+    """Two skid axes as line segments (2, 2, 3): centre +- spacing/2 across, +- length/2 along."""
+    d = direction / (np.linalg.norm(direction) or 1.0)
+    across = np.cross(d, up)
+    n = np.linalg.norm(across)
+    across = across / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    segs = []
+    for side in (-0.5, 0.5):
+        c = center + across * spacing * side
+        segs.append([c - d * length / 2, c + d * length / 2])
+    return np.asarray(segs, dtype=np.float32)
+
+
+def camera_model(settings: Settings) -> dict[str, Any]:
+    """The left camera the page projects with: K (rectified), size and pose, and where they came
+    from (the calibration file, or the simulator's ideal camera when none is configured)."""
+    from cormorant.perception.calibration import StereoCalibration
+
+    source = "simulator default (no calibration configured)"
+    cal = None
+    path = settings.drivers.calibration
+    if path is not None:
+        try:
+            cal = StereoCalibration.load(path)
+            source = str(path)
+        except Exception as exc:
+            log.warning("calibration %s unusable (%s); using the ideal camera", path, exc)
+    if cal is None:
+        cal = StereoCalibration.ideal()
+    k = np.asarray(cal.K_rect, dtype=float)
+    ptc = getattr(cal, "platform_T_camera", None)
+    return {
+        "fx": float(k[0, 0]),
+        "fy": float(k[1, 1]),
+        "cx": float(k[0, 2]),
+        "cy": float(k[1, 2]),
+        "width": int(cal.size[0]),
+        "height": int(cal.size[1]),
+        "platform_T_camera": None if ptc is None else np.asarray(ptc, dtype=float).tolist(),
+        "source": source,
+    }
+
+
+class Scene:
+    """Owns the viser server and keeps it in step with the hub."""
+
+    def __init__(self, hub: Hub, settings: Settings, port: int) -> None:
+        self.hub = hub
+        self.settings = settings
+        self.port = port
+        self.server: Any = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._seen: dict[str, int] = {}
+        self.camera = camera_model(settings)
+        self.camera_pose = self._camera_pose()
+        self.updates = 0
+        self._marker: Any = None
+
+    def _camera_pose(self) -> np.ndarray:
+        ptc = self.camera["platform_T_camera"]
+        if ptc is not None:
+            return np.asarray(ptc, dtype=float)
+        return default_camera_pose(self.settings.sim.profile)
+
+    def start(self) -> int:
+        """Start viser on loopback; returns the port it got."""
+        import viser
+
+        self.server = viser.ViserServer(
+            host="127.0.0.1", port=self.port, label="Cormorant", verbose=False
+        )
+        self.port = int(self.server.get_port())
+        self._static()
+        self._thread = threading.Thread(target=self._run, name="dashboard-scene", daemon=True)
+        self._thread.start()
+        return self.port
+
+    def _static(self) -> None:
+        sc = self.server.scene
+        sc.set_up_direction("+z")
+        sc.add_grid("/platform/grid", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
+        sc.add_frame("/platform", axes_length=0.1, axes_radius=0.004)
+        pose = self.camera_pose
+        sc.add_frame(
+            "/camera",
+            wxyz=wxyz_of(pose[:3, :3]),
+            position=tuple(pose[:3, 3]),
+            axes_length=0.06,
+            axes_radius=0.003,
+        )
+        cam = self.camera
+        fov = 2.0 * math.atan(cam["height"] / (2.0 * cam["fy"]))
+        aspect = cam["width"] / cam["height"]
+        sc.add_camera_frustum(
+            "/camera/frustum", fov=fov, aspect=aspect, scale=0.08, color=(40, 90, 200)
+        )
+        self._jaws(self.settings.clamp.gap_open_m)
+
+    def _jaws(self, gap_m: float, load_n: float = 0.0) -> None:
+        sc = self.server.scene
+        c = self.settings.clamp
+        color = (220, 60, 40) if load_n > 0.5 else (120, 120, 130)
+        for side, name in ((-1.0, "left"), (1.0, "right")):
+            sc.add_box(
+                f"/platform/jaw_{name}",
+                color=color,
+                dimensions=(0.015, c.d_eff_m, 0.04),
+                position=(side * (gap_m / 2 + 0.0075), 0.0, 0.02),
+            )
+
+    def _new(self, name: str) -> Any:
+        item = self.hub.latest(name)
+        if item is None or self._seen.get(name) == item.seq:
+            return None
+        self._seen[name] = item.seq
+        return item.msg
+
+    def update(self) -> None:
+        """Redraw what changed since the last call."""
+        sc = self.server.scene
+        cloud = self._new("cloud")
+        if cloud is not None and cloud.points_m:
+            pts = np.asarray(cloud.points_m, dtype=np.float32)
+            sc.add_point_cloud(
+                "/camera/gear_cloud", points=pts, colors=(30, 200, 120), point_size=0.004
+            )
+        gear = self._new("gear")
+        if gear is not None:
+            self._gear(gear)
+        clamp = self._new("clamp")
+        if clamp is not None:
+            self._jaws(clamp.gap_m, clamp.load_n)
+        marker = self._new("marker")
+        if marker is not None:
+            ok = marker.detected and marker.position_m and marker.quaternion_xyzw
+            if ok:
+                x, y, z, w = marker.quaternion_xyzw
+                self._marker = sc.add_frame(
+                    "/camera/marker",
+                    wxyz=(w, x, y, z),
+                    position=marker.position_m,
+                    axes_length=0.08,
+                    axes_radius=0.004,
+                )
+            elif self._marker is not None:
+                self._marker.visible = False  # not recognised: no frame, rather than a stale one
+        self.updates += 1
+
+    def _gear(self, gear: Any) -> None:
+        sc = self.server.scene
+        if not gear.detected or gear.center_m is None or gear.direction is None:
+            return
+        spacing = gear.spacing_m or 0.0
+        if gear.center_platform_m is not None and gear.yaw_platform_rad is not None:
+            th = gear.yaw_platform_rad
+            c = np.asarray(gear.center_platform_m, dtype=float)
+            d = np.array([-math.sin(th), math.cos(th), 0.0])
+            segs = skid_segments(c, d, spacing, np.array([0.0, 0.0, 1.0]))
+            sc.add_line_segments(
+                "/platform/skids", points=segs, colors=(250, 180, 0), thickness=0.006
+            )
+            sc.add_frame(
+                "/platform/vehicle",
+                wxyz=wxyz_of(
+                    np.array(
+                        [
+                            [math.cos(th), -math.sin(th), 0],
+                            [math.sin(th), math.cos(th), 0],
+                            [0, 0, 1],
+                        ]
+                    )
+                ),
+                position=tuple(c),
+                axes_length=0.08,
+                axes_radius=0.004,
+            )
+        else:
+            c = np.asarray(gear.center_m, dtype=float)
+            d = np.asarray(gear.direction, dtype=float)
+            segs = skid_segments(c, d, spacing, np.array([0.0, 0.0, 1.0]))
+            sc.add_line_segments(
+                "/camera/skids", points=segs, colors=(250, 180, 0), thickness=0.006
+            )
+
+    def _run(self) -> None:
+        period = 1.0 / self.settings.dashboard.scene_hz
+        while not self._stop.wait(period):
+            try:
+                self.update()
+            except Exception:  # a bad value in one message must not end the scene
+                log.exception("3D scene update failed")
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self.server is not None:
+            try:
+                self.server.stop()
+            except Exception:
+                pass
+            self.server = None
