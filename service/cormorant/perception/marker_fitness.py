@@ -201,31 +201,52 @@ def sphere_image_radius(dist_m: np.ndarray, radius_m: np.ndarray, focal_px: floa
     return focal_px * radius_m / np.sqrt(d2)
 
 
+def silhouette_centre(xc: np.ndarray, radius_m: np.ndarray, focal_px: float) -> np.ndarray:
+    """Image offset from the principal point of the centre of a sphere's silhouette, pixels.
+
+    A sphere off the optical axis images as an ellipse stretched radially, whose centre lies a
+    little outside the projection of the sphere's centre (1-2 px at 0.2 m near the image edge).
+    Along the radial direction the silhouette spans the angles ``alpha +- rho`` (``rho`` the
+    angular radius), so its centre is at ``f (tan(alpha + rho) + tan(alpha - rho)) / 2``.
+    ``xc`` is ``(..., 3)`` in a (rectified) camera frame.
+    """
+    x, y, z = xc[..., 0], xc[..., 1], np.maximum(xc[..., 2], 1e-6)
+    lat = np.hypot(x, y)
+    d = np.sqrt(lat * lat + z * z)
+    rho = np.arcsin(np.clip(radius_m / np.maximum(d, 1e-9), 0.0, 0.999))
+    alpha = np.arctan2(lat, z)
+    hi = np.minimum(alpha + rho, 1.5)
+    r_img = 0.5 * focal_px * (np.tan(hi) + np.tan(alpha - rho))
+    scale = np.where(lat > 1e-12, r_img / np.maximum(lat, 1e-12), focal_px / z)
+    return np.stack([x * scale, y * scale], axis=-1)
+
+
 def project_model(
     positions_m: np.ndarray,
     quats: np.ndarray,
     model: MarkerModel,
     geom: StereoGeometry,
 ) -> Projection:
-    """Project the balls of poses ``(N, 3)``, ``(N, 4)`` into both rectified images."""
+    """Project the balls of poses ``(N, 3)``, ``(N, 4)`` into both rectified images.
+
+    Centres are the centres of the balls' silhouettes (:func:`silhouette_centre`), radii their
+    angular radii in pixels.
+    """
     pts = transform_points(
         np.atleast_2d(positions_m), np.atleast_2d(quats), model.positions_m
     )  # (N, B, 3)
     radii = model.radii_m[None, :]
+    xr_left = geom.to_rect(pts)
     centres, rad = {}, {}
-    depth = None
     for cam in CAMERAS:
-        uv, z = geom.project(pts, cam)
-        centres[cam] = uv
-        # distance from this camera's centre (rectified frames share orientation)
-        xr = geom.to_rect(pts)
-        if cam == "right":
-            xr = xr.copy()
-            xr[..., 0] -= geom.baseline_m
+        P = geom.P[cam]
+        # this camera's frame: rectified frames share orientation, the right one sits at +B x
+        xr = xr_left.copy()
+        xr[..., 0] += P[0, 3] / P[0, 0]
+        off = silhouette_centre(xr, radii, geom.focal_px)
+        centres[cam] = off + np.array([P[0, 2], P[1, 2]])
         rad[cam] = sphere_image_radius(np.linalg.norm(xr, axis=-1), radii, geom.focal_px)
-        depth = z
-    assert depth is not None
-    return Projection(centres, rad, depth)
+    return Projection(centres, rad, xr_left[..., 2])
 
 
 # -- the fitness of eq 1 ----
