@@ -1,0 +1,489 @@
+"""The stereo renderer: vectorised ray casting of analytic primitives, then water optics.
+
+Each camera is rendered as an ideal pinhole image with its own intrinsics (``K_l`` / ``K_r``) and,
+when the calibration has distortion, remapped through the distortion model once at the end, so
+the published images are the UNRECTIFIED images the calibration describes.
+
+Pipeline for one camera:
+
+1. background planes (platform deck, seabed, station face) by homography (``cv2.warpPerspective``)
+   and an exact per-pixel range; cached while the camera and the planes do not move (the UAAV
+   station's camera is fixed, so its deck is rendered once);
+2. the water model on the background, per channel: ``I = J e^(-c d) + A (1 - e^(-c d))`` with
+   ``d`` the range along the ray (attenuation ``c`` and veiling light ``A`` from the scenario);
+3. solid primitives (capsules, boxes, spheres) intersected only inside the image rectangle their
+   bounding points project to, z-tested against the range buffer, shaded (Lambert, light at the
+   camera), textured in their own surface coordinates (so both cameras see the same texture),
+   then attenuated at their own range;
+4. particles (marine snow, bubble rings) and thin lines (a net) drawn at their projected size;
+5. sensor noise from a pre-drawn bank, distortion, uint8.
+
+Every random choice comes from the generator it is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.sim import geometry as g
+
+# --------------------------------------------------------------------------------------------
+# primitives (poses and points in the scene frame)
+
+
+@dataclass
+class Plane:
+    """A textured rectangle: the local z = 0 plane of ``scene_T_plane``; texel (0, 0) sits at
+    local (x0_m, y0_m) and texel (i, j) at (x0 + i texel, y0 + j texel)."""
+
+    scene_T_plane: np.ndarray
+    texture: np.ndarray  # (h, w, 3) uint8 BGR
+    texel_m: float
+    x0_m: float
+    y0_m: float
+    key: str = ""  # identity of the texture, for the background cache
+
+
+@dataclass
+class Capsule:
+    """A cylinder with hemispherical ends from ``a`` to ``b`` (skids, poles)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    radius_m: float
+    color_bgr: tuple[float, float, float]
+    detail: np.ndarray  # (n, n) float32 in [0, 1]
+    texel_m: float = 0.0008
+    contrast: float = 0.6
+
+
+@dataclass
+class Box:
+    """An oriented box of half sizes ``half_m`` at ``scene_T_box`` (jaws, marker box, debris)."""
+
+    scene_T_box: np.ndarray
+    half_m: tuple[float, float, float]
+    color_bgr: tuple[float, float, float]
+    detail: np.ndarray
+    texel_m: float = 0.0008
+    contrast: float = 0.6
+
+
+@dataclass
+class Sphere:
+    """A glowing sphere (an LED ball): ``emission_bgr`` may exceed 255 (it saturates)."""
+
+    center: np.ndarray
+    radius_m: float
+    emission_bgr: tuple[float, float, float]
+
+
+@dataclass
+class Particles:
+    """Points drawn at their projected size: ``kind`` snow (specks) or bubble (bright rings)."""
+
+    positions: np.ndarray  # (n, 3)
+    radii_m: np.ndarray  # (n,)
+    kind: str = "snow"
+    brightness: np.ndarray | None = None  # (n,) in [0, 1]
+
+
+@dataclass
+class Lines:
+    """Polylines of 3D points (a net's threads), drawn dark at their projected thickness."""
+
+    polylines: list[np.ndarray]  # each (k, 3)
+    radius_m: float
+    color_bgr: tuple[float, float, float]
+
+
+@dataclass
+class Scene:
+    """What one frame shows; ``planes`` form the (cacheable) background."""
+
+    planes: list[Plane] = field(default_factory=list)
+    solids: list[Capsule | Box | Sphere] = field(default_factory=list)
+    particles: list[Particles] = field(default_factory=list)
+    lines: list[Lines] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class WaterOptics:
+    attenuation_per_m: tuple[float, float, float]
+    backscatter_bgr: tuple[float, float, float]
+    noise_dn: float = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+
+
+class _Camera:
+    """Per-camera constants: intrinsics, unit rays, distortion map, noise bank."""
+
+    def __init__(self, K: np.ndarray, D: np.ndarray, size: tuple[int, int]) -> None:
+        w, h = size
+        self.K = K.astype(np.float64)
+        self.w, self.h = w, h
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        x = (u - K[0, 2]) / K[0, 0]
+        y = (v - K[1, 2]) / K[1, 1]
+        n = np.sqrt(x * x + y * y + 1.0)
+        self.rx = (x / n).astype(np.float32)
+        self.ry = (y / n).astype(np.float32)
+        self.rz = (1.0 / n).astype(np.float32)
+        self.dist_map: tuple[np.ndarray, np.ndarray] | None = None
+        D = np.asarray(D, dtype=np.float64).ravel()
+        if np.any(np.abs(D) > 0):
+            # for each distorted (published) pixel, where it lies in the ideal pinhole image
+            pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+            und = cv2.undistortPoints(pts, self.K, D, P=self.K).reshape(h, w, 2)
+            self.dist_map = (
+                und[..., 0].astype(np.float32),
+                und[..., 1].astype(np.float32),
+            )
+
+
+class StereoRenderer:
+    """Renders the left and right images of a :class:`Scene` for a calibrated rig."""
+
+    def __init__(
+        self,
+        calibration: StereoCalibration,
+        optics: WaterOptics,
+        rng: np.random.Generator,
+        noise_bank: int = 6,
+    ) -> None:
+        self.calibration = calibration
+        self.optics = optics
+        self.rng = rng
+        size = calibration.size
+        self.cams = [
+            _Camera(calibration.K_l, calibration.D_l, size),
+            _Camera(calibration.K_r, calibration.D_r, size),
+        ]
+        right_T_left = g.pose(calibration.R, calibration.T.ravel())
+        self.left_T_right = g.inv(right_T_left)
+        self.c = np.asarray(optics.attenuation_per_m, np.float32)
+        self.A = np.asarray(optics.backscatter_bgr, np.float32)
+        w, h = size
+        self._noise = None
+        if optics.noise_dn > 0:
+            self._noise = [
+                np.clip(rng.normal(0, optics.noise_dn, (h, w, 3)), -127, 127).astype(np.int8)
+                for _ in range(2 * noise_bank)
+            ]
+        self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
+
+    # -- public ----------------------------------------------------------------------------
+    def render(self, scene_T_camera: np.ndarray, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right BGR uint8 images; ``scene_T_camera`` is the LEFT camera's pose."""
+        poses = [scene_T_camera, scene_T_camera @ self.left_T_right]
+        out = []
+        for i, (cam, sTc) in enumerate(zip(self.cams, poses, strict=True)):
+            out.append(self._render_one(i, cam, g.inv(sTc), scene))
+        return out[0], out[1]
+
+    def range_image(self, scene_T_camera: np.ndarray, scene: Scene, which: int = 0) -> np.ndarray:
+        """Range along each ray (m, inf = open water) of the pinhole image (tests, truth)."""
+        poses = [scene_T_camera, scene_T_camera @ self.left_T_right]
+        cam = self.cams[which]
+        cTs = g.inv(poses[which])
+        _, rng_buf = self._background(which, cam, cTs, scene.planes)
+        rng_buf = rng_buf.copy()
+        col = np.zeros((cam.h, cam.w, 3), np.float32)
+        for s in scene.solids:
+            self._solid(cam, cTs, s, col, rng_buf, attenuate=False)
+        return rng_buf
+
+    # -- one camera ------------------------------------------------------------------------
+    def _render_one(self, idx: int, cam: _Camera, cTs: np.ndarray, scene: Scene) -> np.ndarray:
+        img, rng_buf = self._background(idx, cam, cTs, scene.planes)
+        img = img.copy()
+        rng_buf = rng_buf.copy()
+        for s in scene.solids:
+            self._solid(cam, cTs, s, img, rng_buf, attenuate=True)
+        out = np.clip(img, 0, 255).astype(np.uint8)
+        for lines in scene.lines:
+            self._lines(cam, cTs, lines, out)
+        for p in scene.particles:
+            self._particles(cam, cTs, p, out, rng_buf)
+        if self._noise is not None:
+            k = int(self.rng.integers(len(self._noise)))
+            out = cv2.add(out, self._noise[k], dtype=cv2.CV_8U)
+        if cam.dist_map is not None:
+            out = cv2.remap(
+                out, cam.dist_map[0], cam.dist_map[1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
+            )
+        return out
+
+    def _background(
+        self, idx: int, cam: _Camera, cTs: np.ndarray, planes: list[Plane]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Attenuated background colour (float32) and range of the planes, cached."""
+        key = cTs.tobytes() + b"".join(p.scene_T_plane.tobytes() + p.key.encode() for p in planes)
+        hit = self._bg_cache.get(idx)
+        if hit is not None and hit[0] == key:
+            return hit[1], hit[2]
+        h, w = cam.h, cam.w
+        col = np.zeros((h, w, 3), np.float32)
+        rng_buf = np.full((h, w), np.inf, np.float32)
+        for p in planes:
+            self._plane(cam, cTs, p, col, rng_buf)
+        T = np.exp(-np.minimum(rng_buf, 1e3)[..., None] * self.c)
+        col = self.A + (col - self.A) * T
+        self._bg_cache[idx] = (key, col, rng_buf)
+        return col, rng_buf
+
+    def _plane(
+        self, cam: _Camera, cTs: np.ndarray, p: Plane, col: np.ndarray, rng_buf: np.ndarray
+    ) -> None:
+        cTp = cTs @ p.scene_T_plane
+        R, org = cTp[:3, :3], cTp[:3, 3]
+        e1, e2, n = R[:, 0], R[:, 1], R[:, 2]
+        denom = cam.rx * np.float32(n[0]) + cam.ry * np.float32(n[1]) + cam.rz * np.float32(n[2])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.float32(n @ org) / denom
+        origin = org + p.x0_m * e1 + p.y0_m * e2
+        H = cam.K @ np.column_stack([p.texel_m * e1, p.texel_m * e2, origin])
+        th, tw = p.texture.shape[:2]
+        tex = p.texture
+        if tex.shape[2] == 3:
+            tex = np.dstack([tex, np.full((th, tw), 255, np.uint8)])
+        warped = cv2.warpPerspective(
+            tex, H, (cam.w, cam.h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+        m = (warped[..., 3] > 128) & (t > 0) & (t < rng_buf)
+        col[m] = warped[..., :3][m]
+        rng_buf[m] = t[m]
+
+    # -- solids ----------------------------------------------------------------------------
+    def _roi(self, cam: _Camera, pts_c: np.ndarray, pad: int = 3) -> tuple[int, int, int, int]:
+        """Image rectangle (u0, v0, u1, v1) covering camera-frame points; empty if behind."""
+        z = pts_c[:, 2]
+        if np.all(z <= 0.005):
+            return 0, 0, 0, 0
+        if np.any(z <= 0.005):
+            return 0, 0, cam.w, cam.h
+        uv = (pts_c[:, :2] / z[:, None]) * np.diag(cam.K)[:2] + cam.K[:2, 2]
+        u0 = int(max(0, np.floor(uv[:, 0].min()) - pad))
+        v0 = int(max(0, np.floor(uv[:, 1].min()) - pad))
+        u1 = int(min(cam.w, np.ceil(uv[:, 0].max()) + pad + 1))
+        v1 = int(min(cam.h, np.ceil(uv[:, 1].max()) + pad + 1))
+        return u0, v0, max(u0, u1), max(v0, v1)
+
+    def _solid(
+        self,
+        cam: _Camera,
+        cTs: np.ndarray,
+        s: Capsule | Box | Sphere,
+        col: np.ndarray,
+        rng_buf: np.ndarray,
+        attenuate: bool,
+    ) -> None:
+        if isinstance(s, Sphere):
+            c = g.apply(cTs, s.center)
+            corners = c + s.radius_m * _CUBE
+            roi = self._roi(cam, corners)
+            fn = self._sphere_hits
+            args: tuple = (c, s)
+        elif isinstance(s, Capsule):
+            a, b = g.apply(cTs, s.a), g.apply(cTs, s.b)
+            corners = np.concatenate([a + s.radius_m * _CUBE, b + s.radius_m * _CUBE])
+            roi = self._roi(cam, corners)
+            fn = self._capsule_hits
+            args = (a, b, s)
+        else:
+            cTb = cTs @ s.scene_T_box
+            corners = g.apply(cTb, _CUBE * np.asarray(s.half_m))
+            roi = self._roi(cam, corners)
+            fn = self._box_hits
+            args = (cTb, s)
+        u0, v0, u1, v1 = roi
+        if u1 <= u0 or v1 <= v0:
+            return
+        rx, ry, rz = cam.rx[v0:v1, u0:u1], cam.ry[v0:v1, u0:u1], cam.rz[v0:v1, u0:u1]
+        t, colour = fn(rx, ry, rz, *args)
+        sub_r = rng_buf[v0:v1, u0:u1]
+        m = (t > 0) & (t < sub_r)
+        if not m.any():
+            return
+        tm = t[m]
+        cm = colour[m] if colour.ndim == 3 else colour
+        if attenuate:
+            T = np.exp(-tm[:, None] * self.c)
+            cm = self.A + (cm - self.A) * T
+        sub_c = col[v0:v1, u0:u1]
+        sub_c[m] = cm
+        sub_r[m] = tm
+
+    @staticmethod
+    def _lookup(detail: np.ndarray, a: np.ndarray, b: np.ndarray, texel: float) -> np.ndarray:
+        n0, n1 = detail.shape
+        i = np.floor(a / texel).astype(np.int64) % n0
+        j = np.floor(b / texel).astype(np.int64) % n1
+        return detail[i, j]
+
+    def _capsule_hits(self, rx, ry, rz, a, b, s: Capsule):
+        ba = b - a
+        oa = -a
+        baba = float(ba @ ba)
+        r = s.radius_m
+        bard = rx * ba[0] + ry * ba[1] + rz * ba[2]
+        rdoa = rx * oa[0] + ry * oa[1] + rz * oa[2]
+        baoa = float(ba @ oa)
+        oaoa = float(oa @ oa)
+        qa = baba - bard * bard
+        qb = baba * rdoa - baoa * bard
+        qc = baba * oaoa - baoa * baoa - r * r * baba
+        h = qb * qb - qa * qc
+        t = np.full(rx.shape, -1.0, np.float32)
+        ok = h >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tb = (-qb - np.sqrt(np.maximum(h, 0))) / qa
+        y = baoa + tb * bard
+        body = ok & (y > 0) & (y < baba)
+        t[body] = tb[body]
+        # hemispherical caps
+        for centre, sel in ((a, ok & (y <= 0)), (b, ok & (y >= baba))):
+            if not sel.any():
+                continue
+            oc = -centre
+            b2 = rx * oc[0] + ry * oc[1] + rz * oc[2]
+            c2 = float(oc @ oc) - r * r
+            h2 = b2 * b2 - c2
+            cap = sel & (h2 > 0)
+            tc = -b2 - np.sqrt(np.maximum(h2, 0))
+            t[cap] = tc[cap]
+        hitm = t > 0
+        colour = np.zeros(rx.shape + (3,), np.float32)
+        if not hitm.any():
+            return t, colour
+        th = t[hitm]
+        P = np.stack([rx[hitm] * th, ry[hitm] * th, rz[hitm] * th], axis=1)
+        yy = np.clip(((P - a) @ ba) / baba, 0.0, 1.0)
+        axis_pt = a + yy[:, None] * ba
+        nrm = (P - axis_pt) / r
+        ax = ba / np.sqrt(baba)
+        e1 = np.cross(ax, [0.0, 0.0, 1.0] if abs(ax[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(ax, e1)
+        phi = np.arctan2(nrm @ e2, nrm @ e1)
+        tex = self._lookup(s.detail, yy * np.sqrt(baba), (phi + np.pi) * r, s.texel_m)
+        d = np.stack([rx[hitm], ry[hitm], rz[hitm]], axis=1)
+        shade = 0.35 + 0.65 * np.abs(np.sum(nrm * d, axis=1))
+        lum = (1.0 - s.contrast + s.contrast * tex) * shade
+        colour[hitm] = lum[:, None] * np.asarray(s.color_bgr, np.float32)
+        return t, colour
+
+    def _box_hits(self, rx, ry, rz, cTb: np.ndarray, s: Box):
+        R, c = cTb[:3, :3], cTb[:3, 3]
+        o = -R.T @ c  # camera origin in the box frame
+        d = [rx * R[0, k] + ry * R[1, k] + rz * R[2, k] for k in range(3)]
+        half = s.half_m
+        tmin = np.full(rx.shape, -np.inf, np.float32)
+        tmax = np.full(rx.shape, np.inf, np.float32)
+        axis = np.zeros(rx.shape, np.int8)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k in range(3):
+                inv_d = 1.0 / np.where(np.abs(d[k]) < 1e-9, 1e-9, d[k])
+                t1 = (-half[k] - o[k]) * inv_d
+                t2 = (half[k] - o[k]) * inv_d
+                lo = np.minimum(t1, t2)
+                hi = np.maximum(t1, t2)
+                upd = lo > tmin
+                axis[upd] = k
+                tmin = np.where(upd, lo, tmin)
+                tmax = np.minimum(tmax, hi)
+        hit = (tmin <= tmax) & (tmin > 0)
+        t = np.where(hit, tmin, -1.0).astype(np.float32)
+        colour = np.zeros(rx.shape + (3,), np.float32)
+        if not hit.any():
+            return t, colour
+        th = t[hit]
+        pb = np.stack([o[k] + d[k][hit] * th for k in range(3)], axis=1)
+        ax = axis[hit]
+        ua = np.where(ax == 0, pb[:, 1], pb[:, 0]) + half[0] + half[1]
+        ub = np.where(ax == 2, pb[:, 1], pb[:, 2]) + half[2] + 7.0 * ax
+        tex = self._lookup(s.detail, ua, ub, s.texel_m)
+        cosang = np.abs(np.choose(ax, [d[0][hit], d[1][hit], d[2][hit]]))
+        shade = 0.35 + 0.65 * cosang
+        lum = (1.0 - s.contrast + s.contrast * tex) * shade
+        colour[hit] = lum[:, None] * np.asarray(s.color_bgr, np.float32)
+        return t, colour
+
+    def _sphere_hits(self, rx, ry, rz, c: np.ndarray, s: Sphere):
+        b = rx * c[0] + ry * c[1] + rz * c[2]
+        h = b * b - (float(c @ c) - s.radius_m**2)
+        t = np.where(h > 0, b - np.sqrt(np.maximum(h, 0)), -1.0).astype(np.float32)
+        hit = t > 0
+        colour = np.zeros(rx.shape + (3,), np.float32)
+        if hit.any():
+            th = t[hit]
+            P = np.stack([rx[hit] * th, ry[hit] * th, rz[hit] * th], axis=1)
+            nrm = (P - c) / s.radius_m
+            facing = np.abs(np.sum(nrm * np.stack([rx[hit], ry[hit], rz[hit]], axis=1), axis=1))
+            lum = 0.8 + 0.2 * facing
+            colour[hit] = lum[:, None] * np.asarray(s.emission_bgr, np.float32)
+        return t, colour
+
+    # -- overlays --------------------------------------------------------------------------
+    def _project(self, cam: _Camera, pts_c: np.ndarray) -> np.ndarray:
+        return (pts_c[:, :2] / pts_c[:, 2:3]) * np.diag(cam.K)[:2] + cam.K[:2, 2]
+
+    def _attenuate(self, colour: np.ndarray, rng_m: float) -> tuple[float, float, float]:
+        T = np.exp(-rng_m * self.c)
+        c = self.A + (np.asarray(colour, np.float32) - self.A) * T
+        return tuple(float(v) for v in np.clip(c, 0, 255))  # type: ignore[return-value]
+
+    def _particles(
+        self, cam: _Camera, cTs: np.ndarray, p: Particles, out: np.ndarray, rng_buf: np.ndarray
+    ) -> None:
+        if len(p.positions) == 0:
+            return
+        pc = g.apply(cTs, p.positions)
+        keep = pc[:, 2] > 0.03
+        if not keep.any():
+            return
+        idx = np.nonzero(keep)[0]
+        uv = self._project(cam, pc[idx])
+        f = cam.K[0, 0]
+        for k, (u, v) in zip(idx, uv, strict=True):
+            if not (0 <= u < cam.w and 0 <= v < cam.h):
+                continue
+            dist = float(np.linalg.norm(pc[k]))
+            if dist >= rng_buf[int(v), int(u)]:
+                continue
+            r_px = f * float(p.radii_m[k]) / pc[k, 2]
+            bright = 1.0 if p.brightness is None else float(p.brightness[k])
+            centre = (int(round(u * 4)), int(round(v * 4)))
+            if p.kind == "bubble":
+                ring = self._attenuate((235 * bright, 240 * bright, 240 * bright), dist)
+                rr = max(1, int(round(r_px * 4)))
+                thick = max(1, int(round(max(1.0, r_px * 0.25))))
+                cv2.circle(out, centre, rr, ring, thick, cv2.LINE_AA, shift=2)
+                hl = (int(round((u - 0.35 * r_px) * 4)), int(round((v - 0.35 * r_px) * 4)))
+                cv2.circle(out, hl, max(1, rr // 4), ring, -1, cv2.LINE_AA, shift=2)
+            else:
+                speck = self._attenuate((200 * bright, 205 * bright, 195 * bright), dist)
+                rr = max(2, int(round(r_px * 4)))
+                cv2.circle(out, centre, rr, speck, -1, cv2.LINE_AA, shift=2)
+
+    def _lines(self, cam: _Camera, cTs: np.ndarray, lines: Lines, out: np.ndarray) -> None:
+        f = cam.K[0, 0]
+        for poly in lines.polylines:
+            pc = g.apply(cTs, poly)
+            if np.any(pc[:, 2] < 0.03):
+                continue
+            uv = self._project(cam, pc)
+            zmean = float(np.mean(pc[:, 2]))
+            thick = max(1, int(round(2 * f * lines.radius_m / zmean)))
+            colour = self._attenuate(lines.color_bgr, float(np.linalg.norm(pc.mean(axis=0))))
+            pts = np.round(uv * 4).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(out, [pts], False, colour, thick, cv2.LINE_AA, shift=2)
+
+
+_CUBE = np.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0) for sz in (-1.0, 1.0)])

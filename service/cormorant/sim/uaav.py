@@ -1,0 +1,456 @@
+"""The UAAV landing world of seed 000: platform, clamp, four pressure sensors, a landing gear.
+
+Frames: the platform frame (origin at the centre of the clamping region on the deck, x along
+the jaw travel, y along the skids' nominal direction, z up); the station's stereo camera sits on
+a mast behind the platform looking down obliquely at the clamping region
+(``calibration.platform_T_camera``).
+
+The vehicle's story is a small phase machine: ``approaching`` (hovering above, swaying)
+-> ``descending`` -> ``landed`` (touchdown spike, then its weight with the hydrodynamic
+fluctuation of a live vehicle) -> ``pressing`` (take-off intent: downward thrust adds a
+sustained extra load) -> ``lifting`` once the jaws are open (else it presses until
+``press_timeout_s``, rests and retries) -> ``gone``. Debris sinks and settles, static, and stays.
+
+The mechanism's truth for the shovel chamfer is eqs 1-3 of seed 000: a landing with
+``Phi <= 0`` is guided (while the jaws close, the gear slides to the clamp axis and its angle
+goes to 0, then it is held); a landing with ``Phi > 0`` jams (the jaws meet the turned gear and
+the load rises without a hold).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cormorant.config import ClampConfig, Settings
+from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.sim import geometry as g
+from cormorant.sim import textures
+from cormorant.sim.clamp import ClampMechanism
+from cormorant.sim.effects import Bubbles, DriftingNet, MarineSnow
+from cormorant.sim.render import Box, Capsule, Plane, Scene, StereoRenderer, WaterOptics
+from cormorant.sim.scenarios import CameraConfig, Scenario
+
+JAW_THICK_M = 0.03
+JAW_HEIGHT_M = 0.045
+GONE_HEIGHT_M = 0.5
+
+
+def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) -> StereoCalibration:
+    calib = StereoCalibration.ideal(
+        cam.width, cam.height, cam.focal_px, cam.baseline_m, platform_T_camera
+    )
+    calib.D_l = np.asarray(cam.distortion, np.float64)
+    calib.D_r = np.asarray(cam.distortion, np.float64)
+    return calib
+
+
+class BandNoise:
+    """A band-limited signal of unit rms: a sum of sinusoids with seeded frequencies/phases."""
+
+    def __init__(self, rng: np.random.Generator, band_hz: tuple[float, float], n: int = 9):
+        lo, hi = band_hz
+        self.f = rng.uniform(lo, hi, n)
+        self.ph = rng.uniform(0, 2 * np.pi, n)
+        a = rng.uniform(0.5, 1.0, n)
+        self.a = a / math.sqrt(float(np.sum(a**2)) / 2.0)
+
+    def __call__(self, t: float) -> float:
+        return float(np.sum(self.a * np.sin(2 * np.pi * self.f * t + self.ph)))
+
+
+class Feasibility:
+    """Eqs 1-3 of seed 000 for a landing at (x, y) in the platform frame, angle theta."""
+
+    def __init__(self, x: float, y: float, theta: float, cfg: ClampConfig) -> None:
+        tb = math.tan(math.radians(cfg.beta_deg))
+        chamfer = (cfg.l_m - abs(x)) * tb
+        self.delta_m = chamfer + cfg.w_m * abs(math.sin(theta)) - abs(y)  # eq 1
+        self.theta_max_rad = max(0.0, math.atan((cfg.d_eff_m - abs(y) + chamfer) / cfg.l_m))
+        self.phi = max(self.delta_m - cfg.d_eff_m, abs(theta) - self.theta_max_rad)  # eq 3
+        self.feasible = self.phi <= 0.0
+
+
+def _smoothstep(x: float) -> float:
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3 - 2 * x)
+
+
+class UaavWorld:
+    profile = "uaav"
+
+    def __init__(self, scenario: Scenario, seed: int = 1, settings: Settings | None = None):
+        self.spec = scenario
+        self.scenario = scenario.name
+        self.seed = seed
+        self.cfg: ClampConfig = (settings or Settings()).clamp
+        u = scenario.uaav
+        self.u = u
+        ss = np.random.SeedSequence(seed)
+        streams = [np.random.default_rng(s) for s in ss.spawn(6)]
+        r_phys, r_press, r_render, r_tex, r_fx, r_net = streams
+        self.rng = r_phys
+        self.rng_press = r_press
+        cam = scenario.camera
+        self.platform_T_camera = g.look_at(np.array(cam.position_m), np.array(cam.look_at_m))
+        self.camera_T_platform = g.inv(self.platform_T_camera)
+        self.calibration = make_calibration(cam, self.platform_T_camera)
+        self.clamp = ClampMechanism(self.cfg)
+        self._t = 0.0
+        self.stamp_offset = 0.0
+
+        # the vehicle (or debris) and its story
+        self.object = u.object
+        self.phase = "approaching" if u.object != "none" else "empty"
+        self.phase_t0 = 0.0
+        self.theta_land = math.radians(u.angle_deg)
+        self.landing = (u.offset_x_m, u.offset_y_m, self.theta_land)
+        self.feas = Feasibility(u.offset_x_m, u.offset_y_m, self.theta_land, self.cfg)
+        radius = u.gear.radius_m if u.object == "gear" else u.debris_size_m[2] / 2
+        self.z_rest = radius
+        self.x, self.y = u.offset_x_m - 0.04, u.offset_y_m - 0.05
+        self.z = u.start_height_m
+        self.theta = self.theta_land + math.radians(8.0)
+        self.wobble = BandNoise(r_phys, (0.3, 0.9), 4)
+        self.wobble_y = BandNoise(r_phys, (0.3, 0.9), 4)
+        self.fluct = BandNoise(r_press, u.fluct_band_hz)
+        self.cop_x = BandNoise(r_press, u.fluct_band_hz)
+        self.cop_y = BandNoise(r_press, u.fluct_band_hz)
+        self.tare = r_press.normal(0, 0.02, 4)
+        self.touchdown_t: float | None = None
+        self.press_attempts = 0
+        self.jammed = False
+        self.guided = False
+        self.load_n = 0.0
+        self.forces = (0.0, 0.0, 0.0, 0.0)
+        self.contact = False
+
+        # water clutter
+        w = scenario.water
+        self.snow = MarineSnow(r_fx, w.snow_per_m3, (0.45, 0.5, 0.3), w.current_mps)
+        self.snow.centre = np.array([0.0, -0.05, 0.2])
+        self.bubbles = Bubbles(r_fx, w.bubbles_per_s, (-0.3, -0.25, -0.05), (0.3, 0.3, 0.45))
+        self.net = DriftingNet(r_net, scenario.net) if scenario.net.enabled else None
+
+        # static scene and textures
+        texel = 0.0006
+        deck_w, deck_h = 0.70, 0.80
+        deck_tex = textures.platform_texture(r_tex, int(deck_h / texel), int(deck_w / texel), texel)
+        sand = textures.sand_texture(r_tex, 700, 700)
+        self.planes = [
+            Plane(g.pose(), deck_tex, texel, -deck_w / 2, -0.40, key="deck"),
+            Plane(g.pose(t=(0, 0, -0.30)), sand, 0.003, -1.05, -1.05, key="sand"),
+        ]
+        self.skid_detail = textures.detail_texture(r_tex)
+        self.jaw_detail = textures.detail_texture(r_tex)
+        self.debris_detail = textures.detail_texture(r_tex)
+        optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn)
+        self.renderer = StereoRenderer(self.calibration, optics, r_render)
+
+    # -- SimWorld ---------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self._t
+
+    def finished(self) -> bool:
+        if self._t >= self.spec.duration_s:
+            return True
+        return self.phase == "gone" and self._t - self.phase_t0 > 1.0
+
+    def step(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        self._t += dt
+        self._vehicle(dt)
+        width = self._object_width() if self._between_jaws() else None
+        self.clamp.step(dt, width)
+        self._guide()
+        self._pressure()
+        self.snow.step(dt)
+        self.bubbles.step(dt)
+        if self.net is not None:
+            self.net.step(dt)
+
+    def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.renderer.render(self.platform_T_camera, self.scene())
+
+    def pressure_forces_n(self) -> tuple[float, float, float, float]:
+        return self.forces
+
+    def clamp_command(self, cmd: ClampCmd) -> None:
+        self.clamp.command(cmd)
+
+    def clamp_status(self) -> ClampStatus:
+        return self.clamp.status(self._t + self.stamp_offset)
+
+    def nav_pose(self) -> NavPose:
+        return NavPose(stamp=self._t + self.stamp_offset, position_m=(0.0, 0.0, 0.0), yaw_rad=0.0)
+
+    def nav_reset(self, reset: NavReset) -> None:
+        """The UAAV station has no navigation sensor; a reset is ignored."""
+
+    def thruster_command(self, cmd: ThrusterCmd) -> None:
+        """The UAAV station has no thrusters; a command is ignored."""
+
+    # -- the vehicle ------------------------------------------------------------------------
+    def _set_phase(self, phase: str) -> None:
+        self.phase = phase
+        self.phase_t0 = self._t
+
+    def _vehicle(self, dt: float) -> None:
+        u = self.u
+        tau = self._t - self.phase_t0
+        if self.phase == "approaching":
+            self._hover(1.0)
+            if self._t >= u.start_delay_s:
+                self._set_phase("descending")
+        elif self.phase == "descending":
+            self.z -= u.descent_speed_mps * dt
+            total = max(u.start_height_m - self.z_rest, 1e-6)
+            frac = 1.0 - max(self.z - self.z_rest, 0.0) / total
+            self._hover(1.0 - frac)
+            if self.z <= self.z_rest:
+                self.z = self.z_rest
+                self._touchdown()
+        elif self.phase == "landed" and self.object == "gear":
+            since = self._t - (self.touchdown_t or 0.0)
+            if since >= u.hold_s and (self.press_attempts == 0 or tau >= u.retry_s):
+                self.press_attempts += 1
+                self._set_phase("pressing")
+        elif self.phase == "pressing":
+            if tau >= min(1.5, u.press_timeout_s) and not self._gripped():
+                self._set_phase("lifting")
+            elif tau >= u.press_timeout_s:
+                self._set_phase("landed")  # gives up, rests, retries after retry_s
+        elif self.phase == "lifting":
+            if tau > 0.1:
+                self.z += u.liftoff_speed_mps * dt
+                self.y += 0.02 * dt * math.sin(3.0 * tau)
+            if self.z >= GONE_HEIGHT_M:
+                self._set_phase("gone")
+
+    def _hover(self, amount: float) -> None:
+        """Approach path: from behind and to the side toward the landing point, swaying."""
+        u = self.u
+        a = u.approach_wobble_m * amount
+        lx, ly, lth = self.landing
+        self.x = lx - 0.04 * amount + a * self.wobble(self._t)
+        self.y = ly - 0.05 * amount + a * self.wobble_y(self._t)
+        self.theta = lth + math.radians(8.0) * amount * math.cos(1.7 * self._t)
+
+    def _touchdown(self) -> None:
+        self.touchdown_t = self._t
+        self.x, self.y, self.theta = self.landing
+        self._set_phase("landed")
+        # the chamfer on the jaws' tops slides a gear that lands on them inward
+        hw = self._half_width(self.theta)
+        room = self.clamp.gap_m / 2 - hw
+        if room > 0 and abs(self.x) > room:
+            self.x = math.copysign(room, self.x)
+
+    # -- the jaws on the gear ----------------------------------------------------------------
+    def _half_width(self, theta: float) -> float:
+        """Half the gear's (or debris') extent along the clamp axis x."""
+        if self.object == "debris":
+            sx, sy, _ = self.u.debris_size_m
+            return 0.5 * (sx * abs(math.cos(theta)) + sy * abs(math.sin(theta)))
+        gr = self.u.gear
+        return (
+            0.5 * gr.spacing_m * abs(math.cos(theta))
+            + 0.5 * gr.length_m * abs(math.sin(theta))
+            + gr.radius_m
+        )
+
+    def _on_deck(self) -> bool:
+        return self.phase in ("landed", "pressing") or (
+            self.phase == "lifting" and self.z < self.z_rest + 0.01
+        )
+
+    def _between_jaws(self) -> bool:
+        return self.object != "none" and self._on_deck()
+
+    def _object_width(self) -> float:
+        """Width the jaws squeeze: the full extent when they touch both sides, else none."""
+        hw = self._half_width(self.theta)
+        return 2 * hw
+
+    def _guide(self) -> None:
+        """Jaws closing on the object push it toward the clamp axis; a feasible gear turns to 0."""
+        if not self._between_jaws():
+            return
+        half_gap = self.clamp.gap_m / 2
+        hw = self._half_width(self.theta)
+        if self.object == "gear" and hw > half_gap:
+            if self.feas.feasible:
+                self.guided = True
+                self.theta = self._theta_for_half_width(half_gap)
+            else:
+                self.jammed = True
+        hw = self._half_width(self.theta)
+        room = max(0.0, half_gap - hw)
+        if abs(self.x) > room:
+            self.x = math.copysign(room, self.x)
+
+    def _theta_for_half_width(self, half: float) -> float:
+        """The largest |theta| (same sign as now, not larger than now) whose footprint fits."""
+        th = abs(self.theta)
+        if self._half_width(th) <= half:
+            return self.theta
+        lo, hi = 0.0, th
+        if self._half_width(0.0) >= half:
+            return 0.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if self._half_width(mid) > half:
+                hi = mid
+            else:
+                lo = mid
+        return math.copysign(lo, self.theta)
+
+    def _gripped(self) -> bool:
+        """The jaws touch the object on both sides (it cannot lift off)."""
+        return self._between_jaws() and self.clamp.load_n > 0.5
+
+    def held(self) -> bool:
+        return (
+            self._gripped() and not self.jammed and self.clamp.load_n >= 0.25 * self.cfg.hold_load_n
+        )
+
+    # -- the four sensors ------------------------------------------------------------------
+    def _pressure(self) -> None:
+        u = self.u
+        t = self._t
+        load = 0.0
+        live = self.object == "gear"
+        weight = u.weight_n if live else u.debris_weight_n
+        if self.touchdown_t is not None and self.phase != "gone":
+            tau = t - self.touchdown_t
+            rise = 1.0 - math.exp(-tau / 0.02)
+            if live:
+                impact = u.impact_frac * math.exp(-tau / 0.15) * math.cos(2 * math.pi * 4.0 * tau)
+            else:
+                impact = 0.5 * u.impact_frac * math.exp(-tau / 0.05)
+            load = weight * rise * (1.0 + impact)
+            if self.phase == "pressing":
+                ptau = t - self.phase_t0
+                load += weight * u.press_frac * _smoothstep(ptau / u.press_rise_s)
+            elif self.phase == "lifting":
+                ptau = t - self.phase_t0
+                load = weight * (1.0 + u.press_frac) * math.exp(-ptau / 0.12)
+            if live:
+                gain = 1.6 if self.phase == "pressing" else 1.0
+                load *= 1.0 + gain * u.fluct_frac * self.fluct(t)
+        self.load_n = max(load, 0.0)
+        a, b = u.sensor_half_span_m
+        x, y = self.x, self.y
+        if live:
+            x += 0.006 * self.cop_x(t)
+            y += 0.006 * self.cop_y(t)
+        x = min(max(x, -a), a)
+        y = min(max(y, -b), b)
+        wl, wr = (a - x) / (2 * a), (a + x) / (2 * a)
+        wf, wb = (b + y) / (2 * b), (b - y) / (2 * b)
+        shares = np.array([wl * wf, wr * wf, wl * wb, wr * wb])
+        noise = self.rng_press.normal(0.0, u.sensor_noise_n, 4)
+        f = self.load_n * shares + self.tare + noise
+        self.forces = tuple(float(v) for v in f)  # type: ignore[assignment]
+
+    # -- the picture -----------------------------------------------------------------------
+    def _skids(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        gr = self.u.gear
+        R = g.rot_z(self.theta)
+        c = np.array([self.x, self.y, self.z])
+        out = []
+        for side in (-1.0, 1.0):
+            a = c + R @ np.array([side * gr.spacing_m / 2, -gr.length_m / 2 + gr.radius_m, 0.0])
+            b = c + R @ np.array([side * gr.spacing_m / 2, gr.length_m / 2 - gr.radius_m, 0.0])
+            out.append((a, b))
+        return out
+
+    def scene(self) -> Scene:
+        sc = Scene(planes=self.planes)
+        half_gap = self.clamp.gap_m / 2
+        jaw_half = (JAW_THICK_M / 2, self.cfg.l_m, JAW_HEIGHT_M / 2)
+        for side in (-1.0, 1.0):
+            cx = side * (half_gap + JAW_THICK_M / 2)
+            sc.solids.append(
+                Box(
+                    g.pose(t=(cx, 0.0, JAW_HEIGHT_M / 2)),
+                    jaw_half,
+                    (40.0, 125.0, 225.0),
+                    self.jaw_detail,
+                    contrast=0.55,
+                )
+            )
+        if self.object == "gear" and self.phase != "gone":
+            for a, b in self._skids():
+                sc.solids.append(
+                    Capsule(a, b, self.u.gear.radius_m, (175.0, 180.0, 185.0), self.skid_detail)
+                )
+        elif self.object == "debris" and self.phase != "gone":
+            half = tuple(0.5 * v for v in self.u.debris_size_m)
+            sc.solids.append(
+                Box(
+                    g.pose(g.rot_z(self.theta), (self.x, self.y, self.z)),
+                    half,  # type: ignore[arg-type]
+                    (70.0, 105.0, 120.0),
+                    self.debris_detail,
+                    contrast=0.7,
+                )
+            )
+        if self.net is not None:
+            sc.lines.append(self.net.lines())
+        sc.particles.append(self.snow.particles())
+        if len(self.bubbles.pos):
+            sc.particles.append(self.bubbles.particles())
+        return sc
+
+    # -- truth -----------------------------------------------------------------------------
+    def truth(self) -> SimTruth:
+        st = self._t + self.stamp_offset
+        extras: dict = {
+            "load_n": self.load_n,
+            "object": self.object,
+            "feasible": self.feas.feasible,
+            "phi": self.feas.phi,
+            "theta_max_rad": self.feas.theta_max_rad,
+            "landing_platform": list(self.landing),
+            "jammed": self.jammed,
+            "guided": self.guided,
+            "press_attempts": self.press_attempts,
+            "clamp_load_n": self.clamp.load_n,
+            "clamp_fault": self.clamp.fault,
+            "touchdown_t": self.touchdown_t,
+        }
+        kw: dict = {}
+        visible = self.phase not in ("gone", "empty")
+        if self.object == "gear" and visible:
+            c_p = np.array([self.x, self.y, self.z])
+            d_p = np.array([-math.sin(self.theta), math.cos(self.theta), 0.0])
+            R = self.camera_T_platform[:3, :3]
+            kw = {
+                "gear_center_m": tuple(float(v) for v in g.apply(self.camera_T_platform, c_p)),
+                "gear_direction": tuple(float(v) for v in R @ d_p),
+                "gear_spacing_m": self.u.gear.spacing_m,
+                "gear_center_platform_m": (self.x, self.y, self.z),
+                "gear_yaw_platform_rad": self.theta,
+            }
+            extras["skid_radius_m"] = self.u.gear.radius_m
+            extras["skid_length_m"] = self.u.gear.length_m
+        elif self.object == "debris" and visible:
+            extras["debris_center_platform_m"] = [self.x, self.y, self.z]
+            extras["debris_size_m"] = list(self.u.debris_size_m)
+        if self.net is not None:
+            extras["net_center_platform_m"] = [*self.net.centre_m().tolist(), self.net.cfg.height_m]
+        return SimTruth(
+            stamp=st,
+            scenario=self.scenario,
+            profile="uaav",
+            clamp_gap_m=self.clamp.gap_m,
+            held=self.held(),
+            phase=self.phase,
+            extras=extras,
+            **kw,
+        )
