@@ -1,0 +1,159 @@
+"""The statechart service on the bus: ``ServiceNode(bus, settings, clock, profile=...)``.
+
+Subscribes to the perception outputs, clamp status and navigation, watches the drivers'
+liveliness, answers operator commands on the ``service/command`` queryable, and publishes state,
+events and actuator commands. All decisions are made by :class:`ChartService`; this class only
+moves messages. A tick thread paced by wall time fires the timeouts and runs the control loop on
+the *given* clock, so a test's virtual clock stays under the test's control.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+import zenoh
+
+from cormorant.bus import keys as K
+from cormorant.bus.codec import CodecError, decode, encode
+from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.session import Bus
+from cormorant.charts.outputs import FanOut, Outputs
+from cormorant.charts.service import ChartService
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.msgs.types import (
+    ClampCmd,
+    ClampStatus,
+    CommandReply,
+    Event,
+    GearResult,
+    MarkerResult,
+    NavPose,
+    NavReset,
+    OperatorCommand,
+    StateMsg,
+    TactileResult,
+    ThrusterCmd,
+)
+
+log = logging.getLogger("cormorant.service")
+
+
+class BusOutputs:
+    """Chart outputs published on the dock's keys."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+
+    def clamp(self, cmd: ClampCmd) -> None:
+        self.bus.publish(K.CLAMP_CMD, cmd)
+
+    def thrusters(self, cmd: ThrusterCmd) -> None:
+        self.bus.publish(K.THRUSTERS_CMD, cmd)
+
+    def nav_reset(self, msg: NavReset) -> None:
+        self.bus.publish(K.NAV_RESET, msg)
+
+    def event(self, ev: Event) -> None:
+        self.bus.publish(K.EVENT, ev)
+
+    def state(self, st: StateMsg) -> None:
+        self.bus.publish(K.STATE, st)
+
+
+class ServiceNode:
+    def __init__(
+        self,
+        bus: Bus,
+        settings: Settings,
+        clock: Clock,
+        profile: str | None = None,
+        scenario: str | None = None,
+        tap: Outputs | None = None,
+    ) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.clock = clock
+        self.profile = profile or settings.sim.profile
+        outs: Outputs = BusOutputs(bus) if tap is None else FanOut(BusOutputs(bus), tap)
+        self.service = ChartService(settings, clock, outs, self.profile, scenario=scenario)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._handles: list[Any] = []
+        self.watcher: AliveWatcher | None = None
+        self._started = False
+        self._closed = False
+
+    def start(self) -> ServiceNode:
+        if self._started:
+            return self
+        self._started = True
+        b, svc = self.bus, self.service
+        if self.profile == "uaav":
+            b.subscribe(K.GEAR, GearResult, svc.handle)
+            b.subscribe(K.TACTILE, TactileResult, svc.handle)
+            b.subscribe(K.CLAMP_STATUS, ClampStatus, svc.handle)
+        else:
+            b.subscribe(K.MARKER, MarkerResult, svc.handle)
+            b.subscribe(K.NAV, NavPose, svc.handle)
+        self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
+        self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
+        b.declare_alive("service")
+        self._thread = threading.Thread(target=self._loop, name="cormorant-service", daemon=True)
+        self._thread.start()
+        return self
+
+    def _loop(self) -> None:
+        period = self.settings.charts.tick_period_s
+        while not self._stop.wait(period):
+            try:
+                self.service.tick()
+            except Exception:  # keep deciding; the error is logged once per occurrence
+                log.exception("service tick failed")
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            cmd = decode(payload, OperatorCommand)
+        except CodecError as exc:
+            reply = CommandReply(
+                stamp=self.clock.now(),
+                accepted=False,
+                reason=f"bad command: {exc}",
+                state=self.service.leaf,
+            )
+        else:
+            try:
+                self.bus.publish(K.OPERATOR_CMD, cmd)
+            except Exception:
+                log.exception("cannot record the operator command")
+            reply = self.service.command(cmd)
+        query.reply(self.bus.keys.service_command, encode(reply))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for h in self._handles:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        self._handles = []
+
+
+def send_command(bus: Bus, cmd: OperatorCommand, timeout_s: float = 3.0) -> CommandReply | None:
+    """Send an operator command as a query and return the service's reply (None: no service)."""
+    replies = bus.session.get(bus.keys.service_command, payload=encode(cmd), timeout=timeout_s)
+    for r in replies:
+        if r.ok is not None:
+            try:
+                return decode(r.ok.payload.to_bytes(), CommandReply)
+            except CodecError:
+                return None
+    return None

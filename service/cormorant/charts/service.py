@@ -1,0 +1,191 @@
+"""The decision core of the service, without the bus: messages in, chart, outputs out.
+
+:class:`ChartService` is what ``ServiceNode`` runs on the bus and what the in-process scenario
+runner drives on a virtual clock, so both exercise exactly the same code. It is thread-safe (one
+lock): bus callbacks, the tick thread and operator queries may call it concurrently.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+from cormorant.charts.auv import AuvLogic
+from cormorant.charts.logic import ChartLogic
+from cormorant.charts.outputs import Outputs
+from cormorant.charts.runtime import ChartRuntime, StepOutcome
+from cormorant.charts.uaav import UaavLogic
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.msgs.types import (
+    ClampStatus,
+    CommandReply,
+    Event,
+    GearResult,
+    MarkerResult,
+    Message,
+    NavPose,
+    OperatorCommand,
+    TactileResult,
+)
+
+_LOGIC: dict[str, type[ChartLogic]] = {"uaav": UaavLogic, "auv": AuvLogic}
+
+
+def make_logic(profile: str, settings: Settings, clock: Clock, outputs: Outputs) -> ChartLogic:
+    try:
+        return _LOGIC[profile](settings, clock, outputs)
+    except KeyError:
+        raise ValueError(f"unknown profile {profile!r} (choose from uaav, auv)") from None
+
+
+class ChartService:
+    def __init__(
+        self,
+        settings: Settings,
+        clock: Clock,
+        outputs: Outputs,
+        profile: str = "uaav",
+        scenario: str | None = None,
+        charts_dir: Path | None = None,
+    ) -> None:
+        self.settings = settings
+        self.clock = clock
+        self.out = outputs
+        self.profile = profile
+        self._lock = threading.RLock()
+        self.logic = make_logic(profile, settings, clock, outputs)
+        self.logic.scenario = scenario
+        with self._lock:
+            self.runtime = ChartRuntime(self.logic, clock, charts_dir or settings.charts.charts_dir)
+        self._last_state_t = float("-inf")
+        self._last_leaf: str | None = None
+        self._next_control = clock.now()
+        self.events_sent = 0
+        self.publish_state(force=True)
+
+    # -- inputs ------------------------------------------------------------------------------------
+    def handle(self, msg: Message) -> list[StepOutcome]:
+        """One bus message: update the logic's view, send the chart events it implies."""
+        with self._lock:
+            names: list[str] = []
+            lg = self.logic
+            if isinstance(msg, GearResult) and isinstance(lg, UaavLogic):
+                names = lg.on_gear(msg)
+            elif isinstance(msg, TactileResult) and isinstance(lg, UaavLogic):
+                names = lg.on_tactile(msg)
+            elif isinstance(msg, ClampStatus) and isinstance(lg, UaavLogic):
+                names = lg.on_clamp_status(msg)
+            elif isinstance(msg, MarkerResult) and isinstance(lg, AuvLogic):
+                names = lg.on_marker(msg)
+            elif isinstance(msg, NavPose) and isinstance(lg, AuvLogic):
+                names = lg.on_nav(msg)
+            outs = [self._send(n) for n in names]
+            self.tick()
+            return outs
+
+    def send(self, name: str) -> StepOutcome:
+        """Send a raw chart event (tests and tools)."""
+        with self._lock:
+            return self._send(name)
+
+    def _send(self, name: str) -> StepOutcome:
+        self.events_sent += 1
+        out = self.runtime.send(name)
+        self.publish_state()
+        return out
+
+    def driver_alive(self, driver: str, alive: bool) -> StepOutcome | None:
+        with self._lock:
+            if self.logic.driver_alive(driver, alive):
+                self.logic.publish_event(
+                    "info", "driver_lost", f"liveliness of {driver} lost", driver=driver
+                )
+                return self._send("driver_lost")
+            return None
+
+    def command(self, cmd: OperatorCommand) -> CommandReply:
+        """An operator command, through the chart: accepted, or refused with the reason."""
+        with self._lock:
+            lg = self.logic
+            lg.publish_event(
+                "operator",
+                cmd.command,
+                f"operator command from {cmd.operator}",
+                operator=cmd.operator,
+                request_id=cmd.request_id,
+                target_gap_m=cmd.target_gap_m,
+            )
+            if (
+                cmd.command == "close"
+                and cmd.target_gap_m is not None
+                and isinstance(lg, UaavLogic)
+            ):
+                lg.operator_target(cmd.target_gap_m)
+            before = self.runtime.leaf
+            out = self._send(f"op_{cmd.command}")
+            if out.error:
+                accepted, reason = False, f"chart error: {out.error}"
+            elif out.refusal:
+                accepted, reason = False, out.refusal
+            elif not out.transitions:
+                accepted = False
+                reason = f"{cmd.command!r} is not allowed in {before}"
+                lg.publish_event("refusal", cmd.command, reason, operator=cmd.operator)
+            else:
+                accepted, reason = True, f"{before} -> {self.runtime.leaf}"
+            return CommandReply(
+                stamp=self.clock.now(),
+                accepted=accepted,
+                reason=reason,
+                state=self.runtime.leaf,
+                request_id=cmd.request_id,
+            )
+
+    # -- time --------------------------------------------------------------------------------------
+    def tick(self) -> None:
+        """Fire due timeouts, run the control loop at its rate, republish the state at 1 Hz."""
+        with self._lock:
+            now = self.clock.now()
+            for name in self.logic.timers.due(now):
+                self._send(name)
+            period = 1.0 / self.settings.control.thruster_rate_hz
+            if self.profile == "auv" and now >= self._next_control:
+                self.logic.control_tick(now)
+                self._next_control = max(self._next_control + period, now - period)
+            self.publish_state()
+
+    def publish_state(self, force: bool = False) -> None:
+        now = self.clock.now()
+        leaf = self.runtime.leaf
+        if (
+            force
+            or leaf != self._last_leaf
+            or now - self._last_state_t >= (self.settings.charts.state_period_s)
+        ):
+            self._last_leaf = leaf
+            self._last_state_t = now
+            self.out.state(self.runtime.state_msg())
+
+    # -- views -------------------------------------------------------------------------------------
+    @property
+    def leaf(self) -> str:
+        return self.runtime.leaf
+
+    @property
+    def configuration(self) -> list[str]:
+        return self.runtime.configuration
+
+    def info(self) -> dict[str, Any]:
+        with self._lock:
+            return {
+                "profile": self.profile,
+                "active": self.configuration,
+                "trial_id": self.logic.trial_id,
+                "trials": list(self.logic.trials_done),
+                "timers": self.logic.timers.pending(),
+            }
+
+
+__all__ = ["ChartService", "make_logic", "Event"]

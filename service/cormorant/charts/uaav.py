@@ -1,0 +1,345 @@
+"""Guards and actions of the ``uaav`` chart (seed 000): vision + touch confirm, then clamp.
+
+Bus messages become chart events here, filtered: every *detected* gear result is a ``gear`` event
+(frame rate), tactile results contribute only their detector events (``contact``, ``settled``,
+``release_intent``, ``detached``, ``static_load``; the 200 Hz samples are state, not events), and
+clamp status becomes ``clamp_reached`` / ``clamp_load`` / ``clamp_opened`` / ``clamp_fault`` edges.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from cormorant.charts.logic import ChartLogic
+from cormorant.charts.outputs import Outputs
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.control.clamp import closure_target_m, feasibility
+from cormorant.msgs.types import ClampCmd, ClampStatus, GearResult, TactileResult
+
+_REACH_TOL_M = 0.003
+_OPEN_TOL_M = 0.005
+
+
+class UaavLogic(ChartLogic):
+    profile = "uaav"
+    exported = ChartLogic.exported + (
+        "gear_in_touchdown_zone",
+        "clamp_feasible",
+        "vision_confirms",
+        "tactile_confirms",
+        "vision_and_tactile_confirm",
+        "why_not_confirmed",
+        "refuse_infeasible",
+        "ensure_open",
+        "plan_closure",
+        "close_fast",
+        "close_gradually",
+        "in_fast_phase",
+        "stop_clamp",
+        "take_baseline",
+        "note_release_intent",
+        "open_fast",
+        "note_detached",
+        "detached_seen",
+    )
+
+    def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
+        super().__init__(settings, clock, outputs)
+        self.watched = list(settings.charts.watched_uaav)
+        self.gear: GearResult | None = None
+        self.gear_t: float | None = None
+        self.tactile: TactileResult | None = None
+        self.contact_t: float | None = None
+        self.clamp_status: ClampStatus | None = None
+        self.phase = "idle"  # idle | fast | slow | holding | opening | open
+        self.cmd_gap: float | None = None
+        self._seen_moving = False
+        self._reached_sent = True
+        self._load_sent = False
+        self._fault: str | None = None
+        self.target_gap_m: float | None = None
+        self.baseline_n: float | None = None
+        self.detached_flag = False
+        self.confirmed = False  # both confirmed since this touchdown began
+        self.closed_without_confirmation = 0  # a safety counter the tests watch; must stay 0
+
+    # -- inputs: messages to filtered chart events ------------------------------------------------
+    def on_gear(self, msg: GearResult) -> list[str]:
+        if not msg.detected:
+            return []
+        self.gear, self.gear_t = msg, self.now()
+        return ["gear"]
+
+    def on_tactile(self, msg: TactileResult) -> list[str]:
+        self.tactile = msg
+        events = []
+        for ev in msg.events:
+            if ev.type == "contact":
+                self.contact_t = self.now()
+            elif ev.type == "detached":
+                self.contact_t = None
+            events.append(ev.type)
+        return events
+
+    def on_clamp_status(self, st: ClampStatus) -> list[str]:
+        self.clamp_status = st
+        events: list[str] = []
+        if st.fault and st.fault != self._fault:
+            self._fault = st.fault
+            self.decide(fault=st.fault, load_n=st.load_n, gap_m=st.gap_m)
+            events.append("clamp_fault")
+        elif not st.fault:
+            self._fault = None
+        closing = self.phase in ("fast", "slow")
+        if closing and st.moving:
+            self._seen_moving = True
+        if closing and not self._load_sent and st.load_n >= self.settings.clamp.hold_load_n:
+            self._load_sent = True
+            self.decide(load_n=round(st.load_n, 2), gap_m=round(st.gap_m, 4))
+            events.append("clamp_load")
+        if closing and not self._reached_sent and not st.moving:
+            near = self.cmd_gap is not None and abs(st.gap_m - self.cmd_gap) <= _REACH_TOL_M
+            if self._seen_moving or near:
+                self._reached_sent = True
+                self.decide(gap_m=round(st.gap_m, 4), load_n=round(st.load_n, 2))
+                events.append("clamp_reached")
+        if self.phase == "opening" and self._is_open(st):
+            self.phase = "open"
+            events.append("clamp_opened")
+        return events
+
+    def _is_open(self, st: ClampStatus) -> bool:
+        return st.limit_open or st.gap_m >= self.settings.clamp.gap_open_m - _OPEN_TOL_M
+
+    # -- guards ----------------------------------------------------------------------------------
+    def _gear_fresh(self) -> bool:
+        return (
+            self.gear is not None
+            and self.gear_t is not None
+            and self.now() - self.gear_t <= self.settings.charts.vision_confirm_age_s
+        )
+
+    def gear_in_touchdown_zone(self) -> bool:
+        ok = self._gear_fresh() and bool(self.gear and self.gear.in_touchdown_zone)
+        self.decide(in_touchdown_zone=ok)
+        return ok
+
+    def _feasibility(self) -> tuple[bool, dict[str, Any]]:
+        g = self.gear
+        if g is None:
+            return False, {"feasible": False, "why": "no gear"}
+        if g.feasible is not None:
+            vals: dict[str, Any] = {"feasible": g.feasible}
+            if g.phi_m is not None:
+                vals["phi"] = round(g.phi_m, 4)
+            if g.theta_max_rad is not None:
+                vals["theta_max_deg"] = round(math.degrees(g.theta_max_rad), 1)
+            if g.yaw_platform_rad is not None:
+                vals["theta_deg"] = round(math.degrees(g.yaw_platform_rad), 1)
+            return bool(g.feasible), vals
+        if g.center_platform_m is None or g.yaw_platform_rad is None:
+            return False, {"feasible": False, "why": "gear pose in the platform frame unknown"}
+        f = feasibility(
+            g.center_platform_m[0], g.center_platform_m[1], g.yaw_platform_rad, self.settings.clamp
+        )
+        return f.feasible, {
+            "feasible": f.feasible,
+            "phi": round(f.phi_m, 4),
+            "theta_max_deg": round(math.degrees(f.theta_max_rad), 1),
+            "theta_deg": round(math.degrees(g.yaw_platform_rad), 1),
+        }
+
+    def clamp_feasible(self) -> bool:
+        ok, vals = self._feasibility()
+        self.decide(**vals)
+        return ok
+
+    def vision_confirms(self) -> bool:
+        return self.gear_in_touchdown_zone() and self.clamp_feasible()
+
+    def tactile_confirms(self) -> bool:
+        t = self.tactile
+        ok = self.contact_t is not None and t is not None and t.state != "empty"
+        self.decide(tactile_contact=ok, total_n=round(t.total_n, 2) if t else None)
+        return ok
+
+    def vision_and_tactile_confirm(self) -> bool:
+        v = self.vision_confirms()
+        t = self.tactile_confirms()
+        if v and t:
+            self.confirmed = True
+        return v and t
+
+    def why_not_confirmed(self) -> str:
+        missing = []
+        if not self.vision_confirms():
+            missing.append("vision (gear feasible in the touchdown zone)")
+        if not self.tactile_confirms():
+            missing.append("tactile contact")
+        return "cannot close without " + " and ".join(missing)
+
+    def in_fast_phase(self) -> bool:
+        return self.phase == "fast"
+
+    def detached_seen(self) -> bool:
+        return self.detached_flag
+
+    # -- actions ---------------------------------------------------------------------------------
+    def _send(self, action: str, source: str = "service", reason: str = "", **kw: Any) -> None:
+        if action in ("close", "move") and not self._closing_allowed():
+            # defence in depth: the chart's guards already demand both confirmations
+            self.closed_without_confirmation += 1
+            self.publish_event("refusal", "clamp_close", "close blocked: not confirmed")
+            return
+        self.cmd_gap = kw.get("target_gap_m")
+        self._seen_moving = False
+        self._reached_sent = action not in ("close", "move")
+        self._load_sent = False
+        self.out.clamp(
+            ClampCmd(stamp=self.now(), action=action, source=source, reason=reason, **kw)  # type: ignore[arg-type]
+        )
+
+    def _closing_allowed(self) -> bool:
+        # entry actions run before sismic adds the state, so check the parent: only docking closes
+        return self.active("docking") and self.confirmed
+
+    def refuse_infeasible(self) -> None:
+        vals = self._feasibility()[1]
+        self.decide(**vals)
+        self.outcome = self.outcome or "refused"
+        why = vals.get("why") or "clamp infeasible (eqs 1-3)"
+        if "phi" in vals:
+            why = f"clamp infeasible: Phi = {vals['phi']:.4f} > 0 (eqs 1-3)"
+        self.refuse(why)
+
+    def ensure_open(self) -> None:
+        st = self.clamp_status
+        if st is not None and self._is_open(st) and not st.moving:
+            return
+        if self.phase in ("opening", "open"):
+            return
+        self.phase = "opening"
+        self._send("open", reason="clamp to the open limit, ready for a landing")
+
+    def plan_closure(self) -> None:
+        self.confirmed = False
+        g = self.gear
+        if g is None:
+            return
+        if g.target_gap_m is not None:
+            target = g.target_gap_m
+        elif g.spacing_m is not None:
+            target = closure_target_m(
+                g.spacing_m, self.settings.charts.skid_diameter_m, self.settings.clamp
+            )
+        else:
+            target = self.settings.clamp.gap_min_m
+        c = self.settings.clamp
+        self.target_gap_m = min(c.gap_open_m, max(c.gap_min_m, target))
+        self.decide(target_gap_m=round(self.target_gap_m, 4), spacing_m=g.spacing_m)
+
+    def close_fast(self) -> None:
+        """Fast to target + margin (still clear of the skids), then :meth:`close_gradually`."""
+        if "contact" not in self.trial_marks:
+            self.trial_marks["contact"] = (
+                self.contact_t if self.contact_t is not None else self.now()
+            )
+        if self.target_gap_m is None:
+            self.plan_closure()
+        target = (
+            self.target_gap_m if self.target_gap_m is not None else self.settings.clamp.gap_min_m
+        )
+        pre = target + self.settings.charts.preclose_margin_m
+        st = self.clamp_status
+        if st is not None and st.gap_m - pre <= _REACH_TOL_M:
+            self.close_gradually()
+            return
+        self.phase = "fast"
+        c = self.settings.clamp
+        self._send(
+            "close",
+            reason="vision and tactile confirm: closing to the constriction",
+            target_gap_m=pre,
+            speed_mps=c.speed_max_mps,
+            max_load_n=c.hold_load_n,
+        )
+
+    def close_gradually(self) -> None:
+        c = self.settings.clamp
+        target = self.target_gap_m if self.target_gap_m is not None else c.gap_min_m
+        self.phase = "slow"
+        self._send(
+            "close",
+            reason="closing gradually to the computed constriction",
+            target_gap_m=target,
+            speed_mps=c.close_speed_mps,
+            max_load_n=c.hold_load_n,
+        )
+
+    def stop_clamp(self, reason: str) -> None:
+        if not self.active("clamping"):
+            self.confirmed = False
+        self.phase = "holding"
+        self.reason = reason
+        self._send("stop", reason=reason)
+
+    def take_baseline(self) -> None:
+        """Locked: the baseline B of eq 11 is the tactile detector's, else the load now."""
+        self.phase = "holding"
+        self.mark("locked")
+        t = self.tactile
+        self.baseline_n = t.baseline_n if t and t.baseline_n else (t.total_n if t else None)
+        self.outcome = "locked"
+        self.decide(baseline_n=self.baseline_n, target_gap_m=self.target_gap_m)
+
+    def note_release_intent(self) -> None:
+        self.mark("intent")
+        self.outcome = "released"
+        self.reason = "release intent (sustained downward thrust)"
+
+    def open_fast(self) -> None:
+        self.confirmed = False
+        self.phase = "opening"
+        src = "operator" if self.by_operator else "service"
+        self._send(
+            "open",
+            source=src,
+            reason="release: opening fast",
+            speed_mps=self.settings.clamp.speed_max_mps,
+        )
+
+    def note_detached(self) -> None:
+        self.detached_flag = True
+        self.trial_marks.setdefault("detached", self.now())
+
+    def actuate_safe(self, why: str) -> None:
+        self.confirmed = False
+        self.phase = "opening"
+        self._send(
+            "open", source="emergency", reason=why, speed_mps=self.settings.clamp.speed_max_mps
+        )
+
+    def begin_trial(self) -> None:
+        if self.trial_id is None:
+            self.detached_flag = False
+            self.target_gap_m = None
+            self.baseline_n = None
+        super().begin_trial()
+
+    def trial_values(self) -> dict[str, Any]:
+        return {
+            "clamp_time_s": self.span("contact", "locked"),
+            "release_time_s": self.span("intent", "detached"),
+            "docking_time_s": self.span("contact", "locked"),
+            "baseline_n": self.baseline_n,
+            "target_gap_m": self.target_gap_m,
+        }
+
+    def operator_target(self, gap_m: float) -> None:
+        """An operator's closure target, never below the computed constriction (no over-squeeze)."""
+        floor = (
+            self.target_gap_m if self.target_gap_m is not None else self.settings.clamp.gap_min_m
+        )
+        self.target_gap_m = min(self.settings.clamp.gap_open_m, max(floor, gap_m))

@@ -1,0 +1,189 @@
+# Cormorant statechart, profile `uaav` (seed 000): the station clamps a UAAV that lands on it.
+# Loaded at run time by sismic (see docs/statecharts.md). Guards and actions are calls into
+# cormorant.charts.uaav.UaavLogic; guards are named after the paper's conditions. Timeouts are
+# named events that the service's clock emits (start_timer / cancel_timer), never the library's.
+statechart:
+  name: uaav
+  description: |
+    Landing on the clamp platform: watch the touchdown zone, confirm with vision AND touch,
+    close gradually to the computed constriction, hold, release on the vehicle's intent.
+  root state:
+    name: station
+    initial: operating
+    states:
+      - name: operating
+        initial: approach
+        transitions:
+          - event: driver_lost
+            target: emergency
+            action: declare_emergency('driver liveliness lost')
+          - event: static_load
+            target: emergency
+            action: declare_emergency('static load without fluctuations')
+          - event: clamp_fault
+            target: emergency
+            action: declare_emergency('clamp fault')
+          - event: op_estop
+            target: emergency
+            action: declare_emergency('operator e-stop')
+        states:
+          - name: approach
+            on entry: |
+              begin_trial()
+              ensure_open()
+            transitions:
+              - event: gear
+                guard: gear_in_touchdown_zone() and clamp_feasible()
+                target: docking
+              - event: gear
+                guard: gear_in_touchdown_zone() and not clamp_feasible()
+                action: refuse_infeasible()
+              - event: contact
+                guard: not vision_confirms()
+                action: refuse('contact without the gear seen in the touchdown zone')
+              - event: op_open
+                action: ensure_open()
+              - event: op_start
+                action: note('watching the touchdown zone')
+          - name: visual_servo
+            # the uaav station does not steer the vehicle; kept so both profiles share the states
+          - name: docking
+            initial: touchdown
+            states:
+              - name: advance
+                # the uaav lands by itself; kept so both profiles share the states
+              - name: touchdown
+                on entry: |
+                  plan_closure()
+                  start_timer('touchdown_timeout', 'touchdown_timeout_s')
+                on exit: cancel_timer('touchdown_timeout')
+                transitions:
+                  - event: contact
+                    guard: vision_and_tactile_confirm()
+                    target: clamping
+                  - event: gear
+                    guard: vision_and_tactile_confirm()
+                    target: clamping
+                  - event: gear
+                    guard: not clamp_feasible()
+                    target: approach
+                    action: refuse_infeasible()
+                  - event: op_close
+                    guard: vision_and_tactile_confirm()
+                    target: clamping
+                  - event: op_close
+                    guard: not vision_and_tactile_confirm()
+                    action: refuse(why_not_confirmed())
+                  - event: op_open
+                    action: ensure_open()
+                  - event: touchdown_timeout
+                    target: approach
+                    action: note('no contact in the touchdown zone')
+              - name: clamping
+                on entry: |
+                  close_fast()
+                  start_timer('clamp_timeout', 'clamp_timeout_s')
+                on exit: cancel_timer('clamp_timeout')
+                transitions:
+                  - event: clamp_reached
+                    guard: in_fast_phase()
+                    action: close_gradually()
+                  - event: clamp_reached
+                    guard: not in_fast_phase()
+                    target: locked
+                    action: note('closed to the computed constriction')
+                  - event: clamp_load
+                    target: locked
+                    action: stop_clamp('load rise, holding')
+                  - event: clamp_timeout
+                    target: emergency
+                    action: declare_emergency('clamp did not close in time')
+                  - event: op_stop
+                    target: touchdown
+                    action: stop_clamp('operator stop')
+                  - event: op_open
+                    target: release
+                    action: operator_release()
+                  - event: op_abort
+                    target: release
+                    action: operator_release()
+          - name: locked
+            on entry: |
+              take_baseline()
+              start_timer('vision_timeout', 'vision_lost_s')
+            on exit: cancel_timer('vision_timeout')
+            transitions:
+              - event: gear
+                action: start_timer('vision_timeout', 'vision_lost_s')
+              - event: vision_timeout
+                target: emergency
+                action: declare_emergency('vision lost while locked')
+              - event: release_intent
+                target: release
+                action: note_release_intent()
+              - event: op_release
+                target: release
+                action: operator_release()
+              - event: op_open
+                target: release
+                action: operator_release()
+              - event: op_abort
+                target: release
+                action: operator_release()
+          - name: release
+            initial: opening
+            states:
+              - name: opening
+                on entry: |
+                  open_fast()
+                  start_timer('open_timeout', 'open_timeout_s')
+                on exit: cancel_timer('open_timeout')
+                transitions:
+                  - event: detached
+                    action: note_detached()
+                  - event: clamp_opened
+                    guard: detached_seen()
+                    target: approach
+                    action: end_trial()
+                  - event: clamp_opened
+                    guard: not detached_seen()
+                    target: detaching
+                  - event: open_timeout
+                    target: emergency
+                    action: declare_emergency('clamp did not open in time')
+                  - event: op_open
+                    action: note('already opening')
+              - name: detaching
+                on entry: start_timer('detach_timeout', 'detach_timeout_s')
+                on exit: cancel_timer('detach_timeout')
+                transitions:
+                  - event: detached
+                    target: approach
+                    action: |
+                      note_detached()
+                      end_trial()
+                  - event: detach_timeout
+                    target: approach
+                    action: end_trial('open_no_detach')
+                  - event: op_open
+                    action: ensure_open()
+      - name: emergency
+        on entry: safe_state()
+        transitions:
+          - event: driver_lost
+            action: declare_emergency('driver liveliness lost')
+          - event: static_load
+            action: declare_emergency('static load')
+          - event: clamp_fault
+            action: declare_emergency('clamp fault')
+          - event: op_estop
+            action: declare_emergency('operator e-stop')
+          - event: op_open
+            action: ensure_open()
+          - event: op_reset
+            guard: reset_allowed()
+            target: operating
+            action: note('operator reset')
+          - event: op_reset
+            guard: not reset_allowed()
+            action: refuse(why_not_reset())

@@ -1,0 +1,388 @@
+"""The charts on a virtual clock, fed with messages we write ourselves."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from cormorant.charts import describe
+from cormorant.charts.diagram import to_mermaid
+from cormorant.charts.loader import ChartError, load_chart
+from cormorant.charts.outputs import ListOutputs
+from cormorant.charts.service import ChartService
+from cormorant.clock import VirtualClock
+from cormorant.config import Settings
+from cormorant.msgs.types import (
+    ClampStatus,
+    GearResult,
+    MarkerResult,
+    NavPose,
+    OperatorCommand,
+    TactileEvent,
+    TactileResult,
+)
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "statecharts"
+
+
+def gear(in_zone: bool = True, feasible: bool | None = True, **kw: object) -> GearResult:
+    return GearResult(
+        stamp=0.0,
+        detected=True,
+        in_touchdown_zone=in_zone,
+        feasible=feasible,
+        spacing_m=0.2,
+        phi_m=-0.01 if feasible else 0.02,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def tactile(*events: str, state: str = "stable", total: float = 9.0) -> TactileResult:
+    return TactileResult(
+        stamp=0.0,
+        state=state,
+        total_n=total,
+        baseline_n=9.0,  # type: ignore[arg-type]
+        events=[TactileEvent(t=0.0, type=e) for e in events],  # type: ignore[arg-type]
+    )
+
+
+def clamp(gap: float, moving: bool = False, load: float = 0.0, **kw: object) -> ClampStatus:
+    return ClampStatus(stamp=0.0, gap_m=gap, moving=moving, load_n=load, **kw)  # type: ignore[arg-type]
+
+
+def op(command: str, **kw: object) -> OperatorCommand:
+    return OperatorCommand(stamp=0.0, command=command, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def uaav() -> tuple[ChartService, VirtualClock, ListOutputs]:
+    clk = VirtualClock(1000.0)
+    out = ListOutputs()
+    svc = ChartService(Settings(), clk, out, "uaav")
+    svc.handle(clamp(0.36, limit_open=True))
+    return svc, clk, out
+
+
+def land_and_lock(svc: ChartService, clk: VirtualClock) -> None:
+    svc.handle(gear())
+    assert svc.leaf == "touchdown"
+    clk.advance(0.1)
+    svc.handle(tactile("contact", state="contact"))
+    assert svc.leaf == "clamping"
+    for g in (0.33, 0.28, 0.24):
+        clk.advance(0.5)
+        svc.handle(gear())
+        svc.handle(clamp(g, moving=g > 0.24))
+    clk.advance(0.5)
+    svc.handle(clamp(0.215, load=22.0))
+    assert svc.leaf == "locked"
+
+
+def test_uaav_nominal_clamps_after_vision_and_touch_then_releases(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    assert svc.configuration == ["station", "operating", "approach"]
+    land_and_lock(svc, clk)
+    closes = [c for c in out.clamps if c.action == "close"]
+    assert closes and all(c.target_gap_m >= 0.2 + 0.012 - 0.002 - 1e-9 for c in closes)
+    assert closes[-1].speed_mps == Settings().clamp.close_speed_mps  # the last part is gradual
+    assert out.clamps[-1].action == "stop"  # load rise stops the jaws early
+    clk.advance(3.0)
+    svc.handle(gear())
+    svc.handle(tactile("release_intent", state="interaction"))
+    assert svc.leaf == "opening" and out.clamps[-1].action == "open"
+    clk.advance(2.0)
+    svc.handle(clamp(0.36, limit_open=True))
+    assert svc.leaf == "detaching"
+    clk.advance(1.0)
+    svc.handle(tactile("detached", state="empty", total=0.0))
+    assert svc.leaf == "approach"
+    end = [e for e in out.events if e.kind == "trial" and e.name == "end"][0]
+    assert end.values["outcome"] == "released"
+    assert end.values["clamp_time_s"] == pytest.approx(2.0)
+    assert end.values["release_time_s"] == pytest.approx(3.0)
+    kinds = {(e.kind, e.target) for e in out.events}
+    assert ("transition", "clamping") in kinds and ("transition", "locked") in kinds
+    locked = next(e for e in out.events if e.target == "locked")
+    assert locked.values["load_n"] == pytest.approx(22.0) and locked.reason
+
+
+def test_contact_without_vision_never_closes(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    svc.handle(tactile("contact", state="contact"))
+    assert svc.leaf == "approach"
+    assert not [c for c in out.clamps if c.action == "close"]
+    assert any(e.kind == "refusal" and "without the gear" in e.reason for e in out.events)
+
+
+def test_vision_without_contact_waits_and_times_out(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    svc.handle(gear())
+    assert svc.leaf == "touchdown"
+    clk.advance(Settings().charts.touchdown_timeout_s + 0.1)
+    svc.tick()
+    assert svc.leaf == "approach"
+    assert not [c for c in out.clamps if c.action == "close"]
+
+
+def test_infeasible_landing_is_refused_with_the_reason(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    svc.handle(gear(feasible=False))
+    svc.handle(tactile("contact", state="contact"))
+    assert svc.leaf == "approach"
+    refusal = next(e for e in out.events if e.kind == "refusal")
+    assert "infeasible" in refusal.reason and refusal.values["phi"] == pytest.approx(0.02)
+
+
+def test_stale_vision_does_not_confirm(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    svc.handle(gear())
+    clk.advance(Settings().charts.vision_confirm_age_s + 0.2)
+    svc.handle(tactile("contact", state="contact"))
+    assert svc.leaf == "touchdown"
+    assert not [c for c in out.clamps if c.action == "close"]
+
+
+def test_vision_lost_while_locked_is_an_emergency_release(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    land_and_lock(svc, clk)
+    clk.advance(Settings().charts.vision_lost_s + 0.05)
+    svc.tick()
+    assert svc.leaf == "emergency"
+    last = out.clamps[-1]
+    assert last.action == "open" and last.source == "emergency" and "vision" in last.reason
+    em = next(e for e in out.events if e.kind == "emergency")
+    assert "vision lost" in em.reason
+
+
+def test_static_load_and_clamp_fault_are_emergencies(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    land_and_lock(svc, clk)
+    svc.handle(tactile("static_load"))
+    assert svc.leaf == "emergency" and out.clamps[-1].source == "emergency"
+    assert svc.command(op("reset")).accepted
+    assert svc.leaf == "approach"
+    svc.handle(clamp(0.36, fault="stall"))
+    assert svc.leaf == "emergency"
+
+
+def test_driver_loss_is_an_emergency_and_blocks_the_reset(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    for d in ("stereo", "pressure", "clamp"):
+        svc.driver_alive(d, True)
+    land_and_lock(svc, clk)
+    svc.driver_alive("stereo", False)
+    assert svc.leaf == "emergency"
+    assert "stereo" in next(e for e in out.events if e.kind == "emergency").reason
+    reply = svc.command(op("reset"))
+    assert not reply.accepted and "stereo" in reply.reason
+    svc.driver_alive("stereo", True)
+    assert svc.command(op("reset")).accepted
+
+
+def test_operator_commands_go_through_the_chart(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    r = svc.command(op("close"))
+    assert not r.accepted and "not allowed in approach" in r.reason
+    svc.handle(gear())
+    r = svc.command(op("close"))
+    assert not r.accepted and "tactile contact" in r.reason
+    assert svc.command(op("release")).accepted is False
+    svc.handle(tactile("contact", state="contact"))
+    assert svc.leaf == "clamping"
+    r = svc.command(op("stop"))
+    assert r.accepted and svc.leaf == "touchdown" and out.clamps[-1].action == "stop"
+    r = svc.command(op("close", target_gap_m=0.01))
+    assert r.accepted and svc.leaf == "clamping"
+    assert all(c.target_gap_m >= 0.2 for c in out.clamps if c.action == "close")
+    assert svc.command(op("estop")).accepted and svc.leaf == "emergency"
+    assert svc.command(op("estop")).accepted  # reachable from emergency too
+    assert svc.command(op("reset")).accepted and svc.leaf == "approach"
+
+
+def test_operator_release_opens_a_locked_clamp(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    land_and_lock(svc, clk)
+    r = svc.command(op("release", operator="ana"))
+    assert r.accepted and svc.leaf == "opening"
+    assert out.clamps[-1].action == "open" and out.clamps[-1].source == "operator"
+
+
+def test_state_is_published_on_change_and_every_second(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, clk, out = uaav
+    n = len(out.states)
+    svc.handle(gear())
+    assert out.states[-1].leaf == "touchdown" and len(out.states) == n + 1
+    clk.advance(1.01)
+    svc.tick()
+    assert len(out.states) == n + 2 and out.states[-1].active[-1] == "touchdown"
+
+
+# -- auv ------------------------------------------------------------------------------------------
+class Kinematic:
+    """A first-order vehicle: its pose relative to the marker moves with the commanded velocity."""
+
+    def __init__(self, x: float, y: float, z: float, yaw_deg: float) -> None:
+        self.x, self.y, self.z, self.yaw = x, y, z, math.radians(yaw_deg)
+        self.push: tuple[float, float, float] | None = None
+
+    def step(self, out: ListOutputs, dt: float) -> None:
+        if out.thruster_cmds:
+            v = out.thruster_cmds[-1]
+            self.x -= v.surge_mps * dt
+            self.y -= v.sway_mps * dt
+            self.z -= v.heave_mps * dt
+            self.yaw += v.yaw_radps * dt
+        if self.push is not None:
+            self.x, self.y, self.yaw = self.push
+            self.push = None
+
+    def marker(self, t: float) -> MarkerResult:
+        q = (0.0, math.sin(self.yaw / 2), 0.0, math.cos(self.yaw / 2))
+        return MarkerResult(
+            stamp=t,
+            detected=True,
+            fitness=0.6,
+            position_m=(-self.y, -self.z, self.x),
+            quaternion_xyzw=q,
+        )
+
+
+def run_auv(
+    svc: ChartService,
+    clk: VirtualClock,
+    out: ListOutputs,
+    veh: Kinematic,
+    seconds: float,
+    until=None,
+) -> None:  # type: ignore[no-untyped-def]
+    dt = 1 / 30
+    for _ in range(int(seconds / dt)):
+        clk.advance(dt)
+        veh.step(out, dt)
+        svc.handle(veh.marker(clk.now()))
+        svc.handle(NavPose(stamp=clk.now(), position_m=(0.3, 0.1, 0.0), yaw_rad=0.0))
+        if until is not None and until():
+            return
+
+
+def test_auv_servo_advance_dock_reset_launch() -> None:
+    clk, out = VirtualClock(0.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "auv")
+    assert svc.leaf == "approach"
+    veh = Kinematic(0.95, 0.08, -0.03, 8.0)
+    run_auv(svc, clk, out, veh, 60, until=lambda: svc.logic.dockings >= 1)
+    assert svc.leaf == "locked"
+    seen = [e.target for e in out.events if e.kind == "transition"]
+    assert seen[:4] == ["visual_servo", "advance", "touchdown", "locked"]
+    adv = next(e for e in out.events if e.target == "advance")
+    assert adv.values["held_s"] == pytest.approx(0.165)
+    assert out.resets and out.resets[-1].position_m == Settings().control.docked_position_m
+    assert {c.mode for c in out.thruster_cmds} == {32}
+    run_auv(svc, clk, out, veh, 60, until=lambda: svc.leaf == "visual_servo")
+    assert veh.x >= 0.55
+    end = next(e for e in out.events if e.kind == "trial" and e.name == "end")
+    assert end.values["outcome"] == "docked" and end.values["docking_time_s"] > 10
+
+
+def test_auv_push_breaks_the_conditions_freezes_x_d_and_recovers() -> None:
+    clk, out = VirtualClock(0.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "auv")
+    veh = Kinematic(0.6, 0.0, 0.0, 0.0)
+    run_auv(svc, clk, out, veh, 5)
+    assert svc.leaf == "advance"
+    veh.push = (veh.x + 0.05, 0.2, math.radians(16))
+    run_auv(svc, clk, out, veh, 0.1)
+    assert svc.leaf == "visual_servo"
+    frozen = svc.logic.setpoint.x_d_m
+    run_auv(svc, clk, out, veh, 0.5)
+    assert svc.logic.setpoint.x_d_m == pytest.approx(frozen)
+    broken = next(e for e in out.events if e.reason.startswith("docking condition broken"))
+    assert abs(broken.values["dy_m"]) > 0.1
+    run_auv(svc, clk, out, veh, 60, until=lambda: svc.logic.dockings >= 1)
+    assert svc.logic.dockings == 1
+
+
+def test_auv_emergency_stops_and_backs_off_until_reset() -> None:
+    clk, out = VirtualClock(0.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "auv")
+    svc.driver_alive("stereo", True)
+    veh = Kinematic(0.6, 0.0, 0.0, 0.0)
+    run_auv(svc, clk, out, veh, 3)
+    svc.driver_alive("stereo", False)
+    assert svc.leaf == "emergency"
+    run_auv(svc, clk, out, veh, 1)
+    assert out.thruster_cmds[-1].mode == 0 and out.thruster_cmds[-1].surge_mps < 0
+    run_auv(svc, clk, out, veh, 3)
+    assert out.thruster_cmds[-1].surge_mps == 0.0
+    assert not svc.command(op("reset")).accepted
+    svc.driver_alive("stereo", True)
+    assert svc.command(op("reset")).accepted and svc.leaf == "approach"
+
+
+def test_auv_marker_lost_falls_back_to_navigation() -> None:
+    clk, out = VirtualClock(0.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "auv")
+    svc.handle(Kinematic(0.9, 0.1, 0.0, 0.0).marker(0.0))
+    assert svc.leaf == "visual_servo"
+    clk.advance(Settings().control.marker_lost_s + 0.1)
+    svc.tick()
+    assert svc.leaf == "approach"
+    svc.handle(NavPose(stamp=0.0, position_m=(-1.0, 0.0, 0.0), yaw_rad=0.0))
+    clk.advance(0.1)
+    svc.tick()
+    assert out.thruster_cmds[-1].mode == 30 and out.thruster_cmds[-1].surge_mps > 0
+
+
+# -- files, diagrams, description -----------------------------------------------------------------
+@pytest.mark.parametrize("profile", ["uaav", "auv"])
+def test_committed_diagram_is_current(profile: str) -> None:
+    committed = (DOCS / f"{profile}.mmd").read_text()
+    assert committed == to_mermaid(profile), (
+        f"docs/statecharts/{profile}.mmd is stale: regenerate with "
+        f"`cormorant serve --diagram {profile} > docs/statecharts/{profile}.mmd`"
+    )
+
+
+@pytest.mark.parametrize("profile", ["uaav", "auv"])
+def test_both_profiles_share_the_vocabulary_and_emergency_is_everywhere(profile: str) -> None:
+    d = describe(profile)
+    names = {s["name"] for s in d["states"]}
+    vocab = {
+        "approach",
+        "visual_servo",
+        "docking",
+        "advance",
+        "touchdown",
+        "clamping",
+        "locked",
+        "release",
+        "opening",
+        "detaching",
+        "emergency",
+    }
+    assert vocab <= names
+    parents = {s["name"]: s["parent"] for s in d["states"]}
+    for s in vocab - {"emergency"}:
+        p = s
+        while parents[p] not in (None, "operating"):
+            p = parents[p]
+        assert parents[p] == "operating", s  # so operating --> emergency covers it
+    assert any(t["source"] == "operating" and t["target"] == "emergency" for t in d["transitions"])
+    assert any(
+        t["source"] == "emergency" and t["event"] == "op_reset" and t["target"]
+        for t in d["transitions"]
+    )
+    docking = next(s for s in d["states"] if s["name"] == "docking")
+    assert docking["children"] == ["advance", "touchdown", "clamping"]
+
+
+def test_bad_chart_files_give_one_line_errors(tmp_path: Path) -> None:
+    with pytest.raises(ChartError, match="unknown profile"):
+        load_chart("boat")
+    with pytest.raises(ChartError, match="does not exist"):
+        load_chart("uaav", tmp_path)
+    (tmp_path / "uaav.yaml").write_text("statechart: [1, 2")
+    with pytest.raises(ChartError, match="cannot be loaded"):
+        load_chart("uaav", tmp_path)
