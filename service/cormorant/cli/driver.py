@@ -1,9 +1,272 @@
-"""Commands of this room (registered by cormorant.cli)."""
+"""``cormorant driver NAME``: one device (or the whole simulated station) on the bus.
+
+NAME is ``stereo``, ``pressure``, ``clamp``, ``nav``, ``thrusters``, ``esp32`` (pressure and clamp
+on one ESP32, one process holding the port) or ``station`` (the simulated world and every twin).
+``--hardware`` drives the real device, ``--sim`` its simulated twin (a world of its own).
+
+Startup checks give one line and exit 2, never a traceback: camera absent, serial port missing or
+busy, calibration missing or not matching the camera's image size, Zenoh endpoint unreachable.
+After startup, a device that fails is reopened with backoff while its liveliness token is down.
+"""
 
 from __future__ import annotations
 
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
 import typer
+
+DEVICE_NAMES = ("stereo", "pressure", "clamp", "nav", "thrusters", "esp32", "station")
+
+
+def _open_bus(settings: Any) -> Any:
+    """A bus that fails fast (one line) when a connect endpoint cannot be reached."""
+    import zenoh
+
+    from cormorant.bus.session import Bus, BusError, zenoh_config
+    from cormorant.cli import fail
+
+    conf = zenoh_config(settings.bus)
+    if settings.bus.connect:
+        conf.insert_json5("connect/exit_on_failure", "true")
+        conf.insert_json5("connect/timeout_ms", "2000")
+    try:
+        session = zenoh.open(conf)
+    except Exception as exc:
+        text = str(exc).strip().splitlines()
+        where = ", ".join(settings.bus.connect or settings.bus.listen) or "(no endpoint)"
+        reason = text[0].split(" at ")[0] if text else type(exc).__name__
+        fail(f"Zenoh endpoint {where} unreachable: {reason}")
+    try:
+        return Bus(settings.bus, settings.dock, session=session), session
+    except (BusError, ValueError) as exc:
+        session.close()
+        fail(str(exc))
+
+
+def _first_then(opened: Any, factory: Any) -> Any:
+    """A device factory that hands out the already-opened device first, then opens anew."""
+    box = [opened]
+
+    def make() -> Any:
+        if box[0] is not None:
+            dev, box[0] = box[0], None
+            return dev
+        return factory()
+
+    return make
+
+
+def _hardware_devices(name: str, settings: Any, clock: Any) -> list[tuple[Any, Any]]:
+    """Open the real device(s) once (the startup checks): (node class, device factory) pairs."""
+    from cormorant.cli import fail
+    from cormorant.drivers import node as N
+    from cormorant.drivers.base import DeviceError
+    from cormorant.perception.calibration import CalibrationError, StereoCalibration
+
+    d = settings.drivers
+    nodes: list[tuple[Any, Any]] = []
+    opened: list[Any] = []
+    try:
+        if name == "stereo":
+            from cormorant.drivers.camera import VideoStereoCamera
+
+            if d.calibration is None:
+                fail("no stereo calibration: set drivers.calibration or --calib FILE")
+            try:
+                calib = StereoCalibration.load(d.calibration)
+            except CalibrationError as exc:
+                fail(str(exc).splitlines()[0])
+
+            def cam() -> Any:
+                return VideoStereoCamera(d.camera_left, d.camera_right, clock)
+
+            first = cam()
+            try:
+                first.check_calibration(calib)
+            except DeviceError:
+                first.close()
+                raise
+            nodes.append((N.StereoNode, _first_then(_keep(opened, first), cam)))
+        if name in ("pressure", "esp32"):
+            from cormorant.drivers.pressure import Esp32PressureArray
+
+            def parr() -> Any:
+                return Esp32PressureArray(d.serial_port, d, clock)
+
+            nodes.append((N.PressureNode, _first_then(_keep(opened, parr()), parr)))
+        if name in ("clamp", "esp32"):
+            from cormorant.drivers.clamp import Esp32Clamp
+
+            def clamp() -> Any:
+                return Esp32Clamp(d.serial_port, d, settings.clamp, clock)
+
+            nodes.append((N.ClampNode, _first_then(_keep(opened, clamp()), clamp)))
+        if name == "nav":
+            from cormorant.drivers.nav import SerialNav
+
+            def nav() -> Any:
+                return SerialNav(d.nav_port, d.nav_baud, clock, d.comm_timeout_s)
+
+            nodes.append((N.NavNode, _first_then(_keep(opened, nav()), nav)))
+        if name == "thrusters":
+            from cormorant.drivers.thrusters import SerialThrusters
+
+            def thr() -> Any:
+                return SerialThrusters(d.thrusters_port, d.thrusters_baud, clock, d.comm_timeout_s)
+
+            nodes.append((N.ThrusterNode, _first_then(_keep(opened, thr()), thr)))
+    except DeviceError as exc:
+        for dev in opened:
+            dev.close()
+        fail(str(exc))
+    return nodes
+
+
+def _keep(opened: list[Any], dev: Any) -> Any:
+    opened.append(dev)
+    return dev
 
 
 def register(app: typer.Typer) -> None:
-    """Add this room's commands to the cormorant app."""
+    @app.command()
+    def driver(
+        name: str = typer.Argument(
+            ..., help="stereo | pressure | clamp | nav | thrusters | esp32 | station"
+        ),
+        sim: bool = typer.Option(
+            None, "--sim/--hardware", help="simulated twin or real device (default: drivers.NAME)"
+        ),
+        port: str = typer.Option(
+            None, "--port", help="serial device of the ESP32 / nav / thrusters"
+        ),
+        baud: int = typer.Option(None, "--baud", help="serial line speed, bit/s"),
+        camera: str = typer.Option(None, "--camera", help="left (or side-by-side) camera source"),
+        camera_right: str = typer.Option(None, "--camera-right", help="right camera source"),
+        calib: Path = typer.Option(None, "--calib", help="stereo calibration FileStorage YAML"),
+        connect: list[str] = typer.Option(
+            None, "--connect", "-e", help="Zenoh endpoint to connect to"
+        ),
+        listen: list[str] = typer.Option(None, "--listen", help="Zenoh endpoint to listen on"),
+        dock: str = typer.Option(None, "--dock", help="dock id (default: settings)"),
+        scenario: str = typer.Option(None, "--scenario", help="simulated scenario"),
+        seed: int = typer.Option(None, "--seed", help="random seed of the simulated world"),
+        duration: float = typer.Option(
+            0.0, "--duration", help="stop after this many seconds (0 = run)"
+        ),
+    ) -> None:
+        """Run one device driver (or the simulated station) on the bus until interrupted."""
+        from cormorant.cli import fail
+        from cormorant.clock import WallClock
+        from cormorant.config import ConfigError, load_settings
+
+        if name not in DEVICE_NAMES:
+            fail(f"unknown driver {name!r}; one of: {', '.join(DEVICE_NAMES)}")
+        try:
+            settings = load_settings()
+        except (ConfigError, ValueError) as exc:
+            fail(str(exc).splitlines()[0])
+        d = settings.drivers
+        if dock:
+            settings.dock = dock
+        if connect or listen:
+            settings.bus.connect = list(connect or [])
+            settings.bus.listen = list(listen or [])
+        elif not settings.bus.connect and not settings.bus.listen:
+            settings.bus.connect = [settings.bus.demo_endpoint]
+        if port:
+            if name == "nav":
+                d.nav_port = port
+            elif name == "thrusters":
+                d.thrusters_port = port
+            else:
+                d.serial_port = port
+        if baud:
+            if name == "nav":
+                d.nav_baud = baud
+            elif name == "thrusters":
+                d.thrusters_baud = baud
+            else:
+                d.serial_baud = baud
+        if camera:
+            d.camera_left = camera
+        if camera_right:
+            d.camera_right = camera_right
+        if calib:
+            d.calibration = calib
+        if scenario:
+            settings.sim.scenario = scenario
+        if seed is not None:
+            settings.sim.seed = seed
+        devices = ("pressure", "clamp") if name == "esp32" else (name,)
+        if name == "station":
+            use_sim = True
+        elif sim is None:
+            use_sim = all(getattr(d, dv) == "sim" for dv in devices)
+        else:
+            use_sim = sim
+        if use_sim:
+            from cormorant.sim.scenarios import list_scenarios
+
+            known = list_scenarios([settings.sim.scenarios_dir])
+            if settings.sim.scenario not in known and not settings.sim.scenario.endswith(".yaml"):
+                fail(f"unknown scenario {settings.sim.scenario!r}; known: {', '.join(known)}")
+
+        clock = WallClock()
+        hardware = [] if use_sim else _hardware_devices(name, settings, clock)
+        bus, session = _open_bus(settings)
+        nodes: list[Any] = []
+        try:
+            if use_sim:
+                from cormorant.drivers.station import DEVICES, SimStation
+
+                try:
+                    station = SimStation(
+                        bus,
+                        settings,
+                        clock,
+                        devices=DEVICES if name == "station" else devices,
+                        loop_trials=name == "station",
+                    )
+                except Exception as exc:  # a world that cannot be built: one line
+                    fail(f"cannot build the simulated world: {str(exc).splitlines()[0]}")
+                nodes = [station]
+            else:
+                nodes = [cls(bus, settings, clock, factory) for cls, factory in hardware]
+            for n in nodes:
+                n.start()
+            where = ", ".join(settings.bus.connect or settings.bus.listen)
+            mode = "sim" if use_sim else "hardware"
+            typer.echo(f"cormorant driver {name} ({mode}) on dock {settings.dock} via {where}")
+            stop = threading.Event()
+            signal.signal(signal.SIGTERM, lambda *_: stop.set())
+            signal.signal(signal.SIGINT, lambda *_: stop.set())
+            end = time.monotonic() + duration if duration > 0 else None
+            while not stop.wait(0.2):
+                if end is not None and time.monotonic() >= end:
+                    break
+            stats = _stats(nodes)
+            typer.echo(json.dumps(stats))
+        finally:
+            for n in reversed(nodes):
+                try:
+                    n.close()
+                except Exception:
+                    pass
+            bus.close()
+            try:
+                session.close()
+            except Exception:
+                pass
+
+
+def _stats(nodes: list[Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for n in nodes:
+        for name, node in getattr(n, "nodes", {n.name: n} if hasattr(n, "name") else {}).items():
+            out[name] = dict(node.stats)
+    return out

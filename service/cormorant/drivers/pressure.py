@@ -1,0 +1,80 @@
+"""The pressure array: four piezoresistive sensors under the platform, read by the ESP32.
+
+:class:`Esp32PressureArray` drains the ``$P`` samples of the shared ESP32 link (stamped with the
+device clock mapped to the host's, with dropped-sample counting from the sequence numbers);
+:class:`SimPressureArray` samples ``world.pressure_forces_n()`` at the configured rate on the
+clock, so that a virtual clock gives exactly ``rate_hz`` samples a simulated second.
+"""
+
+from __future__ import annotations
+
+from cormorant.clock import Clock
+from cormorant.config import DriversConfig
+from cormorant.drivers.esp32 import Esp32Link, acquire_link, release_link
+from cormorant.msgs.types import PressureSample
+from cormorant.sim.interface import SimWorld
+
+
+class Esp32PressureArray:
+    """The ESP32's pressure stream; ``read`` raises DeviceError when the line fails or is silent."""
+
+    def __init__(self, port: str, cfg: DriversConfig, clock: Clock) -> None:
+        self.link: Esp32Link = acquire_link(
+            port,
+            cfg.serial_baud,
+            clock,
+            heartbeat_s=cfg.esp32_heartbeat_s,
+            watchdog_ms=cfg.esp32_watchdog_ms,
+            comm_timeout_s=cfg.comm_timeout_s,
+        )
+        self._closed = False
+
+    def read(self) -> list[PressureSample]:
+        samples = self.link.drain_samples()
+        if not samples:
+            self.link.check()
+        return samples
+
+    @property
+    def dropped(self) -> int:
+        return self.link.dropped
+
+    def stats(self) -> dict[str, object]:
+        return self.link.stats()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            release_link(self.link)
+
+
+class SimPressureArray:
+    """Samples the simulated platform sensors at ``rate_hz`` of the clock's time."""
+
+    def __init__(self, world: SimWorld, rate_hz: float, clock: Clock) -> None:
+        self.world = world
+        self.period = 1.0 / rate_hz
+        self.clock = clock
+        self._t0: float | None = None
+        self._k = 0  # samples since _t0: stamps are t0 + k * period, without accumulated error
+        self._seq = 0
+
+    def read(self) -> list[PressureSample]:
+        now = self.clock.now()
+        if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
+            self._t0, self._k = now, 0  # first call, or the caller stalled: do not backfill
+        out: list[PressureSample] = []
+        while self._t0 + self._k * self.period <= now + 1e-9:
+            f = self.world.pressure_forces_n()
+            forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
+            out.append(
+                PressureSample(
+                    stamp=self._t0 + self._k * self.period, forces_n=forces, seq=self._seq
+                )
+            )
+            self._seq = (self._seq + 1) % 2**32
+            self._k += 1
+        return out
+
+    def close(self) -> None:
+        pass

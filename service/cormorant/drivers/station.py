@@ -1,0 +1,418 @@
+"""The simulated station: the world stepping on a clock, and the driver twins on the bus.
+
+:class:`SimStation` is a bus node like the others. It builds the world of ``settings.sim``
+(``cormorant.sim.make_world``), steps its physics at ``drivers.station_dt_s`` (<= 5 ms) following
+the clock, runs the twin node of each device it is asked for (the others can be real drivers or
+external processes on the same bus), publishes ``sim/truth``, and applies the scenario's
+``faults`` at their simulated times:
+
+- ``stop``: the twin stops publishing and drops its liveliness token (a dead device);
+- ``freeze``: the twin keeps publishing its last reading, restamped (a stuck device);
+- ``noise``: the readings get heavy noise (a failing sensor);
+- ``stall``: the clamp's stepper stalls (fault ``stall``).
+
+Two ways to run it. With a real-time or scaled clock, :meth:`start` runs the physics and each
+twin in their own threads. With a :class:`~cormorant.clock.VirtualClock`, nothing runs by itself:
+:meth:`run_for` / :meth:`step_until` step the world, advance the clock and tick the twins in the
+caller's thread, deterministically, so a test can count messages per simulated second.
+
+The world is shared between threads through :class:`LockedWorld` (one lock); the twins hold that
+proxy, so :meth:`restart` can swap in a new world for the next trial under their feet.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from cormorant.bus import keys as K
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock, VirtualClock
+from cormorant.config import Settings
+from cormorant.drivers.camera import SimStereoCamera
+from cormorant.drivers.clamp import SimClamp
+from cormorant.drivers.nav import SimNav
+from cormorant.drivers.node import NODE_TYPES, DeviceNode, Rate
+from cormorant.drivers.pressure import SimPressureArray
+from cormorant.drivers.thrusters import SimThrusters
+from cormorant.msgs.stereo import StereoPair
+from cormorant.msgs.types import ClampCmd, ClampStatus, Event, NavPose, NavReset, SimTruth
+from cormorant.sim.interface import SimWorld
+
+log = logging.getLogger("cormorant.drivers")
+DEVICES = ("stereo", "pressure", "clamp", "nav", "thrusters")
+FAULT_KINDS = ("stop", "freeze", "noise", "stall", "resume")
+
+
+class LockedWorld:
+    """A ``SimWorld`` whose every call holds one lock (physics thread vs twins vs bus callbacks)."""
+
+    def __init__(self, world: SimWorld, lock: threading.RLock | None = None) -> None:
+        self.world = world
+        self.lock = lock or threading.RLock()
+
+    def __getattr__(self, name: str) -> Any:  # profile, scenario, calibration, extras
+        return getattr(self.world, name)
+
+    @property
+    def t(self) -> float:
+        with self.lock:
+            return self.world.t
+
+    def step(self, dt: float) -> None:
+        with self.lock:
+            self.world.step(dt)
+
+    def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
+        with self.lock:
+            return self.world.render_stereo()
+
+    def pressure_forces_n(self) -> tuple[float, float, float, float]:
+        with self.lock:
+            return self.world.pressure_forces_n()
+
+    def clamp_command(self, cmd: ClampCmd) -> None:
+        with self.lock:
+            self.world.clamp_command(cmd)
+
+    def clamp_status(self) -> ClampStatus:
+        with self.lock:
+            return self.world.clamp_status()
+
+    def nav_pose(self) -> NavPose:
+        with self.lock:
+            return self.world.nav_pose()
+
+    def nav_reset(self, reset: NavReset) -> None:
+        with self.lock:
+            self.world.nav_reset(reset)
+
+    def thruster_command(self, cmd: Any) -> None:
+        with self.lock:
+            self.world.thruster_command(cmd)
+
+    def truth(self) -> SimTruth:
+        with self.lock:
+            return self.world.truth()
+
+    def finished(self) -> bool:
+        with self.lock:
+            return self.world.finished()
+
+
+class FaultyDevice:
+    """Wraps a twin so a scenario fault can freeze or corrupt its readings."""
+
+    def __init__(self, inner: Any, clock: Clock, seed: int = 1) -> None:
+        self.inner = inner
+        self.clock = clock
+        self.mode: str | None = None
+        self._frozen: Any = None
+        self._rng = np.random.default_rng(seed)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def set_mode(self, mode: str | None) -> None:
+        self.mode = mode
+        self._frozen = None
+
+    def _filter(self, value: Any) -> Any:
+        if self.mode == "freeze":
+            if self._frozen is None:
+                self._frozen = value
+            return _restamp(self._frozen, self.clock.now())
+        if self.mode == "noise":
+            return _noisy(value, self._rng)
+        return value
+
+    def read(self) -> Any:
+        value = self.inner.read()
+        if isinstance(value, list):  # pressure: a batch of samples
+            if self.mode == "freeze":
+                if self._frozen is None and value:
+                    self._frozen = value[0]
+                if self._frozen is None:
+                    return value
+                return [_restamp(self._frozen, s.stamp, seq=s.seq) for s in value]
+            return [self._filter(s) for s in value]
+        return self._filter(value)
+
+    def status(self) -> ClampStatus:
+        return self._filter(self.inner.status())
+
+
+def _restamp(value: Any, stamp: float, seq: int | None = None) -> Any:
+    if isinstance(value, StereoPair):
+        return StereoPair(stamp, value.left, value.right, value.seq, value.frame_id)
+    update: dict[str, Any] = {"stamp": stamp}
+    if seq is not None:
+        update["seq"] = seq
+    return value.model_copy(update=update)
+
+
+def _noisy(value: Any, rng: np.random.Generator) -> Any:
+    if isinstance(value, StereoPair):
+        noise = rng.normal(0.0, 40.0, value.left.shape)
+        left = np.clip(value.left + noise, 0, 255).astype(np.uint8)
+        right = np.clip(value.right + rng.normal(0.0, 40.0, value.right.shape), 0, 255)
+        return StereoPair(value.stamp, left, right.astype(np.uint8), value.seq, value.frame_id)
+    if hasattr(value, "forces_n"):
+        f = np.asarray(value.forces_n) + rng.normal(0.0, 2.0, 4)
+        return value.model_copy(update={"forces_n": tuple(float(v) for v in f)})
+    if isinstance(value, NavPose):
+        p = np.asarray(value.position_m) + rng.normal(0.0, 0.2, 3)
+        return value.model_copy(update={"position_m": tuple(float(v) for v in p)})
+    return value
+
+
+class SimStation:
+    """The simulated world and the twins of ``devices`` on the bus (see the module docstring)."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        settings: Settings,
+        clock: Clock,
+        world: SimWorld | None = None,
+        devices: Iterable[str] = DEVICES,
+        threaded: bool | None = None,
+        loop_trials: bool = False,
+        world_factory: Callable[[str, int], SimWorld] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.clock = clock
+        self.devices = tuple(devices)
+        for d in self.devices:
+            if d not in DEVICES:
+                raise ValueError(f"unknown device {d!r}; known: {', '.join(DEVICES)}")
+        self._make_world = world_factory or _default_world_factory
+        self.scenario = settings.sim.scenario
+        self.seed = settings.sim.seed
+        self.world = LockedWorld(
+            world if world is not None else self._make_world(self.scenario, self.seed)
+        )
+        self.threaded = not isinstance(clock, VirtualClock) if threaded is None else threaded
+        self.loop_trials = loop_trials
+        self.dt = settings.drivers.station_dt_s
+        self._truth_rate = Rate(settings.drivers.truth_rate_hz)
+        self._faults = self._load_faults()
+        self._twins: dict[str, FaultyDevice] = {}
+        self.nodes: dict[str, DeviceNode] = {}
+        for name in self.devices:
+            self.nodes[name] = NODE_TYPES[name](bus, settings, clock, self._factory(name))
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._token: Any = None
+        self._started = False
+        self._closed = False
+        self.truth_published = 0
+        self.steps = 0
+        self.faults_applied: list[dict[str, Any]] = []
+        self._finished_reported = False
+
+    # -- twins -----------------------------------------------------------------------------------
+    def _factory(self, name: str) -> Callable[[], Any]:
+        s, w, c = self.settings, self.world, self.clock
+
+        def make() -> Any:
+            inner: Any
+            if name == "stereo":
+                inner = SimStereoCamera(w, c)  # type: ignore[arg-type]
+            elif name == "pressure":
+                inner = SimPressureArray(w, s.drivers.pressure_rate_hz, c)  # type: ignore[arg-type]
+            elif name == "clamp":
+                inner = SimClamp(w, s.clamp, c)  # type: ignore[arg-type]
+            elif name == "nav":
+                inner = SimNav(w, c)  # type: ignore[arg-type]
+            else:
+                inner = SimThrusters(w)  # type: ignore[arg-type]
+            twin = FaultyDevice(inner, c, seed=self.seed)
+            self._twins[name] = twin
+            return twin
+
+        return make
+
+    def _load_faults(self) -> list[dict[str, Any]]:
+        try:
+            from cormorant.sim.scenarios import load_scenario
+
+            sc = load_scenario(self.scenario, [self.settings.sim.scenarios_dir])
+        except Exception as exc:  # a world given directly may have no scenario file
+            log.debug("station: no scenario faults for %s: %s", self.scenario, exc)
+            return []
+        return sorted(
+            ({"t_s": f.t_s, "device": f.device, "kind": f.kind} for f in sc.faults),
+            key=lambda f: f["t_s"],
+        )
+
+    # -- lifetime --------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        self._token = self.bus.declare_alive("sim")
+        self._t_start = self.clock.now()
+        self._world_t0 = self.world.t
+        for node in self.nodes.values():
+            node.start(threaded=self.threaded)
+        if not self.threaded:
+            for node in self.nodes.values():
+                node.tick(self.clock.now())  # open the twins and declare their tokens now
+            return
+        self._thread = threading.Thread(target=self._run, name="sim-station", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+        for node in self.nodes.values():
+            node.close()
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                pass
+            self._token = None
+
+    # -- stepping --------------------------------------------------------------------------------
+    def _run(self) -> None:
+        """Real or scaled time: keep the world's time on the clock's, at most 1 s behind."""
+        while not self._stop.is_set():
+            target = self.clock.now() - self._t_start
+            done = self.world.t - self._world_t0
+            n = 0
+            while done + self.dt / 2 <= target and n < 400 and not self._stop.is_set():
+                self.world.step(self.dt)
+                self.steps += 1
+                done += self.dt
+                n += 1
+                self._after_step(self.clock.now(), tick_nodes=False)
+            if target - done > 1.0:  # the machine cannot keep up: drop time, say so once
+                log.warning("sim station %.1f s behind the clock: skipping ahead", target - done)
+                self._t_start += target - done
+            self._after_step(self.clock.now(), tick_nodes=False)
+            self.clock.sleep(self.dt)
+
+    def step_until(self, t: float) -> None:
+        """Virtual clock only: step the world, advance the clock and tick the twins up to ``t``."""
+        if not isinstance(self.clock, VirtualClock):
+            raise RuntimeError("step_until needs a VirtualClock (use start() on real time)")
+        if not self._started:
+            self.start()
+        while self.clock.now() + self.dt / 2 <= t:
+            self.world.step(self.dt)
+            self.steps += 1
+            self.clock.advance(self.dt)
+            self._after_step(self.clock.now(), tick_nodes=True)
+
+    def run_for(self, seconds: float) -> None:
+        """Virtual clock only: :meth:`step_until` ``seconds`` from now."""
+        self.step_until(self.clock.now() + seconds)
+
+    def _after_step(self, now: float, tick_nodes: bool) -> None:
+        self._apply_faults()
+        if self._truth_rate.due(now):
+            truth = self.world.truth().model_copy(update={"stamp": now})
+            self.bus.publish(K.SIM_TRUTH, truth)
+            self.truth_published += 1
+        if tick_nodes:
+            for node in self.nodes.values():
+                node.tick(now)
+        if not self._finished_reported and self.world.finished():
+            self._finished_reported = True
+            self._event("finished", f"scenario {self.scenario} finished", {"t_s": self.world.t})
+            if self.loop_trials and self.threaded:
+                threading.Thread(
+                    target=self._next_trial, name="sim-next-trial", daemon=True
+                ).start()
+
+    def _next_trial(self) -> None:
+        if not self._stop.wait(2.0):
+            self.restart(self.scenario, self.seed + 1)
+
+    # -- faults ----------------------------------------------------------------------------------
+    def _apply_faults(self) -> None:
+        t = self.world.t - self._world_t0
+        while self._faults and self._faults[0]["t_s"] <= t + 1e-9:
+            f = self._faults.pop(0)
+            self.apply_fault(f["device"], f["kind"])
+
+    def apply_fault(self, device: str, kind: str) -> None:
+        """Inject a fault now (also used by the scenario's ``faults`` list)."""
+        node = self.nodes.get(device)
+        self.faults_applied.append({"t": self.clock.now(), "device": device, "kind": kind})
+        if node is None:
+            log.info("station: fault %s on %s, which is not simulated here: ignored", kind, device)
+            return
+        twin = self._twins.get(device)
+        log.warning("station: injecting fault %s on %s", kind, device)
+        if kind == "stop":
+            node.suspend("fault stop")
+        elif kind == "resume":
+            node.resume()
+            if twin is not None:
+                twin.set_mode(None)
+        elif kind in ("freeze", "noise") and twin is not None:
+            twin.set_mode(kind)
+        elif kind == "stall" and twin is not None and isinstance(twin.inner, SimClamp):
+            twin.inner.guard.fault = "stall"
+            self.world.clamp_command(
+                ClampCmd(stamp=self.clock.now(), action="stop", source="driver", reason="stall")
+            )
+        else:
+            log.warning("station: unknown fault %s on %s: ignored", kind, device)
+            return
+        self._event("fault", f"{device} {kind}", {"device": device, "kind": kind})
+
+    def _event(self, name: str, reason: str, values: dict[str, Any]) -> None:
+        try:
+            self.bus.publish(
+                K.EVENT,
+                Event(
+                    stamp=self.clock.now(),
+                    kind="sim",
+                    name=name,
+                    source="sim",
+                    reason=reason,
+                    values=values,
+                ),
+            )
+        except Exception:
+            pass
+
+    # -- trials ----------------------------------------------------------------------------------
+    def restart(self, scenario: str | None = None, seed: int | None = None) -> None:
+        """A new world for the next trial: faults re-armed, suspended twins back."""
+        self.scenario = scenario or self.scenario
+        self.seed = self.seed if seed is None else seed
+        new = self._make_world(self.scenario, self.seed)
+        with self.world.lock:
+            self.world.world = new
+            self._t_start = self.clock.now()
+            self._world_t0 = new.t
+            self._faults = self._load_faults()
+            self._finished_reported = False
+        for name, node in self.nodes.items():
+            twin = self._twins.get(name)
+            if twin is not None:
+                twin.set_mode(None)
+                if isinstance(twin.inner, SimClamp):
+                    twin.inner.guard.acknowledge()
+            node.resume()
+        self._event("restart", f"scenario {self.scenario} seed {self.seed}", {"seed": self.seed})
+
+
+def _default_world_factory(scenario: str, seed: int) -> SimWorld:
+    from cormorant.sim import make_world  # the simulator room
+
+    return make_world(scenario, seed)
