@@ -139,7 +139,7 @@ def test_rate_is_exact_and_skips_when_behind() -> None:
     assert r2.due(5.0) and not r2.due(5.01)  # 5 s late: one tick, not 49
 
 
-# -- ESP32 against its emulator on a pty -------------------------------------------------------------
+# -- ESP32 against its emulator on a pty -----------------------------------------------------------
 @pytest.fixture
 def esp32():
     """An emulated ESP32 on a fresh pty, a gear of 100 mm between the jaws."""
@@ -330,7 +330,7 @@ def test_clamp_reports_comm_fault_when_the_line_goes_quiet(esp32) -> None:
         clamp.close()
 
 
-# -- nav and thrusters ------------------------------------------------------------------------------
+# -- nav and thrusters -----------------------------------------------------------------------------
 def test_serial_nav_drifts_and_resets() -> None:
     model = DriftingNavModel(velocity_mps=(0.2, 0.0, 0.0), drift_mps=0.05, seed=3)
     emu, path = NavEmulator.on_pty(model, WallClock(), rate_hz=20.0)
@@ -381,7 +381,7 @@ def test_thrusters_forward_commands_and_time_out_to_zero() -> None:
         emu.close()
 
 
-# -- stereo camera on a video file --------------------------------------------------------------------
+# -- stereo camera on a video file -----------------------------------------------------------------
 def _write_video(path: Path, w: int, h: int, n: int, sbs: bool) -> None:
     width = 2 * w if sbs else w
     vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (width, h))
