@@ -56,8 +56,9 @@ def encode_stereo(pair: StereoPair, encoding: Encoding = "bgr8", jpeg_quality: i
         ch = 1 if pair.left.ndim == 2 else pair.left.shape[2]
         if ch != want:
             raise ValueError(f"{encoding} needs {want} channel(s), image has {ch}")
-        lb = np.ascontiguousarray(pair.left, dtype=np.uint8).tobytes()
-        rb = np.ascontiguousarray(pair.right, dtype=np.uint8).tobytes()
+        # memoryviews, not .tobytes(): the join below is then the only copy of the pixels
+        lb = memoryview(np.ascontiguousarray(pair.left, dtype=np.uint8)).cast("B")
+        rb = memoryview(np.ascontiguousarray(pair.right, dtype=np.uint8)).cast("B")
     else:
         ext = ".jpg" if encoding == "jpeg" else ".png"
         params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if encoding == "jpeg" else []
