@@ -1,0 +1,82 @@
+"""Dual-Domain Mask Fusion, seed 000 eq 7.
+
+Masks count only when their confidence exceeds tau. For a candidate pair (M2D_i, M3D_j):
+
+    f_fuse = M2D_i ∩ M3D_j   if they overlap   (precision: both domains agree)
+             M2D_i ∪ M3D_j   if they do not    (recall: each domain keeps what it saw)
+
+Pairing. Every valid 2D instance is paired with every valid 3D instance it overlaps; each such
+overlapping pair contributes its intersection, and a 3D instance's fused mask is the union of its
+pairs' intersections (a skid that the 2D source split in two is still one structure, and one 2D
+blob over both skids still yields two). A valid
+instance that overlaps no instance of the other domain forms a pair with an empty intersection,
+so the union branch keeps it whole. The fused instances keep the branch that made them, so the
+reconstruction can tell which evidence each region rests on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cormorant.perception.masks.base import InstanceMask
+
+
+def fuse_pair(m2d: np.ndarray, m3d: np.ndarray) -> np.ndarray:
+    """Eq 7 for one pair of boolean masks."""
+    inter = m2d & m3d
+    return inter if inter.any() else (m2d | m3d)
+
+
+@dataclass
+class FusedInstance:
+    mask: np.ndarray
+    branch: str  # "intersection" | "union"
+    confidence_2d: float | None
+    confidence_3d: float | None
+    parts: list[str] = field(default_factory=list)
+
+    @property
+    def area(self) -> int:
+        return int(np.count_nonzero(self.mask))
+
+
+def fuse(
+    masks_2d: list[InstanceMask], masks_3d: list[InstanceMask], tau: float
+) -> list[FusedInstance]:
+    """Eq 7 over all instances of both domains (pairing as in the module doc)."""
+    v2 = [m for m in masks_2d if m.confidence > tau]
+    v3 = [m for m in masks_3d if m.confidence > tau]
+    out: list[FusedInstance] = []
+    if not v2 and not v3:
+        return out
+    overlap = np.zeros((len(v2), len(v3)), dtype=np.int64)
+    for i, a in enumerate(v2):
+        for j, b in enumerate(v3):
+            overlap[i, j] = int(np.count_nonzero(a.mask & b.mask))
+    for j, b in enumerate(v3):
+        mine = [i for i in range(len(v2)) if overlap[i, j] > 0]
+        if mine:
+            m = np.zeros_like(b.mask)
+            for i in mine:
+                m |= fuse_pair(v2[i].mask, b.mask)
+            c2 = max(v2[i].confidence for i in mine)
+            parts = [f"{v2[i].source}#{i}" for i in mine] + [f"{b.source}#{j}"]
+            out.append(FusedInstance(m, "intersection", c2, b.confidence, parts))
+        else:
+            parts = [f"{b.source}#{j}"]
+            out.append(FusedInstance(b.mask.copy(), "union", None, b.confidence, parts))
+    for i, a in enumerate(v2):
+        if not overlap[i].any():
+            parts = [f"{a.source}#{i}"]
+            out.append(FusedInstance(a.mask.copy(), "union", a.confidence, None, parts))
+    return out
+
+
+def fused_mask(instances: list[FusedInstance], shape: tuple[int, int]) -> np.ndarray:
+    """M_fused: the union of all fused instances (what eq 8 back-projects)."""
+    m = np.zeros(shape, dtype=bool)
+    for f in instances:
+        m |= f.mask
+    return m

@@ -1,0 +1,136 @@
+"""The whole landing-gear pipeline: stereo pair -> GearResult (seed 000 Sec. II.B-C).
+
+rectify + SGBM-3way depth (eqs 5-6) -> 2D mask source (classical, or ONNX when configured) and 3D
+mask source (height above the RANSAC platform plane) -> DDMF (eq 7) -> back-projection (eq 8) ->
+statistical outlier removal -> two-skid model fit with the gear priors -> clamp feasibility
+(eqs 1-4) and closure target when the calibration places the camera on the platform.
+
+The fit runs in the rectified left camera frame; results are rotated back into the left camera's
+optical frame (``R1^T``), which is the camera frame of the bus contract.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cormorant.config import ClampConfig, GearConfig
+from cormorant.msgs.types import GearResult
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.perception.clamp_geometry import ClampGeometry, feasibility, target_gap
+from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
+from cormorant.perception.gear import GearFit, grid_sor, reconstruct
+from cormorant.perception.masks.appearance import AppearanceMaskSource
+from cormorant.perception.masks.base import InstanceMask
+from cormorant.perception.masks.depth import DepthMaskSource
+from cormorant.perception.stereo import DepthFrame, StereoDepth, back_project
+
+
+@dataclass
+class GearFrame:
+    """Everything one frame produced (for tools, tests and the dashboard cloud)."""
+
+    result: GearResult
+    depth: DepthFrame
+    masks_2d: list[InstanceMask]
+    masks_3d: list[InstanceMask]
+    fused: list[FusedInstance]
+    fit: GearFit
+    cloud_m: np.ndarray  # (n, 3) fitted points, camera frame
+
+
+class GearPipeline:
+    def __init__(
+        self,
+        calibration: StereoCalibration,
+        cfg: GearConfig | None = None,
+        clamp: ClampConfig | None = None,
+    ) -> None:
+        self.cfg = cfg = cfg or GearConfig()
+        self.clamp = clamp or ClampConfig()
+        self.calibration = calibration
+        self.stereo = StereoDepth(calibration, cfg)
+        if cfg.onnx_model is not None:
+            from cormorant.perception.masks.onnx_seg import OnnxMaskSource
+
+            self.source_2d = OnnxMaskSource(cfg.onnx_model, cfg.onnx_input_px, cfg.onnx_class)
+        else:
+            self.source_2d = AppearanceMaskSource()
+        self.source_3d = DepthMaskSource(cfg.height_min_m, cfg.height_max_m, cfg.plane_tol_px)
+        # rectified left frame -> left camera optical frame
+        self._cam_R_rect = calibration.rectification.R1.T.copy()
+        self.geometry = ClampGeometry.from_config(self.clamp)
+        self._rng = np.random.default_rng(0)
+
+    def process(self, left: np.ndarray, right: np.ndarray, stamp: float = 0.0) -> GearFrame:
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        depth = self.stereo.compute(left, right)
+        m3 = self.source_3d(depth)
+        m2 = self.source_2d(depth.left)
+        fused = fuse(m2, m3, cfg.tau)
+        mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
+        xyz = _xyz_image(depth, mask)
+        keep = grid_sor(
+            xyz, mask, cfg.sor_neighbours, cfg.sor_std, max_points=cfg.max_points, rng=self._rng
+        )
+        P = xyz[keep].astype(np.float64)
+        fit = reconstruct(P, self.source_3d.plane, cfg)
+        res = self._result(fit, stamp)
+        cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
+        res.ms = (time.perf_counter() - t0) * 1000.0
+        return GearFrame(res, depth, m2, m3, fused, fit, cloud)
+
+    def _result(self, fit: GearFit, stamp: float) -> GearResult:
+        if not fit.detected:
+            return GearResult(
+                stamp=stamp,
+                detected=False,
+                points=fit.points,
+                rejected=fit.rejected,
+                frame_stamp=stamp,
+            )
+        R = self._cam_R_rect
+        c = R @ fit.center_m
+        u = R @ fit.direction
+        u = u if u[1] >= 0 else -u  # a fixed sign: the skids have no front in the image
+        res = GearResult(
+            stamp=stamp,
+            detected=True,
+            center_m=tuple(float(t) for t in c),
+            direction=tuple(float(t) for t in u),
+            spacing_m=fit.spacing_m,
+            points=fit.points,
+            fit_rmse_m=fit.fit_rmse_m,
+            frame_stamp=stamp,
+        )
+        T = self.calibration.platform_T_camera
+        if T is not None:
+            cp = T[:3, :3] @ c + T[:3, 3]
+            up = T[:3, :3] @ u
+            yaw = float(np.arctan2(-up[0], up[1]))
+            yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2  # skids have no front: (-90, 90] deg
+            f = feasibility(self.geometry, float(cp[0]), float(cp[1]), yaw)
+            gap, _outer = target_gap(fit.spacing_m, fit.radius_m, self.clamp)
+            res.center_platform_m = tuple(float(t) for t in cp)
+            res.yaw_platform_rad = yaw
+            res.feasible = f.feasible
+            res.phi_m = f.phi
+            res.theta_max_rad = f.theta_max_rad
+            res.target_gap_m = gap
+            res.in_touchdown_zone = bool(
+                np.hypot(cp[0], cp[1]) <= self.cfg.touchdown_radius_m
+                and cp[2] <= self.cfg.touchdown_height_m
+            )
+        return res
+
+
+def _xyz_image(depth: DepthFrame, mask: np.ndarray) -> np.ndarray:
+    """(H, W, 3) camera-frame points (eq 8) at masked pixels, NaN elsewhere."""
+    H, W = mask.shape
+    xyz = np.full((H, W, 3), np.nan, np.float32)
+    sel = mask & np.isfinite(depth.depth_m)
+    xyz[sel] = back_project(depth.depth_m, sel, depth.K)  # same row-major order as sel
+    return xyz

@@ -1,0 +1,42 @@
+"""The instance mask every source produces, and connected components into instances."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class InstanceMask:
+    """One instance: a boolean image mask, its confidence in [0, 1], which source made it."""
+
+    mask: np.ndarray
+    confidence: float
+    source: str
+    label: str = ""
+
+    @property
+    def area(self) -> int:
+        return int(np.count_nonzero(self.mask))
+
+
+def components(
+    binary: np.ndarray,
+    source: str,
+    confidence: Callable[[np.ndarray], float],
+    min_area_px: int = 80,
+    max_instances: int = 16,
+) -> list[InstanceMask]:
+    """Connected components of ``binary`` (8-connected) as instances, largest first."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary.astype(np.uint8), connectivity=8)
+    order = sorted(range(1, n), key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+    out: list[InstanceMask] = []
+    for i in order[:max_instances]:
+        if stats[i, cv2.CC_STAT_AREA] < min_area_px:
+            break
+        m = labels == i
+        out.append(InstanceMask(m, float(np.clip(confidence(m), 0.0, 1.0)), source))
+    return out

@@ -1,0 +1,135 @@
+"""The 3D mask source: what stands above the platform plane, from the depth map alone.
+
+The platform plane is fitted robustly in disparity space. For a rectified pinhole pair a 3D plane
+is exactly a plane ``d = a u + b v + c`` over the image, and SGBM's disparity noise is about the
+same everywhere in pixels, so RANSAC there has one honest inlier band (``plane_tol_px``) at every
+depth. The largest such plane is taken as the platform (the station camera looks at it); the fit
+is then refined by least squares on its inliers. Its 3D form follows from ``Z d = f B``:
+``n = (a fx, b fy, a cx + b cy + c)``, ``n . P = f B``, and a pixel's height above the plane
+(towards the camera) is ``Z (d - d_plane(u, v)) / |n|``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from cormorant.perception.masks.base import InstanceMask, components
+from cormorant.perception.stereo import DepthFrame
+
+
+@dataclass
+class Plane:
+    """Platform plane: disparity coefficients (a, b, c) and its 3D form n . P = fb."""
+
+    abc: np.ndarray
+    normal: np.ndarray  # unit normal, pointing from the plane towards the camera
+    offset_m: float  # distance from the camera centre to the plane, metres
+    inlier_ratio: float
+
+    def height_m(self, P: np.ndarray) -> np.ndarray:
+        """Height of camera-frame points (N, 3) above the plane, metres (towards the camera)."""
+        return self.offset_m - P @ (-self.normal)
+
+
+def _plane_from_disparity(abc: np.ndarray, K: np.ndarray, fb: float, ratio: float) -> Plane:
+    a, b, c = (float(t) for t in abc)
+    n = np.array([a * K[0, 0], b * K[1, 1], a * K[0, 2] + b * K[1, 2] + c])
+    norm = float(np.linalg.norm(n))
+    # points on the plane satisfy n . P = fb; the camera (P = 0) is on the side n . P < fb, so the
+    # unit normal towards the camera is -n / |n|, at distance fb / |n|
+    return Plane(np.array([a, b, c]), -n / norm, fb / norm, ratio)
+
+
+def fit_platform_plane(
+    frame: DepthFrame,
+    tol_px: float = 0.5,
+    iterations: int = 256,
+    samples: int = 4000,
+    rng: np.random.Generator | None = None,
+) -> Plane | None:
+    """RANSAC plane in (u, v, d) over the valid disparities; None when there is too little."""
+    rng = rng or np.random.default_rng(0)
+    d = frame.disparity_px
+    v, u = np.nonzero(np.isfinite(d))
+    if u.size < 200:
+        return None
+    if u.size > samples:
+        pick = rng.choice(u.size, samples, replace=False)
+        u, v = u[pick], v[pick]
+    dd = d[v, u].astype(np.float64)
+    A = np.stack([u, v, np.ones_like(u)], axis=1).astype(np.float64)
+    idx = rng.integers(0, u.size, size=(iterations, 3))
+    M = A[idx]  # (it, 3, 3)
+    y = dd[idx]
+    ok = np.abs(np.linalg.det(M)) > 1e-6
+    if not ok.any():
+        return None
+    H = np.linalg.solve(M[ok], y[ok][..., None])[..., 0]  # (k, 3)
+    res = np.abs(A @ H.T - dd[:, None])  # (n, k)
+    counts = (res < tol_px).sum(axis=0)
+    best = H[int(np.argmax(counts))]
+    inl = np.abs(A @ best - dd) < tol_px
+    for _ in range(2):  # least squares on the inliers, then re-select
+        best = np.linalg.lstsq(A[inl], dd[inl], rcond=None)[0]
+        inl = np.abs(A @ best - dd) < tol_px
+    return _plane_from_disparity(best, frame.K, frame.fb, float(inl.mean()))
+
+
+def height_map(frame: DepthFrame, plane: Plane) -> np.ndarray:
+    """Per-pixel height above the plane, metres (NaN where depth is invalid)."""
+    h, w = frame.disparity_px.shape
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    a, b, c = (np.float32(t) for t in plane.abc)
+    d_plane = a * u + b * v + c
+    n_len = np.float32(frame.fb / plane.offset_m)
+    return frame.depth_m * (frame.disparity_px - d_plane) / n_len
+
+
+class DepthMaskSource:
+    """Instances of what stands ``height_min..height_max`` above the fitted platform plane.
+
+    Confidence of an instance: the share of its filled outline that has a valid depth, times how
+    far above the depth noise it stands (height median over four times ``height_min``, capped at
+    1). A thin mesh or a speckle cloud scores low, a solid structure high.
+    """
+
+    name = "3d-depth"
+
+    def __init__(
+        self,
+        height_min_m: float,
+        height_max_m: float,
+        plane_tol_px: float = 0.5,
+        min_area_px: int = 80,
+    ) -> None:
+        self.height_min_m = height_min_m
+        self.height_max_m = height_max_m
+        self.plane_tol_px = plane_tol_px
+        self.min_area_px = min_area_px
+        self.plane: Plane | None = None
+        self.height: np.ndarray | None = None
+
+    def __call__(self, frame: DepthFrame) -> list[InstanceMask]:
+        self.plane = fit_platform_plane(frame, self.plane_tol_px)
+        if self.plane is None:
+            self.height = None
+            return []
+        hm = height_map(frame, self.plane)
+        self.height = hm
+        with np.errstate(invalid="ignore"):
+            raw = (hm > self.height_min_m) & (hm < self.height_max_m)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+        binary = cv2.morphologyEx(raw.astype(np.uint8), cv2.MORPH_OPEN, k)
+        valid = frame.valid
+        kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+
+        def confidence(m: np.ndarray) -> float:
+            filled = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
+            cover = float(np.count_nonzero(m & valid)) / max(1, int(np.count_nonzero(filled)))
+            lift = float(np.nanmedian(hm[m])) / (4.0 * max(self.height_min_m, 1e-4))
+            return cover * min(1.0, lift)
+
+        return components(binary, self.name, confidence, self.min_area_px)

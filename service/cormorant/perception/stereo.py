@@ -1,0 +1,159 @@
+"""Stereo depth of seed 000 Sec. II.C: rectification, optional flat-port refraction, SGBM-3way.
+
+One :class:`StereoDepth` per calibration: the rectification maps (and the refraction remap, when
+configured) are computed once in the constructor; :meth:`StereoDepth.compute` then rectifies a raw
+pair, runs Semi-Global Block Matching with 3-way aggregation (eq 5, smoothness penalties P1/P2
+from the configuration) and turns disparity into depth with eq 6, ``Z = f B / d``. Pixels without
+a valid disparity are NaN, never zero: a zero would back-project to the camera centre.
+
+Flat-port refraction (off unless ``GearConfig.refraction_index`` is set). A camera behind a thin
+flat window sees a ray that leaves the water at angle ``theta_w`` from the optical axis arrive at
+``theta_a`` with ``sin(theta_a) = n sin(theta_w)`` (Snell, ``n`` = water/air index ratio). With
+the window close to the centre of projection (thin-port, single-viewpoint approximation; the error
+grows with the camera-to-window distance over the scene depth), that is a radial remap: the
+compensated image is a pinhole camera in water whose focal length is ``n f`` (same scale on the
+axis), and its pixel at normalised radius ``r_w = tan(theta_w)`` is fetched from the rectified
+air image at ``r_a = tan(asin(n sin(theta_w)))``. Leave it off when the calibration was made
+in water: the lens distortion then already absorbs most of the refraction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from cormorant.config import GearConfig
+from cormorant.perception.calibration import StereoCalibration
+
+
+@dataclass
+class DepthFrame:
+    """One rectified pair and its depth (left rectified camera = camera frame)."""
+
+    left: np.ndarray  # rectified left image (BGR or grey), what the 2D mask source sees
+    right: np.ndarray
+    disparity_px: np.ndarray  # float32, NaN where invalid
+    depth_m: np.ndarray  # float32, NaN where invalid
+    K: np.ndarray  # 3x3 intrinsics of the rectified (compensated) left image
+    fb: float  # focal length (px) times baseline (m)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.depth_m)
+
+
+def depth_from_disparity(disparity_px: np.ndarray, fb: float) -> np.ndarray:
+    """Eq 6: Z = f B / d; NaN where d is not a positive finite disparity."""
+    d = np.asarray(disparity_px, dtype=np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.float32(fb) / d
+    z[~(d > 0)] = np.nan
+    return z
+
+
+def back_project(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Eq 8: P = Z(u, v) K^-1 [u, v, 1]^T for every masked pixel with a finite depth; (N, 3)."""
+    sel = mask.astype(bool) & np.isfinite(depth_m)
+    v, u = np.nonzero(sel)
+    z = depth_m[v, u].astype(np.float64)
+    Kinv = np.linalg.inv(K)
+    uv1 = np.stack([u, v, np.ones_like(u)], axis=0).astype(np.float64)
+    return (Kinv @ uv1 * z).T
+
+
+def sgbm_disparity_range(fb: float, depth_min_m: float, depth_max_m: float) -> tuple[int, int]:
+    """(minDisparity, numDisparities) covering [depth_min, depth_max]; num a multiple of 16."""
+    if depth_max_m <= depth_min_m:
+        raise ValueError("depth_max_m must be greater than depth_min_m")
+    d_min = max(0, int(np.floor(fb / depth_max_m)))
+    d_max = int(np.ceil(fb / depth_min_m))
+    num = max(16, int(np.ceil((d_max - d_min + 1) / 16.0)) * 16)
+    return d_min, num
+
+
+def refraction_maps(K: np.ndarray, size: tuple[int, int], n: float):
+    """Flat-port maps (see the module doc): output pixel -> rectified air pixel; and the new K."""
+    w, h = size
+    K_out = K.astype(np.float64).copy()
+    K_out[0, 0] *= n
+    K_out[1, 1] *= n
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    xw = (u - K_out[0, 2]) / K_out[0, 0]
+    yw = (v - K_out[1, 2]) / K_out[1, 1]
+    rw = np.hypot(xw, yw)
+    sin_a = n * np.sin(np.arctan(rw))
+    ok = sin_a < 1.0
+    ra = np.tan(np.arcsin(np.clip(sin_a, 0.0, 0.999999)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(rw > 1e-12, ra / rw, n)
+    xa, ya = xw * s, yw * s
+    mx = np.where(ok, K[0, 0] * xa + K[0, 2], -1.0).astype(np.float32)
+    my = np.where(ok, K[1, 1] * ya + K[1, 2], -1.0).astype(np.float32)
+    return mx, my, K_out
+
+
+class StereoDepth:
+    """Rectify + (refraction) + SGBM-3way + eq 6 for one calibration and one configuration."""
+
+    def __init__(self, calibration: StereoCalibration, cfg: GearConfig | None = None) -> None:
+        self.cfg = cfg = cfg or GearConfig()
+        self.calibration = calibration
+        rect = calibration.rectification
+        size = calibration.size
+        self.K = rect.K_rect
+        self.fb = rect.focal_px * rect.baseline_m
+        # float maps so that the optional refraction remap composes with rectification exactly
+        ml = cv2.initUndistortRectifyMap(
+            calibration.K_l, calibration.D_l, rect.R1, rect.P1, size, cv2.CV_32FC1
+        )
+        mr = cv2.initUndistortRectifyMap(
+            calibration.K_r, calibration.D_r, rect.R2, rect.P2, size, cv2.CV_32FC1
+        )
+        if cfg.refraction_index is not None:
+            rx, ry, K_out = refraction_maps(self.K, size, cfg.refraction_index)
+            ml = tuple(cv2.remap(m, rx, ry, cv2.INTER_LINEAR, borderValue=-1) for m in ml)
+            mr = tuple(cv2.remap(m, rx, ry, cv2.INTER_LINEAR, borderValue=-1) for m in mr)
+            self.K = K_out
+            self.fb = float(K_out[0, 0]) * rect.baseline_m
+        self._map_l = cv2.convertMaps(ml[0], ml[1], cv2.CV_16SC2)
+        self._map_r = cv2.convertMaps(mr[0], mr[1], cv2.CV_16SC2)
+        self.min_disparity, self.num_disparities = sgbm_disparity_range(
+            self.fb, cfg.depth_min_m, cfg.depth_max_m
+        )
+        bs = cfg.block_size | 1
+        self.sgbm = cv2.StereoSGBM_create(
+            minDisparity=self.min_disparity,
+            numDisparities=self.num_disparities,
+            blockSize=bs,
+            P1=cfg.sgbm_p1 if cfg.sgbm_p1 is not None else 8 * bs * bs,
+            P2=cfg.sgbm_p2 if cfg.sgbm_p2 is not None else 32 * bs * bs,
+            disp12MaxDiff=cfg.disp12_max_diff_px,
+            uniquenessRatio=cfg.uniqueness_ratio,
+            speckleWindowSize=cfg.speckle_window_px,
+            speckleRange=cfg.speckle_range_px,
+            preFilterCap=63,
+            mode=cv2.StereoSGBM_MODE_SGBM_3WAY,
+        )
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.calibration.check_image(left, "left image")
+        self.calibration.check_image(right, "right image")
+        lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
+        rr = cv2.remap(right, self._map_r[0], self._map_r[1], cv2.INTER_LINEAR)
+        return lr, rr
+
+    def disparity(self, left_rect: np.ndarray, right_rect: np.ndarray) -> np.ndarray:
+        """SGBM-3way disparity in pixels (float32), NaN where SGBM found none."""
+        gl = left_rect if left_rect.ndim == 2 else cv2.cvtColor(left_rect, cv2.COLOR_BGR2GRAY)
+        gr = right_rect if right_rect.ndim == 2 else cv2.cvtColor(right_rect, cv2.COLOR_BGR2GRAY)
+        d16 = self.sgbm.compute(gl, gr)
+        d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
+        d[d16 < self.min_disparity * 16] = np.nan
+        return d
+
+    def compute(self, left: np.ndarray, right: np.ndarray) -> DepthFrame:
+        lr, rr = self.rectify(left, right)
+        d = self.disparity(lr, rr)
+        return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb)

@@ -1,0 +1,183 @@
+"""A tiny independent ray caster for gear tests (textured deck + two skid cylinders + clutter).
+
+Independent of the simulator on purpose: the pipeline is checked against geometry written here
+from first principles, so a shared mistake cannot hide. Platform frame: z up, origin at the
+centre of the clamping region, skids nominally along y.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from cormorant.config import GearConfig
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.perception.gear_pipeline import GearPipeline
+
+
+def look_at(eye, target) -> np.ndarray:
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = eye
+    return T
+
+
+def _texture(rng: np.random.Generator, n: int = 1024) -> np.ndarray:
+    """Multi-scale noise in [0, 1]: rich enough for block matching, not periodic."""
+    t = np.zeros((n, n), np.float32)
+    for s in (4, 16, 64):
+        small = rng.random((n // s + 1, n // s + 1)).astype(np.float32)
+        t += cv2.resize(small, (n, n), interpolation=cv2.INTER_CUBIC)[:n, :n] / 3
+    return np.clip(t, 0, 1)
+
+
+def _sample(tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear texture lookup at float texel coordinates (flat arrays of one image's rays)."""
+    x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0).reshape(480, -1)
+    y = np.nan_to_num(y, nan=0.0, posinf=0.0, neginf=0.0).reshape(480, -1)
+    return cv2.remap(tex, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).ravel()
+
+
+class Scene:
+    def __init__(
+        self,
+        center_xy=(0.0, 0.0),
+        yaw_rad: float = 0.0,
+        spacing: float = 0.18,
+        radius: float = 0.01,
+        length: float = 0.26,
+        gear: bool = True,
+        height: float = 0.0,
+        net: bool = False,
+        seed: int = 1,
+    ) -> None:
+        rng = np.random.default_rng(seed)
+        self.tex_deck = _texture(rng)
+        self.tex_skid = _texture(rng, 512)
+        self.center = np.array([center_xy[0], center_xy[1], radius + height])
+        self.u = np.array([-np.sin(yaw_rad), np.cos(yaw_rad), 0.0])
+        self.v = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
+        self.spacing, self.radius, self.length = spacing, radius, length
+        self.gear, self.net = gear, net
+        self.platform_T_camera = look_at([0.0, -0.30, 0.36], [0.0, 0.0, 0.0])
+        self.calib = StereoCalibration.ideal(
+            640, 480, 600.0, 0.06, platform_T_camera=self.platform_T_camera
+        )
+
+    def truth_camera(self) -> tuple[np.ndarray, np.ndarray]:
+        cTp = np.linalg.inv(self.platform_T_camera)
+        return cTp[:3, :3] @ self.center + cTp[:3, 3], cTp[:3, :3] @ self.u
+
+    def render(self, baseline_shift: float = 0.0) -> np.ndarray:
+        K = self.calib.K_l
+        H, W = 480, 640
+        uu, vv = np.meshgrid(np.arange(W), np.arange(H))
+        d_cam = np.stack(
+            [(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu, float)], -1
+        )
+        R = self.platform_T_camera[:3, :3]
+        o = self.platform_T_camera[:3, 3] + R @ np.array([baseline_shift, 0, 0])
+        d = d_cam.reshape(-1, 3) @ R.T
+        tbest = np.full(d.shape[0], np.inf)
+        col = np.zeros((d.shape[0], 3), np.float32)
+        # deck z = 0
+        t = -o[2] / d[:, 2]
+        ok = t > 0
+        p = o + d * t[:, None]
+        tx = ((p[:, 0] + 0.5) / 1.0 * 1023).astype(np.float32)
+        ty = ((p[:, 1] + 0.5) / 1.0 * 1023).astype(np.float32)
+        g = _sample(self.tex_deck, tx, ty)
+        deck = np.stack([0.35 + 0.3 * g, 0.45 + 0.3 * g, 0.5 + 0.35 * g], -1)
+        tbest = np.where(ok, t, np.inf)
+        col[ok] = deck[ok]
+        if self.net:  # a mesh of dark strands 12 cm above the deck, on a plane
+            tn = -(o[2] - 0.12) / d[:, 2]
+            pn = o + d * tn[:, None]
+            on = (np.abs((pn[:, 0] * 40) % 1 - 0.5) > 0.42) | (
+                np.abs((pn[:, 1] * 40) % 1 - 0.5) > 0.42
+            )
+            on &= (np.abs(pn[:, 0]) < 0.2) & (np.abs(pn[:, 1]) < 0.2) & (tn > 0) & (tn < tbest)
+            tbest = np.where(on, tn, tbest)
+            col[on] = np.array([0.12, 0.1, 0.08]) + 0.1 * g[on, None]
+        if self.gear:
+            for sgn in (-1.0, 1.0):
+                a = self.center + sgn * 0.5 * self.spacing * self.v
+                w = o - a
+                dp = d - np.outer(d @ self.u, self.u)
+                wp = w - (w @ self.u) * self.u
+                A = (dp * dp).sum(1)
+                B = 2 * (dp @ wp)
+                C = wp @ wp - self.radius**2
+                disc = B * B - 4 * A * C
+                hit = disc > 0
+                tc = np.where(hit, (-B - np.sqrt(np.maximum(disc, 0))) / (2 * A), np.inf)
+                pc = o + d * np.where(hit, tc, 0.0)[:, None]
+                along = (pc - a) @ self.u
+                hit &= (tc > 0) & (np.abs(along) < 0.5 * self.length) & (tc < tbest)
+                rad = pc - a - np.outer(along, self.u)
+                phi = np.arctan2(rad @ np.array([0, 0, 1.0]), rad @ self.v)
+                sx = ((along / self.length + 0.5) * 511).astype(np.float32)
+                sy = (((phi / (2 * np.pi)) % 1.0) * 511).astype(np.float32)
+                gs = _sample(self.tex_skid, sx, sy)
+                shade = 0.55 + 0.45 * np.clip(rad[:, 2] / self.radius, 0, 1)
+                skid = (
+                    np.stack([0.1 + 0.3 * gs, 0.35 + 0.4 * gs, 0.8 + 0.2 * gs], -1) * shade[:, None]
+                )
+                tbest = np.where(hit, tc, tbest)
+                col[hit] = skid[hit]
+        img = (np.clip(col, 0, 1) * 255).reshape(H, W, 3).astype(np.uint8)
+        return img
+
+    def pair(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.render(0.0), self.render(0.06)
+
+
+@pytest.fixture(scope="module")
+def nominal() -> tuple[Scene, object]:
+    sc = Scene(center_xy=(0.03, -0.02), yaw_rad=np.radians(12))
+    left, right = sc.pair()
+    return sc, GearPipeline(sc.calib, GearConfig()).process(left, right, 1.0)
+
+
+def test_synthetic_gear_is_measured_to_the_millimetre(nominal) -> None:
+    sc, fr = nominal
+    r = fr.result
+    assert r.detected, r.rejected
+    c_true, u_true = sc.truth_camera()
+    err = np.linalg.norm(np.array(r.center_m) - c_true)
+    ang = np.degrees(np.arccos(min(1.0, abs(float(np.dot(r.direction, u_true))))))
+    assert err < 0.002, err
+    assert ang < 0.5, ang
+    assert abs(r.spacing_m - sc.spacing) < 0.001
+    assert r.fit_rmse_m < 0.002
+
+
+def test_platform_fields_and_feasibility(nominal) -> None:
+    sc, fr = nominal
+    r = fr.result
+    assert r.center_platform_m is not None
+    assert abs(r.center_platform_m[0] - 0.03) < 0.002
+    assert abs(r.center_platform_m[1] + 0.02) < 0.002
+    assert abs(r.center_platform_m[2] - sc.radius) < 0.002
+    assert abs(np.degrees(r.yaw_platform_rad) - 12.0) < 0.5
+    assert r.feasible is True and r.phi_m < 0 and r.in_touchdown_zone
+    # outer width 0.18 + 0.02 minus the 2 mm squeeze
+    assert abs(r.target_gap_m - 0.198) < 0.002
+
+
+def test_empty_deck_reports_nothing() -> None:
+    sc = Scene(gear=False)
+    r = GearPipeline(sc.calib).process(*sc.pair()).result
+    assert not r.detected
+
+
+def test_net_alone_is_not_a_gear() -> None:
+    sc = Scene(gear=False, net=True)
+    r = GearPipeline(sc.calib).process(*sc.pair()).result
+    assert not r.detected
