@@ -189,7 +189,8 @@ class SimClamp:
         self.world.clamp_command(c)
 
     def status(self) -> ClampStatus:
-        st, stop = self.guard.observe(self.world.clamp_status())
+        raw = self.world.clamp_status().model_copy(update={"stamp": self.clock.now()})
+        st, stop = self.guard.observe(raw)
         if stop:
             self.world.clamp_command(
                 ClampCmd(

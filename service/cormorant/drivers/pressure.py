@@ -8,6 +8,8 @@ clock, so that a virtual clock gives exactly ``rate_hz`` samples a simulated sec
 
 from __future__ import annotations
 
+import threading
+
 from cormorant.clock import Clock
 from cormorant.config import DriversConfig
 from cormorant.drivers.esp32 import Esp32Link, acquire_link, release_link
@@ -58,22 +60,30 @@ class SimPressureArray:
         self._t0: float | None = None
         self._k = 0  # samples since _t0: stamps are t0 + k * period, without accumulated error
         self._seq = 0
+        self._lock = threading.Lock()
+        self._buffer: list[PressureSample] = []
+        self.pumped = False
+
+    def pump(self, now: float) -> None:
+        """Take the samples due up to ``now`` (the station calls this after each physics step)."""
+        with self._lock:
+            self.pumped = True
+            if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
+                self._t0, self._k = now, 0  # first call, or the caller stalled: do not backfill
+            while self._t0 + self._k * self.period <= now + 1e-9:
+                f = self.world.pressure_forces_n()
+                forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
+                stamp = self._t0 + self._k * self.period
+                self._buffer.append(PressureSample(stamp=stamp, forces_n=forces, seq=self._seq))
+                self._seq = (self._seq + 1) % 2**32
+                self._k += 1
 
     def read(self) -> list[PressureSample]:
-        now = self.clock.now()
-        if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
-            self._t0, self._k = now, 0  # first call, or the caller stalled: do not backfill
-        out: list[PressureSample] = []
-        while self._t0 + self._k * self.period <= now + 1e-9:
-            f = self.world.pressure_forces_n()
-            forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
-            out.append(
-                PressureSample(
-                    stamp=self._t0 + self._k * self.period, forces_n=forces, seq=self._seq
-                )
-            )
-            self._seq = (self._seq + 1) % 2**32
-            self._k += 1
+        if not self.pumped:  # standalone: sample on the caller's clock
+            self.pump(self.clock.now())
+            self.pumped = False
+        with self._lock:
+            out, self._buffer = self._buffer, []
         return out
 
     def close(self) -> None:

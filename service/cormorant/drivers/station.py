@@ -68,6 +68,14 @@ class LockedWorld:
             self.world.step(dt)
 
     def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rendering takes tens of ms, stepping microseconds. A world that offers
+        ``render_snapshot()`` (a callable that renders a copy of the scene) is rendered outside
+        the lock so the physics and the other twins do not stall; others under the lock."""
+        snap = getattr(self.world, "render_snapshot", None)
+        if callable(snap):
+            with self.lock:
+                render = snap()
+            return render()
         with self.lock:
             return self.world.render_stereo()
 
@@ -321,6 +329,11 @@ class SimStation:
 
     def _after_step(self, now: float, tick_nodes: bool) -> None:
         self._apply_faults()
+        twin = self._twins.get("pressure")
+        if twin is not None and isinstance(twin.inner, SimPressureArray):
+            # sampled here, right after the physics step, so each sample is the world at its
+            # stamp even when the pressure node's thread runs late
+            twin.inner.pump(self._t_start + (self.world.t - self._world_t0))
         if self._truth_rate.due(now):
             truth = self.world.truth().model_copy(update={"stamp": now})
             self.bus.publish(K.SIM_TRUTH, truth)
