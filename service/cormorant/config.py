@@ -335,6 +335,9 @@ class TactileConfig(BaseModel):
     intent_s: float = Field(
         0.15, gt=0, description="a rise above (1 + theta) B held this long is a release intent, s"
     )
+    k_intent: float = Field(
+        4.0, gt=0, description="an intent rise also exceeds this many reference stds at its onset"
+    )
     intent_grace_s: float = Field(
         0.3, gt=0, description="a rise that has not reached (1 + theta) B by then is dropped, s"
     )
@@ -346,9 +349,12 @@ class TactileConfig(BaseModel):
         2.0, gt=0, description="a load without live fluctuation this long is a static load, s"
     )
     live_fluctuation: float = Field(
-        0.01,
+        0.004,
         gt=0,
         description="live-vehicle level: std beyond the empty platform's, over the load (1)",
+    )
+    empty_noise_margin: float = Field(
+        1.2, ge=1, description="the empty platform's std is taken this many times for that test (1)"
     )
     dead_s: float = Field(
         1.0, gt=0, description="a channel flat or reading zero this long is dead (and back), s"

@@ -166,14 +166,25 @@ class TactileResult(Message):
     state: Literal["empty", "contact", "stable", "interaction"] = Field(
         description="empty: nothing on the platform; stable/interaction: eq 13"
     )
-    total_n: float = Field(description="aggregate load of the valid channels, newtons")
+    total_n: float = Field(
+        description="aggregate load of the valid channels above the empty tare, newtons"
+    )
     eta: float = Field(0.0, description="relative variation |delta mu| / B (eq 12)")
     baseline_n: float | None = Field(None, description="baseline load B (eq 11), newtons")
     threshold: float = Field(0.0, description="relative threshold theta of eq 13")
-    mu_ref_n: float = 0.0
-    mu_det_n: float = 0.0
+    mu_ref_n: float = Field(0.0, description="reference-window mean above the tare, newtons")
+    mu_det_n: float = Field(0.0, description="detection-window mean above the tare, newtons")
     channels_ok: tuple[bool, bool, bool, bool] = (True, True, True, True)
     events: list[TactileEvent] = Field(default_factory=list, description="events since the last")
+    phase: str = Field(
+        "empty",
+        description="detector phase: empty | candidate | occupied | contact | settled | rise |"
+        " releasing | static",
+    )
+    tare_n: float = Field(0.0, description="empty-platform offset of the aggregate, newtons")
+    valid: bool = Field(
+        True, description="aggregate valid: enough healthy channels, activated together"
+    )
 
 
 class PointCloud(Message):
