@@ -106,6 +106,8 @@ class Scene:
     """What one frame shows; ``planes`` form the (cacheable) background."""
 
     planes: list[Plane] = field(default_factory=list)
+    #: solids that rarely move (clamp jaws): drawn into the cached background
+    background: list[Capsule | Box | Sphere] = field(default_factory=list)
     solids: list[Capsule | Box | Sphere] = field(default_factory=list)
     particles: list[Particles] = field(default_factory=list)
     lines: list[Lines] = field(default_factory=list)
@@ -192,7 +194,7 @@ class StereoRenderer:
         poses = [scene_T_camera, scene_T_camera @ self.left_T_right]
         cam = self.cams[which]
         cTs = g.inv(poses[which])
-        _, rng_buf = self._background(which, cam, cTs, scene.planes)
+        _, rng_buf = self._background(which, cam, cTs, scene.planes, scene.background)
         rng_buf = rng_buf.copy()
         col = np.zeros((cam.h, cam.w, 3), np.float32)
         for s in scene.solids:
@@ -201,7 +203,7 @@ class StereoRenderer:
 
     # -- one camera ------------------------------------------------------------------------
     def _render_one(self, idx: int, cam: _Camera, cTs: np.ndarray, scene: Scene) -> np.ndarray:
-        img, rng_buf = self._background(idx, cam, cTs, scene.planes)
+        img, rng_buf = self._background(idx, cam, cTs, scene.planes, scene.background)
         img = img.copy()
         rng_buf = rng_buf.copy()
         for s in scene.solids:
@@ -221,10 +223,18 @@ class StereoRenderer:
         return out
 
     def _background(
-        self, idx: int, cam: _Camera, cTs: np.ndarray, planes: list[Plane]
+        self,
+        idx: int,
+        cam: _Camera,
+        cTs: np.ndarray,
+        planes: list[Plane],
+        solids: list[Capsule | Box | Sphere] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Attenuated background colour (float32) and range of the planes, cached."""
+        """Attenuated background colour (float32) and range of planes and slow solids, cached
+        while the camera, the planes and those solids stay where they are."""
+        solids = solids or []
         key = cTs.tobytes() + b"".join(p.scene_T_plane.tobytes() + p.key.encode() for p in planes)
+        key += b"".join(_solid_key(s) for s in solids)
         hit = self._bg_cache.get(idx)
         if hit is not None and hit[0] == key:
             return hit[1], hit[2]
@@ -235,6 +245,8 @@ class StereoRenderer:
             self._plane(cam, cTs, p, col, rng_buf)
         T = np.exp(-np.minimum(rng_buf, 1e3)[..., None] * self.c)
         col = self.A + (col - self.A) * T
+        for s in solids:
+            self._solid(cam, cTs, s, col, rng_buf, attenuate=True)
         self._bg_cache[idx] = (key, col, rng_buf)
         return col, rng_buf
 
@@ -332,8 +344,10 @@ class StereoRenderer:
         oa = -a
         baba = float(ba @ ba)
         r = s.radius_m
-        bard = rx * ba[0] + ry * ba[1] + rz * ba[2]
-        rdoa = rx * oa[0] + ry * oa[1] + rz * oa[2]
+        b0, b1, b2_ = (float(v) for v in ba)
+        o0, o1, o2 = (float(v) for v in oa)
+        bard = rx * b0 + ry * b1 + rz * b2_
+        rdoa = rx * o0 + ry * o1 + rz * o2
         baoa = float(ba @ oa)
         oaoa = float(oa @ oa)
         qa = baba - bard * bard
@@ -352,7 +366,7 @@ class StereoRenderer:
             if not sel.any():
                 continue
             oc = -centre
-            b2 = rx * oc[0] + ry * oc[1] + rz * oc[2]
+            b2 = rx * float(oc[0]) + ry * float(oc[1]) + rz * float(oc[2])
             c2 = float(oc @ oc) - r * r
             h2 = b2 * b2 - c2
             cap = sel & (h2 > 0)
@@ -382,7 +396,9 @@ class StereoRenderer:
     def _box_hits(self, rx, ry, rz, cTb: np.ndarray, s: Box):
         R, c = cTb[:3, :3], cTb[:3, 3]
         o = -R.T @ c  # camera origin in the box frame
-        d = [rx * R[0, k] + ry * R[1, k] + rz * R[2, k] for k in range(3)]
+        Rf = [[float(v) for v in row] for row in R]
+        o = [float(v) for v in o]
+        d = [rx * Rf[0][k] + ry * Rf[1][k] + rz * Rf[2][k] for k in range(3)]
         half = s.half_m
         tmin = np.full(rx.shape, -np.inf, np.float32)
         tmax = np.full(rx.shape, np.inf, np.float32)
@@ -390,8 +406,8 @@ class StereoRenderer:
         with np.errstate(divide="ignore", invalid="ignore"):
             for k in range(3):
                 inv_d = 1.0 / np.where(np.abs(d[k]) < 1e-9, 1e-9, d[k])
-                t1 = (-half[k] - o[k]) * inv_d
-                t2 = (half[k] - o[k]) * inv_d
+                t1 = (-float(half[k]) - o[k]) * inv_d
+                t2 = (float(half[k]) - o[k]) * inv_d
                 lo = np.minimum(t1, t2)
                 hi = np.maximum(t1, t2)
                 upd = lo > tmin
@@ -416,7 +432,7 @@ class StereoRenderer:
         return t, colour
 
     def _sphere_hits(self, rx, ry, rz, c: np.ndarray, s: Sphere):
-        b = rx * c[0] + ry * c[1] + rz * c[2]
+        b = rx * float(c[0]) + ry * float(c[1]) + rz * float(c[2])
         h = b * b - (float(c @ c) - s.radius_m**2)
         t = np.where(h > 0, b - np.sqrt(np.maximum(h, 0)), -1.0).astype(np.float32)
         hit = t > 0
@@ -484,6 +500,14 @@ class StereoRenderer:
             colour = self._attenuate(lines.color_bgr, float(np.linalg.norm(pc.mean(axis=0))))
             pts = np.round(uv * 4).astype(np.int32).reshape(-1, 1, 2)
             cv2.polylines(out, [pts], False, colour, thick, cv2.LINE_AA, shift=2)
+
+
+def _solid_key(s: Capsule | Box | Sphere) -> bytes:
+    if isinstance(s, Box):
+        return b"B" + s.scene_T_box.tobytes() + np.asarray(s.half_m).tobytes()
+    if isinstance(s, Capsule):
+        return b"C" + np.asarray(s.a).tobytes() + np.asarray(s.b).tobytes()
+    return b"S" + np.asarray(s.center).tobytes()
 
 
 _CUBE = np.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0) for sz in (-1.0, 1.0)])

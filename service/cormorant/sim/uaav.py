@@ -375,7 +375,7 @@ class UaavWorld:
         jaw_half = (JAW_THICK_M / 2, self.cfg.l_m, JAW_HEIGHT_M / 2)
         for side in (-1.0, 1.0):
             cx = side * (half_gap + JAW_THICK_M / 2)
-            sc.solids.append(
+            sc.background.append(
                 Box(
                     g.pose(t=(cx, 0.0, JAW_HEIGHT_M / 2)),
                     jaw_half,

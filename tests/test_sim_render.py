@@ -1,0 +1,174 @@
+"""The stereo renderer: geometry agrees with the calibration, and real SGBM finds true depth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from cormorant.sim import geometry as g
+from cormorant.sim import make_world
+
+DT = 0.005
+
+
+def landed(scenario: str = "uaav-nominal", seed: int = 1, **kw):
+    w = make_world(scenario, seed, hold_s=100.0, **kw)
+    for _ in range(int(4.0 / DT)):
+        w.step(DT)
+    assert w.truth().phase == "landed"
+    return w
+
+
+def project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return (K @ (p / p[2]))[:2]
+
+
+def test_images_are_bgr_640x480_and_differ_between_cameras() -> None:
+    w = landed()
+    left, right = w.render_stereo()
+    assert left.shape == right.shape == (480, 640, 3) and left.dtype == np.uint8
+    assert not np.array_equal(left, right)
+    assert left.std() > 20  # a textured scene, not a flat fill
+
+
+def test_skid_projects_where_the_calibration_says() -> None:
+    w = landed(water__noise_dn=0.0, water__snow_per_m3=0.0)
+    tr = w.truth()
+    K = w.calibration.K_l
+    c = np.array(tr.gear_center_m)
+    d = np.array(tr.gear_direction)
+    # the top of the near skid's axis: offset by half the spacing across the skids
+    across = np.cross(d, g.inv(w.platform_T_camera)[:3, 2])
+    across /= np.linalg.norm(across)
+    rng_img = w.renderer.range_image(w.platform_T_camera, w.scene())
+    for side in (-1.0, 1.0):
+        axis_pt = c + side * across * tr.gear_spacing_m / 2
+        u, v = np.round(project(K, axis_pt)).astype(int)
+        rr = rng_img[v, u]
+        # the ray through the projected axis point enters the skid r / sin(alpha) before the
+        # axis, alpha being the angle between the ray and the skid
+        ray = axis_pt / np.linalg.norm(axis_pt)
+        sin_a = np.linalg.norm(np.cross(ray, d))
+        expect = np.linalg.norm(axis_pt) - w.u.gear.radius_m / sin_a
+        assert rr == pytest.approx(expect, abs=0.0015)
+    # and the pixels either side well beyond the skid see the platform, farther away
+    u, v = np.round(project(K, c)).astype(int)
+    assert rng_img[v, u] > np.linalg.norm(c) + 0.004
+
+
+def test_led_sphere_projects_where_the_calibration_says() -> None:
+    w = make_world("auv-iterative", 1, water__noise_dn=0.0, water__snow_per_m3=0.0)
+    left, right = w.render_stereo()
+    tr = w.truth()
+    cTm = g.pose(_quat_to_R(tr.marker_quaternion_xyzw), tr.marker_position_m)
+    cal = w.calibration
+    right_T_left = g.pose(cal.R, cal.T.ravel())
+    for img, K, T in ((left, cal.K_l, cTm), (right, cal.K_r, right_T_left @ cTm)):
+        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV_FULL)
+        hue = hsv[..., 0].astype(float) * 360 / 256
+        sat = hsv[..., 1]
+        for s in w.marker.spheres:
+            lo, hi = s.hue_left_deg
+            m = ((hue >= lo) | (hue <= hi)) if lo > hi else ((hue >= lo) & (hue <= hi))
+            m &= sat > 120
+            ys, xs = np.nonzero(m)
+            assert len(xs) > 50, s.color
+            centre = g.apply(T, np.array(s.position_m))
+            u, v = project(K, centre)
+            # the visible disc's centroid sits at the projected centre (a sphere on the image
+            # plane projects to a near-circle whose centre is within a pixel of the projection)
+            assert abs(xs.mean() - u) < 1.5 and abs(ys.mean() - v) < 1.5, s.color
+            r_px = K[0, 0] * s.radius_m / centre[2]
+            assert len(xs) == pytest.approx(np.pi * r_px**2, rel=0.25)
+
+
+def _quat_to_R(q) -> np.ndarray:
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _sgbm_depth(w) -> tuple[np.ndarray, np.ndarray]:
+    left, right = w.render_stereo()
+    rect = w.calibration.rectification
+    lr, rr = rect.rectify(left, right)
+    sg = cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=160,
+        blockSize=5,
+        P1=8 * 3 * 25,
+        P2=32 * 3 * 25,
+        uniquenessRatio=5,
+        speckleWindowSize=50,
+        speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+    gl = cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY)
+    gr = cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
+    disp = sg.compute(gl, gr).astype(np.float32) / 16.0
+    with np.errstate(divide="ignore"):
+        Z = np.where(disp > 0, rect.focal_px * rect.baseline_m / disp, np.nan)
+    return Z, disp
+
+
+@pytest.mark.parametrize("scenario", ["uaav-nominal", "uaav-turbid"])
+def test_sgbm_on_a_rendered_pair_finds_the_platform_depth(scenario: str) -> None:
+    w = landed(scenario)
+    Z, _ = _sgbm_depth(w)
+    # true depth of the deck: plane z = 0 of the platform, seen from the camera
+    cam = w.renderer.cams[0]
+    T = w.platform_T_camera
+    R, t = T[:3, :3], T[:3, 3]
+    n_cam = R.T @ np.array([0.0, 0.0, 1.0])
+    d0 = float(n_cam @ (-(R.T @ t)))  # the deck is n.X = d0 in camera coordinates
+    ray = np.stack([cam.rx, cam.ry, cam.rz], axis=-1)
+    rng_plane = d0 / (ray @ n_cam)
+    Z_true = rng_plane * cam.rz
+    rng_img = w.renderer.range_image(T, w.scene())
+    on_deck = np.abs(rng_img - rng_plane) < 1e-4
+    on_deck[:, :170] = False  # the left band has no match in the right image
+    err = np.abs(Z - Z_true)[on_deck]
+    valid = np.isfinite(err)
+    assert valid.mean() > 0.6
+    assert np.median(err[valid]) < 0.003
+    assert np.percentile(err[valid], 75) < 0.006
+
+
+def test_sgbm_sees_the_skids_above_the_deck() -> None:
+    w = landed(water__snow_per_m3=0.0)
+    Z, _ = _sgbm_depth(w)
+    tr = w.truth()
+    u, v = np.round(project(w.calibration.K_l, np.array(tr.gear_center_m))).astype(int)
+    # along the gear's image row, the skids are nearer than the deck between them
+    row = Z[v, u - 100 : u + 100]  # +-75 mm: both skids, not the jaws
+    assert np.nanmin(row) < tr.gear_center_m[2] - 0.002
+    assert np.nanmax(row) > tr.gear_center_m[2] + 0.002
+
+
+def test_distortion_is_rendered_consistently_with_the_calibration() -> None:
+    w = landed(camera__distortion=(-0.08, 0.02, 0.0, 0.0, 0.0))
+    assert w.calibration.D_l[0] == pytest.approx(-0.08)
+    Z, _ = _sgbm_depth(w)  # rectification undoes the distortion: depth still right
+    cam = w.renderer.cams[0]
+    T = w.platform_T_camera
+    R, t = T[:3, :3], T[:3, 3]
+    n_cam = R.T @ np.array([0.0, 0.0, 1.0])
+    d0 = float(n_cam @ (-(R.T @ t)))
+    rect = w.calibration.rectification
+    # rectified pixel rays (P1 == K with R1 == I for this rig)
+    Kr = rect.K_rect
+    u, v = np.meshgrid(np.arange(640.0), np.arange(480.0))
+    ray = np.stack([(u - Kr[0, 2]) / Kr[0, 0], (v - Kr[1, 2]) / Kr[1, 1], np.ones_like(u)], -1)
+    ray = ray @ rect.R1  # rectified -> camera
+    Z_true = d0 / (ray @ n_cam)
+    sel = np.zeros_like(Z, bool)
+    sel[300:470, 200:600] = True  # near deck in front of the jaws, clear of the gear
+    err = np.abs(Z - Z_true)[sel]
+    err = err[np.isfinite(err)]
+    assert len(err) > 20000 and np.median(err) < 0.004
+    assert cam.dist_map is not None
