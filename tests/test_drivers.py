@@ -455,3 +455,14 @@ def test_interlock_never_lets_out_of_range_targets_through(
         return
     assert cfg.gap_min_m <= out.target_gap_m <= cfg.gap_open_m  # type: ignore[operator]
     assert out.speed_mps <= cfg.speed_max_mps and out.max_load_n <= cfg.max_load_n  # type: ignore[operator]
+
+
+def test_the_example_session_in_the_hardware_doc_is_valid() -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "hardware.md").read_text()
+    lines = [ln[3:] for ln in doc.splitlines() if ln.startswith(("<- $", "-> $"))]
+    assert len(lines) >= 5
+    for ln in lines:
+        s = parse_line(ln.encode() + b"\n")
+        assert isinstance(s, Sentence), (ln, s)
+        if ln.startswith(("$P", "$C", "$A", "$H")):
+            assert not isinstance(decode_device(s), str), ln
