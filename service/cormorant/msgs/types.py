@@ -174,7 +174,9 @@ class TactileResult(Message):
     threshold: float = Field(0.0, description="relative threshold theta of eq 13")
     mu_ref_n: float = Field(0.0, description="reference-window mean above the tare, newtons")
     mu_det_n: float = Field(0.0, description="detection-window mean above the tare, newtons")
-    channels_ok: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    channels_ok: tuple[bool, bool, bool, bool] = Field(
+        (True, True, True, True), description="healthy channels (False: dead, stuck or zero)"
+    )
     events: list[TactileEvent] = Field(default_factory=list, description="events since the last")
     phase: str = Field(
         "empty",

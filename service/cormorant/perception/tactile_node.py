@@ -1,0 +1,187 @@
+"""The tactile pipeline on the bus: ``sensor/pressure`` in, ``perception/tactile`` out.
+
+Samples are queued by the Zenoh callback and fed in batches (whatever arrived) by the node's own
+thread, so a burst never blocks Zenoh. Results are decimated in *sample time* to
+``tactile.publish_rate_hz`` (>= 50 Hz), and every sample that completed an event is published with
+it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp
+is locked (``locked`` among the active states), so "settled" waits for the lock and a release
+intent is only recognised while locked; until a state message arrives the detector infers
+"settled" itself. Stamps that go backwards (a restarted source, a replay) reset the detector.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from cormorant.bus.keys import PRESSURE, STATE, TACTILE
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.msgs.types import PressureSample, StateMsg, TactileEvent, TactileResult
+from cormorant.perception.tactile import PHASE_NAMES, STATE_NAMES, TactileDetector
+
+log = logging.getLogger("cormorant.perception.tactile")
+
+ALIVE_NAME = "perception-tactile"
+
+
+class TactileNode:
+    """Runs a :class:`TactileDetector` on this dock's pressure samples."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        settings: Settings,
+        clock: Clock,
+        detector: TactileDetector | None = None,
+        max_batch: int = 20000,
+    ) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.clock = clock
+        self.cfg = settings.tactile
+        self.detector = detector or TactileDetector(self.cfg)
+        self._period = 1.0 / self.cfg.publish_rate_hz
+        self._max_batch = max_batch
+        self._queue: deque[tuple[float, tuple[float, float, float, float]]] = deque()
+        self._cv = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._handles: list[Any] = []
+        self._closed = False
+        self._started = False
+        self._last_stamp = -math.inf
+        self._last_slot = -math.inf
+        self.published = 0
+        self.samples = 0  # samples fed to the detector
+        self.last_stamp = -math.inf  # stamp of the last sample fed
+        self.events: list[TactileEvent] = []
+        self.resets = 0
+        self.last: TactileResult | None = None
+
+    # -- lifetime -----------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        self._handles.append(self.bus.subscribe(PRESSURE, PressureSample, self._on_sample))
+        if self.cfg.use_chart_lock:
+            self._handles.append(self.bus.subscribe(STATE, StateMsg, self._on_state))
+        self._handles.append(self.bus.declare_alive(ALIVE_NAME))
+        self._thread = threading.Thread(target=self._run, name="tactile-node", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with self._cv:
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        for h in self._handles:
+            try:
+                h.undeclare()
+            except Exception:  # the bus may already be closed
+                pass
+        self._handles = []
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_sample(self, msg: PressureSample) -> None:
+        with self._cv:
+            self._queue.append((msg.stamp, msg.forces_n))
+            self._cv.notify()
+
+    def _on_state(self, msg: StateMsg) -> None:
+        if msg.profile != "uaav":
+            return
+        self.detector.set_locked("locked" in msg.active or msg.leaf == "locked")
+
+    # -- work ---------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._closed:
+                    self._cv.wait(timeout=0.5)
+                if self._closed and not self._queue:
+                    return
+                n = min(len(self._queue), self._max_batch)
+                batch = [self._queue.popleft() for _ in range(n)]
+            try:
+                self._process(batch)
+            except Exception:  # a bad batch must not kill the node
+                log.exception("tactile batch failed; detector reset")
+                self.detector.reset()
+                self.resets += 1
+                self._last_stamp = -math.inf
+                self._last_slot = -math.inf
+
+    def _process(self, batch: list[tuple[float, tuple[float, float, float, float]]]) -> None:
+        t = np.fromiter((b[0] for b in batch), float, len(batch))
+        f = np.array([b[1] for b in batch], float).reshape(-1, 4)
+        # stamps going backwards: feed what is in order, reset, continue with the rest
+        back = np.flatnonzero(np.diff(np.concatenate([[self._last_stamp], t])) < 0)
+        start = 0
+        for cut in [*back.tolist(), t.size]:
+            if cut > start:
+                self._feed(t[start:cut], f[start:cut])
+            if cut < t.size:
+                log.warning(
+                    "pressure stamps went backwards at %.3f s; tactile detector reset", t[cut]
+                )
+                self.detector.reset()
+                self.resets += 1
+                self._last_slot = -math.inf
+            start = cut
+        self._last_stamp = float(t[-1])
+        self.samples += int(t.size)
+        self.last_stamp = self._last_stamp
+
+    def _feed(self, t: np.ndarray, f: np.ndarray) -> None:
+        events = self.detector.feed(t, f, trace=True)
+        tr = self.detector.trace
+        assert tr is not None
+        slots = np.floor(t / self._period)
+        new_slot = np.diff(np.concatenate([[self._last_slot], slots])) > 0
+        pick = set(np.flatnonzero(new_slot).tolist())
+        ev_idx = np.searchsorted(t, [e.t for e in events], "left")
+        pick.update(int(min(i, t.size - 1)) for i in ev_idx)
+        pending = list(events)
+        ok = self.detector.channels_ok
+        theta = self.cfg.theta
+        for i in sorted(pick):
+            attach = [e for e in pending if e.t <= t[i]]
+            pending = [e for e in pending if e.t > t[i]]
+            base = float(tr.baseline_n[i])
+            mu_r = float(tr.mu_ref_n[i])
+            res = TactileResult(
+                stamp=float(t[i]),
+                state=STATE_NAMES[int(tr.state[i])],  # type: ignore[arg-type]
+                total_n=_finite(tr.load_n[i]),
+                eta=_finite(tr.eta[i]),
+                baseline_n=base if math.isfinite(base) else None,
+                threshold=theta,
+                mu_ref_n=mu_r if math.isfinite(mu_r) else 0.0,
+                mu_det_n=_finite(tr.mu_det_n[i]),
+                channels_ok=ok,
+                events=attach,
+                phase=PHASE_NAMES[int(tr.phase[i])],
+                tare_n=_finite(tr.tare_n[i]),
+                valid=PHASE_NAMES[int(tr.phase[i])] != "occupied"
+                and sum(ok) >= self.cfg.min_channels,
+            )
+            self.bus.publish(TACTILE, res)
+            self.published += 1
+            self.last = res
+            self.events.extend(attach)
+        self._last_slot = float(slots[-1])
+
+
+def _finite(x: float) -> float:
+    v = float(x)
+    return v if math.isfinite(v) else 0.0

@@ -1,0 +1,87 @@
+"""``cormorant perceive tactile --csv FILE``: JSON out, bad CSV refused with the line number."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from cormorant.cli import app
+from cormorant.sim import traces
+from typer.testing import CliRunner
+
+runner = CliRunner()
+
+
+def perceive(*args: str):
+    return runner.invoke(app, ["perceive", "tactile", *args])
+
+
+def test_fig6_csv_prints_events_and_baseline(tmp_path: Path) -> None:
+    tr = traces.fig6(3)
+    path = tmp_path / "fig6.csv"
+    tr.to_csv(path)
+    res = perceive("--csv", str(path))
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert [e["type"] for e in out["events"]] == [
+        "contact",
+        "settled",
+        "release_intent",
+        "detached",
+    ]
+    assert set(out["events"][0]) == {"t", "type"}
+    assert 1.1 < out["events"][0]["t"] <= 1.2
+    assert out["baseline_n"] == pytest.approx(tr.info["load_n"], rel=0.05)
+    assert out["channels_ok"] == [True, True, True, True]
+    detailed = json.loads(perceive("--csv", str(path), "--detail").stdout)
+    assert detailed["events"][1]["detail"]["baseline_n"] == pytest.approx(out["baseline_n"])
+
+
+def test_columns_in_any_order_extra_columns_and_no_header(tmp_path: Path) -> None:
+    tr = traces.landing_takeoff(2)
+    ref = json.loads(_run_csv(tmp_path, "ref.csv", tr, order=["t", "p1", "p2", "p3", "p4"]))
+    odd = json.loads(_run_csv(tmp_path, "odd.csv", tr, order=["P3", "t", "x", "p1", "p4", "p2"]))
+    bare = json.loads(_run_csv(tmp_path, "bare.csv", tr, order=None))
+    assert ref == odd == bare
+    assert len(ref["events"]) == 4
+
+
+def _run_csv(tmp_path: Path, name: str, tr: traces.Trace, order: list[str] | None) -> str:
+    cols = {"t": tr.t, "p1": tr.forces[:, 0], "p2": tr.forces[:, 1], "p3": tr.forces[:, 2]}
+    cols |= {"p4": tr.forces[:, 3], "x": tr.t * 0 + 7}
+    names = order or ["t", "p1", "p2", "p3", "p4"]
+    lines = [",".join(names)] if order else []
+    for i in range(tr.t.size):
+        lines.append(",".join(f"{cols[n.lower()][i]:.6f}" for n in names))
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    res = perceive("--csv", str(path))
+    assert res.exit_code == 0, res.output
+    return res.stdout
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("t,p1,p2,p4\n0,1,2,3\n", "line 1: missing column p3"),
+        ("t,p1,p2,p3,p4\n0,1,2,3,4\n0.01,1,abc,3,4\n", "line 3: column p2 is not a number: 'abc'"),
+        ("t,p1,p2,p3,p4\n0,1,2,3,4\n0.02,1,2,3,4\n0.01,1,2,3,4\n", "line 4: time goes backwards"),
+        ("t,p1,p2,p3,p4\n0,1,2,3,4\n0.01,1,2\n", "line 3: expected 5 fields, got 3"),
+        ("t,p1,p2,p3,p4\n0,1,nan,3,4\n", "line 2: column p2 is not a finite number"),
+        ("t,p1,p2,p3,p4\n", "no samples"),
+    ],
+)
+def test_bad_csv_one_line_error(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    res = perceive("--csv", str(path))
+    assert res.exit_code == 2
+    err = res.stderr.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert "Traceback" not in res.output
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    res = perceive("--csv", str(tmp_path / "nope.csv"))
+    assert res.exit_code == 2 and "no such file" in res.stderr

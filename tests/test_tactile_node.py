@@ -1,0 +1,125 @@
+"""TactileNode over a real Zenoh bus: pressure in, decimated results with every event out."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from cormorant.bus.keys import PRESSURE, STATE, TACTILE
+from cormorant.bus.session import Bus
+from cormorant.clock import VirtualClock
+from cormorant.config import Settings
+from cormorant.msgs.types import PressureSample, StateMsg, TactileResult
+from cormorant.perception.tactile import TactileDetector
+from cormorant.perception.tactile_node import TactileNode
+from cormorant.sim import traces
+
+
+def wait_for(cond, timeout: float = 20.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+def publish(bus: Bus, tr: traces.Trace, start: int = 0, stop: int | None = None) -> None:
+    stop = tr.t.size if stop is None else stop
+    for i in range(start, stop):
+        f = tr.forces[i]
+        bus.publish(
+            PRESSURE,
+            PressureSample(stamp=float(tr.t[i]), forces_n=(f[0], f[1], f[2], f[3]), seq=i),
+        )
+        if i % 200 == 0:
+            time.sleep(0.002)  # let the subscriber breathe, like a 200 Hz board would
+
+
+class Collector:
+    def __init__(self, bus: Bus) -> None:
+        self.results: list[TactileResult] = []
+        self.lock = threading.Lock()
+        bus.subscribe(TACTILE, TactileResult, self._on)
+
+    def _on(self, msg: TactileResult) -> None:
+        with self.lock:
+            self.results.append(msg)
+
+    def events(self) -> list:
+        with self.lock:
+            return [e for r in self.results for e in r.events]
+
+
+def test_node_publishes_every_event_at_50_hz(bus_pair: tuple[Bus, Bus]) -> None:
+    a, b = bus_pair
+    settings = Settings(dock="test")
+    node = TactileNode(a, settings, VirtualClock())
+    alive: list[tuple[str, bool]] = []
+    b.watch_alive(lambda d, ok: alive.append((d, ok)))
+    col = Collector(b)
+    node.start()
+    node.start()  # idempotent
+    try:
+        assert wait_for(lambda: ("perception-tactile", True) in alive, 5.0)
+        time.sleep(0.3)
+        tr = traces.fig6(2)
+        publish(b, tr)
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        offline = TactileDetector(settings.tactile).feed(tr.t, tr.forces)
+        got = col.events()
+        assert [(e.t, e.type) for e in got] == [(e.t, e.type) for e in offline]
+        assert [e.type for e in got] == ["contact", "settled", "release_intent", "detached"]
+        assert wait_for(lambda: node.samples == tr.t.size, 5.0)
+        with col.lock:
+            stamps = [r.stamp for r in col.results]
+            settled = [r for r in col.results if r.baseline_n is not None]
+        duration = tr.t[-1] - tr.t[0]
+        assert len(stamps) >= 0.95 * 50 * duration  # >= 50 Hz of sample time
+        assert len(stamps) <= 1.05 * 50 * duration + len(got)  # decimated, not per sample
+        assert stamps == sorted(stamps)
+        assert settled and all(r.state in ("stable", "interaction") for r in settled)
+        assert {r.phase for r in col.results} >= {"empty", "contact", "settled", "releasing"}
+        assert all(r.threshold == settings.tactile.theta for r in col.results)
+    finally:
+        node.close()
+        node.close()
+    assert wait_for(lambda: ("perception-tactile", False) in alive, 5.0)
+
+
+def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    a, b = bus_pair
+    node = TactileNode(a, Settings(dock="test"), VirtualClock())
+    col = Collector(b)
+    node.start()
+    try:
+        time.sleep(0.3)
+        tr = traces.landing_takeoff(21)
+        state = dict(profile="uaav", since=0.0)
+        active = ["uaav", "docking", "clamping"]
+        b.publish(STATE, StateMsg(stamp=0.0, active=active, leaf="clamping", **state))
+        assert wait_for(lambda: node.detector._pending_lock is not None, 5.0)
+        i_lock = int((tr.truth_time("contact") + 3.0) * 200)
+        publish(b, tr, 0, i_lock)
+        assert wait_for(lambda: node.samples == i_lock)
+        assert [e.type for e in col.events()] == ["contact"]  # no lock yet: not settled
+        b.publish(STATE, StateMsg(stamp=1.0, active=["uaav", "locked"], leaf="locked", **state))
+        assert wait_for(lambda: node.detector._pending_lock is True, 5.0)
+        publish(b, tr, i_lock)
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert [e.type for e in col.events()] == [
+            "contact",
+            "settled",
+            "release_intent",
+            "detached",
+        ]
+        settled = next(e for e in col.events() if e.type == "settled")
+        assert settled.t >= tr.t[i_lock] + 1.0
+        # a source restarting from zero: the detector resets instead of failing
+        publish(b, traces.empty_noise(1, 2.0))
+        assert wait_for(lambda: node.resets == 1, 5.0)
+        assert wait_for(lambda: node.last is not None and node.last.phase == "empty", 5.0)
+    finally:
+        node.close()
