@@ -7,7 +7,9 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 from cormorant.config import RecordConfig
+from cormorant.msgs.stereo import StereoPair, encode_stereo
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -43,7 +45,10 @@ def test_demo_second_is_the_documented_mix() -> None:
 
 
 def test_short_end_to_end_run_records_everything_sent() -> None:
-    pairs = bench_bus._pairs(2)
+    # small images: this checks the harness and the recorder, not the machine's loopback (full
+    # size pairs at 2x can be dropped by Zenoh's publisher on a loaded machine)
+    img = np.zeros((48, 64, 3), np.uint8)
+    pairs = [encode_stereo(StereoPair(0.0, img + i, img, seq=i)) for i in range(4)]
     e = bench_bus.bench_end_to_end(1, pairs, RecordConfig(), speed=2.0)
     assert e["sent"] == 441 and e["received"] == e["sent"] and e["dropped"] == 0
     assert e["file_MB"] > 0

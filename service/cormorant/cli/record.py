@@ -165,6 +165,42 @@ def register(app: typer.Typer) -> None:
         )
 
     @app.command()
+    def recorder(
+        directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
+        connect: list[str] = typer.Option(None, "--connect", "-e", help="Zenoh endpoint(s)"),
+        dock: str = typer.Option(None, "--dock", help="dock id (default from config)"),
+        duration: float = typer.Option(0.0, "--duration", help="stop after S seconds (0 = never)"),
+    ) -> None:
+        """Run the trial recorder (one MCAP file per trial + index) until interrupted."""
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings, open_bus
+        from cormorant.record.recorder import RecorderNode
+
+        settings = _settings(connect, dock)
+        folder = directory or settings.record.directory
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(f"cannot use {folder}: {exc.strerror or exc}")
+        bus = open_bus(connect, dock)
+        node = RecorderNode(bus, settings, WallClock(), directory=folder)
+        try:
+            node.start()
+        except Exception as exc:  # an unreadable index, a full disk: one line, not a traceback
+            bus.close()
+            fail(f"cannot start the recorder: {exc}")
+        typer.echo(json.dumps({"recorder": str(folder), "dock": bus.keys.dock}))
+        done = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        try:
+            done.wait(duration if duration > 0 else None)
+        except KeyboardInterrupt:
+            pass
+        node.close()
+        bus.close()
+        typer.echo(json.dumps({"trials_recorded": node.trials_recorded, **node.stats()}))
+
+    @app.command()
     def trials(
         directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
         as_json: bool = typer.Option(False, "--json", help="one JSON object per line"),
