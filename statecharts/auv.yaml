@@ -125,6 +125,8 @@ statechart:
             action: declare_emergency('driver liveliness lost')
           - event: op_estop
             action: declare_emergency('operator e-stop')
+          - event: op_stop
+            action: note('thrusters already stopped')
           - event: op_reset
             guard: reset_allowed()
             target: operating

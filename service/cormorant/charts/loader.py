@@ -26,11 +26,19 @@ def chart_path(profile: str, charts_dir: Path | None = None) -> Path:
     return p
 
 
+_CACHE: dict[tuple[str, float], Statechart] = {}
+
+
 def load_chart(profile: str, charts_dir: Path | None = None) -> Statechart:
-    """The statechart of ``profile``, validated by sismic."""
+    """The statechart of ``profile``, validated by sismic (parsed once per file version; the
+    interpreters never modify it, so one parsed chart serves them all)."""
     p = chart_path(profile, charts_dir)
+    key = (str(p.resolve()), p.stat().st_mtime)
+    if key in _CACHE:
+        return _CACHE[key]
     try:
-        return import_from_yaml(filepath=str(p))
+        _CACHE[key] = sc = import_from_yaml(filepath=str(p))
+        return sc
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ChartError(f"chart {p.name} cannot be loaded: {first}") from exc
