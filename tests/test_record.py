@@ -491,3 +491,29 @@ def test_cli_trials_lists_the_index(tmp_path: Path) -> None:
     res = _cli("trials", "--dir", str(tmp_path), "--json")
     row = json.loads(res.stdout.strip())
     assert row["timings"] == {"docking_time_s": 98.0} and row["counts"] == {"a": 4}
+
+
+def test_repeated_trial_id_keeps_both_trials(bus_pair: tuple[Bus, Bus], tmp_path: Path) -> None:
+    """A trial id seen again (a replayed trial) gets its own file and row: nothing is lost."""
+    a, b = bus_pair
+    rec = RecorderNode(b, _settings(tmp_path), WallClock())
+    rec.start()
+    time.sleep(0.5)
+    for n, tid in enumerate(["t:1", "t:1", "other"]):
+        start = Event(stamp=10.0 * n, kind="trial", name="start", trial_id=tid)
+        a.publish("event", start)
+        for i in range(n + 1):
+            a.publish("sensor/pressure", PressureSample(stamp=i, forces_n=(0, 0, 0, 0), seq=i))
+        end = Event(stamp=10.0 * n + 5, kind="trial", name="end", trial_id=tid)
+        a.publish("event", end.model_copy(update={"values": {"outcome": f"o{n}"}}))
+    idx = TrialIndex(tmp_path)
+    assert wait_for(lambda: len([r for r in idx.list() if r.outcome != "recording"]) == 3)
+    rec.close()
+    rows = {r.id: r for r in idx.list()}
+    assert set(rows) == {"t:1", "t:1-2", "other"}
+    assert (rows["t:1"].path, rows["t:1-2"].path) == ("t_1.mcap", "t_1-2.mcap")
+    assert [rows[k].outcome for k in ("t:1", "t:1-2", "other")] == ["o0", "o1", "o2"]
+    for k, n in (("t:1", 1), ("t:1-2", 2), ("other", 3)):
+        path = idx.path_of(k)
+        assert path is not None
+        assert count_messages(path)[0][f"{PFX}/sensor/pressure"] == n

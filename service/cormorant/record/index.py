@@ -85,6 +85,24 @@ class TrialIndex:
             con.executescript(_SCHEMA)
         return con
 
+    def ensure(self) -> None:
+        """Create the index (folder, file, table) if it is not there yet."""
+        self._connect(create=True).close()
+
+    def _query(self, sql: str, args: tuple = ()) -> list[sqlite3.Row]:
+        """Rows of a read; an index that is just being created reads as empty."""
+        if not self.path.exists():
+            return []
+        con = self._connect()
+        try:
+            return con.execute(sql, args).fetchall()
+        except sqlite3.OperationalError as exc:
+            if "no such table" in str(exc):
+                return []
+            raise
+        finally:
+            con.close()
+
     # -- writing (the recorder) -------------------------------------------------------------
     def begin(
         self,
@@ -174,25 +192,13 @@ class TrialIndex:
 
     def list(self, limit: int | None = None) -> list[TrialInfo]:
         """Trials, newest first."""
-        if not self.path.exists():
-            return []
-        con = self._connect()
-        try:
-            sql = "SELECT * FROM trials ORDER BY start DESC, id DESC"
-            rows = con.execute(sql + (" LIMIT ?" if limit else ""), (limit,) if limit else ())
-            return [self._row(r) for r in rows.fetchall()]
-        finally:
-            con.close()
+        sql = "SELECT * FROM trials ORDER BY start DESC, id DESC"
+        rows = self._query(sql + " LIMIT ?", (limit,)) if limit else self._query(sql)
+        return [self._row(r) for r in rows]
 
     def get(self, trial_id: str) -> TrialInfo | None:
-        if not self.path.exists():
-            return None
-        con = self._connect()
-        try:
-            row = con.execute("SELECT * FROM trials WHERE id=?", (trial_id,)).fetchone()
-            return self._row(row) if row else None
-        finally:
-            con.close()
+        rows = self._query("SELECT * FROM trials WHERE id=?", (trial_id,))
+        return self._row(rows[0]) if rows else None
 
     def path_of(self, trial_id: str) -> Path | None:
         """The MCAP file of a trial, or None when the trial or its file is unknown."""

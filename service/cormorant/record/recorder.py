@@ -60,6 +60,7 @@ class _Trial:
         self.log = mlog
         self.start = start
         self.dropped_at_start = 0
+        self.source_id = trial_id  # the service's id (``id`` may have a "-2" suffix)
 
 
 class RecorderNode:
@@ -103,7 +104,7 @@ class RecorderNode:
 
     # -- lifetime -----------------------------------------------------------------------------
     def start(self) -> None:
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.index.ensure()
         stale = self.index.mark_interrupted()
         if stale:
             log.warning("trials left open by an earlier recorder: %s", ", ".join(stale))
@@ -206,7 +207,7 @@ class RecorderNode:
             log.warning("end of trial %s seen, but it was not being recorded", tid)
             self._remember(it)
             return
-        if tid and tid != self._trial.id:
+        if tid and tid != self._trial.source_id:
             log.warning("end of trial %s while recording %s; closing it", tid, self._trial.id)
         _write(self._trial.log, it, self.dock)
         outcome = values.get("outcome")
@@ -215,11 +216,12 @@ class RecorderNode:
         self._trial = None
 
     def _begin(self, trial_id: str, stamp: float, values: dict[str, Any], it: Item) -> None:
+        # a trial id seen before (a replayed trial, a restarted service) gets "-2", "-3"... in
+        # its file name and its index id, so the earlier trial's file and row stay as they were
         base = _SAFE.sub("_", trial_id)[:120] or "trial"
-        file = self.directory / f"{base}.mcap"
-        n = 2
-        while file.exists():
-            file = self.directory / f"{base}-{n}.mcap"
+        file, index_id, n = self.directory / f"{base}.mcap", trial_id, 2
+        while file.exists() or self.index.get(index_id) is not None:
+            file, index_id = self.directory / f"{base}-{n}.mcap", f"{trial_id}-{n}"
             n += 1
         meta = {
             "trial_id": trial_id,
@@ -228,7 +230,8 @@ class RecorderNode:
             "scenario": str(values.get("scenario", "")),
         }
         mlog = _open_log(file, self.cfg, meta)
-        trial = _Trial(trial_id, file, mlog, stamp)
+        trial = _Trial(index_id, file, mlog, stamp)
+        trial.source_id = trial_id
         trial.dropped_at_start = self.tap.dropped_total
         t0 = self._preroll[0].t if self._preroll else it.t
         for driver, alive in sorted(self._alive.items()):
@@ -242,13 +245,13 @@ class RecorderNode:
         mlog.flush()
         self._trial = trial
         self.index.begin(
-            trial_id,
+            index_id,
             stamp,
             file.name,
             profile=meta["profile"] or None,
             scenario=meta["scenario"] or None,
         )
-        log.info("recording trial %s to %s", trial_id, file)
+        log.info("recording trial %s to %s", index_id, file)
 
     def _finish(self, trial: _Trial, end: float, outcome: str | None, timings: dict) -> None:
         try:
