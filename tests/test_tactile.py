@@ -318,3 +318,39 @@ def test_spikes_while_locked_add_no_events(seed: int, count: int, height: float)
         f[i] += rng.choice([-1.0, 1.0]) * height
     events, _ = run(traces.Trace(tr.t, f))
     assert types(events) == ["contact", "settled"]
+
+
+# -- eqs 9-13 against a direct computation -------------------------------------------------------
+def test_windows_eta_and_state_match_the_equations() -> None:
+    rate = 210.0  # windows fall between samples: no boundary ties
+    tr = traces.landing_takeoff(15, rate_hz=rate)
+    det = TactileDetector()
+    events = det.feed(tr.t, tr.forces, trace=True)
+    assert types(events) == CYCLE
+    tra = det.trace
+    assert tra is not None
+    cfg = det.cfg
+    agg = tr.forces.sum(axis=1)
+    t_set = next(e.t for e in events if e.type == "settled")
+    t_int = next(e.t for e in events if e.type == "release_intent")
+    checked = 0
+    for i in range(0, tr.t.size, 23):
+        ti = tr.t[i]
+        if not t_set < ti < t_int:
+            continue
+        d = (tr.t > ti - cfg.w_det_s) & (tr.t <= ti)  # eq 10
+        r = (tr.t > ti - cfg.w_det_s - cfg.w_ref_s) & (tr.t <= ti - cfg.w_det_s)  # eq 9
+        mu_d, mu_r = agg[d].mean(), agg[r].mean()
+        b = tra.baseline_n[i]
+        assert tra.mu_det_n[i] + tra.tare_n[i] == pytest.approx(mu_d, abs=1e-9)
+        assert tra.mu_ref_n[i] + tra.tare_n[i] == pytest.approx(mu_r, abs=1e-9)
+        eta = abs(mu_d - mu_r) / b  # eq 12
+        assert tra.eta[i] == pytest.approx(eta, abs=1e-9)
+        assert tra.state[i] == (3 if eta >= cfg.theta else 2)  # eq 13: interaction / stable
+        checked += 1
+    assert checked > 20
+    # B (eq 11): the mean load above the tare over the reference window when it was taken
+    i_set = int(np.searchsorted(tr.t, t_set))
+    r = (tr.t > t_set - cfg.w_det_s - cfg.w_ref_s) & (tr.t <= t_set - cfg.w_det_s)
+    tare = tra.tare_n[i_set]
+    assert det.baseline_n == pytest.approx(agg[r].mean() - tare, abs=1e-9)

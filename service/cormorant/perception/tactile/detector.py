@@ -303,11 +303,9 @@ class TactileDetector:
         h = self._ht.size
         g0 = self._n_seen
         dk = f - self._kk
-        sk_new = np.cumsum(np.vstack([self._hsk[-1:], dk]), axis=0)[1:]
-        qk_new = np.cumsum(np.vstack([self._hqk[-1:], dk * dk]), axis=0)[1:]
         tt = np.concatenate([self._ht, t])
-        sk = np.vstack([self._hsk, sk_new])
-        qk = np.vstack([self._hqk, qk_new])
+        sk = _extend_cumsum(self._hsk, dk)
+        qk = _extend_cumsum(self._hqk, dk * dk)
         ib = np.arange(h, h + n)
         ia_d = np.searchsorted(tt, t - c.w_det_s, "right") - 1
         ia_r = np.searchsorted(tt, t - self._span, "right") - 1
@@ -350,8 +348,13 @@ class TactileDetector:
             d = raw - self._k
             base_s = s_full[h + a - 1]
             base_q = q_full[h + a - 1]
-            s_full[h + a : h + b] = np.cumsum(np.concatenate([[base_s], d]))[1:]
-            q_full[h + a : h + b] = np.cumsum(np.concatenate([[base_q], d * d]))[1:]
+            # sequential accumulation from the carried sum: the same rounding for any batching
+            s_full[h + a - 1] = base_s
+            s_full[h + a : h + b] = d
+            np.cumsum(s_full[h + a - 1 : h + b], out=s_full[h + a - 1 : h + b])
+            q_full[h + a - 1] = base_q
+            q_full[h + a : h + b] = d * d
+            np.cumsum(q_full[h + a - 1 : h + b], out=q_full[h + a - 1 : h + b])
             seg = self._stats(t[a:b], raw, s_full, q_full, ib[a:b], ia_d[a:b], ia_r[a:b])
             seg.warm = warm[a:b]
             seg.sk, seg.qk = sk, qk
@@ -416,8 +419,8 @@ class TactileDetector:
         ok_g = np.empty((gp.size, 4), bool)
         for k in range(4):
             others = [j for j in range(4) if j != k]
-            sd_o = np.median(sd[:, others], axis=1)
-            mu_o = np.median(np.abs(mu[:, others]), axis=1)
+            sd_o = _median3(sd[:, others])
+            mu_o = _median3(np.abs(mu[:, others]))
             flat = (sd[:, k] <= c.flat_ratio * sd_o) & (sd_o > 0)
             zero = (np.abs(mu[:, k]) <= c.zero_n) & (mu_o >= 50.0 * c.zero_n)
             bad = flat | zero
@@ -762,6 +765,21 @@ class TactileDetector:
         elif kind == "unlocked":
             self._enter(RELEASING, tj)
         return stop
+
+
+def _extend_cumsum(hist: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``hist`` followed by the running sum of ``d`` continued from ``hist[-1]`` (sequentially)."""
+    h = hist.shape[0]
+    out = np.empty((h + d.shape[0], *hist.shape[1:]))
+    out[:h] = hist
+    out[h:] = d
+    np.cumsum(out[h - 1 :], axis=0, out=out[h - 1 :])
+    return out
+
+
+def _median3(x: np.ndarray) -> np.ndarray:
+    """Row medians of an (n, 3) array."""
+    return x.sum(axis=1) - x.max(axis=1) - x.min(axis=1)
 
 
 def _join(segs: list[_Seg], t: np.ndarray) -> TactileTrace:
