@@ -195,7 +195,8 @@ def test_sim_twin_driver_runs(name: str) -> None:
     )
     assert res.returncode == 0, res.stderr
     stats = json.loads(res.stdout.strip().splitlines()[-1])
-    assert set(stats) == {name} and stats[name]["published"] >= 150
+    assert set(stats) == {name, "sim"} and stats[name]["published"] >= 150
+    assert stats["sim"]["truth"] >= 30 and stats["sim"]["scenario"] == "uaav-nominal"
 
 
 def test_settings_defaults_are_documented() -> None:

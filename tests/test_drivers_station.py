@@ -3,6 +3,7 @@ faults, commands through the bus, device failure and recovery, restart."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import Counter
@@ -293,3 +294,40 @@ def test_twin_noise_fault_changes_readings() -> None:
     assert np.linalg.norm(dev.read().position_m) > 0
     dev.set_mode("freeze")
     assert dev.read().stamp == 5.0
+
+
+def test_real_serial_drivers_against_the_simulated_world(buses) -> None:
+    """An emulated ESP32 backed by the station's world: the serial clamp driver moves the
+    simulated jaws and the serial pressure driver reads the simulated platform."""
+    from cormorant.drivers.esp32_emulator import open_pty
+
+    a, _ = buses
+    s = Settings()
+    clock = WallClock()
+    station = SimStation(a, s, clock, devices=("nav",), loop_trials=False)
+    station.start()
+    master, slave, path = open_pty()
+    emu = Esp32Emulator.for_world(
+        master, station.world, clock, s.clamp.gap_open_m, s.clamp.gap_min_m
+    ).start()
+    clamp = Esp32Clamp(path, s.drivers, s.clamp, clock)
+    arr = Esp32PressureArray(path, s.drivers, clock)
+    try:
+        assert wait_for(lambda: clamp.link.clamp is not None, 2)
+        gap0 = clamp.status().gap_m
+        assert gap0 == pytest.approx(station.world.clamp_status().gap_m, abs=1e-3)
+        clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.25))
+        assert wait_for(lambda: station.world.clamp_status().gap_m < gap0 - 0.01, 3)
+        assert wait_for(lambda: clamp.status().gap_m < gap0 - 0.01, 1)
+        time.sleep(0.3)
+        samples = arr.read()
+        assert len(samples) >= 30
+        world_forces = np.asarray(station.world.pressure_forces_n())
+        assert np.abs(np.asarray(samples[-1].forces_n) - world_forces).max() < 1.0
+    finally:
+        arr.close()
+        clamp.close()
+        emu.close()
+        station.close()
+        os.close(master)
+        os.close(slave)

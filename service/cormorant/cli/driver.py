@@ -267,6 +267,14 @@ def register(app: typer.Typer) -> None:
 def _stats(nodes: list[Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for n in nodes:
+        if hasattr(n, "truth_published"):  # the station itself
+            out["sim"] = {
+                "truth": n.truth_published,
+                "steps": n.steps,
+                "faults": n.faults_applied,
+                "scenario": n.scenario,
+                "seed": n.seed,
+            }
         for name, node in getattr(n, "nodes", {n.name: n} if hasattr(n, "name") else {}).items():
             out[name] = dict(node.stats)
     return out

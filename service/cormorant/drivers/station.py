@@ -17,7 +17,9 @@ twin in their own threads. With a :class:`~cormorant.clock.VirtualClock`, nothin
 caller's thread, deterministically, so a test can count messages per simulated second.
 
 The world is shared between threads through :class:`LockedWorld` (one lock); the twins hold that
-proxy, so :meth:`restart` can swap in a new world for the next trial under their feet.
+proxy, so :meth:`restart` can swap in a new world for the next trial under their feet. In real
+time (``loop_trials``, the default there) a finished scenario is followed, 2 s later, by the next
+trial with ``seed + 1``; each end and restart is an ``Event(kind="sim")``.
 """
 
 from __future__ import annotations
@@ -189,7 +191,7 @@ class SimStation:
         world: SimWorld | None = None,
         devices: Iterable[str] = DEVICES,
         threaded: bool | None = None,
-        loop_trials: bool = False,
+        loop_trials: bool | None = None,
         world_factory: Callable[[str, int], SimWorld] | None = None,
     ) -> None:
         self.bus = bus
@@ -206,7 +208,8 @@ class SimStation:
             world if world is not None else self._make_world(self.scenario, self.seed)
         )
         self.threaded = not isinstance(clock, VirtualClock) if threaded is None else threaded
-        self.loop_trials = loop_trials
+        # real time (the demo): when the scenario is over, the next trial starts with seed + 1
+        self.loop_trials = self.threaded if loop_trials is None else loop_trials
         self.dt = settings.drivers.station_dt_s
         self._truth_rate = Rate(settings.drivers.truth_rate_hz)
         self._faults = self._load_faults()
