@@ -387,7 +387,7 @@ def test_sigkilled_recorder_leaves_a_readable_file(tmp_path: Path) -> None:
                 a.publish_stereo(_pair(n // 40, 320, 240))
             n += 1
             time.sleep(0.005)
-        time.sleep(0.6)  # > chunk_max_s: what was received is on disk
+        time.sleep(1.0)  # > chunk_max_s: what was received is on disk
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
     finally:
