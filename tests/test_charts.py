@@ -278,7 +278,9 @@ def test_auv_servo_advance_dock_reset_launch() -> None:
     assert seen[:4] == ["visual_servo", "advance", "touchdown", "locked"]
     adv = next(e for e in out.events if e.target == "advance")
     assert adv.values["held_s"] == pytest.approx(0.165)
-    assert out.resets and out.resets[-1].position_m == Settings().control.docked_position_m
+    assert out.resets
+    x_d = Settings().control.docked_position_m[0]
+    assert out.resets[-1].position_m[0] == pytest.approx(x_d, abs=0.011)
     assert {c.mode for c in out.thruster_cmds} == {32}
     run_auv(svc, clk, out, veh, 60, until=lambda: svc.leaf == "visual_servo")
     assert veh.x >= 0.55
@@ -313,9 +315,9 @@ def test_auv_emergency_stops_and_backs_off_until_reset() -> None:
     svc.driver_alive("stereo", False)
     assert svc.leaf == "emergency"
     run_auv(svc, clk, out, veh, 1)
-    assert out.thruster_cmds[-1].mode == 0 and out.thruster_cmds[-1].surge_mps < 0
+    assert out.thruster_cmds[-1].surge_mps < 0 and out.thruster_cmds[-1].sway_mps == 0
     run_auv(svc, clk, out, veh, 3)
-    assert out.thruster_cmds[-1].surge_mps == 0.0
+    assert out.thruster_cmds[-1].surge_mps == 0.0 and out.thruster_cmds[-1].mode == 0
     assert not svc.command(op("reset")).accepted
     svc.driver_alive("stereo", True)
     assert svc.command(op("reset")).accepted and svc.leaf == "approach"

@@ -255,7 +255,9 @@ class AuvMachine(RuleBasedStateMachine):
     def emergency_commands_stop(self) -> None:
         self.clk.advance(0.05)
         self.svc.tick()
-        assert self.out.thruster_cmds[-1].mode == 0
+        c = self.out.thruster_cmds[-1]
+        assert c.surge_mps <= 0 and c.sway_mps == c.heave_mps == c.yaw_radps == 0
+        assert c.mode == 0 or (c.mode == 30 and c.surge_mps < 0)  # backing off, then stopped
 
     @invariant()
     def no_chart_error(self) -> None:

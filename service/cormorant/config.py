@@ -242,7 +242,11 @@ class ControlConfig(BaseModel):
     kp_heave: float = Field(1.0, description="k_p4 of eq 5, (m/s) per metre of heave error")
     max_speed_mps: float = Field(0.15, gt=0, description="saturation of each linear velocity, m/s")
     max_yaw_rate_radps: float = Field(0.3, gt=0, description="saturation of the yaw rate, rad/s")
-    y_d_m: float = Field(0.0, description="desired sway offset y_d of the marker, metres")
+    y_d_m: float = Field(
+        -0.03,
+        description="desired sway offset y_d of the marker seen from the left camera, metres "
+        "(minus half the stereo baseline centres the vehicle on the marker)",
+    )
     z_d_m: float = Field(0.0, description="desired heave offset z_d of the marker, metres")
     yaw_d_deg: float = Field(0.0, description="desired yaw epsilon_3d, degrees")
     d_s_m: float = Field(0.6, gt=0, description="start distance d_s of the docking advance, metres")
@@ -252,18 +256,19 @@ class ControlConfig(BaseModel):
     yaw_tol_deg: float = Field(5.0, gt=0, description="|yaw error| bound of the conditions, deg")
     hold_s: float = Field(0.165, ge=0, description="conditions held this long start the advance, s")
     advance_mps: float = Field(0.03, gt=0, description="x_d = d_s - v t: the advance speed, m/s")
-    seated_tol_m: float = Field(0.03, gt=0, description="x within this of d_f = docked, metres")
+    seated_tol_m: float = Field(0.01, gt=0, description="x within this of d_f = docked, metres")
     docked_hold_s: float = Field(5.0, ge=0, description="time docked before launching, seconds")
     launch_tol_m: float = Field(0.05, gt=0, description="x within this of d_s = launched, metres")
     thruster_rate_hz: float = Field(30.0, gt=0, description="thruster command rate, Hz")
     fitness_threshold: float = Field(0.3, description="RM-GA fitness that recognises the marker")
     marker_lost_s: float = Field(1.0, gt=0, description="no recognised marker this long = lost, s")
     approach_point_m: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="mode-30 waypoint in front of the dock, odom frame, metres"
+        (-0.9, 0.0, 0.0), description="mode-30 waypoint in front of the dock, odom frame, metres"
     )
     approach_yaw_rad: float = Field(0.0, description="mode-30 heading at the waypoint, radians")
     docked_position_m: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="known vehicle position when docked (INS reset), odom, m"
+        (-0.22, 0.0, 0.0),
+        description="known vehicle position when docked at d_f (INS reset), odom frame, metres",
     )
     docked_yaw_rad: float = Field(0.0, description="known vehicle heading when docked, radians")
     backoff_mps: float = Field(0.05, ge=0, description="emergency back-off surge speed, m/s")

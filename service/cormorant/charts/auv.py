@@ -58,6 +58,7 @@ class AuvLogic(ChartLogic):
         self.ins_error_before_m: float | None = None
         self.ins_error_after_m: float | None = None
         self._reset_at: float | None = None
+        self.reset_position_m: tuple[float, float, float] = self.cfg.docked_position_m
         self.fallbacks = 0
 
     # -- inputs ------------------------------------------------------------------------------------
@@ -77,10 +78,10 @@ class AuvLogic(ChartLogic):
         return []
 
     def _ins_error(self) -> float | None:
+        """Distance between the INS position and where the vehicle is known to be (docked)."""
         if self.nav is None:
             return None
-        p, q = self.nav.position_m, self.cfg.docked_position_m
-        return math.dist(p, q)
+        return math.dist(self.nav.position_m, self.reset_position_m)
 
     # -- guards ------------------------------------------------------------------------------------
     def marker_recognised(self) -> bool:
@@ -152,11 +153,16 @@ class AuvLogic(ChartLogic):
         self.mark("docked")
         self.outcome = "docked"
         self.ins_error_before_m = self._ins_error()
+        # the known dock pose, moved back along the dock axis by what vision still measures
+        back = (self.est.x - self.cfg.d_f_m) if self.est is not None else 0.0
+        yaw = self.cfg.docked_yaw_rad
+        px, py, pz = self.cfg.docked_position_m
+        self.reset_position_m = (px - back * math.cos(yaw), py - back * math.sin(yaw), pz)
         self.out.nav_reset(
             NavReset(
                 stamp=self.now(),
-                position_m=self.cfg.docked_position_m,
-                yaw_rad=self.cfg.docked_yaw_rad,
+                position_m=self.reset_position_m,
+                yaw_rad=yaw,
                 reason=f"docked at d_f = {self.cfg.d_f_m * 1000:.0f} mm (docking {self.dockings})",
             )
         )
@@ -175,7 +181,7 @@ class AuvLogic(ChartLogic):
     def actuate_safe(self, why: str) -> None:
         self.mode = 0
         self.backoff_until = self.now() + self.cfg.backoff_s
-        self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 0)
+        self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
 
     def begin_trial(self) -> None:
         if self.trial_id is None:
@@ -219,7 +225,8 @@ class AuvLogic(ChartLogic):
             self.ins_error_after_m = self._ins_error()
         if self.active("emergency"):
             if self.backoff_until is not None and now < self.backoff_until:
-                self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 0)
+                # back straight off the dock, then stop (mode 0: thrusters off)
+                self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
             else:
                 self._thrust(Velocity(), 0)
             return

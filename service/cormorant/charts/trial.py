@@ -57,6 +57,7 @@ class TrialSummary:
     dockings: int = 0
     ins_error_before_m: float | None = None
     ins_error_after_m: float | None = None
+    ins_errors: list[dict[str, Any]] = field(default_factory=list)
     closes_without_confirmation: int = 0
     clamp_commands: list[dict[str, Any]] = field(default_factory=list)
     sim_time_s: float = 0.0
@@ -86,7 +87,7 @@ class _WorldOutputs(ListOutputs):
 
     def nav_reset(self, msg: NavReset) -> None:
         super().nav_reset(msg)
-        self.runner.world.nav_reset(msg)
+        self.runner.ins_reset(msg)
 
     def event(self, ev: Event) -> None:
         super().event(ev)
@@ -150,6 +151,8 @@ class TrialRunner:
         self.vision_rate_hz = vision_rate_hz or default_rate
         self.summary = TrialSummary(profile, scenario, seed, vision)
         self._trials_ended = 0
+        self.ins_errors: list[dict[str, Any]] = []
+        self._ins_after_at: float | None = None
 
     # -- perception set-up ------------------------------------------------------------------------
     def _setup_uaav(self) -> None:
@@ -179,6 +182,20 @@ class TrialRunner:
             self.marker_geom = StereoGeometry(self.world.calibration)
             self.marker_gates = HueGates(cfg.min_saturation, cfg.min_value)
             self.marker_tracker = RMGA(self.marker_model, self.marker_geom, cfg, clock=self.clock)
+
+    # -- the INS reset, measured against the simulator's truth ------------------------------------
+    def ins_reset(self, msg: NavReset) -> None:
+        before = self.world.truth().ins_error_m
+        self.world.nav_reset(msg)
+        self.ins_errors.append(
+            {"t": round(self.clock.now(), 3), "before_m": before, "after_m": None}
+        )
+        self._ins_after_at = self.clock.now() + 0.5
+
+    def _measure_ins_after(self, now: float) -> None:
+        if self._ins_after_at is not None and now >= self._ins_after_at:
+            self._ins_after_at = None
+            self.ins_errors[-1]["after_m"] = self.world.truth().ins_error_m
 
     # -- events from the chart --------------------------------------------------------------------
     def on_event(self, ev: Event) -> None:
@@ -239,6 +256,7 @@ class TrialRunner:
                         self._pressure(now)
                     self._tell_lock()
                 else:
+                    self._measure_ins_after(now)
                     if now >= next_nav:
                         next_nav += nav_period
                         if "nav" not in self.dead:
@@ -370,9 +388,10 @@ class TrialRunner:
                 if sm.docking_times_s
                 else None
             )
-            last = docked[-1] if docked else {}
-            sm.ins_error_before_m = last.get("ins_error_before_m")
-            sm.ins_error_after_m = last.get("ins_error_after_m")
+            sm.ins_errors = self.ins_errors  # the simulator's truth, not the chart's belief
+            if self.ins_errors:
+                sm.ins_error_before_m = self.ins_errors[-1]["before_m"]
+                sm.ins_error_after_m = self.ins_errors[-1]["after_m"]
             if sm.emergencies:
                 sm.outcome = "emergency"
             elif docked:
