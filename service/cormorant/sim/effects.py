@@ -28,13 +28,21 @@ class MarineSnow:
         self.pos = rng.uniform(-self.half, self.half, (n, 3))
         self.vel = np.asarray(current_mps) + rng.normal(0, 0.004, (n, 3))
         self.vel[:, 2] -= rng.uniform(0.0, 0.006, n)  # slow sinking
+        self.mean_vel = self.vel.copy()
+        self._acc = 0.0
         self.radii = rng.uniform(0.0003, 0.0012, n)
         self.bright = rng.uniform(0.35, 1.0, n)
         self.centre = np.zeros(3)
 
     def step(self, dt: float) -> None:
-        if len(self.pos):
-            self.pos += self.vel * dt + self.rng.normal(0, 0.0015 * np.sqrt(dt), self.pos.shape)
+        if not len(self.pos):
+            return
+        self.pos += self.vel * dt
+        self._acc += dt
+        if self._acc >= 0.1:  # turbulence: nudge the velocities ten times a second
+            self.vel += self.rng.normal(0, 0.002, self.vel.shape)
+            self.vel += (self.mean_vel - self.vel) * 0.1
+            self._acc = 0.0
 
     def particles(self, centre: np.ndarray | None = None) -> Particles:
         c = self.centre if centre is None else np.asarray(centre)

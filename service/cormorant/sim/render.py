@@ -46,6 +46,15 @@ class Plane:
     x0_m: float
     y0_m: float
     key: str = ""  # identity of the texture, for the background cache
+    _bgra: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def bgra(self) -> np.ndarray:
+        """The texture with an opaque alpha channel (what the warp carries as the mask)."""
+        if self._bgra is None:
+            h, w = self.texture.shape[:2]
+            self._bgra = np.dstack([self.texture[..., :3], np.full((h, w), 255, np.uint8)])
+        return self._bgra
 
 
 @dataclass
@@ -172,12 +181,17 @@ class StereoRenderer:
         self.c = np.asarray(optics.attenuation_per_m, np.float32)
         self.A = np.asarray(optics.backscatter_bgr, np.float32)
         w, h = size
-        self._noise = None
+        self._noise: list[tuple[np.ndarray, np.ndarray]] | None = None
         if optics.noise_dn > 0:
-            self._noise = [
-                np.clip(rng.normal(0, optics.noise_dn, (h, w, 3)), -127, 127).astype(np.int8)
-                for _ in range(2 * noise_bank)
-            ]
+            # each noise image as its positive and negative parts, so that adding it is two
+            # saturating uint8 operations
+            self._noise = []
+            for _ in range(2 * noise_bank):
+                n = np.clip(np.round(rng.normal(0, optics.noise_dn, (h, w, 3))), -127, 127)
+                self._noise.append(
+                    (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
+                )
+        self._plane_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
 
     # -- public ----------------------------------------------------------------------------
@@ -214,8 +228,8 @@ class StereoRenderer:
         for p in scene.particles:
             self._particles(cam, cTs, p, out, rng_buf)
         if self._noise is not None:
-            k = int(self.rng.integers(len(self._noise)))
-            out = cv2.add(out, self._noise[k], dtype=cv2.CV_8U)
+            pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
+            out = cv2.subtract(cv2.add(out, pos), neg)
         if cam.dist_map is not None:
             out = cv2.remap(
                 out, cam.dist_map[0], cam.dist_map[1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
@@ -230,24 +244,34 @@ class StereoRenderer:
         planes: list[Plane],
         solids: list[Capsule | Box | Sphere] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Attenuated background colour (float32) and range of planes and slow solids, cached
-        while the camera, the planes and those solids stay where they are."""
+        """Attenuated background colour (float32) and range: the planes (cached while the
+        camera and the planes stay put), then the slow solids (cached while they stay put)."""
         solids = solids or []
         key = cTs.tobytes() + b"".join(p.scene_T_plane.tobytes() + p.key.encode() for p in planes)
-        key += b"".join(_solid_key(s) for s in solids)
-        hit = self._bg_cache.get(idx)
+        hit = self._plane_cache.get(idx)
         if hit is not None and hit[0] == key:
+            col, rng_buf = hit[1], hit[2]
+        else:
+            h, w = cam.h, cam.w
+            col = np.zeros((h, w, 3), np.float32)
+            rng_buf = np.full((h, w), np.inf, np.float32)
+            for p in planes:
+                self._plane(cam, cTs, p, col, rng_buf)
+            T = np.exp(-np.minimum(rng_buf, 1e3)[..., None] * self.c)
+            col = self.A + (col - self.A) * T
+            self._plane_cache[idx] = (key, col, rng_buf)
+            self._bg_cache.pop(idx, None)
+        if not solids:
+            return col, rng_buf
+        skey = b"".join(_solid_key(s) for s in solids)
+        hit = self._bg_cache.get(idx)
+        if hit is not None and hit[0] == skey:
             return hit[1], hit[2]
-        h, w = cam.h, cam.w
-        col = np.zeros((h, w, 3), np.float32)
-        rng_buf = np.full((h, w), np.inf, np.float32)
-        for p in planes:
-            self._plane(cam, cTs, p, col, rng_buf)
-        T = np.exp(-np.minimum(rng_buf, 1e3)[..., None] * self.c)
-        col = self.A + (col - self.A) * T
+        col = col.copy()
+        rng_buf = rng_buf.copy()
         for s in solids:
             self._solid(cam, cTs, s, col, rng_buf, attenuate=True)
-        self._bg_cache[idx] = (key, col, rng_buf)
+        self._bg_cache[idx] = (skey, col, rng_buf)
         return col, rng_buf
 
     def _plane(
@@ -261,10 +285,7 @@ class StereoRenderer:
             t = np.float32(n @ org) / denom
         origin = org + p.x0_m * e1 + p.y0_m * e2
         H = cam.K @ np.column_stack([p.texel_m * e1, p.texel_m * e2, origin])
-        th, tw = p.texture.shape[:2]
-        tex = p.texture
-        if tex.shape[2] == 3:
-            tex = np.dstack([tex, np.full((th, tw), 255, np.uint8)])
+        tex = p.bgra
         warped = cv2.warpPerspective(
             tex, H, (cam.w, cam.h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
         )
@@ -304,33 +325,55 @@ class StereoRenderer:
             args: tuple = (c, s)
         elif isinstance(s, Capsule):
             a, b = g.apply(cTs, s.a), g.apply(cTs, s.b)
-            corners = np.concatenate([a + s.radius_m * _CUBE, b + s.radius_m * _CUBE])
-            roi = self._roi(cam, corners)
-            fn = self._capsule_hits
-            args = (a, b, s)
+            # a long, slanted capsule: cast in a few boxes along its length, not in one big one
+            rois = []
+            n = 6 if min(a[2], b[2]) > 0.05 else 1
+            for i in range(n):
+                p0, p1 = a + (b - a) * (i / n), a + (b - a) * ((i + 1) / n)
+                rois.append(
+                    self._roi(
+                        cam, np.concatenate([p0 + s.radius_m * _CUBE, p1 + s.radius_m * _CUBE])
+                    )
+                )
+            for roi in rois:
+                self._cast(cam, roi, self._capsule_hits, (a, b, s), col, rng_buf, attenuate)
+            return
         else:
             cTb = cTs @ s.scene_T_box
-            corners = g.apply(cTb, _CUBE * np.asarray(s.half_m))
-            roi = self._roi(cam, corners)
-            fn = self._box_hits
-            args = (cTb, s)
+            half = np.asarray(s.half_m, np.float64)
+            # a long box (a jaw): cast in slices along its longest side
+            k = int(np.argmax(half))
+            n = 4 if half[k] > 2.5 * np.partition(half, 1)[1] else 1
+            for i in range(n):
+                lo, hi = -half[k] + 2 * half[k] * i / n, -half[k] + 2 * half[k] * (i + 1) / n
+                box = _CUBE * half
+                box[:, k] = np.where(_CUBE[:, k] < 0, lo, hi)
+                roi = self._roi(cam, g.apply(cTb, box))
+                self._cast(cam, roi, self._box_hits, (cTb, s), col, rng_buf, attenuate)
+            return
+        self._cast(cam, roi, fn, args, col, rng_buf, attenuate)
+
+    def _cast(self, cam, roi, fn, args, col, rng_buf, attenuate: bool) -> None:
+        """Intersect the rays of one image rectangle, z-test, shade, attenuate, write."""
         u0, v0, u1, v1 = roi
         if u1 <= u0 or v1 <= v0:
             return
         rx, ry, rz = cam.rx[v0:v1, u0:u1], cam.ry[v0:v1, u0:u1], cam.rz[v0:v1, u0:u1]
-        t, colour = fn(rx, ry, rz, *args)
-        sub_r = rng_buf[v0:v1, u0:u1]
-        m = (t > 0) & (t < sub_r)
-        if not m.any():
+        t, hitm, colour = fn(rx, ry, rz, *args)
+        if colour is None:
             return
-        tm = t[m]
-        cm = colour[m] if colour.ndim == 3 else colour
+        sub_r = rng_buf[v0:v1, u0:u1]
+        yy, xx = np.nonzero(hitm)  # the same row-major order as ``colour``
+        tm = t[yy, xx]
+        keep = tm < sub_r[yy, xx]
+        if not keep.any():
+            return
+        yy, xx, tm, cm = yy[keep], xx[keep], tm[keep], colour[keep]
         if attenuate:
             T = np.exp(-tm[:, None] * self.c)
             cm = self.A + (cm - self.A) * T
-        sub_c = col[v0:v1, u0:u1]
-        sub_c[m] = cm
-        sub_r[m] = tm
+        col[v0 + yy, u0 + xx] = cm
+        sub_r[yy, xx] = tm
 
     @staticmethod
     def _lookup(detail: np.ndarray, a: np.ndarray, b: np.ndarray, texel: float) -> np.ndarray:
@@ -373,9 +416,8 @@ class StereoRenderer:
             tc = -b2 - np.sqrt(np.maximum(h2, 0))
             t[cap] = tc[cap]
         hitm = t > 0
-        colour = np.zeros(rx.shape + (3,), np.float32)
         if not hitm.any():
-            return t, colour
+            return t, hitm, None
         th = t[hitm]
         P = np.stack([rx[hitm] * th, ry[hitm] * th, rz[hitm] * th], axis=1)
         yy = np.clip(((P - a) @ ba) / baba, 0.0, 1.0)
@@ -390,8 +432,7 @@ class StereoRenderer:
         d = np.stack([rx[hitm], ry[hitm], rz[hitm]], axis=1)
         shade = 0.35 + 0.65 * np.abs(np.sum(nrm * d, axis=1))
         lum = (1.0 - s.contrast + s.contrast * tex) * shade
-        colour[hitm] = lum[:, None] * np.asarray(s.color_bgr, np.float32)
-        return t, colour
+        return t, hitm, (lum[:, None] * np.asarray(s.color_bgr, np.float32)).astype(np.float32)
 
     def _box_hits(self, rx, ry, rz, cTb: np.ndarray, s: Box):
         R, c = cTb[:3, :3], cTb[:3, 3]
@@ -416,9 +457,8 @@ class StereoRenderer:
                 tmax = np.minimum(tmax, hi)
         hit = (tmin <= tmax) & (tmin > 0)
         t = np.where(hit, tmin, -1.0).astype(np.float32)
-        colour = np.zeros(rx.shape + (3,), np.float32)
         if not hit.any():
-            return t, colour
+            return t, hit, None
         th = t[hit]
         pb = np.stack([o[k] + d[k][hit] * th for k in range(3)], axis=1)
         ax = axis[hit]
@@ -428,23 +468,21 @@ class StereoRenderer:
         cosang = np.abs(np.choose(ax, [d[0][hit], d[1][hit], d[2][hit]]))
         shade = 0.35 + 0.65 * cosang
         lum = (1.0 - s.contrast + s.contrast * tex) * shade
-        colour[hit] = lum[:, None] * np.asarray(s.color_bgr, np.float32)
-        return t, colour
+        return t, hit, (lum[:, None] * np.asarray(s.color_bgr, np.float32)).astype(np.float32)
 
     def _sphere_hits(self, rx, ry, rz, c: np.ndarray, s: Sphere):
         b = rx * float(c[0]) + ry * float(c[1]) + rz * float(c[2])
         h = b * b - (float(c @ c) - s.radius_m**2)
         t = np.where(h > 0, b - np.sqrt(np.maximum(h, 0)), -1.0).astype(np.float32)
         hit = t > 0
-        colour = np.zeros(rx.shape + (3,), np.float32)
-        if hit.any():
-            th = t[hit]
-            P = np.stack([rx[hit] * th, ry[hit] * th, rz[hit] * th], axis=1)
-            nrm = (P - c) / s.radius_m
-            facing = np.abs(np.sum(nrm * np.stack([rx[hit], ry[hit], rz[hit]], axis=1), axis=1))
-            lum = 0.8 + 0.2 * facing
-            colour[hit] = lum[:, None] * np.asarray(s.emission_bgr, np.float32)
-        return t, colour
+        if not hit.any():
+            return t, hit, None
+        th = t[hit]
+        P = np.stack([rx[hit] * th, ry[hit] * th, rz[hit] * th], axis=1)
+        nrm = (P - c) / s.radius_m
+        facing = np.abs(np.sum(nrm * np.stack([rx[hit], ry[hit], rz[hit]], axis=1), axis=1))
+        lum = 0.8 + 0.2 * facing
+        return t, hit, (lum[:, None] * np.asarray(s.emission_bgr, np.float32)).astype(np.float32)
 
     # -- overlays --------------------------------------------------------------------------
     def _project(self, cam: _Camera, pts_c: np.ndarray) -> np.ndarray:
@@ -461,32 +499,39 @@ class StereoRenderer:
         if len(p.positions) == 0:
             return
         pc = g.apply(cTs, p.positions)
-        keep = pc[:, 2] > 0.03
-        if not keep.any():
+        sel = pc[:, 2] > 0.03
+        if not sel.any():
             return
-        idx = np.nonzero(keep)[0]
-        uv = self._project(cam, pc[idx])
-        f = cam.K[0, 0]
-        for k, (u, v) in zip(idx, uv, strict=True):
-            if not (0 <= u < cam.w and 0 <= v < cam.h):
-                continue
-            dist = float(np.linalg.norm(pc[k]))
-            if dist >= rng_buf[int(v), int(u)]:
-                continue
-            r_px = f * float(p.radii_m[k]) / pc[k, 2]
-            bright = 1.0 if p.brightness is None else float(p.brightness[k])
-            centre = (int(round(u * 4)), int(round(v * 4)))
-            if p.kind == "bubble":
-                ring = self._attenuate((235 * bright, 240 * bright, 240 * bright), dist)
-                rr = max(1, int(round(r_px * 4)))
-                thick = max(1, int(round(max(1.0, r_px * 0.25))))
-                cv2.circle(out, centre, rr, ring, thick, cv2.LINE_AA, shift=2)
-                hl = (int(round((u - 0.35 * r_px) * 4)), int(round((v - 0.35 * r_px) * 4)))
-                cv2.circle(out, hl, max(1, rr // 4), ring, -1, cv2.LINE_AA, shift=2)
-            else:
-                speck = self._attenuate((200 * bright, 205 * bright, 195 * bright), dist)
-                rr = max(2, int(round(r_px * 4)))
-                cv2.circle(out, centre, rr, speck, -1, cv2.LINE_AA, shift=2)
+        pc = pc[sel]
+        radii = p.radii_m[sel]
+        bright = np.ones(len(pc)) if p.brightness is None else p.brightness[sel]
+        uv = self._project(cam, pc)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.w) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.h)
+        pc, radii, bright, uv = pc[inside], radii[inside], bright[inside], uv[inside]
+        dist = np.linalg.norm(pc, axis=1)
+        front = dist < rng_buf[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+        pc, radii, bright, uv, dist = pc[front], radii[front], bright[front], uv[front], dist[front]
+        if not len(pc):
+            return
+        r_px = cam.K[0, 0] * radii / pc[:, 2]
+        T = np.exp(-dist[:, None] * self.c)
+        base = (235.0, 240.0, 240.0) if p.kind == "bubble" else (200.0, 205.0, 195.0)
+        col = self.A + (bright[:, None] * np.asarray(base, np.float32) - self.A) * T
+        col = np.clip(col, 0, 255)
+        cen = np.round(uv * 4).astype(int)
+        if p.kind == "bubble":
+            rr = np.maximum(1, np.round(r_px * 4)).astype(int)
+            thick = np.maximum(1, np.round(np.maximum(1.0, r_px * 0.25))).astype(int)
+            hl = np.round((uv - 0.35 * r_px[:, None]) * 4).astype(int)
+            for k in range(len(pc)):
+                c = (float(col[k, 0]), float(col[k, 1]), float(col[k, 2]))
+                cv2.circle(out, (cen[k, 0], cen[k, 1]), rr[k], c, thick[k], cv2.LINE_AA, 2)
+                cv2.circle(out, (hl[k, 0], hl[k, 1]), max(1, rr[k] // 4), c, -1, cv2.LINE_AA, 2)
+        else:
+            rr = np.maximum(2, np.round(r_px * 4)).astype(int)
+            for k in range(len(pc)):
+                c = (float(col[k, 0]), float(col[k, 1]), float(col[k, 2]))
+                cv2.circle(out, (cen[k, 0], cen[k, 1]), rr[k], c, -1, cv2.LINE_AA, 2)
 
     def _lines(self, cam: _Camera, cTs: np.ndarray, lines: Lines, out: np.ndarray) -> None:
         f = cam.K[0, 0]
