@@ -468,12 +468,16 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_text("nope")
     dead = f"tcp/127.0.0.1:{free_port()}"
+    good = tmp_path / "good.mcap"
+    McapLog(good).close()
     for args, needle in (
         (("replay", str(tmp_path / "missing.mcap")), "does not exist"),
         (("replay", str(bad)), "not an MCAP"),
         (("record", "--out", str(tmp_path / "x.mcap"), "-e", dead, "--wait", "1"), "no Zenoh"),
         (("record", "--out", str(tmp_path / "no" / "x.mcap")), "does not exist"),
         (("trials", "--dir", str(tmp_path / "nowhere")), "not a folder"),
+        (("replay", str(good), "--dock", "a/b"), "dock id"),
+        (("record", "--out", str(tmp_path / "y.mcap"), "--dock", "a/b"), "dock id"),
     ):
         res = _cli(*args)
         assert res.returncode == 2, (args, res.stdout, res.stderr)

@@ -121,6 +121,7 @@ def register(app: typer.Typer) -> None:
         wait: float = typer.Option(5.0, "--wait", help="seconds to wait for the bus to answer"),
     ) -> None:
         """Republish a recorded trial onto the bus, preserving its timing."""
+        from cormorant.bus.keys import Keys
         from cormorant.cli import fail
         from cormorant.record.reader import LogReadError, iter_messages
         from cormorant.record.replay import Replayer
@@ -136,6 +137,11 @@ def register(app: typer.Typer) -> None:
         only = list(include or [])
         if sensors_only:
             only += ["sensor/**", "sim/truth"]
+        if dock:
+            try:
+                Keys(dock)
+            except ValueError as exc:
+                fail(str(exc))
         bus = _connected_bus(connect, None, wait)
         time.sleep(0.3)  # let the subscribers' declarations reach us before the first put
         rep = Replayer(bus, file, speed=speed, dock=dock, include=only, exclude=exclude)
