@@ -85,3 +85,35 @@ def test_bad_csv_one_line_error(tmp_path: Path, text: str, message: str) -> None
 def test_missing_file(tmp_path: Path) -> None:
     res = perceive("--csv", str(tmp_path / "nope.csv"))
     assert res.exit_code == 2 and "no such file" in res.stderr
+
+
+def _panel(tmp_path: Path, name: str, t0: float, t1: float) -> dict:
+    tr = traces.fig6(4)
+    m = (tr.t >= t0) & (tr.t < t1)
+    path = tmp_path / name
+    traces.Trace(tr.t[m] - t0, tr.forces[m]).to_csv(path)
+    res = perceive("--csv", str(path))
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def test_fig6_panels_separately(tmp_path: Path) -> None:
+    # landing panel: contact at 1.1 s, settling near 9 N
+    landing = _panel(tmp_path, "landing.csv", 0.0, 5.0)
+    assert [e["type"] for e in landing["events"]] == ["contact", "settled"]
+    assert 1.1 < landing["events"][0]["t"] <= 1.2
+    assert landing["baseline_n"] == pytest.approx(9.0, rel=0.06)
+    # take-off panel starts with the vehicle locked on the platform (no empty period first):
+    # sustained rise from 1.6 s, back at the empty baseline by 5.2 s
+    takeoff = _panel(tmp_path, "takeoff.csv", 8.0, 16.0)
+    assert [e["type"] for e in takeoff["events"]] == ["settled", "release_intent", "detached"]
+    ev = {e["type"]: e["t"] for e in takeoff["events"]}
+    assert 1.6 < ev["release_intent"] <= 1.9
+    assert 5.2 <= ev["detached"] <= 5.5
+    assert takeoff["baseline_n"] == pytest.approx(9.0, rel=0.06)
+
+
+def test_contact_soon_after_the_recording_starts(tmp_path: Path) -> None:
+    late = _panel(tmp_path, "late.csv", 0.7, 5.0)  # only 0.4 s of empty platform
+    assert [e["type"] for e in late["events"]] == ["contact", "settled"]
+    assert 0.4 < late["events"][0]["t"] <= 0.5

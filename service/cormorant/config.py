@@ -328,6 +328,9 @@ class TactileConfig(BaseModel):
     noise_floor_n: float = Field(
         0.005, gt=0, description="smallest per-channel std assumed (sensor resolution), newtons"
     )
+    warmup_s: float = Field(
+        0.3, gt=0, description="reference data needed before a first contact is recognised, s"
+    )
     confirm_s: float = Field(
         0.05, gt=0, description="a contact rise must hold this long (> W_d: no spike confirms), s"
     )

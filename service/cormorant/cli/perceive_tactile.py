@@ -20,8 +20,8 @@ def register(app: typer.Typer) -> None:
         """Print {"events": [{t, type}], "baseline_n": B, "channels_ok": [...]}."""
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
-        from cormorant.perception.tactile import TactileDetector
         from cormorant.perception.tactile.csvio import CsvError, read_pressure_csv
+        from cormorant.perception.tactile.offline import analyse
 
         try:
             settings = load_settings()
@@ -31,8 +31,7 @@ def register(app: typer.Typer) -> None:
             t, forces = read_pressure_csv(csv)
         except CsvError as exc:
             fail(f"{csv}: {exc}" if not str(exc).startswith(str(csv)) else str(exc))
-        det = TactileDetector(settings.tactile)
-        events = det.feed(t, forces)
+        events, det = analyse(t, forces, settings.tactile)
         out = {
             "events": [
                 {"t": e.t, "type": e.type, **({"detail": e.detail} if detail else {})}

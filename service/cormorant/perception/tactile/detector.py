@@ -195,6 +195,24 @@ class TactileDetector:
         self.trace: TactileTrace | None = None
         self._events: list[TactileEvent] = []
 
+    def start_loaded(self, tare_n: Any, noise_n: float = 0.0) -> None:
+        """Begin as if a vehicle had landed before the first sample, on an empty platform whose
+        per-channel offsets were ``tare_n`` (noise std of the aggregate ``noise_n``).
+
+        For recordings that start with the vehicle on the platform (the offline tool estimates
+        the tare from the whole file). Call before the first :meth:`feed`.
+        """
+        if self._n_seen:
+            raise RuntimeError("start_loaded() must come before the first sample")
+        self._e_k = np.asarray(tare_n, float).reshape(4).copy()
+        self._se_k = np.full(4, self.cfg.noise_floor_n)
+        self._e = float(self._e_k.sum())
+        self._se = float(max(noise_n, self._floor_agg()))
+        self._sd_empty = self._se
+        self._t_cand = -math.inf
+        self._start_episode(-math.inf)
+        self._enter(CONTACT, -math.inf)
+
     def set_locked(self, locked: bool) -> None:
         """The clamp is (not) locked; applied from the next sample fed. Thread-safe."""
         with self._lock_mx:
@@ -309,7 +327,7 @@ class TactileDetector:
         ib = np.arange(h, h + n)
         ia_d = np.searchsorted(tt, t - c.w_det_s, "right") - 1
         ia_r = np.searchsorted(tt, t - self._span, "right") - 1
-        warm = (t - self._t_first) >= self._span
+        warm = (t - self._t_first) >= self.cfg.w_det_s + min(self.cfg.warmup_s, self.cfg.w_ref_s)
 
         # channel health on the grid of global indices, applied from the next sample
         masks, src, grid_mu = self._health(t, sk, qk, ib, ia_d, ia_r, warm, g0)
