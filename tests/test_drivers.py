@@ -268,17 +268,19 @@ def test_interlock_defaults() -> None:
 def test_stall_latches_a_fault_until_open(esp32) -> None:
     emu, path = esp32
     emu.mech.stall_load_n = 12.0  # a jammed screw: stalls below the hold load
+    emu.mech.speed_max_mps = 0.3  # a fast screw keeps the test short
     s = Settings()
+    s.clamp.speed_max_mps = 0.3
     clamp = Esp32Clamp(path, s.drivers, s.clamp, WallClock())
     try:
-        clamp.command(ClampCmd(stamp=0, action="close", target_gap_m=0.06, speed_mps=0.08))
+        clamp.command(ClampCmd(stamp=0, action="close", target_gap_m=0.06, speed_mps=0.3))
         assert wait_for(lambda: clamp.status().fault == "stall", 6)
         st = clamp.status()
         assert not st.moving and st.load_n == pytest.approx(12.0, abs=0.5)
         assert wait_for(lambda: any(f.kind == "stall" for f in clamp.link.faults), 1)
         with pytest.raises(ClampRefused, match="stall"):
             clamp.command(ClampCmd(stamp=0, action="close", target_gap_m=0.06))
-        clamp.command(ClampCmd(stamp=0, action="open", speed_mps=0.08))
+        clamp.command(ClampCmd(stamp=0, action="open", speed_mps=0.3))
         assert wait_for(lambda: clamp.status().limit_open and clamp.status().fault is None, 6)
     finally:
         clamp.close()

@@ -221,6 +221,7 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
     a, b = buses
     s = Settings()
     s.drivers.retry_backoff_s = 0.2
+    s.clamp.close_speed_mps = s.clamp.speed_max_mps = emu.mech.speed_max_mps = 0.3
     clock = WallClock()
     got: list[ClampStatus] = []
     b.subscribe("actuator/clamp/status", ClampStatus, got.append)

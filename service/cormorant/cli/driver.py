@@ -83,15 +83,17 @@ def _hardware_devices(name: str, settings: Any, clock: Any) -> list[tuple[Any, A
                 fail(str(exc).splitlines()[0])
 
             def cam() -> Any:
-                return VideoStereoCamera(d.camera_left, d.camera_right, clock)
+                """Open and check the image size against the calibration (on every reopen:
+                a camera replugged in another mode must not pass silently)."""
+                c = VideoStereoCamera(d.camera_left, d.camera_right, clock)
+                try:
+                    c.check_calibration(calib)
+                except DeviceError:
+                    c.close()
+                    raise
+                return c
 
-            first = cam()
-            try:
-                first.check_calibration(calib)
-            except DeviceError:
-                first.close()
-                raise
-            nodes.append((N.StereoNode, _first_then(_keep(opened, first), cam)))
+            nodes.append((N.StereoNode, _first_then(_keep(opened, cam()), cam)))
         if name in ("pressure", "esp32"):
             from cormorant.drivers.pressure import Esp32PressureArray
 
