@@ -189,3 +189,13 @@ class ChartService:
 
 
 __all__ = ["ChartService", "make_logic", "Event"]
+
+
+def __getattr__(name: str) -> object:
+    """``ServiceNode`` lives in :mod:`cormorant.charts.node` (it needs the bus); importable from
+    here too, lazily, so that this module stays free of Zenoh."""
+    if name == "ServiceNode":
+        from cormorant.charts.node import ServiceNode
+
+        return ServiceNode
+    raise AttributeError(name)

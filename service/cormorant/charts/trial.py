@@ -400,8 +400,12 @@ class TrialRunner:
             sm.docking_time_s = first.get("docking_time_s")
             if sm.emergencies:
                 sm.outcome = "emergency"
-            elif sm.outcome in ("unfinished", "done", None) and sm.refusals:
-                sm.outcome = "refused"
+            elif sm.outcome in ("unfinished", "done", None):
+                closed = any(c["action"] == "close" for c in sm.clamp_commands)
+                if sm.refusals and not closed:
+                    sm.outcome = "refused"
+                elif not closed:
+                    sm.outcome = "no_clamp"
         return sm
 
 

@@ -1,9 +1,135 @@
-"""Commands of this room (registered by cormorant.cli)."""
+"""``cormorant sim``: a scenario, either as one whole trial in-process (``--until-done``) or as the
+simulated station plus service on the bus at real (or scaled) time."""
 
 from __future__ import annotations
+
+import json
+from typing import Any
 
 import typer
 
 
+def _print_summary(d: dict[str, Any]) -> None:
+    typer.echo(
+        f"{d['profile']} {d['scenario']} (seed {d['seed']}, vision {d['vision']}): {d['outcome']}"
+    )
+    for t in d["transitions"]:
+        typer.echo(
+            f"  {t['t']:8.3f} s  {t['source']} -> {t['target']}  on {t['event']}: {t['reason']}"
+        )
+    for r in d["refusals"][:10]:
+        typer.echo(f"  {r['t']:8.3f} s  refused: {r['reason']}")
+    for e in d["emergencies"]:
+        typer.echo(f"  {e['t']:8.3f} s  EMERGENCY: {e['reason']}")
+    for k in (
+        "clamp_time_s",
+        "release_time_s",
+        "docking_time_s",
+        "dockings",
+        "ins_error_before_m",
+        "ins_error_after_m",
+        "sim_time_s",
+        "wall_time_s",
+    ):
+        if d.get(k) not in (None, 0, []):
+            typer.echo(f"  {k}: {d[k]}")
+    for e in d["errors"]:
+        typer.echo(f"  error: {e}")
+
+
 def register(app: typer.Typer) -> None:
-    """Add this room's commands to the cormorant app."""
+    @app.command()
+    def sim(
+        profile: str = typer.Option(None, "--profile", help="uaav or auv"),
+        scenario: str = typer.Option(None, "--scenario", help="scenario name or YAML file"),
+        seed: int = typer.Option(1, "--seed", help="random seed of the world"),
+        until_done: bool = typer.Option(
+            False, "--until-done", help="run one whole trial in-process on a virtual clock"
+        ),
+        as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+        vision: str = typer.Option(
+            "pipeline", "--vision", help="pipeline (real perception) or truth (chart only)"
+        ),
+        vision_rate: float = typer.Option(None, "--vision-rate", help="vision results per s"),
+        dockings: int = typer.Option(None, "--dockings", help="auv: dockings to run"),
+        speed: float = typer.Option(1.0, "--speed", help="bus mode: 1 = real time"),
+    ) -> None:
+        """Run a scenario: a trial summary with --until-done, else the live station on the bus."""
+        from cormorant.cli import fail
+        from cormorant.config import ConfigError, load_settings
+
+        try:
+            settings = load_settings()
+        except (ConfigError, ValueError) as exc:
+            fail(str(exc).splitlines()[0])
+        scenario = scenario or (f"{profile}-nominal" if profile == "uaav" else None)
+        scenario = scenario or ("auv-iterative" if profile == "auv" else settings.sim.scenario)
+        try:
+            from cormorant.sim.scenarios import ScenarioError, load_scenario
+
+            spec = load_scenario(scenario, [settings.sim.scenarios_dir])
+        except ScenarioError as exc:
+            fail(str(exc))
+        profile = profile or spec.profile
+        if profile != spec.profile:
+            fail(f"scenario {scenario} is a {spec.profile} scenario, not {profile}")
+        if vision not in ("pipeline", "truth"):
+            fail("--vision must be pipeline or truth")
+        if vision_rate is not None and vision_rate <= 0:
+            fail("--vision-rate must be > 0")
+        if until_done:
+            from cormorant.charts.trial import TrialRunner
+
+            try:
+                runner = TrialRunner(
+                    profile,
+                    scenario,
+                    seed,
+                    settings,
+                    vision=vision,
+                    vision_rate_hz=vision_rate,
+                    dockings=dockings,
+                )
+            except (ValueError, OSError) as exc:
+                fail(str(exc).splitlines()[0])
+            d = runner.run().as_dict()
+            if as_json:
+                typer.echo(json.dumps(d, indent=2, default=str))
+            else:
+                _print_summary(d)
+            raise typer.Exit(1 if d["errors"] else 0)
+        # live: the station's twins + perception + service on the bus, at real (scaled) time
+        from cormorant.bus.session import Bus, BusError
+        from cormorant.cli.serve import _perception_nodes, wait_until_interrupted
+        from cormorant.clock import ScaledClock, WallClock
+
+        settings.sim.profile = profile  # type: ignore[assignment]
+        settings.sim.scenario = scenario
+        settings.sim.seed = seed
+        if speed <= 0:
+            fail("--speed must be > 0")
+        clock = WallClock() if speed == 1.0 else ScaledClock(speed)
+        try:
+            bus = Bus(settings.bus, settings.dock)
+        except BusError as exc:
+            fail(str(exc))
+        from cormorant.charts.node import ServiceNode
+        from cormorant.drivers.station import SimStation
+
+        nodes: list[Any] = []
+        try:
+            nodes.append(ServiceNode(bus, settings, clock, profile=profile, scenario=scenario))
+            nodes += _perception_nodes(bus, settings, clock, profile)
+            nodes.append(SimStation(bus, settings, clock, loop_trials=True))
+            for n in nodes:
+                n.start()
+        except (ValueError, ImportError, OSError) as exc:
+            for n in reversed(nodes):
+                n.close()
+            bus.close()
+            fail(f"cannot start the simulation: {exc}")
+        typer.echo(f"cormorant sim: {profile} {scenario} on the bus (Ctrl-C to stop)")
+        wait_until_interrupted()
+        for n in reversed(nodes):
+            n.close()
+        bus.close()
