@@ -311,11 +311,25 @@ def test_watchdog_stops_the_stepper_when_the_host_dies(esp32) -> None:
     assert wait_for(lambda: emu.mech.moving, 1)
     time.sleep(0.6)  # keep-alives hold it moving past the watchdog period
     assert emu.mech.moving and emu.watchdog_trips == 0
-    clamp.close()  # the host goes away: no more keep-alives
+    clamp.link.line.close()  # the cable is cut: no more keep-alives, no stop either
     closed = time.monotonic()
-    assert wait_for(lambda: not emu.mech.moving, 2)
-    assert time.monotonic() - closed < s.drivers.esp32_watchdog_ms / 1000 + 0.3
-    assert emu.mech.fault == "watchdog" and emu.watchdog_trips == 1
+    try:
+        assert wait_for(lambda: not emu.mech.moving, 2)
+        assert time.monotonic() - closed < s.drivers.esp32_watchdog_ms / 1000 + 0.3
+        assert emu.mech.fault == "watchdog" and emu.watchdog_trips == 1
+    finally:
+        clamp.close()
+
+
+def test_closing_the_driver_stops_moving_jaws(esp32) -> None:
+    emu, path = esp32
+    s = Settings()
+    clamp = Esp32Clamp(path, s.drivers, s.clamp, WallClock())
+    clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.12, speed_mps=0.01))
+    assert wait_for(lambda: clamp.status().moving, 1)
+    clamp.close()
+    assert wait_for(lambda: not emu.mech.moving, 0.3)
+    assert emu.mech.fault is None and emu.watchdog_trips == 0  # a stop, not the watchdog
 
 
 def test_clamp_reports_comm_fault_when_the_line_goes_quiet(esp32) -> None:

@@ -18,7 +18,13 @@ import threading
 from cormorant.clock import Clock
 from cormorant.config import ClampConfig, DriversConfig
 from cormorant.drivers.base import DeviceError
-from cormorant.drivers.esp32 import Esp32Link, acquire_link, clamp_status_of, release_link
+from cormorant.drivers.esp32 import (
+    FLAG_MOVING,
+    Esp32Link,
+    acquire_link,
+    clamp_status_of,
+    release_link,
+)
 from cormorant.msgs.types import ClampCmd, ClampStatus
 from cormorant.sim.interface import SimWorld
 
@@ -162,9 +168,18 @@ class Esp32Clamp:
             raise DeviceError(self.link.line.error)
 
     def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            release_link(self.link)
+        """Leave the jaws still (a moving clamp stops; a holding one keeps holding), then let go
+        of the line. The firmware's watchdog would stop them anyway."""
+        if self._closed:
+            return
+        self._closed = True
+        dev = self.link.clamp
+        if dev is not None and dev.flags & FLAG_MOVING and not self.link.comm_lost:
+            try:
+                self.link.send("S")
+            except DeviceError:
+                pass
+        release_link(self.link)
 
 
 def _mm(v: float | None) -> str:
