@@ -19,7 +19,7 @@ static const int PIN_LIMIT_OPEN = 32, PIN_LIMIT_CLOSED = 33, PIN_ESTOP = 13;
 // ---- mechanism ---------------------------------------------------------------------------------
 static const float GAP_OPEN_MM = 360.0f, GAP_MIN_MM = 50.0f;
 static const float SPEED_MAX_MM_S = 80.0f;
-static const float STEPS_PER_MM_GAP = 40.0f;  // 200 steps x 16 microsteps / 4 mm lead / 2 jaws... calibrate
+static const float STEPS_PER_MM_GAP = 400.0f;  // 200 steps x 16 microsteps / 4 mm lead, / 2 (both jaws)
 static const float STALL_LOAD_N = 60.0f;
 static const float LOAD_N_PER_COUNT = 0.01f;  // jaw load cell (or StallGuard) scale: calibrate
 
