@@ -140,7 +140,7 @@ class AuvWorld:
         )
         self.box_detail = textures.detail_texture(r_tex)
         self.pole_detail = textures.detail_texture(r_tex)
-        optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn)
+        optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         self.renderer = StereoRenderer(self.calibration, optics, r_render)
 
     # -- SimWorld ---------------------------------------------------------------------------

@@ -127,6 +127,7 @@ class WaterOptics:
     attenuation_per_m: tuple[float, float, float]
     backscatter_bgr: tuple[float, float, float]
     noise_dn: float = 2.0
+    blur_px: float = 0.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -227,6 +228,8 @@ class StereoRenderer:
             self._lines(cam, cTs, lines, out)
         for p in scene.particles:
             self._particles(cam, cTs, p, out, rng_buf)
+        if self.optics.blur_px > 0:
+            out = cv2.GaussianBlur(out, (0, 0), self.optics.blur_px)
         if self._noise is not None:
             pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
             out = cv2.subtract(cv2.add(out, pos), neg)

@@ -146,7 +146,7 @@ class UaavWorld:
         self.skid_detail = textures.detail_texture(r_tex)
         self.jaw_detail = textures.detail_texture(r_tex)
         self.debris_detail = textures.detail_texture(r_tex)
-        optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn)
+        optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         self.renderer = StereoRenderer(self.calibration, optics, r_render)
 
     # -- SimWorld ---------------------------------------------------------------------------

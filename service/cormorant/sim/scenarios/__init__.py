@@ -47,6 +47,7 @@ class WaterConfig(_Section):
     snow_per_m3: float = Field(400.0, ge=0, description="marine-snow particles per cubic metre")
     bubbles_per_s: float = Field(0.0, ge=0, description="bubbles entering the view per second")
     noise_dn: float = Field(2.0, ge=0, description="image sensor noise, std dev in 0-255 units")
+    blur_px: float = Field(0.0, ge=0, description="forward-scattering blur, Gaussian sigma, px")
     current_mps: Vec3 = Field((0.0, 0.0, 0.0), description="water current, world frame, m/s")
 
 

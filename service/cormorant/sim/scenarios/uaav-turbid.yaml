@@ -4,10 +4,11 @@ profile: uaav
 description: nominal landing in turbid water
 duration_s: 60
 water:
-  attenuation_per_m: [1.1, 0.9, 1.6]
-  backscatter_bgr: [110, 105, 70]
+  attenuation_per_m: [1.6, 1.4, 2.2]
+  backscatter_bgr: [115, 110, 75]
   snow_per_m3: 2500
   noise_dn: 3.0
+  blur_px: 0.7
 uaav:
   offset_x_m: -0.04
   offset_y_m: 0.03
