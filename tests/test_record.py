@@ -521,3 +521,39 @@ def test_repeated_trial_id_keeps_both_trials(bus_pair: tuple[Bus, Bus], tmp_path
         path = idx.path_of(k)
         assert path is not None
         assert count_messages(path)[0][f"{PFX}/sensor/pressure"] == n
+
+
+def test_trial_opened_from_the_state_when_its_start_was_lost(
+    bus_pair: tuple[Bus, Bus], tmp_path: Path
+) -> None:
+    a, b = bus_pair
+    rec = RecorderNode(b, _settings(tmp_path), WallClock())
+    rec.start()
+    time.sleep(0.5)
+
+    def state(tid: str | None, t: float) -> StateMsg:
+        return StateMsg(
+            stamp=t, profile="auv", active=["root", "servo"], leaf="servo", since=t, trial_id=tid
+        )
+
+    a.publish("state", state(None, 1.0))  # no trial: nothing opens
+    a.publish("state", state("lost", 2.0))  # the start event of "lost" never came
+    a.publish("sensor/pressure", PressureSample(stamp=2.1, forces_n=(0, 0, 0, 0)))
+    late_start = Event(stamp=2.0, kind="trial", name="start", trial_id="lost")
+    a.publish("event", late_start.model_copy(update={"values": {"scenario": "auv-x"}}))
+    a.publish("state", state("lost", 3.0))
+    end = Event(stamp=4.0, kind="trial", name="end", trial_id="lost", values={"outcome": "ok"})
+    a.publish("event", end)
+    a.publish("state", state("lost", 4.5))  # a late state naming the closed trial
+    a.publish("state", state(None, 5.0))
+    idx = TrialIndex(tmp_path)
+    assert wait_for(lambda: getattr(idx.get("lost"), "outcome", None) == "ok")
+    time.sleep(0.3)
+    rec.close()
+    rows = idx.list()
+    assert [r.id for r in rows] == ["lost"]
+    info = rows[0]
+    assert (info.start, info.end, info.profile, info.scenario) == (2.0, 4.0, "auv", "auv-x")
+    counts, _ = count_messages(idx.path_of("lost"))  # type: ignore[arg-type]
+    assert counts[f"{PFX}/state"] == 2 and counts[f"{PFX}/event"] == 2
+    assert counts[f"{PFX}/sensor/pressure"] == 1

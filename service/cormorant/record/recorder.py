@@ -61,6 +61,8 @@ class _Trial:
         self.start = start
         self.dropped_at_start = 0
         self.source_id = trial_id  # the service's id (``id`` may have a "-2" suffix)
+        self.profile: str | None = None
+        self.scenario: str | None = None
 
 
 class RecorderNode:
@@ -82,6 +84,9 @@ class RecorderNode:
         self.directory = Path(directory or self.cfg.directory)
         self.index = TrialIndex(self.directory)
         self._event_key = bus.keys.event
+        self._state_key = bus.keys.state
+        #: service trial ids already closed: a late state naming one never reopens it
+        self._finished: deque[str] = deque(maxlen=64)
         self._alive: dict[str, bool] = {}
         self._preroll: deque[Item] = deque()
         self._preroll_bytes = 0
@@ -155,6 +160,8 @@ class RecorderNode:
                     if ev is not None:
                         self._on_trial_event(ev, it)
                         continue
+                elif it.key == self._state_key:
+                    self._check_state(it)
                 if self._trial is not None:
                     _write(self._trial.log, it, self.dock)
                 else:
@@ -190,6 +197,28 @@ class RecorderNode:
         ):
             self._preroll_bytes -= len(self._preroll.popleft().payload)
 
+    def _check_state(self, it: Item) -> None:
+        """Open a trial the state names when its start event never arrived (lost on a congested
+        link, or the recorder started mid-trial), so no trial goes unrecorded."""
+        try:
+            obj = json.loads(it.payload)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            return
+        tid = obj.get("trial_id") if isinstance(obj, dict) else None
+        if not isinstance(tid, str) or not tid or tid in self._finished:
+            return
+        if self._trial is not None and self._trial.source_id == tid:
+            return
+        stamp = obj.get("stamp")
+        stamp = float(stamp) if isinstance(stamp, int | float) else it.t
+        if self._trial is not None:
+            log.warning("state names trial %s while %s is open", tid, self._trial.id)
+            self._finish(self._trial, stamp, "unterminated", {})
+            self._trial = None
+        log.warning("trial %s seen in the state without its start event; recording it", tid)
+        profile = obj.get("profile")
+        self._begin(tid, stamp, {"profile": profile} if profile else {}, None)
+
     def _on_trial_event(self, ev: dict[str, Any], it: Item) -> None:
         stamp = float(ev.get("stamp", it.t))
         tid = str(ev.get("trial_id") or "")
@@ -197,6 +226,14 @@ class RecorderNode:
         if not isinstance(values, dict):
             values = {}
         if ev["name"] == "start":
+            if self._trial is not None and tid and self._trial.source_id == tid:
+                # already opened from the state: keep the file, complete the row's details
+                t = self._trial
+                _write(t.log, it, self.dock)
+                t.profile = str(values.get("profile") or "") or t.profile
+                t.scenario = str(values.get("scenario") or "") or t.scenario
+                self.index.begin(t.id, t.start, t.file.name, profile=t.profile, scenario=t.scenario)
+                return
             if self._trial is not None:
                 log.warning("trial %s started while %s was open", tid, self._trial.id)
                 self._finish(self._trial, stamp, "unterminated", {})
@@ -215,7 +252,7 @@ class RecorderNode:
         self._finish(self._trial, stamp, None if outcome is None else str(outcome), timings)
         self._trial = None
 
-    def _begin(self, trial_id: str, stamp: float, values: dict[str, Any], it: Item) -> None:
+    def _begin(self, trial_id: str, stamp: float, values: dict[str, Any], it: Item | None) -> None:
         # a trial id seen before (a replayed trial, a restarted service) gets "-2", "-3"... in
         # its file name and its index id, so the earlier trial's file and row stay as they were
         base = _SAFE.sub("_", trial_id)[:120] or "trial"
@@ -232,8 +269,10 @@ class RecorderNode:
         mlog = _open_log(file, self.cfg, meta)
         trial = _Trial(index_id, file, mlog, stamp)
         trial.source_id = trial_id
+        trial.profile = meta["profile"] or None
+        trial.scenario = meta["scenario"] or None
         trial.dropped_at_start = self.tap.dropped_total
-        t0 = self._preroll[0].t if self._preroll else it.t
+        t0 = self._preroll[0].t if self._preroll else (it.t if it else self.clock.now())
         for driver, alive in sorted(self._alive.items()):
             mlog.write_alive(self.dock, driver, alive, t0)
         for old in self._preroll:
@@ -241,15 +280,16 @@ class RecorderNode:
                 _write(mlog, old, self.dock)
         self._preroll.clear()
         self._preroll_bytes = 0
-        _write(mlog, it, self.dock)
+        if it is not None:
+            _write(mlog, it, self.dock)
         mlog.flush()
         self._trial = trial
         self.index.begin(
             index_id,
             stamp,
             file.name,
-            profile=meta["profile"] or None,
-            scenario=meta["scenario"] or None,
+            profile=trial.profile,
+            scenario=trial.scenario,
         )
         log.info("recording trial %s to %s", index_id, file)
 
@@ -269,6 +309,7 @@ class RecorderNode:
             dropped,
         )
         self.trials_recorded.append(trial.id)
+        self._finished.append(trial.source_id)
         total = sum(trial.log.counts.values())
         log.info("trial %s recorded: %s, %d messages", trial.id, outcome, total)
 
