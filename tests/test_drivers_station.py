@@ -228,6 +228,8 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
     tap = Tap(b)
     changes: list[tuple[str, bool]] = []
     watcher = AliveWatcher(b, on_change=lambda d, alive: changes.append((d, alive)))
+    events: list[Event] = []
+    b.subscribe("event", Event, events.append)
     pnode = PressureNode(a, s, clock, lambda: Esp32PressureArray(path, s.drivers, clock))
     cnode = ClampNode(a, s, clock, lambda: Esp32Clamp(path, s.drivers, s.clamp, clock))
     pnode.start()
@@ -251,6 +253,9 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
         assert wait_for(lambda: got[-1].fault is None, 3)
         assert pnode.stats["errors"] >= 1 and pnode.stats["opens"] >= 2
         assert ("pressure", False) in changes
+        mine = [e for e in events if e.source == "driver/pressure"]
+        assert mine[0].name == "device_error" and "silent" in mine[0].reason
+        assert wait_for(lambda: any(e.name == "device_back" for e in events), 1)
     finally:
         cnode.close()
         pnode.close()

@@ -176,6 +176,7 @@ class DeviceNode:
         self._retry_at = None
         if self._last_error_logged is not None:
             log.warning("%s: device back", self.name)
+            self._info("device_back", f"{self.name} works again")
         self._last_error_logged = None
         self.on_open(now)
         if self.suspended is None:
@@ -190,6 +191,7 @@ class DeviceNode:
             self._close_device()
         if reason != self._last_error_logged:
             log.warning("%s: %s (retrying in %.1f s)", self.name, reason, self._backoff)
+            self._info("device_error", reason)
             self._last_error_logged = reason
         self._retry_at = now + self._backoff
         self._backoff = min(self._backoff * 2, self.settings.drivers.retry_backoff_max_s)
@@ -232,20 +234,27 @@ class DeviceNode:
     def _refuse(self, what: str, reason: str, values: dict[str, Any]) -> None:
         self.stats["refused"] += 1
         log.warning("%s: refused %s: %s", self.name, what, reason)
+        self._event("refusal", what, reason, values)
+
+    def _info(self, what: str, reason: str) -> None:
+        """A device failure or recovery, for the dashboard's event log (once per new reason)."""
+        self._event("info", what, reason, {"device": self.name, "errors": self.stats["errors"]})
+
+    def _event(self, kind: str, name: str, reason: str, values: dict[str, Any]) -> None:
         try:
             self.bus.publish(
                 K.EVENT,
                 Event(
                     stamp=self.clock.now(),
-                    kind="refusal",
-                    name=what,
+                    kind=kind,
+                    name=name,
                     source=f"driver/{self.name}",
                     reason=reason,
                     values=values,
                 ),
             )
-        except Exception:
-            pass
+        except Exception:  # the bus closing under us must not take the node down
+            log.debug("%s: event not published", self.name)
 
 
 class StereoNode(DeviceNode):
