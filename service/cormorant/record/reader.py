@@ -52,7 +52,7 @@ def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterato
     with fh:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
-        reader = StreamReader(fh, record_size_limit=1 << 30)
+        reader = StreamReader(fh)
         records = reader.records
         first = True
         while True:
