@@ -482,3 +482,52 @@ def test_the_example_session_in_the_hardware_doc_is_valid() -> None:
         assert isinstance(s, Sentence), (ln, s)
         if ln.startswith(("$P", "$C", "$A", "$H")):
             assert not isinstance(decode_device(s), str), ln
+
+
+@given(
+    st.sampled_from(["P", "C", "A", "F", "H", "X"]),
+    st.lists(
+        st.sampled_from(
+            [
+                "",
+                "-",
+                "0",
+                "1",
+                "-1",
+                "nan",
+                "inf",
+                "1e400",
+                "ff",
+                "x",
+                "4294967296",
+                "OK",
+                "ERR",
+                "2.5",
+            ]
+        ),
+        max_size=9,
+    ),
+)
+def test_device_decoder_never_raises(type_: str, fields: list[str]) -> None:
+    out = decode_device(Sentence(type_, tuple(fields)))
+    assert isinstance(out, str) or type(out).__name__.endswith("Line")
+
+
+def test_emulator_survives_garbage_and_keeps_answering(esp32) -> None:
+    emu, path = esp32
+    from cormorant.drivers.esp32 import Esp32Link
+
+    link = Esp32Link(path, 921600, WallClock())
+    try:
+        rng = np.random.default_rng(7)
+        link.line.write(bytes(rng.integers(0, 256, 3000, dtype=np.uint8)) + b"\n")
+        link.line.write(encode_sentence("M", 1, "x", "1", "1"))  # well framed, bad fields
+        link.line.write(encode_sentence("Z", 2))  # unknown command
+        assert link.request("S").ok
+        assert link.request("Q").reason == "unknown command"
+        bad = link.request("M", "abc", "1", "1")
+        assert not bad.ok and bad.reason == "bad fields"
+        assert emu.parser.rejected_total >= 1
+        assert wait_for(lambda: link.hello is not None, 1)
+    finally:
+        link.close()

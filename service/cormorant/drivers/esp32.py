@@ -100,6 +100,12 @@ def _uint(text: str, mod: int = SEQ_MOD) -> int:
     return v
 
 
+def _flags(text: str) -> int:
+    if not 1 <= len(text) <= 2 or any(c not in "0123456789abcdefABCDEF" for c in text):
+        raise ValueError("flags must be one or two hex digits")
+    return int(text, 16)
+
+
 def decode_device(s: Sentence) -> DeviceLine | str:
     """A device sentence, or the reason it is not a valid one (never raises)."""
     f = s.fields
@@ -120,7 +126,7 @@ def decode_device(s: Sentence) -> DeviceLine | str:
                 fopt(f[3]),
                 fnum(f[4]),
                 fnum(f[5]),
-                int(f[6], 16) & 0xFF,
+                _flags(f[6]),
                 fault,
             )
         if s.type == "A":

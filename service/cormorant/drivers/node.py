@@ -108,11 +108,15 @@ class DeviceNode:
     def _run(self) -> None:
         period = 1.0 / self.poll_hz
         next_t = self.clock.now()
+        last_bug = ""
         while not self._stop.is_set():
             try:
                 self.tick(self.clock.now())
-            except Exception:  # a bug in one tick must not end the node silently
-                log.exception("%s node tick failed", self.name)
+            except Exception as exc:  # a bug in one tick must not end the node silently
+                self.stats["bugs"] = self.stats.get("bugs", 0) + 1
+                if repr(exc) != last_bug:  # the traceback once, not 100 times a second
+                    last_bug = repr(exc)
+                    log.exception("%s node tick failed", self.name)
             next_t += period
             now = self.clock.now()
             if next_t < now - period:
