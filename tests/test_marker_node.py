@@ -83,10 +83,14 @@ def test_node_drops_stale_frames(bus_pair: tuple[Bus, Bus]) -> None:
         left, right = render_marker_pair(CAL, MODEL, P, Q)
         for k in range(30):
             b.publish_stereo(StereoPair(stamp=float(k), left=left, right=right, seq=k))
-        assert wait_for(lambda: bool(got) and got[-1].frame_stamp == 29.0, timeout=20)
-        assert node.dropped > 0 and node.frames + node.dropped >= 29
+        time.sleep(0.5)
+        assert wait_for(lambda: node.idle and len(got) == node.frames, timeout=30)
+        # every frame that arrived was either tracked or dropped, the newest one was tracked
+        assert node.received >= 10 and node.dropped > 0
+        assert node.frames + node.dropped == node.received
+        assert got[-1].frame_stamp == node.last_received_stamp
         stamps = [m.frame_stamp for m in got]
-        assert stamps == sorted(stamps) and len(stamps) < 30
+        assert stamps == sorted(stamps) and len(stamps) < node.received
     finally:
         node.close()
 

@@ -152,10 +152,10 @@ class GearConfig(BaseModel):
         0.5, gt=0, description="platform RANSAC inlier band, as disparity error in pixels"
     )
     skid_radius_min_m: float = Field(0.003, gt=0, description="prior: least skid radius, m")
-    skid_radius_max_m: float = Field(0.03, gt=0, description="prior: greatest skid radius, m")
+    skid_radius_max_m: float = Field(0.015, gt=0, description="prior: greatest skid radius, m")
     skid_length_min_m: float = Field(0.06, gt=0, description="prior: least visible skid length")
     spacing_min_m: float = Field(0.08, gt=0, description="prior: least skid spacing, metres")
-    spacing_max_m: float = Field(0.40, gt=0, description="prior: greatest skid spacing, metres")
+    spacing_max_m: float = Field(0.34, gt=0, description="prior: greatest skid spacing, metres")
     parallel_tol_deg: float = Field(6.0, gt=0, description="prior: skids parallel within, deg")
     radius_tol_m: float = Field(0.004, gt=0, description="prior: skid radii equal within, m")
     symmetry_tol_m: float = Field(
@@ -220,10 +220,17 @@ class MarkerConfig(BaseModel):
     refine: bool = Field(True, description="sub-pixel local search on the best pose each frame")
     refine_iterations: int = Field(40, ge=0, description="local search iterations per frame")
     min_saturation: float = Field(
-        0.35, ge=0, le=1, description="HSV saturation (0-1) below which a pixel has no hue"
+        0.25, ge=0, le=1, description="HSV saturation (0-1) below which a pixel has no hue"
     )
     min_value: float = Field(
         0.2, ge=0, le=1, description="HSV value (0-1) below which a pixel has no hue"
+    )
+    glare_value: float = Field(
+        0.55,
+        ge=0,
+        le=1,
+        description="HSV value (0-1) from which a colourless pixel is glare (bubble, speck): "
+        "no evidence either way",
     )
     seed: int = Field(1, description="random seed of the GA (deterministic runs)")
 
@@ -344,7 +351,7 @@ class TactileConfig(BaseModel):
         0.15, gt=0, description="a rise above (1 + theta) B held this long is a release intent, s"
     )
     k_intent: float = Field(
-        4.0, gt=0, description="an intent rise also exceeds this many reference stds at its onset"
+        3.0, gt=0, description="an intent rise also exceeds this many reference stds at its onset"
     )
     intent_grace_s: float = Field(
         0.3, gt=0, description="a rise that has not reached (1 + theta) B by then is dropped, s"

@@ -115,7 +115,7 @@ def register(app: typer.Typer) -> None:
         )
         try:
             geom = StereoGeometry(cal)
-            gates = HueGates(cfg.min_saturation, cfg.min_value)
+            gates = HueGates.of(cfg)
             frame = prepare_frame(li, ri, geom, model, gates)
         except (CalibrationError, ValueError) as exc:
             fail(str(exc))

@@ -21,6 +21,7 @@ import numpy as np
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
     CAMERAS,
+    HUE,
     Fitness,
     MarkerFrame,
     StereoGeometry,
@@ -37,7 +38,8 @@ def blob_centroids(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     nb = masks.shape[0]
     cents, ok = np.zeros((nb, 2)), np.zeros(nb, bool)
     for b in range(nb):
-        n, _, stats, cc = cv2.connectedComponentsWithStats(masks[b], connectivity=8)
+        hue = (masks[b] == HUE).view(np.uint8)
+        n, _, stats, cc = cv2.connectedComponentsWithStats(hue, connectivity=8)
         if n <= 1:
             continue
         areas = stats[1:, cv2.CC_STAT_AREA]

@@ -12,8 +12,9 @@ ball gets its own binary mask per camera, from its own hue range (Table 2: range
 Fitness (eq 1). Each ball of an assumed model is projected into each image as an inner disc
 ``S_in`` of the ball's own projected radius and an envelope ring ``S_out`` around it, sampled at
 fixed points (36 inner + 24 outer by default, Fig. 7). An inner point scores ``p = +1`` when the
-pixel has the ball's hue and ``-1`` when it has not; an envelope point counts against the model
-when the pixel has the ball's hue. With ``N_in`` and ``N_out`` points::
+pixel has the ball's hue and ``-1`` when it has not (``0`` on glare: a bright colourless pixel, a
+bubble or a speck in front of the ball, which hides rather than contradicts); an envelope point
+counts against the model when the pixel has the ball's hue. With ``N_in`` and ``N_out`` points::
 
     F_cam = mean over balls of ( sum_in p / N_in  -  sum_out [hue] / N_out )
     F     = (F_L + F_R) / 2                      clipped to [-1, 1]
@@ -23,7 +24,8 @@ and a model lying inside a large blob of the right colour gives 0: a blob cannot
 model that is too small or too far. (Eq 1 as printed divides both sums by one ``N``; normalising
 each region by its own point count is what makes "perfect overlap = 1, miss = -1" hold for any
 point counts, and keeps the paper's threshold of 0.3 meaningful.) Points outside the image have no
-hue. All of it is vectorised over the population.
+hue: each region is averaged over its points inside the image, and a ball with less than a third
+of its disc in view scores -1. All of it is vectorised over the population.
 """
 
 from __future__ import annotations
@@ -111,28 +113,48 @@ def outer_pattern(n: int, ratio: float) -> np.ndarray:
 # -- one prepared stereo pair ----
 @dataclass
 class HueGates:
-    min_saturation: float = 0.35
+    """Saturation and value (0-1) a pixel needs to have a hue; glare: bright but colourless."""
+
+    min_saturation: float = 0.25
     min_value: float = 0.2
+    glare_value: float = 0.55
+
+    @classmethod
+    def of(cls, cfg: object) -> HueGates:
+        """The gates of a :class:`~cormorant.config.MarkerConfig`."""
+        return cls(cfg.min_saturation, cfg.min_value, cfg.glare_value)  # type: ignore[attr-defined]
 
 
-def hue_lut(lo_deg: float, hi_deg: float) -> np.ndarray:
-    """256-entry lookup over OpenCV hue 0-179 (2 degrees a step): 1 where the hue is in range."""
+#: mask values: no hue of this ball / glare (a bubble, a speck, a highlight) / this ball's hue
+NONE, GLARE, HUE = 0, 1, 2
+
+
+def hue_lut(lo_deg: float, hi_deg: float, value: int = 1) -> np.ndarray:
+    """256-entry lookup over OpenCV hue 0-179 (2 degrees a step): ``value`` where in range."""
     lut = np.zeros(256, dtype=np.uint8)
-    lut[:180] = hue_in_range(np.arange(180) * 2.0, lo_deg, hi_deg)
+    lut[:180] = hue_in_range(np.arange(180) * 2.0, lo_deg, hi_deg) * value
     return lut
 
 
 def hue_masks(bgr: np.ndarray, model: MarkerModel, camera: str, gates: HueGates) -> np.ndarray:
-    """``(B, H, W)`` uint8 masks: 1 where a pixel has ball b's hue in this camera."""
+    """``(B, H, W)`` uint8 masks per ball: :data:`HUE` (2), :data:`GLARE` (1) or :data:`NONE`.
+
+    Glare pixels (bright and colourless: bubbles, marine snow, highlights) hide what is behind
+    them, so the fitness counts them as no evidence either way rather than as "not the ball".
+    """
     if bgr.ndim != 3 or bgr.shape[2] != 3:
         raise ValueError("marker matching needs colour (BGR) images")
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    lo = (0, int(round(gates.min_saturation * 255)), int(round(gates.min_value * 255)))
-    gate = cv2.inRange(hsv, lo, (255, 255, 255))  # 0 / 255
+    s_min = int(round(gates.min_saturation * 255))
+    gate = cv2.inRange(hsv, (0, s_min, int(round(gates.min_value * 255))), (255, 255, 255))
+    v_glare = int(round(gates.glare_value * 255))
+    glare = cv2.inRange(hsv, (0, 0, v_glare), (255, max(s_min - 1, 0), 255))
+    glare = cv2.bitwise_and(glare, GLARE)
     h = cv2.extractChannel(hsv, 0)
     out = np.empty((len(model.spheres),) + h.shape, dtype=np.uint8)
     for b, sph in enumerate(model.spheres):
-        cv2.bitwise_and(cv2.LUT(h, hue_lut(*sph.hue_deg(camera))), gate, dst=out[b])
+        cv2.bitwise_and(cv2.LUT(h, hue_lut(*sph.hue_deg(camera), HUE)), gate, dst=out[b])
+        cv2.bitwise_or(out[b], glare, dst=out[b])
     return out
 
 
@@ -195,19 +217,17 @@ class Projection:
         return self.depth > 0.02
 
 
-def sphere_image_radius(dist_m: np.ndarray, radius_m: np.ndarray, focal_px: float) -> np.ndarray:
-    """Image radius of a sphere seen at distance ``dist`` (tangent of its angular radius)."""
-    d2 = np.maximum(dist_m * dist_m - radius_m * radius_m, 1e-6)
-    return focal_px * radius_m / np.sqrt(d2)
-
-
-def silhouette_centre(xc: np.ndarray, radius_m: np.ndarray, focal_px: float) -> np.ndarray:
-    """Image offset from the principal point of the centre of a sphere's silhouette, pixels.
+def silhouette(
+    xc: np.ndarray, radius_m: np.ndarray, focal_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (offset from the principal point) and mean radius of a sphere's image, pixels.
 
     A sphere off the optical axis images as an ellipse stretched radially, whose centre lies a
     little outside the projection of the sphere's centre (1-2 px at 0.2 m near the image edge).
     Along the radial direction the silhouette spans the angles ``alpha +- rho`` (``rho`` the
-    angular radius), so its centre is at ``f (tan(alpha + rho) + tan(alpha - rho)) / 2``.
+    angular radius), so its centre is at ``f (tan(alpha + rho) + tan(alpha - rho)) / 2`` and its
+    radial half-axis ``f (tan(alpha + rho) - tan(alpha - rho)) / 2``; the tangential half-axis is
+    ``f tan(rho) / cos(alpha)``. The disc used for matching has the mean of the two half-axes.
     ``xc`` is ``(..., 3)`` in a (rectified) camera frame.
     """
     x, y, z = xc[..., 0], xc[..., 1], np.maximum(xc[..., 2], 1e-6)
@@ -215,10 +235,12 @@ def silhouette_centre(xc: np.ndarray, radius_m: np.ndarray, focal_px: float) -> 
     d = np.sqrt(lat * lat + z * z)
     rho = np.arcsin(np.clip(radius_m / np.maximum(d, 1e-9), 0.0, 0.999))
     alpha = np.arctan2(lat, z)
-    hi = np.minimum(alpha + rho, 1.5)
-    r_img = 0.5 * focal_px * (np.tan(hi) + np.tan(alpha - rho))
+    t_hi, t_lo = np.tan(np.minimum(alpha + rho, 1.5)), np.tan(alpha - rho)
+    r_img = 0.5 * focal_px * (t_hi + t_lo)
+    radial = 0.5 * focal_px * (t_hi - t_lo)
+    tangential = focal_px * np.tan(rho) / np.cos(alpha)
     scale = np.where(lat > 1e-12, r_img / np.maximum(lat, 1e-12), focal_px / z)
-    return np.stack([x * scale, y * scale], axis=-1)
+    return np.stack([x * scale, y * scale], axis=-1), 0.5 * (radial + tangential)
 
 
 def project_model(
@@ -229,8 +251,7 @@ def project_model(
 ) -> Projection:
     """Project the balls of poses ``(N, 3)``, ``(N, 4)`` into both rectified images.
 
-    Centres are the centres of the balls' silhouettes (:func:`silhouette_centre`), radii their
-    angular radii in pixels.
+    Centres and radii are those of the balls' silhouettes (:func:`silhouette`).
     """
     pts = transform_points(
         np.atleast_2d(positions_m), np.atleast_2d(quats), model.positions_m
@@ -243,9 +264,9 @@ def project_model(
         # this camera's frame: rectified frames share orientation, the right one sits at +B x
         xr = xr_left.copy()
         xr[..., 0] += P[0, 3] / P[0, 0]
-        off = silhouette_centre(xr, radii, geom.focal_px)
+        off, r_img = silhouette(xr, radii, geom.focal_px)
         centres[cam] = off + np.array([P[0, 2], P[1, 2]])
-        rad[cam] = sphere_image_radius(np.linalg.norm(xr, axis=-1), radii, geom.focal_px)
+        rad[cam] = r_img
     return Projection(centres, rad, xr_left[..., 2])
 
 
@@ -288,10 +309,18 @@ class Fitness:
             inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
             b = np.arange(nb)[None, :, None]
             idx = (b * h + np.clip(y, 0, h - 1)) * w + np.clip(x, 0, w - 1)
-            hit = frame.flat(cam)[idx].astype(np.float32) * inside  # (N, B, K)
-            s_in = 2.0 * hit[..., : self.n_in].mean(axis=-1) - 1.0
-            s_out = hit[..., self.n_in :].mean(axis=-1)
-            out[cam] = s_in - s_out
+            m = frame.flat(cam)[idx]  # (N, B, K) NONE / GLARE / HUE
+            # inner point: +1 hue, 0 glare, -1 otherwise; envelope point: 1 against when hue.
+            # Points beyond the image edge are not evidence either way: each region is averaged
+            # over its points inside the image; a ball with under a third of its disc in view
+            # scores as a miss (so the GA cannot hide balls outside the image)
+            p_in = (m[..., : self.n_in].astype(np.int16) - 1) * inside[..., : self.n_in]
+            hit_out = (m[..., self.n_in :] == HUE) & inside[..., self.n_in :]
+            n_in = inside[..., : self.n_in].sum(axis=-1)
+            n_out = inside[..., self.n_in :].sum(axis=-1)
+            s_in = p_in.sum(axis=-1) / np.maximum(n_in, 1)
+            s_out = hit_out.sum(axis=-1) / np.maximum(n_out, 1)
+            out[cam] = np.where(n_in * 3 >= self.n_in, s_in - s_out, -1.0)
         return out
 
     def __call__(

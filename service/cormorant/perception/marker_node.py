@@ -74,7 +74,7 @@ class MarkerNode:
         self.model = model or load_marker_model(cfg.model)
         self.calibration = calibration or calibration_for(settings)
         self.geom = StereoGeometry(self.calibration)
-        self.gates = HueGates(cfg.min_saturation, cfg.min_value)
+        self.gates = HueGates.of(cfg)
         self.tracker = RMGA(self.model, self.geom, cfg)  # time box on the wall clock
         self._pending: StereoPair | None = None
         self._cond = threading.Condition()
@@ -82,6 +82,8 @@ class MarkerNode:
         self._thread: threading.Thread | None = None
         self._handles: list = []
         self.frames = 0
+        self.received = 0
+        self.last_received_stamp: float | None = None
         self.dropped = 0
         self.errors = 0
         self._reset = False
@@ -90,6 +92,8 @@ class MarkerNode:
     # -- bus side ----------------------------------------------------------------------------
     def _on_pair(self, pair: StereoPair) -> None:
         with self._cond:
+            self.received += 1
+            self.last_received_stamp = pair.stamp
             if self._pending is not None:
                 self.dropped += 1
             self._pending = pair
@@ -143,6 +147,14 @@ class MarkerNode:
             except Exception as exc:  # a bad frame must not stop tracking
                 self.errors += 1
                 log.warning("marker frame %s rejected: %s", pair.seq, exc)
+
+    @property
+    def idle(self) -> bool:
+        """No frame waiting and none being processed (tests, tools)."""
+        with self._cond:
+            return self._pending is None and self.frames + self.dropped + self.errors == (
+                self.received
+            )
 
     def process(self, pair: StereoPair) -> MarkerResult:
         """Track one pair and publish the result (also used directly by tests and tools)."""

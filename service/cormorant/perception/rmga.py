@@ -105,7 +105,7 @@ class RMGA:
             self.cfg.outer_points,
             self.cfg.outer_radius_ratio,
         )
-        self.gates = HueGates(self.cfg.min_saturation, self.cfg.min_value)
+        self.gates = HueGates.of(self.cfg)
         self.lo = np.array(self.cfg.search_min_m, dtype=np.float64)
         self.hi = np.array(self.cfg.search_max_m, dtype=np.float64)
         if np.any(self.hi <= self.lo):
@@ -204,9 +204,15 @@ class RMGA:
         if cfg.refine and fit >= 0.5 * cfg.threshold:
             r = refine_pose(frame, pos, quat, self.model, self.geom)
             if r is not None:
-                rp, rq = r
+                rp, rq, rms_px = r
                 rf = float(self.fitness(frame, rp[None], rq[None])[0])
-                if rf >= fit - 0.03 and np.all(rp >= self.lo) and np.all(rp <= self.hi):
+                # eq 1 is coarse (a ghost a few px off can score as well as the truth), so the
+                # finish is judged by how well it explains the measured silhouettes, provided
+                # eq 1 still recognises it
+                r_px = float(np.mean(project_model(rp[None], rq[None], self.model, self.geom)
+                                     .radius["left"]))  # fmt: skip
+                good = rms_px <= max(1.0, 0.03 * r_px) and rf >= max(cfg.threshold, fit - 0.15)
+                if good and np.all(rp >= self.lo) and np.all(rp <= self.hi):
                     pos, quat, fit, refined = rp, rq, rf, True
                     worst = int(np.argmin(self.fit))
                     self.pos[worst], self.quat[worst], self.fit[worst] = rp, rq, rf

@@ -1,0 +1,273 @@
+"""Marker tracking benchmark: RM-GA against the colour-blob baseline, and RM-GA's frame budget.
+
+``python -m bench marker [--quick]`` prints, all measured in the same run:
+
+1. accuracy over the docking range 0.2-1.0 m in four water conditions, RM-GA and the baseline side
+   by side, on frames from the simulator's stereo renderer (ray-cast glowing spheres on the
+   marker box, water attenuation and backscatter, sensor noise):
+   - ``clean``: clear water;
+   - ``turbid``: the strong attenuation / backscatter / marine snow of the turbid scenarios;
+   - ``bubbles``: a dense bubble column rising between the camera and the marker;
+   - ``occlusion``: a dark cable (12 mm) hanging in front of the marker, covering part of a ball.
+   Each cell is a sequence of frames in which the marker sways and turns slowly (as an AUV
+   holding station does); RM-GA runs a fixed number of generations per frame (the number that
+   fits the 33 ms frame period on this machine, measured in part 2) and carries its population
+   from frame to frame; the first frames (convergence from a random population) are left out.
+   Per cell: position error median / p95 (mm), rotation error median (deg), fraction of frames
+   within 10 mm and 3 deg, fraction with fitness >= 0.3.
+2. time per frame on one core: image preparation (rectify, HSV, masks) and evolution with the
+   wall-clock time box of the bus node, against the 33 ms frame period, and generations per frame.
+3. an approach run (1.0 m -> 0.22 m at 30 mm/s with sway and yaw, the seed 001 docking): fraction
+   of frames with fitness >= 0.3 (goal >= 99 %).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from cormorant.config import MarkerConfig
+from cormorant.perception.calibration import StereoCalibration
+from cormorant.perception.marker_baseline import BlobBaseline
+from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
+from cormorant.perception.marker_model import MarkerModel, load_marker_model
+from cormorant.perception.marker_pose import (
+    quat_angle_rad,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rot,
+)
+from cormorant.perception.rmga import RMGA
+from cormorant.sim import geometry as sg
+from cormorant.sim.render import Box, Capsule, Particles, Scene, Sphere, StereoRenderer, WaterOptics
+from cormorant.sim.textures import detail_texture
+
+FRAME_S = 1.0 / 30.0
+EMISSION_BGR = {
+    "red": (40.0, 40.0, 340.0),
+    "green": (60.0, 320.0, 50.0),
+    "blue": (330.0, 110.0, 20.0),
+}
+CONDITIONS = {
+    "clean": WaterOptics((0.10, 0.08, 0.20), (40.0, 30.0, 10.0), 2.0),
+    "turbid": WaterOptics((1.1, 0.9, 1.6), (110.0, 105.0, 70.0), 3.0),
+    "bubbles": WaterOptics((0.10, 0.08, 0.20), (40.0, 30.0, 10.0), 2.0),
+    "occlusion": WaterOptics((0.10, 0.08, 0.20), (40.0, 30.0, 10.0), 2.0),
+}
+
+
+class MarkerScene:
+    """The station's marker in front of the camera (scene frame = left camera optical frame)."""
+
+    def __init__(self, model: MarkerModel, condition: str, rng: np.random.Generator) -> None:
+        self.model = model
+        self.condition = condition
+        self.rng = rng
+        self.detail = detail_texture(rng, 64)
+        self.snow = rng.uniform([-0.6, -0.45, 0.05], [0.6, 0.45, 1.2], (1200, 3))
+        self.snow_r = rng.uniform(0.0003, 0.0012, len(self.snow))
+        self.snow_b = rng.uniform(0.35, 1.0, len(self.snow))
+        self.bub = np.zeros((0, 3))
+        self.bub_r = np.zeros(0)
+
+    def step_bubbles(self, dt: float, depth_m: float) -> None:
+        n_new = self.rng.poisson(200 * dt)
+        p = self.rng.uniform([-0.12, 0.35, 0.08], [0.12, 0.35, depth_m - 0.03], (n_new, 3))
+        p[:, 0] *= p[:, 2]
+        p[:, 1] *= p[:, 2]
+        self.bub = np.vstack([self.bub, p])
+        self.bub_r = np.concatenate([self.bub_r, self.rng.uniform(0.001, 0.004, n_new)])
+        self.bub[:, 1] -= 0.25 * dt  # rising: camera y is down
+        keep = self.bub[:, 1] > -0.45 * self.bub[:, 2] - 0.05
+        self.bub, self.bub_r = self.bub[keep], self.bub_r[keep]
+
+    def scene(self, p: np.ndarray, q: np.ndarray) -> Scene:
+        r = quat_to_rot(q)
+        solids: list = []
+        box_T = sg.pose(r, p + r @ np.array([0.0, 0.0, 0.05]))
+        solids.append(Box(box_T, (0.055, 0.055, 0.05), (55.0, 58.0, 60.0), self.detail))
+        for s in self.model.spheres:
+            c = p + r @ np.asarray(s.position_m)
+            solids.append(Sphere(c, s.radius_m, EMISSION_BGR.get(s.color, (200.0, 200.0, 200.0))))
+        if s_ := self.model.spheres:
+            blue = p + r @ np.asarray(s_[2].position_m)
+            # the blue ball's standoff post
+            post = p + r @ np.array([0, -0.045, 0.0])
+            solids.append(Capsule(blue, post, 0.006, (50, 50, 50), self.detail))
+        particles = []
+        if self.condition == "occlusion":
+            # a dark cable hanging 8 cm in front of the red ball, cutting about a third of it
+            red = p + r @ np.asarray(self.model.spheres[0].position_m)
+            x = red[0] + 0.45 * 0.02 * (red[2] - 0.08) / red[2]
+            a = np.array([x, -0.5, red[2] - 0.08])
+            b = np.array([x, 0.5, red[2] - 0.08])
+            solids.append(Capsule(a, b, 0.006, (25.0, 25.0, 25.0), self.detail))
+        if self.condition == "turbid":
+            particles.append(Particles(self.snow, self.snow_r, "snow", self.snow_b))
+        if self.condition == "bubbles" and len(self.bub):
+            particles.append(Particles(self.bub.copy(), self.bub_r.copy(), "bubble"))
+        return Scene(planes=[], solids=solids, particles=particles)
+
+
+def sway(t: float, base_p: np.ndarray, base_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A slow station-keeping motion: +-8 mm sway/heave, +-10 mm surge, +-3 deg yaw."""
+    wobble = [0.008 * np.sin(1.3 * t), 0.006 * np.sin(0.9 * t + 1), 0.01 * np.sin(0.7 * t)]
+    turn = np.radians([0.0, 3.0 * np.sin(0.8 * t), 1.0 * np.sin(t)])
+    p = base_p + np.array(wobble)
+    q = quat_multiply(quat_from_rotvec(turn), base_q)
+    return p, q
+
+
+def errors(est, p, q) -> tuple[float, float]:
+    return (
+        float(np.linalg.norm(est.position_m - p)) * 1000.0,
+        float(np.degrees(quat_angle_rad(est.quaternion_xyzw, q))),
+    )
+
+
+def run_cell(model, cal, geom, condition, dist, frames, warm, gens, seed):
+    rng = np.random.default_rng(seed)
+    ms = MarkerScene(model, condition, rng)
+    renderer = StereoRenderer(cal, CONDITIONS[condition], np.random.default_rng(seed + 1))
+    base_p = np.array([rng.uniform(-0.1, 0.1) * dist, rng.uniform(-0.08, 0.08) * dist, dist])
+    base_q = quat_from_rotvec(np.radians(rng.uniform(-8, 8, 3)))
+    cfg = MarkerConfig(generations_per_frame=gens, seed=seed)
+    ga = RMGA(model, geom, cfg)
+    blob = BlobBaseline(model, geom, cfg)
+    gates = HueGates.of(cfg)
+    res = {"ga": [], "bl": []}
+    for k in range(frames):
+        t = k * FRAME_S * 3  # every third camera frame: more motion per sample
+        p, q = sway(t, base_p, base_q)
+        ms.step_bubbles(FRAME_S * 3, dist)
+        left, right = renderer.render(np.eye(4), ms.scene(p, q))
+        frame = prepare_frame(left, right, geom, model, gates, stamp=t)
+        eg = ga.track(frame)
+        eb = blob.track(frame)
+        if k < warm:
+            continue
+        for key, e in (("ga", eg), ("bl", eb)):
+            pe, re = errors(e, p, q) if e.detected else (np.inf, np.inf)
+            res[key].append((pe, re, e.fitness))
+    return res
+
+
+def summarise(rows):
+    a = np.array(rows)
+    pe, re, fit = a[:, 0], a[:, 1], a[:, 2]
+    ok = (pe <= 10.0) & (re <= 3.0)
+    return (
+        float(np.median(pe)),
+        float(np.percentile(pe, 95)),
+        float(np.median(re)),
+        float(ok.mean()),
+        float((fit >= 0.3).mean()),
+    )
+
+
+def fmt(v: float, d: int = 1) -> str:
+    return "miss" if not np.isfinite(v) else f"{v:.{d}f}"
+
+
+def timing(model, cal, geom, n=60):
+    """Wall-clock time box like the bus node; ms per frame split into preparation and evolution."""
+    renderer = StereoRenderer(cal, CONDITIONS["clean"], np.random.default_rng(5))
+    ms = MarkerScene(model, "clean", np.random.default_rng(5))
+    cfg = MarkerConfig()
+    ga = RMGA(model, geom, cfg)
+    gates = HueGates.of(cfg)
+    base_p, base_q = np.array([0.01, 0.0, 0.6]), quat_from_rotvec(np.radians([2, 4, 0]))
+    prep, total, gens = [], [], []
+    pairs = []
+    for k in range(n):
+        p, q = sway(k * FRAME_S, base_p, base_q)
+        pairs.append(renderer.render(np.eye(4), ms.scene(p, q)))
+    for left, right in pairs:
+        t0 = time.perf_counter()
+        frame = prepare_frame(left, right, geom, model, gates)
+        budget = max(0.002, FRAME_S - (time.perf_counter() - t0) - 0.006)
+        e = ga.track(frame, budget_s=min(budget, cfg.time_box_s))
+        total.append((time.perf_counter() - t0) * 1000)
+        prep.append(frame.prepare_ms)
+        gens.append(e.generations)
+    # one generation, alone, for the fixed budget of part 1
+    frame = prepare_frame(*pairs[-1], geom, model, gates)
+    t0 = time.perf_counter()
+    for _ in range(20):
+        ga._generation(frame)
+    gen_ms = (time.perf_counter() - t0) / 20 * 1000
+    return np.array(prep), np.array(total), np.array(gens), gen_ms
+
+
+def approach(model, cal, geom, gens, seed=11):
+    """Seed 001's docking: 1.0 m -> 0.22 m at 30 mm/s with sway and yaw; fitness >= 0.3 share."""
+    renderer = StereoRenderer(cal, CONDITIONS["clean"], np.random.default_rng(seed))
+    ms = MarkerScene(model, "clean", np.random.default_rng(seed))
+    ga = RMGA(model, geom, MarkerConfig(generations_per_frame=gens, seed=seed))
+    gates = HueGates()
+    fits, pe = [], []
+    n = int((1.0 - 0.22) / 0.03 / FRAME_S)
+    for k in range(0, n, 2):  # every other frame (the GA sees 15 Hz: a harder test)
+        t = k * FRAME_S
+        p = np.array([0.03 * np.sin(0.5 * t), 0.02 * np.sin(0.37 * t), 1.0 - 0.03 * t])
+        q = quat_from_rotvec(np.radians([0.0, 4.0 * np.sin(0.3 * t), 0.0]))
+        left, right = renderer.render(np.eye(4), ms.scene(p, q))
+        e = ga.track(prepare_frame(left, right, geom, model, gates))
+        fits.append(e.fitness)
+        pe.append(errors(e, p, q)[0])
+    fits = np.array(fits)
+    return fits, np.array(pe)
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv[1:]
+    model = load_marker_model("seed001")
+    cal = StereoCalibration.ideal()
+    geom = StereoGeometry(cal)
+    print(f"camera 640x480 f={geom.focal_px:.0f} px, baseline {geom.baseline_m * 1000:.0f} mm")
+
+    prep, total, gens_rt, gen_ms = timing(model, cal, geom, n=20 if quick else 60)
+    print("\n## time per frame, one core, wall-clock time box (bus node settings)")
+    print(f"image preparation  median {np.median(prep):.1f} ms  p95 {np.percentile(prep, 95):.1f}")
+    print(
+        f"prep + evolution   median {np.median(total):.1f} ms  p95 {np.percentile(total, 95):.1f}"
+        f"  (frame period 33.3 ms: ratio {np.median(total) / 33.3:.2f})"
+    )
+    print(f"generations/frame  median {np.median(gens_rt):.0f}  min {gens_rt.min()}")
+    print(f"one generation     {gen_ms:.2f} ms (population {MarkerConfig().population})")
+    gens = 12  # fixed budget for the tables: what the time box allows here, rounded down
+    print(f"\ntables use a fixed {gens} generations per frame (deterministic)")
+
+    dists = [0.2, 0.6, 1.0] if quick else [0.2, 0.4, 0.6, 0.8, 1.0]
+    frames, warm = (16, 6) if quick else (36, 8)
+    print("\n## accuracy (after the first frames of convergence)")
+    print(
+        "| condition | range m | RM-GA pos med/p95 mm | rot med deg | within 10mm+3deg | fit>=0.3 "
+        "| blob pos med/p95 mm | rot med deg | within | fit>=0.3 |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    seed = 100
+    for cond in CONDITIONS:
+        for d in dists:
+            seed += 1
+            res = run_cell(model, cal, geom, cond, d, frames, warm, gens, seed)
+            g, b = summarise(res["ga"]), summarise(res["bl"])
+            print(
+                f"| {cond} | {d:.1f} | {fmt(g[0])} / {fmt(g[1])} | {fmt(g[2], 2)} | {g[3]:.0%} "
+                f"| {g[4]:.0%} | {fmt(b[0])} / {fmt(b[1])} | {fmt(b[2], 2)} | {b[3]:.0%} "
+                f"| {b[4]:.0%} |",
+                flush=True,
+            )
+
+    fits, pe = approach(model, cal, geom, gens)
+    print("\n## approach run 1.0 -> 0.22 m (seed 001 docking), RM-GA")
+    print(
+        f"frames {len(fits)}, fitness >= 0.3 on {np.mean(fits >= 0.3):.1%}, "
+        f"min fitness {fits.min():.2f}, position error median {np.median(pe):.1f} mm "
+        f"p95 {np.percentile(pe, 95):.1f} mm"
+    )
+
+
+if __name__ == "__main__":
+    main()
