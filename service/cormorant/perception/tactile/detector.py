@@ -56,8 +56,8 @@ S_EMPTY, S_CONTACT, S_STABLE, S_INTERACTION = range(4)
 _LOADED = (OCCUPIED, CONTACT, SETTLED, RISE, RELEASING, STATIC)
 
 REBASE_EVERY = 1 << 16  # running sums are re-based every this many samples (global index)
-HEALTH_EVERY = 8  # channel health is judged on every 8th sample (global index)
-BLOCK = 4096  # the phase machine looks ahead at most this many samples at a time
+HEALTH_EVERY = 16  # channel health is judged on every 16th sample (global index)
+BLOCK = 16384  # the phase machine looks ahead at most this many samples at a time
 
 
 @dataclass
@@ -109,6 +109,8 @@ class _Seg:
     sk: np.ndarray
     qk: np.ndarray
     kk: np.ndarray
+    tt: np.ndarray  # stamps of the history + chunk (the index space of ib, ia_d, ia_r)
+    s_agg: np.ndarray  # aggregate running sums in that index space
     # outputs
     state: np.ndarray = field(init=False)
     eta: np.ndarray = field(init=False)
@@ -376,6 +378,7 @@ class TactileDetector:
             seg = self._stats(t[a:b], raw, s_full, q_full, ib[a:b], ia_d[a:b], ia_r[a:b])
             seg.warm = warm[a:b]
             seg.sk, seg.qk = sk, qk
+            seg.tt, seg.s_agg = tt, s_full
             self._phases(seg)
             segs.append(seg)
         self._hs, self._hq = s_full, q_full
@@ -404,7 +407,8 @@ class TactileDetector:
             v_r = (q[ia_d] - q[ia_r]) / nr - m_r * m_r
         mu_r = m_r + self._k
         sd_r = np.sqrt(np.maximum(v_r, 0.0))
-        return _Seg(t, raw, mu_d, mu_r, sd_r, np.ones(t.size, bool), ib, ia_d, ia_r, s, s, self._kk)
+        warm = np.ones(t.size, bool)
+        return _Seg(t, raw, mu_d, mu_r, sd_r, warm, ib, ia_d, ia_r, s, s, self._kk, s, s)
 
     def _health(
         self,
@@ -435,13 +439,19 @@ class TactileDetector:
         mu = m + self._kk
         tg = t[gp]
         ok_g = np.empty((gp.size, 4), bool)
+        sd_others = _median_of_others(sd)
+        mu_others = _median_of_others(np.abs(mu))
         for k in range(4):
-            others = [j for j in range(4) if j != k]
-            sd_o = _median3(sd[:, others])
-            mu_o = _median3(np.abs(mu[:, others]))
+            sd_o, mu_o = sd_others[:, k], mu_others[:, k]
             flat = (sd[:, k] <= c.flat_ratio * sd_o) & (sd_o > 0)
             zero = (np.abs(mu[:, k]) <= c.zero_n) & (mu_o >= 50.0 * c.zero_n)
             bad = flat | zero
+            if not bad.any() and self._judged[k]:  # healthy throughout: nothing to decide
+                self._bad_run[k] = NAN
+                if math.isnan(self._good_run[k]):
+                    self._good_run[k] = tg[0]
+                ok_g[:, k] = True
+                continue
             held_bad, rs_b = held_for(bad, tg, float(self._bad_run[k]))
             held_good, rs_g = held_for(~bad, tg, float(self._good_run[k]))
             self._bad_run[k] = rs_b[-1]
@@ -449,7 +459,12 @@ class TactileDetector:
             dead = latch(held_bad >= c.dead_s, held_good >= c.dead_s, not self._judged[k])
             ok_g[:, k] = ~dead
         # sample p uses the judgement of the last grid point before it
-        src = np.searchsorted(gp, np.arange(n), "left") - 1
+        is_grid = np.zeros(n, np.int64)
+        is_grid[gp] = 1
+        src = np.empty(n, np.int64)
+        src[0] = -1
+        np.cumsum(is_grid[:-1], out=src[1:])
+        src[1:] -= 1
         masks[:] = self._judged
         has = src >= 0
         masks[has] = ok_g[src[has]]
@@ -513,10 +528,13 @@ class TactileDetector:
             EMPTY: self._h_empty,
             CANDIDATE: self._h_candidate,
         }
+        block = 256  # small after a transition (the next may be near), doubling up to BLOCK
         while i < n:
-            e = min(n, i + BLOCK)
+            e = min(n, i + block)
             handler = handlers.get(self._phase, self._h_loaded)
-            i = handler(s, i, e)
+            nxt = handler(s, i, e)
+            block = min(2 * block, BLOCK) if nxt == e else 256
+            i = nxt
         last = n - 1
         st = int(s.state[last])
         self.snapshot = TactileSnapshot(
@@ -692,8 +710,15 @@ class TactileDetector:
         exits: list[tuple[int, str]] = []
         extra: dict[str, np.ndarray] = {}
         if ph == CONTACT:
-            stable = (load_r > gone_thr) & (np.abs(mu_d - mu_r) < c.theta * load_r)
-            since = self._t_onset
+            # a stable segment: the two halves of R agree within theta (a trend test that
+            # averages the hydrodynamic fluctuation out), with R wholly after the contact
+            ia_m = np.searchsorted(s.tt, t - c.w_det_s - 0.5 * c.w_ref_s, "right") - 1
+            ia_d, ia_r = s.ia_d[i:e], s.ia_r[i:e]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                m2 = (s.s_agg[ia_d] - s.s_agg[ia_m]) / (ia_d - ia_m)
+                m1 = (s.s_agg[ia_m] - s.s_agg[ia_r]) / (ia_m - ia_r)
+                stable = (load_r > gone_thr) & (np.abs(m2 - m1) < c.theta * load_r)
+            since = max(self._t_onset, self._t_entry)
             if self._informed:
                 stable &= self._locked
                 since = max(since, self._t_lock) if self._locked else since
@@ -795,9 +820,14 @@ def _extend_cumsum(hist: np.ndarray, d: np.ndarray) -> np.ndarray:
     return out
 
 
-def _median3(x: np.ndarray) -> np.ndarray:
-    """Row medians of an (n, 3) array."""
-    return x.sum(axis=1) - x.max(axis=1) - x.min(axis=1)
+def _median_of_others(x: np.ndarray) -> np.ndarray:
+    """For an (n, 4) array: at [i, k] the median of row i without column k.
+
+    With the row sorted s0 <= s1 <= s2 <= s3, dropping one of the two lowest leaves s2 as the
+    median, dropping one of the two highest leaves s1 (ties give the same value either way).
+    """
+    srt = np.sort(x, axis=1)
+    return np.where(x <= srt[:, 1:2], srt[:, 2:3], srt[:, 1:2])
 
 
 def _join(segs: list[_Seg], t: np.ndarray) -> TactileTrace:

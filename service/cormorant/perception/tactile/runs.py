@@ -24,6 +24,11 @@ def run_start(cond: np.ndarray, t: np.ndarray, carry: float) -> tuple[np.ndarray
     n = cond.size
     if n == 0:
         return np.empty(0), carry
+    if not cond.any():  # the common cases, without the index arithmetic
+        return np.full(n, NAN), NAN
+    if cond.all():
+        first = t[0] if math.isnan(carry) else carry
+        return np.full(n, first), float(first)
     idx = np.arange(n)
     last_false = np.where(cond, -1, idx)
     np.maximum.accumulate(last_false, out=last_false)
