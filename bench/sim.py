@@ -6,10 +6,12 @@ Run from the repository root::
     python bench/sim.py --quick    # 8 pairs per scene
 
 Each scene is a world stepped to a representative moment (gear landed, jaws closing, net in
-view, AUV mid-approach), then ``render_stereo()`` is timed over N pairs (median and p95). The
-figures are printed with two ratios measured in the same run, so they survive a loaded machine:
-render / 33.3 ms (the 30 Hz frame period the twin must keep up with) and render / bare
-``cv2.StereoSGBM.compute`` on the same rectified pair (what perception spends on each frame).
+view, AUV mid-approach), then ``render_stereo()`` is timed over N pairs: CPU time of this process
+(``time.process_time``, one OpenCV thread, so other jobs on the machine do not inflate it) median
+and p95, and the wall-clock median. The figures are printed with two ratios measured in the same
+run: CPU render / 33.3 ms (the 30 Hz frame period the twin must keep up with) and CPU render /
+CPU of bare ``cv2.StereoSGBM.compute`` on the same rectified pair (what perception spends on
+each frame).
 """
 
 from __future__ import annotations
@@ -57,17 +59,18 @@ def measure(name: str, pairs: int) -> dict[str, float]:
 
     w = _scene(name)
     w.render_stereo()  # warm: textures, caches
-    times = []
+    times, wall = [], []
     for _ in range(pairs):
         for _ in range(7):  # ~one 30 Hz frame of physics between pairs
             w.step(DT)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         left, right = w.render_stereo()
-        times.append((time.perf_counter() - t0) * 1000.0)
-    t0 = time.perf_counter()
+        times.append((time.process_time() - c0) * 1000.0)
+        wall.append((time.perf_counter() - t0) * 1000.0)
+    c0 = time.process_time()
     for _ in range(200):
         w.step(DT)
-    step_us = (time.perf_counter() - t0) / 200 * 1e6
+    step_us = (time.process_time() - c0) / 200 * 1e6
     rect = w.calibration.rectification
     lr, rr = rect.rectify(left, right)
     gl, gr = cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY), cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
@@ -76,11 +79,12 @@ def measure(name: str, pairs: int) -> dict[str, float]:
     )
     sgbm = []
     for _ in range(3):
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         sg.compute(gl, gr)
-        sgbm.append((time.perf_counter() - t0) * 1000.0)
+        sgbm.append((time.process_time() - c0) * 1000.0)
     med = float(np.median(times))
     return {
+        "wall_ms": float(np.median(wall)),
         "median_ms": med,
         "p95_ms": float(np.percentile(times, 95)),
         "step_us": step_us,
@@ -102,13 +106,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     pairs = 8 if args.quick else args.pairs
-    print("| scene | render median / p95 (ms per pair) | / 33.3 ms | / SGBM | step (us) |")
-    print("| --- | --- | --- | --- | --- |")
+    print(
+        "| scene | render CPU median / p95 (ms per pair) | wall median (ms) | CPU / 33.3 ms "
+        "| CPU / SGBM | step CPU (us) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- |")
     for name in SCENES:
         r = measure(name, pairs)
         print(
-            f"| {name} | {r['median_ms']:.1f} / {r['p95_ms']:.1f} | {r['vs_frame']:.2f} "
-            f"| {r['vs_sgbm']:.2f} | {r['step_us']:.0f} |",
+            f"| {name} | {r['median_ms']:.1f} / {r['p95_ms']:.1f} | {r['wall_ms']:.1f} "
+            f"| {r['vs_frame']:.2f} | {r['vs_sgbm']:.2f} | {r['step_us']:.0f} |",
             flush=True,
         )
 

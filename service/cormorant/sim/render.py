@@ -23,6 +23,7 @@ Every random choice comes from the generator it is given.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -338,8 +339,9 @@ class StereoRenderer:
                         cam, np.concatenate([p0 + s.radius_m * _CUBE, p1 + s.radius_m * _CUBE])
                     )
                 )
+            up_c = cTs[:3, 2].copy()  # the scene's z axis in the camera frame
             for roi in rois:
-                self._cast(cam, roi, self._capsule_hits, (a, b, s), col, rng_buf, attenuate)
+                self._cast(cam, roi, self._capsule_hits, (a, b, s, up_c), col, rng_buf, attenuate)
             return
         else:
             cTb = cTs @ s.scene_T_box
@@ -385,7 +387,7 @@ class StereoRenderer:
         j = np.floor(b / texel).astype(np.int64) % n1
         return detail[i, j]
 
-    def _capsule_hits(self, rx, ry, rz, a, b, s: Capsule):
+    def _capsule_hits(self, rx, ry, rz, a, b, s: Capsule, up_c: np.ndarray):
         ba = b - a
         oa = -a
         baba = float(ba @ ba)
@@ -426,10 +428,13 @@ class StereoRenderer:
         yy = np.clip(((P - a) @ ba) / baba, 0.0, 1.0)
         axis_pt = a + yy[:, None] * ba
         nrm = (P - axis_pt) / r
+        # texture angle about the axis, from a reference fixed in the scene (not the camera),
+        # so that both cameras see the same surface
         ax = ba / np.sqrt(baba)
-        e1 = np.cross(ax, [0.0, 0.0, 1.0] if abs(ax[2]) < 0.9 else [1.0, 0.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(ax, e1)
+        up = up_c if abs(float(ax @ up_c)) < 0.9 else np.array([up_c[1], up_c[2], up_c[0]])
+        e1 = _cross3(ax, up)
+        e1 /= math.sqrt(float(e1 @ e1))
+        e2 = _cross3(ax, e1)
         phi = np.arctan2(nrm @ e2, nrm @ e1)
         tex = self._lookup(s.detail, yy * np.sqrt(baba), (phi + np.pi) * r, s.texel_m)
         d = np.stack([rx[hitm], ry[hitm], rz[hitm]], axis=1)
@@ -443,28 +448,25 @@ class StereoRenderer:
         Rf = [[float(v) for v in row] for row in R]
         o = [float(v) for v in o]
         d = [rx * Rf[0][k] + ry * Rf[1][k] + rz * Rf[2][k] for k in range(3)]
-        half = s.half_m
-        tmin = np.full(rx.shape, -np.inf, np.float32)
-        tmax = np.full(rx.shape, np.inf, np.float32)
-        axis = np.zeros(rx.shape, np.int8)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        half = [float(v) for v in s.half_m]
+        tmin = tmax = None
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for k in range(3):
-                inv_d = 1.0 / np.where(np.abs(d[k]) < 1e-9, 1e-9, d[k])
-                t1 = (-float(half[k]) - o[k]) * inv_d
-                t2 = (float(half[k]) - o[k]) * inv_d
+                inv_d = 1.0 / d[k]  # +-inf for rays parallel to a slab: the min/max still work
+                t1 = inv_d * (-half[k] - o[k])
+                t2 = inv_d * (half[k] - o[k])
                 lo = np.minimum(t1, t2)
                 hi = np.maximum(t1, t2)
-                upd = lo > tmin
-                axis[upd] = k
-                tmin = np.where(upd, lo, tmin)
-                tmax = np.minimum(tmax, hi)
+                tmin = lo if tmin is None else np.maximum(tmin, lo)
+                tmax = hi if tmax is None else np.minimum(tmax, hi)
         hit = (tmin <= tmax) & (tmin > 0)
-        t = np.where(hit, tmin, -1.0).astype(np.float32)
         if not hit.any():
-            return t, hit, None
+            return tmin, hit, None
+        t = tmin
         th = t[hit]
         pb = np.stack([o[k] + d[k][hit] * th for k in range(3)], axis=1)
-        ax = axis[hit]
+        # the face hit: the coordinate closest to its half size
+        ax = np.argmax(np.abs(pb) / np.asarray(half), axis=1)
         ua = np.where(ax == 0, pb[:, 1], pb[:, 0]) + half[0] + half[1]
         ub = np.where(ax == 2, pb[:, 1], pb[:, 2]) + half[2] + 7.0 * ax
         tex = self._lookup(s.detail, ua, ub, s.texel_m)
@@ -548,6 +550,13 @@ class StereoRenderer:
             colour = self._attenuate(lines.color_bgr, float(np.linalg.norm(pc.mean(axis=0))))
             pts = np.round(uv * 4).astype(np.int32).reshape(-1, 1, 2)
             cv2.polylines(out, [pts], False, colour, thick, cv2.LINE_AA, shift=2)
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs more in overhead than in arithmetic)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def _solid_key(s: Capsule | Box | Sphere) -> bytes:
