@@ -237,7 +237,11 @@ function drawCamera() {
   const gr = S.gear, cam = S.meta && S.meta.camera;
   if (gr && gr.detected && gr.center_m && gr.direction && cam && fresh("gear")) {
     const kc = cv.width / cam.width;
-    const proj = (p) => [(cam.fx * p[0] / p[2] + cam.cx) * kc, (cam.fy * p[1] / p[2] + cam.cy) * kc];
+    const R = cam.raw_R_rect || [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+    const proj = (q) => {
+      const p = [0, 1, 2].map((i) => R[i][0] * q[0] + R[i][1] * q[1] + R[i][2] * q[2]);
+      return [(cam.fx * p[0] / p[2] + cam.cx) * kc, (cam.fy * p[1] / p[2] + cam.cy) * kc];
+    };
     const c = gr.center_m, d = norm(gr.direction);
     let a = norm(cross(d, c)); if (!a) a = [1, 0, 0];
     const s = (gr.spacing_m || 0) / 2, L = 0.15;

@@ -32,6 +32,7 @@ from cormorant.dashboard.auth import (
     Lease,
     Principal,
     Role,
+    Sessions,
     Tokens,
     authorize,
     operator_name,
@@ -127,6 +128,7 @@ def create_app(
     trials = trial_index if trial_index is not None else open_trials(settings.record.directory)
     tokens = Tokens(cfg)
     lease = Lease(door_clock, cfg.lease_s)
+    sessions = Sessions(door_clock)
     alive = AliveWatcher(bus, clock=door_clock)
     camera = camera_model(settings)
 
@@ -174,7 +176,7 @@ def create_app(
     def _principal(request: Request, cred: HTTPAuthorizationCredentials | None, need: Role) -> Any:
         header = cred.credentials if cred is not None else None
         name = operator_name(request.headers.get("x-operator"))
-        return authorize(tokens, header, request.cookies.get(COOKIE), need, name)
+        return authorize(tokens, header, sessions.role_of(request.cookies.get(COOKIE)), need, name)
 
     def viewer(
         request: Request, cred: HTTPAuthorizationCredentials | None = Depends(_bearer)
@@ -298,13 +300,20 @@ def create_app(
         role = tokens.role_of(body.token)
         if role is None:
             raise AuthError(401, "unknown token")
+        sid = sessions.open(role)
         response.set_cookie(
-            COOKIE, body.token, httponly=True, samesite="strict", path="/", max_age=12 * 3600
+            COOKIE,
+            sid,
+            httponly=True,
+            samesite="strict",
+            path="/",
+            max_age=int(sessions.max_age_s),
         )
         return {"role": role}
 
     @app.post("/api/logout", tags=["access"])
-    def logout(response: Response) -> dict[str, Any]:
+    def logout(request: Request, response: Response) -> dict[str, Any]:
+        sessions.close(request.cookies.get(COOKIE))
         response.delete_cookie(COOKIE, path="/")
         return {"ok": True}
 
@@ -421,7 +430,10 @@ def create_app(
             from cormorant.charts import describe  # type: ignore[attr-defined]
         except ImportError as exc:
             raise HTTPException(503, "the statechart description is not available") from exc
-        return describe(profile or settings.sim.profile)
+        try:
+            return describe(profile or settings.sim.profile)
+        except Exception as exc:  # a chart file that does not load: say so, no 500
+            raise HTTPException(503, f"cannot describe the statechart: {exc}") from exc
 
     @app.get("/api/meta", tags=["status"], summary="what the page needs to draw")
     def get_meta(_: Principal = Depends(viewer)) -> dict[str, Any]:
@@ -456,7 +468,7 @@ def create_app(
         header = ws.headers.get("authorization")
         token = header.partition(" ")[2].strip() if header else None
         try:
-            authorize(tokens, token or None, ws.cookies.get(COOKIE), "viewer")
+            authorize(tokens, token or None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
         except AuthError as exc:
             await ws.close(code=1008, reason=exc.reason)
             return
@@ -477,7 +489,7 @@ def create_app(
 
         def ws_allowed(ws: WebSocket) -> bool:
             try:
-                authorize(tokens, None, ws.cookies.get(COOKIE), "viewer")
+                authorize(tokens, None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
                 return True
             except AuthError:
                 return False

@@ -6,15 +6,17 @@ Roles: a *viewer* may read (REST GETs, the live stream, the 3D scene, log downlo
 is open; with no operator token set, nobody can command (the door never runs control open).
 
 A browser cannot put an ``Authorization`` header on a page navigation, a WebSocket or an
-``<iframe>``, so :func:`login` also hands out an HttpOnly, SameSite=Strict cookie. The cookie is
-accepted for *viewing* only: control endpoints need the header, which a cross-site page cannot
-send, so the cookie opens no CSRF hole. Tokens are compared in constant time and never logged.
+``<iframe>``, so ``POST /api/login`` also hands out an HttpOnly, SameSite=Strict cookie holding a
+random session id (never the token; see :class:`Sessions`). The cookie is accepted for *viewing*
+only: control endpoints need the header, which a cross-site page cannot send, so the cookie opens
+no CSRF hole. Tokens are compared in constant time and never logged.
 """
 
 from __future__ import annotations
 
 import hmac
 import re
+import secrets
 import threading
 from dataclasses import dataclass
 from typing import Literal
@@ -72,6 +74,37 @@ class Tokens:
         return None
 
 
+class Sessions:
+    """Viewing sessions of browsers that signed in: random id -> role, for ``max_age_s``."""
+
+    def __init__(self, clock: Clock, max_age_s: float = 12 * 3600.0) -> None:
+        self._clock = clock
+        self.max_age_s = max_age_s
+        self._lock = threading.Lock()
+        self._by_id: dict[str, tuple[Role, float]] = {}
+
+    def open(self, role: Role) -> str:
+        sid = secrets.token_urlsafe(24)
+        with self._lock:
+            now = self._clock.now()
+            self._by_id = {k: v for k, v in self._by_id.items() if v[1] > now}
+            self._by_id[sid] = (role, now + self.max_age_s)
+        return sid
+
+    def role_of(self, sid: str | None) -> Role | None:
+        if not sid:
+            return None
+        with self._lock:
+            got = self._by_id.get(sid)
+            if got is None or got[1] <= self._clock.now():
+                return None
+            return got[0]
+
+    def close(self, sid: str | None) -> None:
+        with self._lock:
+            self._by_id.pop(sid or "", None)
+
+
 def bearer(authorization: str | None) -> str | None:
     """The token of an ``Authorization: Bearer <token>`` header, or None."""
     if not authorization:
@@ -95,7 +128,7 @@ def operator_name(header: str | None) -> str:
 def authorize(
     tokens: Tokens,
     header_token: str | None,
-    cookie_token: str | None,
+    cookie_role: Role | None,
     need: Role,
     name: str = "operator",
 ) -> Principal:
@@ -111,14 +144,13 @@ def authorize(
         if role != "operator":
             raise AuthError(403, "this needs the operator role; the token is a viewer's")
         return Principal("operator", name)
-    token = header_token or cookie_token
-    role = tokens.role_of(token)
+    role = tokens.role_of(header_token) if header_token else cookie_role
     if role is not None:
         return Principal(role, name if role == "operator" else "viewer")
     if tokens.viewing_open:
         return Principal("viewer", "viewer")
-    if token is None:
-        raise AuthError(401, "viewing needs a viewer or operator token")
+    if header_token is None:
+        raise AuthError(401, "viewing needs a viewer or operator token (or sign in)")
     raise AuthError(401, "unknown token")
 
 

@@ -77,9 +77,13 @@ def camera_model(settings: Settings) -> dict[str, Any]:
             log.warning("calibration %s unusable (%s); using the ideal camera", path, exc)
     if cal is None:
         cal = StereoCalibration.ideal()
-    k = np.asarray(cal.K_rect, dtype=float)
+    # results are in the rectified left frame; the page draws on the raw left image, so it rotates
+    # by R1^T back into the raw camera and projects with K_l (distortion ignored: a few pixels)
+    k = np.asarray(cal.K_l, dtype=float)
+    r1 = np.asarray(cal.rectification.R1, dtype=float)
     ptc = getattr(cal, "platform_T_camera", None)
     return {
+        "raw_R_rect": r1.T.tolist(),
         "fx": float(k[0, 0]),
         "fy": float(k[1, 1]),
         "cx": float(k[0, 2]),
