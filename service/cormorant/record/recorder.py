@@ -46,6 +46,11 @@ def _open_log(path: Path, cfg: RecordConfig, metadata: dict[str, str] | None = N
     )
 
 
+def _text(value: Any) -> str:
+    """A metadata value as text; None (the service had none) is empty, never "None"."""
+    return "" if value is None else str(value)
+
+
 def _write(mlog: McapLog, it: Item, dock: str) -> None:
     if it.driver is not None:
         mlog.write_alive(dock, it.driver, it.alive, it.t)
@@ -230,8 +235,8 @@ class RecorderNode:
                 # already opened from the state: keep the file, complete the row's details
                 t = self._trial
                 _write(t.log, it, self.dock)
-                t.profile = str(values.get("profile") or "") or t.profile
-                t.scenario = str(values.get("scenario") or "") or t.scenario
+                t.profile = _text(values.get("profile")) or t.profile
+                t.scenario = _text(values.get("scenario")) or t.scenario
                 self.index.begin(t.id, t.start, t.file.name, profile=t.profile, scenario=t.scenario)
                 return
             if self._trial is not None:
@@ -263,8 +268,8 @@ class RecorderNode:
         meta = {
             "trial_id": trial_id,
             "dock": self.dock,
-            "profile": str(values.get("profile", "")),
-            "scenario": str(values.get("scenario", "")),
+            "profile": _text(values.get("profile")),
+            "scenario": _text(values.get("scenario")),
         }
         mlog = _open_log(file, self.cfg, meta)
         trial = _Trial(index_id, file, mlog, stamp)
