@@ -17,6 +17,9 @@
    10-sample batches (what the bus node sees at 200 Hz), against a plain numpy pass over the
    same data (cumulative sums of the four channels and the two window means by index
    differences: the least any windowed detector must do). Goal: >= 1 M samples/s.
+4. robustness outside the generator's default family (same detector defaults): stronger
+   fluctuation, weaker presses, 100 Hz and 1 kHz; the fraction of traces giving exactly the
+   cycle contact, settled, release_intent, detached.
 """
 
 from __future__ import annotations
@@ -129,6 +132,29 @@ def baseline_rate(tr: traces.Trace, repeat: int = 3) -> float:
     return best
 
 
+VARIANTS = {
+    "default family": {},
+    "fluctuation 5 %": {"fluctuation": 0.05},
+    "fluctuation 8 %": {"fluctuation": 0.08},
+    "press 20 % of load": {"push": 0.2},
+    "press 15 % of load": {"push": 0.15},
+    "100 Hz": {"rate_hz": 100.0},
+    "1 kHz": {"rate_hz": 1000.0},
+}
+
+
+def robustness(n: int) -> dict[str, float]:
+    """Fraction of ``n`` seeded traces per variant that give exactly the cycle."""
+    out = {}
+    for name, kw in VARIANTS.items():
+        ok = 0
+        for s in range(n):
+            tr = traces.landing_takeoff(1000 + s, **kw)
+            ok += tuple(e.type for e in TactileDetector().feed(tr.t, tr.forces)) == CYCLE
+        out[name] = ok / n
+    return out
+
+
 def _stats(v: list[float]) -> str:
     a = np.asarray(v) * 1000.0
     return (
@@ -176,6 +202,11 @@ def main() -> None:
     )
     print(f"   feed, 10-sample calls {small / 1e3:7.1f} k samples/s  (200 Hz needs 0.2 k)")
     print(f"   goal >= 1 M samples/s: {'met' if min(whole, whole_locked) >= 1e6 else 'NOT met'}")
+
+    n_rob = 10 if quick else 50
+    print(f"4. robustness: traces ({n_rob} per variant) giving exactly the full cycle")
+    for name, frac in robustness(n_rob).items():
+        print(f"   {name:20s} {frac * 100:5.0f} %")
 
 
 if __name__ == "__main__":

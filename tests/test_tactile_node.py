@@ -100,13 +100,13 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
         state = dict(profile="uaav", since=0.0)
         active = ["uaav", "docking", "clamping"]
         b.publish(STATE, StateMsg(stamp=0.0, active=active, leaf="clamping", **state))
-        assert wait_for(lambda: node.detector._pending_lock is not None, 5.0)
+        assert wait_for(lambda: node.states_seen == 1, 5.0)
         i_lock = int((tr.truth_time("contact") + 3.0) * 200)
         publish(b, tr, 0, i_lock)
         assert wait_for(lambda: node.samples == i_lock)
         assert [e.type for e in col.events()] == ["contact"]  # no lock yet: not settled
         b.publish(STATE, StateMsg(stamp=1.0, active=["uaav", "locked"], leaf="locked", **state))
-        assert wait_for(lambda: node.detector._pending_lock is True, 5.0)
+        assert wait_for(lambda: node.states_seen == 2, 5.0)
         publish(b, tr, i_lock)
         assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
         assert [e.type for e in col.events()] == [

@@ -62,6 +62,7 @@ class TactileNode:
         self.last_stamp = -math.inf  # stamp of the last sample fed
         self.events: list[TactileEvent] = []
         self.resets = 0
+        self.states_seen = 0  # chart state messages taken (for the locked flag)
         self.last: TactileResult | None = None
 
     # -- lifetime -----------------------------------------------------------------------------
@@ -101,6 +102,7 @@ class TactileNode:
         if msg.profile != "uaav":
             return
         self.detector.set_locked("locked" in msg.active or msg.leaf == "locked")
+        self.states_seen += 1
 
     # -- work ---------------------------------------------------------------------------------
     def _run(self) -> None:

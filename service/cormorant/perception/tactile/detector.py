@@ -558,7 +558,7 @@ class TactileDetector:
     def _h_empty(self, s: _Seg, i: int, e: int) -> int:
         c = self.cfg
         mu_d, mu_r, sd_r = s.mu_d[i:e], s.mu_r[i:e], s.sd_r[i:e]
-        tare = np.where(np.isfinite(mu_r), mu_r, np.nan)
+        tare = mu_r.copy()
         # fill the tare output with the running empty reference
         fin = np.isfinite(tare)
         if not fin.all():
@@ -570,7 +570,8 @@ class TactileDetector:
         quiet = s.warm[i:e] & ((s.t[i:e] - self._span) >= self._t_entry) & np.isfinite(sd_r)
         peak = np.maximum.accumulate(np.where(quiet, sd_r, 0.0)) if e > i else sd_r
         peak = np.maximum(peak, self._sd_empty)
-        thr = c.k_sigma * np.maximum(sd_r, self._floor_agg())
+        # (the same noise the candidate is then held to, so it cannot fail on its first sample)
+        thr = c.k_sigma * np.maximum(np.maximum(sd_r, peak), self._floor_agg())
         cand = s.warm[i:e] & ((mu_d - mu_r) > thr) if ok_n else np.zeros(e - i, bool)
         j = first_true(cand)
         stop = e if j < 0 else i + j
