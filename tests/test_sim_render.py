@@ -172,3 +172,55 @@ def test_distortion_is_rendered_consistently_with_the_calibration() -> None:
     err = err[np.isfinite(err)]
     assert len(err) > 20000 and np.median(err) < 0.004
     assert cam.dist_map is not None
+
+
+def test_net_threads_are_drawn_where_their_knots_project_in_both_cameras() -> None:
+    w = make_world("uaav-net", 1, water__noise_dn=0.0, water__snow_per_m3=0.0)
+    for _ in range(200):
+        w.step(DT)
+    left, right = w.render_stereo()
+    knots = w.net.knots().reshape(-1, 3)
+    cal = w.calibration
+    cTp = w.camera_T_platform
+    rTl = g.pose(cal.R, cal.T.ravel())
+    for img, K, T in ((left, cal.K_l, cTp), (right, cal.K_r, rTl @ cTp)):
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float)
+        pc = g.apply(T, knots)
+        uv = np.round((pc[:, :2] / pc[:, 2:]) * [K[0, 0], K[1, 1]] + K[:2, 2]).astype(int)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < 640) & (uv[:, 1] >= 0) & (uv[:, 1] < 480)
+        uv = uv[inside]
+        assert len(uv) > 50
+        at_knots = gray[uv[:, 1], uv[:, 0]]
+        assert np.median(at_knots) < np.median(gray) - 25  # dark thread over the bright deck
+
+
+def test_turbidity_lowers_contrast_toward_the_veiling_light() -> None:
+    clear = landed("uaav-nominal")
+    turbid = landed("uaav-turbid")
+    lc, lt = clear.render_stereo()[0], turbid.render_stereo()[0]
+    assert lt.std() < 0.7 * lc.std()
+    A = np.array(turbid.spec.water.backscatter_bgr)
+    far_c = np.abs(lc.reshape(-1, 3).mean(0) - A).sum()
+    far_t = np.abs(lt.reshape(-1, 3).mean(0) - A).sum()
+    assert far_t < far_c
+
+
+def test_bubbles_are_bright_rings_at_their_projected_place() -> None:
+    w = landed("uaav-bubbles", water__noise_dn=0.0, water__snow_per_m3=0.0)
+    quiet = make_world("uaav-bubbles", 1, hold_s=100.0, water__noise_dn=0.0, water__snow_per_m3=0.0)
+    for _ in range(int(4.0 / DT)):
+        quiet.step(DT)
+    quiet.bubbles.pos = quiet.bubbles.pos[:0]
+    quiet.bubbles.radii = quiet.bubbles.radii[:0]
+    with_b = cv2.cvtColor(w.render_stereo()[0], cv2.COLOR_BGR2GRAY).astype(int)
+    without = cv2.cvtColor(quiet.render_stereo()[0], cv2.COLOR_BGR2GRAY).astype(int)
+    brighter = (with_b - without) > 40
+    assert brighter.sum() > 30
+    pc = g.apply(w.camera_T_platform, w.bubbles.pos)
+    pc = pc[pc[:, 2] > 0.05]
+    K = w.calibration.K_l
+    uv = (pc[:, :2] / pc[:, 2:]) * [K[0, 0], K[1, 1]] + K[:2, 2]
+    ys, xs = np.nonzero(brighter)
+    # every brightened pixel lies near some bubble's projection
+    d = np.min(np.hypot(xs[:, None] - uv[None, :, 0], ys[:, None] - uv[None, :, 1]), axis=1)
+    assert np.percentile(d, 95) < 15
