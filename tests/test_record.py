@@ -20,6 +20,7 @@ import pytest
 from cormorant.bus.codec import encode
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
+from cormorant.cli import app
 from cormorant.clock import VirtualClock, WallClock
 from cormorant.config import RecordConfig, Settings
 from cormorant.msgs.stereo import StereoPair, decode_stereo, encode_stereo
@@ -38,6 +39,7 @@ from cormorant.record.reader import LogReadError, count_messages, iter_messages
 from cormorant.record.recorder import RecorderNode
 from cormorant.record.replay import Replayer
 from mcap.reader import make_reader
+from typer.testing import CliRunner
 
 from .conftest import free_port, listen_config
 
@@ -479,8 +481,8 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
         (("replay", str(good), "--dock", "a/b"), "dock id"),
         (("record", "--out", str(tmp_path / "y.mcap"), "--dock", "a/b"), "dock id"),
     ):
-        res = _cli(*args)
-        assert res.returncode == 2, (args, res.stdout, res.stderr)
+        res = CliRunner().invoke(app, list(args))  # in process: the same code, no start-up cost
+        assert res.exit_code == 2, (args, res.stdout, res.stderr)
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in res.stderr, lines
 
@@ -489,10 +491,10 @@ def test_cli_trials_lists_the_index(tmp_path: Path) -> None:
     idx = TrialIndex(tmp_path)
     idx.begin("t-7", 1000.0, "t-7.mcap", profile="auv", scenario="auv-iterative")
     idx.finish("t-7", 1100.0, "docked", {"docking_time_s": 98.0}, 5_000_000, {"a": 4})
-    res = _cli("trials", "--dir", str(tmp_path))
-    assert res.returncode == 0, res.stderr
+    res = CliRunner().invoke(app, ["trials", "--dir", str(tmp_path)])
+    assert res.exit_code == 0, res.stderr
     assert "t-7" in res.stdout and "docked" in res.stdout and "100.0" in res.stdout
-    res = _cli("trials", "--dir", str(tmp_path), "--json")
+    res = CliRunner().invoke(app, ["trials", "--dir", str(tmp_path), "--json"])
     row = json.loads(res.stdout.strip())
     assert row["timings"] == {"docking_time_s": 98.0} and row["counts"] == {"a": 4}
 
