@@ -458,6 +458,9 @@ class TactileDetector:
             self._good_run[k] = rs_g[-1]
             dead = latch(held_bad >= c.dead_s, held_good >= c.dead_s, not self._judged[k])
             ok_g[:, k] = ~dead
+        if (ok_g == self._judged).all():  # no change of judgement in this chunk
+            masks[:] = self._judged
+            return masks, src, mu
         # sample p uses the judgement of the last grid point before it
         is_grid = np.zeros(n, np.int64)
         is_grid[gp] = 1
@@ -682,28 +685,37 @@ class TactileDetector:
         load_d = mu_d - self._e
         load_r = mu_r - self._e
         has_b = not math.isnan(self._b)
+        lref: np.ndarray | None = None
+        gone_thr: float | np.ndarray
         if has_b:
-            lref = np.full(e - i, self._b)
+            gone_thr = max(c.k_sigma * self._se, c.theta * self._b)
         else:
             lr = np.where(np.isfinite(load_r), load_r, 0.0)
             lref = np.maximum.accumulate(np.maximum(lr, self._l_max))
-        gone_thr = np.maximum(c.k_sigma * self._se, c.theta * lref)
+            gone_thr = np.maximum(c.k_sigma * self._se, c.theta * lref)
         gone = load_d <= gone_thr
         h_gone, rs_gone = held_for(gone, t, self._run("gone"))
         detached = h_gone >= c.detach_s
-        with np.errstate(invalid="ignore", divide="ignore"):
-            se = c.empty_noise_margin * self._se
-            live = np.sqrt(np.maximum(sd_r * sd_r - se * se, 0.0)) / load_r
-        post = (t - self._span) >= self._t_onset
-        static_c = (load_r > gone_thr) & (live < c.live_fluctuation) & post
-        h_st, rs_st = held_for(static_c, t, self._run("static"))
-        static = (h_st >= c.static_s) if not self._static_done else np.zeros(e - i, bool)
+        se = c.empty_noise_margin * self._se
+        rs_st: np.ndarray | None = None
+        if self._static_done:
+            static = np.zeros(e - i, bool)
+        else:
+            # live fluctuation sqrt(std_R^2 - se^2) / load below live_fluctuation, squared
+            with np.errstate(invalid="ignore"):
+                lf = c.live_fluctuation * load_r
+                static_c = (load_r > gone_thr) & (sd_r * sd_r - se * se < lf * lf)
+            if t[0] - self._span < self._t_onset:
+                static_c &= (t - self._span) >= self._t_onset
+            h_st, rs_st = held_for(static_c, t, self._run("static"))
+            static = h_st >= c.static_s
+        diff = mu_d - mu_r
         with np.errstate(invalid="ignore", divide="ignore"):
             if has_b:
-                eta = np.abs(mu_d - mu_r) / self._b
-                rel = (mu_d - mu_r) / self._b
+                rel = diff / self._b
+                eta = np.abs(rel)
             else:
-                eta = np.abs(mu_d - mu_r) / np.maximum(load_r, 1e-12)
+                eta = np.abs(diff) / np.maximum(load_r, 1e-12)
                 rel = eta
         eta = np.where(np.isfinite(eta), eta, 0.0)
         locked_ok = self._locked or not self._informed
@@ -765,11 +777,12 @@ class TactileDetector:
             s.base[sl] = self._b
         else:
             s.state[sl] = S_CONTACT
-        if not has_b:
+        if lref is not None:
             self._l_max = float(lref[m - 1])
         # carries at the last processed position
         self._runs["gone"] = float(rs_gone[m - 1])
-        self._runs["static"] = float(rs_st[m - 1])
+        if rs_st is not None:
+            self._runs["static"] = float(rs_st[m - 1])
         for name, rs in extra.items():
             self._runs[name] = float(rs[m - 1])
         if not kind:
@@ -782,11 +795,13 @@ class TactileDetector:
             self._enter(EMPTY, tj)
         elif kind == "static":
             self._static_done = True
+            sdj, lj = float(sd_r[m - 1]), float(load_r[m - 1])
+            live = math.sqrt(max(sdj * sdj - se * se, 0.0)) / lj
             self._emit(
                 tj,
                 "static_load",
-                load_n=round(float(load_r[m - 1]), 6),
-                fluctuation=round(float(live[m - 1]), 6),
+                load_n=round(lj, 6),
+                fluctuation=round(live, 6),
             )
             self._enter(STATIC, tj)
         elif kind == "settled":
