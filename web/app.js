@@ -109,6 +109,7 @@ function trim(arr) {
 // ---------------------------------------------------------------- state, chart, events
 function setState(st) {
   S.state = st;
+  if (applyProfile(st.profile) && S.meta) { S.chart = null; loadChart(); }
   $("leaf").textContent = st.leaf;
   $("active").textContent = st.active.join(" › ");
   $("trial").textContent = st.trial_id ? "trial " + st.trial_id : "";
@@ -120,17 +121,36 @@ function setState(st) {
   lightChart();
 }
 
+// show what belongs to the profile being run (the service's state wins over the configuration)
+function applyProfile(profile) {
+  if (S.profile === profile) return false;
+  S.profile = profile;
+  $("profile").textContent = profile;
+  document.querySelectorAll("[data-profile]").forEach((e) => {
+    e.style.display = e.dataset.profile === profile ? "" : "none";
+  });
+  return true;
+}
+
 function addEvent(e) {
   S.events++;
   const li = document.createElement("li");
   li.className = e.kind || "";
-  const t = e.stamp != null ? Number(e.stamp).toFixed(2) : "";
+  const t = e.stamp != null ? clock(e.stamp) : "";
+  $("nevents").textContent = String(S.events);
   const move = e.source || e.target ? ` ${e.source || "?"} → <b>${e.target || "?"}</b>` : "";
   li.innerHTML = `<span class="k">${t} ${esc(e.kind || "")}</span>${esc(e.name || "")}${move}` +
     (e.reason ? ` <span class="muted">— ${esc(e.reason)}</span>` : "");
   const ol = $("events");
   ol.insertBefore(li, ol.firstChild);
   while (ol.children.length > 300) ol.removeChild(ol.lastChild);
+}
+
+// stamps are seconds: wall time (UTC) when they look like epoch seconds, else seconds as they are
+function clock(stamp) {
+  const v = Number(stamp);
+  if (v > 1e9) return new Date(v * 1000).toISOString().slice(11, 23);
+  return v.toFixed(2) + " s";
 }
 
 function esc(s) {
@@ -219,7 +239,11 @@ function lightChart() {
 // ---------------------------------------------------------------- camera
 function drawCamera() {
   const cv = $("cam"), g = cv.getContext("2d");
-  if (!S.img) return;
+  if (!S.img) {
+    g.fillStyle = "#000"; g.fillRect(0, 0, cv.width, cv.height);
+    g.fillStyle = "#8595a6"; g.font = "14px sans-serif"; g.fillText("no image yet", 12, 24);
+    return;
+  }
   if (cv.width !== S.img.width || cv.height !== S.img.height) { cv.width = S.img.width; cv.height = S.img.height; }
   g.drawImage(S.img, 0, 0);
   const full = S.imgInfo ? S.imgInfo.width : cv.width;
@@ -455,7 +479,11 @@ async function loadHealth() {
   const r = await api("/api/health");
   if (!r.ok) return;
   const h = r.data, rows = [];
-  for (const [d, v] of Object.entries(h.drivers)) rows.push(`<tr><td>driver ${esc(d)}</td><td class="${v.status === "alive" ? "ok" : v.status === "unknown" ? "" : "bad"}">${v.status}</td></tr>`);
+  const cls = (st) => (["alive", "live"].includes(st) ? "ok" : ["unknown", "never"].includes(st) ? "" : "bad");
+  for (const [d, v] of Object.entries(h.drivers)) {
+    const why = v.token === null ? " (no liveliness token)" : "";
+    rows.push(`<tr><td>driver ${esc(d)}</td><td class="${cls(v.status)}">${v.status}${why}</td></tr>`);
+  }
   for (const [n, v] of Object.entries(h.nodes)) rows.push(`<tr><td>node ${esc(n)}</td><td class="${v.alive ? "ok" : ""}">${v.alive ? "alive" : "absent"}</td></tr>`);
   const rej = Object.values(h.bus.rejections).reduce((a, b) => a + b.count, 0);
   rows.push(`<tr><td>bus</td><td>${h.bus.peers.length} peers, ${h.bus.routers.length} routers, ${rej} rejected messages</td></tr>`);
@@ -475,7 +503,8 @@ async function main() {
   const m = await api("/api/meta");
   if (m.ok) {
     S.meta = m.data;
-    $("dock").textContent = m.data.dock; $("profile").textContent = m.data.profile;
+    $("dock").textContent = m.data.dock;
+    applyProfile(m.data.profile);
   } else {
     S.meta = { stale_s: 2, offline_s: 5, control: false };
   }
@@ -505,6 +534,6 @@ async function main() {
   setInterval(loadHealth, 2000);
   setInterval(loadTrials, 10000);
   setInterval(marks, 500);
-  setInterval(() => { drawPressure(); drawFitness(); if (S.img) drawCamera(); }, 100);
+  setInterval(() => { drawPressure(); drawFitness(); drawCamera(); }, 100);
 }
 main();

@@ -1,0 +1,321 @@
+"""The operator page in headless Chromium (Debian ``chromium``, driven over DevTools).
+
+``test_page_runs_a_uaav_trial`` is the issue's acceptance test: the simulated station, the
+perception nodes, the statechart service, the recorder and the door in one process, a uaav
+trial; the page sees the state reach ``locked`` and the pressure trace move, an operator signs in
+and holds *release*, and the page sees ``release`` and then ``detached``. A screenshot is saved.
+
+``test_page_follows_the_bus_and_commands_through_it`` runs the page against real bus peers written
+here (a state/pressure publisher and a command queryable), so the page's own behaviour is checked
+even where the full pipeline is not the thing under test.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from cormorant.bus.codec import decode, encode
+from cormorant.bus.session import Bus
+from cormorant.clock import ScaledClock, WallClock
+from cormorant.config import DashboardConfig, RecordConfig, Settings
+from cormorant.dashboard import DashboardNode
+from cormorant.msgs.types import (
+    CommandReply,
+    Event,
+    OperatorCommand,
+    PressureSample,
+    StateMsg,
+    TactileEvent,
+    TactileResult,
+)
+
+from tests.conftest import connect_config, free_port, listen_config
+from tests.test_browser_cdp import Browser, needs_chromium
+
+pytestmark = [pytest.mark.browser, needs_chromium]
+OP = "op-browser-4242"
+
+LEAF_LOG = """
+(() => { if (window.leafLog) return true; window.leafLog = [];
+  const el = document.getElementById('leaf');
+  new MutationObserver(() => { const t = el.textContent;
+    if (window.leafLog[window.leafLog.length - 1] !== t) window.leafLog.push(t); })
+    .observe(el, {childList: true, characterData: true, subtree: true});
+  return true; })()
+"""
+
+
+def sign_in(b: Browser, token: str, name: str = "tester") -> None:
+    b.type_into("#token", token)
+    b.eval("document.getElementById('opname').value = ''")
+    b.type_into("#opname", name)
+    b.click("#login")
+    assert b.wait_for("document.getElementById('role').textContent === 'operator'", 10), (
+        b.eval("document.getElementById('cmdresult').textContent"),
+        b.console,
+    )
+
+
+def pressure_moves(b: Browser) -> bool:
+    """The trace's data advances: its newest sample is newer a moment later."""
+    t0 = b.eval("(window.cormorant.pressure.at(-1) || [null])[0]")
+    time.sleep(0.6)
+    t1 = b.eval("(window.cormorant.pressure.at(-1) || [null])[0]")
+    n = b.eval("window.cormorant.pressure.length")
+    return t0 is not None and t1 is not None and t1 > t0 and n > 20
+
+
+class FakeService:
+    """A statechart stand-in on the bus: publishes state and pressure, answers commands; on
+    ``release`` it walks release/opening -> release/detaching -> (detached) -> approach."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.leaf = ["station", "operating", "locked"]
+        self.commands: list[str] = []
+        self._stop = threading.Event()
+        self.q = bus.session.declare_queryable(bus.keys.service_command, self._on_query)
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _state(self) -> StateMsg:
+        return StateMsg(
+            stamp=time.time(),
+            profile="uaav",
+            active=self.leaf,
+            leaf=self.leaf[-1],
+            since=time.time(),
+            trial_id="t-browser",
+        )
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        cmd = decode(query.payload.to_bytes(), OperatorCommand)
+        self.commands.append(cmd.command)
+        ok = cmd.command == "release" and self.leaf[-1] == "locked"
+        rep = CommandReply(
+            stamp=time.time(),
+            accepted=ok,
+            reason="operator release" if ok else f"{cmd.command} is not allowed in {self.leaf[-1]}",
+            state="opening" if ok else self.leaf[-1],
+        )
+        query.reply(query.key_expr, encode(rep))
+        if ok:
+            threading.Thread(target=self._release, daemon=True).start()
+
+    def _go(self, leaf: list[str], event: str, reason: str) -> None:
+        src = self.leaf[-1]
+        self.leaf = leaf
+        self.bus.publish("state", self._state())
+        self.bus.publish(
+            "event",
+            Event(
+                stamp=time.time(),
+                kind="transition",
+                name=event,
+                source=src,
+                target=leaf[-1],
+                reason=reason,
+            ),
+        )
+
+    def _release(self) -> None:
+        self._go(["station", "operating", "release", "opening"], "op_release", "operator release")
+        time.sleep(1.0)
+        self._go(["station", "operating", "release", "detaching"], "clamp_opened", "jaws open")
+        time.sleep(1.0)
+        self.bus.publish(
+            "perception/tactile",
+            TactileResult(
+                stamp=time.time(),
+                state="empty",
+                total_n=0.1,
+                baseline_n=9.0,
+                threshold=0.2,
+                events=[TactileEvent(t=time.time(), type="detached")],
+            ),
+        )
+        self._go(["station", "operating", "approach"], "detached", "load gone: the vehicle left")
+
+    def _run(self) -> None:
+        i, last_state = 0, 0.0
+        while not self._stop.is_set():
+            now = time.time()
+            w = 9.0 if self.leaf[-1] != "approach" else 0.0
+            wobble = 0.3 * ((i % 40) / 40.0)
+            self.bus.publish(
+                "sensor/pressure",
+                PressureSample(stamp=now, forces_n=(w / 4 + wobble, w / 4, w / 4 - wobble, w / 4)),
+            )
+            if i % 5 == 0:
+                self.bus.publish(
+                    "perception/tactile",
+                    TactileResult(
+                        stamp=now,
+                        state="stable" if w else "empty",
+                        total_n=w + wobble,
+                        baseline_n=w or None,
+                        threshold=0.2,
+                    ),
+                )
+            if now - last_state > 0.5:
+                self.bus.publish("state", self._state())
+                last_state = now
+            i += 1
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join()
+        self.q.undeclare()
+
+
+@pytest.fixture
+def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, FakeService]]:
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_enabled=False),
+        record=RecordConfig(directory=tmp_path / "trials"),
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    peer = Bus(connect_config(zport), dock="test")
+    node = DashboardNode(bus, settings, WallClock())
+    node.start()
+    svc = FakeService(peer)
+    yield node, svc
+    svc.close()
+    node.close()
+    peer.close()
+    bus.close()
+
+
+def test_page_follows_the_bus_and_commands_through_it(
+    door: tuple[DashboardNode, FakeService], tmp_path: Path
+) -> None:
+    node, svc = door
+    b = Browser()
+    try:
+        b.goto(node.url + "/")
+        b.eval(LEAF_LOG)
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        assert b.wait_for("document.getElementById('conn').textContent === 'live'", 5)
+        assert pressure_moves(b)
+        # a viewer's controls are disabled; the e-stop is on the page anyway
+        assert b.eval("document.querySelector('[data-cmd=release]').disabled") is True
+        assert b.eval("getComputedStyle(document.getElementById('estop')).display") != "none"
+        sign_in(b, OP)
+        # a refused command shows the chart's reason
+        b.hold("[data-cmd=reset]", 1.3)
+        assert b.wait_for(
+            "document.getElementById('cmdresult').textContent.includes('not allowed in locked')", 5
+        ), b.eval("document.getElementById('cmdresult').textContent")
+        # a short press does nothing: hold-to-confirm
+        n = len(svc.commands)
+        b.hold("[data-testid=release]", 0.3)
+        time.sleep(0.5)
+        assert len(svc.commands) == n
+        b.hold("[data-testid=release]", 1.3)
+        assert b.wait_for("window.leafLog.includes('approach')", 15), b.eval("window.leafLog")
+        log = b.eval("window.leafLog")
+        assert log.index("opening") < log.index("detaching") < log.index("approach")
+        events = b.eval("document.getElementById('events').textContent")
+        assert "detached" in events and "operator release" in events
+        assert svc.commands[-1] == "release"
+        shot = b.screenshot(tmp_path / "dashboard-fake-service.png")
+        assert shot.stat().st_size > 10_000
+        assert not [c for c in b.console if c.startswith("EXCEPTION")], b.console
+    finally:
+        b.close()
+
+
+# -- the full station ------------------------------------------------------------------------
+FULL_STACK = all(
+    importlib.util.find_spec(m) is not None
+    for m in (
+        "cormorant.drivers.station",
+        "cormorant.charts.service",
+        "cormorant.perception.gear_node",
+        "cormorant.perception.tactile_node",
+        "cormorant.record.recorder",
+    )
+)
+
+SCENARIO = """
+name: uaav-browser
+profile: uaav
+description: nominal landing that holds long enough for an operator to release it
+duration_s: 90
+uaav:
+  object: gear
+  offset_x_m: 0.02
+  offset_y_m: 0.01
+  angle_deg: 4
+  hold_s: 18
+expect: {outcome: released}
+"""
+
+
+@pytest.mark.skipif(not FULL_STACK, reason="the gear perception node is not in the tree yet")
+def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
+    from cormorant.charts.service import ServiceNode
+    from cormorant.drivers.station import SimStation
+    from cormorant.perception.gear_node import GearNode  # type: ignore[import-not-found]
+    from cormorant.perception.tactile_node import TactileNode
+    from cormorant.record.recorder import RecorderNode
+
+    scen = tmp_path / "scenarios"
+    scen.mkdir()
+    (scen / "uaav-browser.yaml").write_text(SCENARIO)
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_port=free_port()),
+        record=RecordConfig(directory=tmp_path / "trials"),
+        sim={"profile": "uaav", "scenario": "uaav-browser", "speed": 2.0, "scenarios_dir": scen},
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    clock = ScaledClock(settings.sim.speed)
+    nodes: list[Any] = [
+        RecorderNode(bus, settings, clock),
+        ServiceNode(bus, settings, clock, profile="uaav"),
+        GearNode(bus, settings, clock),
+        TactileNode(bus, settings, clock),
+        SimStation(bus, settings, clock),
+        DashboardNode(bus, settings, clock),
+    ]
+    b = None
+    try:
+        for n in nodes:
+            n.start()
+        door = nodes[-1]
+        b = Browser()
+        b.goto(door.url + "/")
+        b.eval(LEAF_LOG)
+        sign_in(b, OP, "browser-test")
+        assert b.wait_for("window.leafLog.includes('locked')", 150), b.eval("window.leafLog")
+        assert pressure_moves(b)
+        b.hold("[data-testid=release]", 1.3)
+        result = b.wait_for("document.getElementById('cmdresult').textContent", 10)
+        assert "accepted" in result, result
+        assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
+        assert b.wait_for(
+            "document.getElementById('events').textContent.includes('detached')", 90
+        ), b.eval("window.leafLog")
+        b.screenshot(tmp_path / "dashboard-uaav-trial.png")
+        log = b.eval("window.leafLog")
+        first_release = min(log.index(x) for x in ("opening", "detaching") if x in log)
+        assert log.index("locked") < first_release
+        trials = json.loads(b.eval("fetch('/api/trials').then((r) => r.text())"))
+        assert trials, "the recorder listed no trial"
+    finally:
+        if b is not None:
+            b.close()
+        for n in reversed(nodes):
+            n.close()
+        bus.close()

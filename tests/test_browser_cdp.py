@@ -1,0 +1,188 @@
+"""A small Chrome DevTools Protocol driver for the browser tests (headless Debian Chromium).
+
+No Playwright and no downloaded browser: ``/usr/bin/chromium`` is started headless with a fresh
+profile and driven over its DevTools WebSocket with ``websocket-client``. The tests in this file
+check the driver itself against a static page so that a failure in tests/test_browser.py is
+about the dashboard, not the harness.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import pytest
+import websocket
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+HAVE_CHROMIUM = os.path.exists(CHROMIUM)
+needs_chromium = pytest.mark.skipif(
+    not HAVE_CHROMIUM, reason="Debian chromium not installed (deploy/install-system-deps.sh)"
+)
+
+
+class Browser:
+    """One headless Chromium with one page, driven over CDP."""
+
+    def __init__(self, width: int = 1400, height: int = 1500) -> None:
+        from tests.conftest import free_port
+
+        self.port = free_port()
+        self.profile = tempfile.mkdtemp(prefix="cormorant-chromium-")
+        args = [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-dev-shm-usage",
+            f"--user-data-dir={self.profile}",
+            f"--remote-debugging-port={self.port}",
+            "--remote-allow-origins=*",
+            f"--window-size={width},{height}",
+            "about:blank",
+        ]
+        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self._ids = itertools.count(1)
+        self.console: list[str] = []
+        self.ws = self._connect_page()
+        self.send("Page.enable")
+        self.send("Runtime.enable")
+
+    def _connect_page(self) -> websocket.WebSocket:
+        end = time.monotonic() + 20
+        last: Exception | None = None
+        while time.monotonic() < end:
+            try:
+                with urllib.request.urlopen(
+                    f"http://127.0.0.1:{self.port}/json/list", timeout=2
+                ) as r:
+                    targets = json.load(r)
+                pages = [t for t in targets if t.get("type") == "page"]
+                if pages:
+                    return websocket.create_connection(
+                        pages[0]["webSocketDebuggerUrl"], timeout=30, suppress_origin=True
+                    )
+            except Exception as exc:  # not up yet
+                last = exc
+            time.sleep(0.2)
+        raise RuntimeError(f"chromium DevTools did not come up: {last}")
+
+    def send(self, method: str, **params: Any) -> dict[str, Any]:
+        i = next(self._ids)
+        self.ws.send(json.dumps({"id": i, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv())
+            if msg.get("method") == "Runtime.consoleAPICalled":
+                args = msg["params"].get("args", [])
+                self.console.append(
+                    " ".join(str(a.get("value", a.get("description"))) for a in args)
+                )
+            elif msg.get("method") == "Runtime.exceptionThrown":
+                d = msg["params"]["exceptionDetails"]
+                self.console.append(
+                    "EXCEPTION " + str(d.get("exception", {}).get("description", d))
+                )
+            if msg.get("id") == i:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def goto(self, url: str) -> None:
+        self.send("Page.navigate", url=url)
+        self.wait_for("document.readyState === 'complete'", 20)
+
+    def eval(self, expr: str) -> Any:
+        r = self.send("Runtime.evaluate", expression=expr, returnByValue=True, awaitPromise=True)
+        if "exceptionDetails" in r:
+            raise RuntimeError(f"JS error in {expr!r}: {r['exceptionDetails']}")
+        return r.get("result", {}).get("value")
+
+    def wait_for(self, expr: str, timeout: float, poll: float = 0.2) -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            v = self.eval(expr)
+            if v:
+                return v
+            time.sleep(poll)
+        return self.eval(expr)
+
+    def center_of(self, selector: str) -> tuple[float, float]:
+        box = self.eval(
+            f"(() => {{ const e = document.querySelector({json.dumps(selector)});"
+            " e.scrollIntoView({block: 'center'}); const r = e.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        return float(box[0]), float(box[1])
+
+    def hold(self, selector: str, seconds: float) -> None:
+        """Press the mouse on an element, keep it down ``seconds``, release (hold-to-confirm)."""
+        x, y = self.center_of(selector)
+        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+        self.send(
+            "Input.dispatchMouseEvent", type="mousePressed", x=x, y=y, button="left", clickCount=1
+        )
+        time.sleep(seconds)
+        self.send(
+            "Input.dispatchMouseEvent", type="mouseReleased", x=x, y=y, button="left", clickCount=1
+        )
+
+    def type_into(self, selector: str, text: str) -> None:
+        self.eval(f"document.querySelector({json.dumps(selector)}).focus()")
+        self.send("Input.insertText", text=text)
+
+    def click(self, selector: str) -> None:
+        self.hold(selector, 0.05)
+
+    def screenshot(self, path: Path) -> Path:
+        self.eval("window.scrollTo(0, 0)")  # the sticky header belongs at the top of the shot
+        time.sleep(0.2)
+        r = self.send("Page.captureScreenshot", format="png", captureBeyondViewport=True)
+        path.write_bytes(base64.b64decode(r["data"]))
+        return path
+
+    def close(self) -> None:
+        try:
+            self.ws.close()
+        except Exception:
+            pass
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+
+@needs_chromium
+@pytest.mark.browser
+def test_the_cdp_driver_evaluates_clicks_and_screenshots(tmp_path: Path) -> None:
+    page = tmp_path / "p.html"
+    page.write_text(
+        "<button id=b onpointerdown='window.t0=Date.now()'"
+        " onpointerup='window.held=Date.now()-window.t0'>hold</button>"
+    )
+    b = Browser(400, 300)
+    try:
+        b.goto(page.as_uri())
+        assert b.eval("1 + 1") == 2
+        b.hold("#b", 0.4)
+        assert b.wait_for("window.held", 2) >= 350
+        png = b.screenshot(tmp_path / "s.png")
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        b.close()
