@@ -286,7 +286,9 @@ class ChartsConfig(BaseModel):
     """The statechart service: timeouts the charts name, filters, and what is watched."""
 
     charts_dir: Path | None = Field(None, description="folder of chart files; None = shipped")
-    vision_lost_s: float = Field(2.0, gt=0, description="T_v: no gear seen this long while locked")
+    vision_lost_s: float = Field(
+        5.0, gt=0, description="T_v: no gear seen this long while locked = emergency, seconds"
+    )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
     )
