@@ -262,3 +262,15 @@ def test_truth_gear_frames_agree() -> None:
     assert math.atan2(-d_plat[0], d_plat[1]) == pytest.approx(tr.gear_yaw_platform_rad)
     assert tr.gear_center_platform_m[2] == pytest.approx(w.u.gear.radius_m)
     assert tr.gear_spacing_m == w.u.gear.spacing_m
+
+
+def test_a_long_step_is_split_into_physics_steps_of_5_ms() -> None:
+    a, b = make_world("uaav-nominal", 3), make_world("uaav-nominal", 3)
+    a.step(0.05)
+    for _ in range(10):
+        b.step(0.005)
+    assert a.t == pytest.approx(b.t)
+    ta, tb = a.truth(), b.truth()
+    assert ta.phase == tb.phase
+    assert ta.gear_center_platform_m == pytest.approx(tb.gear_center_platform_m)
+    assert a.pressure_forces_n() == pytest.approx(b.pressure_forces_n())

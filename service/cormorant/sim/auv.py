@@ -24,6 +24,7 @@ vehicle (``blocked``). Inserted down to ``d_f + 5 mm`` counts as ``docked``.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -37,7 +38,7 @@ from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, MarineSnow
 from cormorant.sim.render import Box, Capsule, Plane, Scene, Sphere, StereoRenderer, WaterOptics
 from cormorant.sim.scenarios import Scenario
-from cormorant.sim.uaav import make_calibration
+from cormorant.sim.uaav import MAX_DT_S, make_calibration
 
 #: marker frame axes in the world: x_m = -y_w, y_m = -z_w, z_m = +x_w
 R_WORLD_MARKER = np.column_stack([(0.0, -1.0, 0.0), (0.0, 0.0, -1.0), (1.0, 0.0, 0.0)])
@@ -58,6 +59,26 @@ EMISSION = {
 }
 
 
+PANEL_TEXEL_M = 0.0008
+PANEL_HALF_M = (0.45, 0.6)
+
+
+@functools.lru_cache(maxsize=4)
+def _auv_textures(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The station face (with its holes) and detail textures of a seed (read-only, shared)."""
+    r_tex = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[3])
+    texel = PANEL_TEXEL_M
+    hx, hy = PANEL_HALF_M
+    holes_px = [(int((-py + hx) / texel), int((-pz + hy) / texel)) for py, pz in POLES_YZ_M]
+    face = textures.panel_texture(
+        r_tex, int(2 * hy / texel), int(2 * hx / texel), texel, holes_px, HOLE_RADIUS_M
+    )
+    box, pole = textures.detail_texture(r_tex), textures.detail_texture(r_tex)
+    for a in (face, box, pole):
+        a.setflags(write=False)
+    return face, box, pole
+
+
 class AuvWorld:
     profile = "auv"
 
@@ -69,7 +90,7 @@ class AuvWorld:
         a = scenario.auv
         self.a = a
         streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
-        r_phys, r_nav, r_render, r_tex, r_fx, r_press = streams
+        r_phys, r_nav, r_render, _r_tex, r_fx, r_press = streams
         self.rng_nav = r_nav
         self.rng_press = r_press
         self.marker = load_marker_model(a.marker)
@@ -114,22 +135,9 @@ class AuvWorld:
         w = scenario.water
         self.snow = MarineSnow(r_fx, w.snow_per_m3, (0.6, 0.6, 0.45), w.current_mps)
         self.bubbles = Bubbles(r_fx, w.bubbles_per_s, (-1.0, -0.5, -0.6), (-0.1, 0.5, 0.6))
-        texel = 0.0008
-        self.panel_half = (0.45, 0.6)  # local x (right), y (down) half extents
-        holes_px = []
-        for py, pz in POLES_YZ_M:
-            lx, ly = -py, -pz  # plane local coordinates of the hole centre
-            holes_px.append(
-                (int((lx + self.panel_half[0]) / texel), int((ly + self.panel_half[1]) / texel))
-            )
-        face = textures.panel_texture(
-            r_tex,
-            int(2 * self.panel_half[1] / texel),
-            int(2 * self.panel_half[0] / texel),
-            texel,
-            holes_px,
-            HOLE_RADIUS_M,
-        )
+        texel = PANEL_TEXEL_M
+        self.panel_half = PANEL_HALF_M  # local x (right), y (down) half extents
+        face, self.box_detail, self.pole_detail = _auv_textures(seed)
         self.face_plane = Plane(
             g.pose(R_WORLD_MARKER, (FACE_X_M, 0.0, 0.0)),
             face,
@@ -138,8 +146,6 @@ class AuvWorld:
             -self.panel_half[1],
             key="face",
         )
-        self.box_detail = textures.detail_texture(r_tex)
-        self.pole_detail = textures.detail_texture(r_tex)
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         self.renderer = StereoRenderer(self.calibration, optics, r_render)
 
@@ -166,8 +172,14 @@ class AuvWorld:
         return float(-self.pos[0])
 
     def step(self, dt: float) -> None:
+        """Advance by dt seconds; a dt above 5 ms is split into equal sub-steps <= 5 ms."""
         if dt <= 0:
             return
+        n = max(1, math.ceil(dt / MAX_DT_S - 1e-9))
+        for _ in range(n):
+            self._step(dt / n)
+
+    def _step(self, dt: float) -> None:
         self._t += dt
         self._dynamics(dt)
         self._contacts(dt)

@@ -168,7 +168,7 @@ class StereoRenderer:
         calibration: StereoCalibration,
         optics: WaterOptics,
         rng: np.random.Generator,
-        noise_bank: int = 6,
+        noise_bank: int = 8,
     ) -> None:
         self.calibration = calibration
         self.optics = optics
@@ -188,8 +188,9 @@ class StereoRenderer:
             # each noise image as its positive and negative parts, so that adding it is two
             # saturating uint8 operations
             self._noise = []
-            for _ in range(2 * noise_bank):
-                n = np.clip(np.round(rng.normal(0, optics.noise_dn, (h, w, 3))), -127, 127)
+            for _ in range(noise_bank):
+                n = rng.standard_normal((h, w, 3), dtype=np.float32) * np.float32(optics.noise_dn)
+                n = np.clip(np.round(n), -127, 127)
                 self._noise.append(
                     (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
                 )

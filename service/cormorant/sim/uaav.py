@@ -19,6 +19,7 @@ the load rises without a hold).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -36,6 +37,7 @@ from cormorant.sim.scenarios import CameraConfig, Scenario
 JAW_THICK_M = 0.03
 JAW_HEIGHT_M = 0.045
 GONE_HEIGHT_M = 0.5
+MAX_DT_S = 0.005  # the physics step never exceeds 5 ms
 
 
 def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) -> StereoCalibration:
@@ -45,6 +47,24 @@ def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) ->
     calib.D_l = np.asarray(cam.distortion, np.float64)
     calib.D_r = np.asarray(cam.distortion, np.float64)
     return calib
+
+
+DECK_TEXEL_M = 0.0006
+DECK_SIZE_M = (0.70, 0.80)
+
+
+@functools.lru_cache(maxsize=4)
+def _uaav_textures(seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """The surfaces of a seed's station (read-only, so worlds of one seed share them)."""
+    r_tex = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[3])
+    texel = DECK_TEXEL_M
+    w, h = DECK_SIZE_M
+    deck = textures.platform_texture(r_tex, int(h / texel), int(w / texel), texel)
+    sand = textures.sand_texture(r_tex, 700, 700)
+    details = tuple(textures.detail_texture(r_tex) for _ in range(3))
+    for a in (deck, sand, *details):
+        a.setflags(write=False)
+    return deck, sand, details
 
 
 class BandNoise:
@@ -90,7 +110,7 @@ class UaavWorld:
         self.u = u
         ss = np.random.SeedSequence(seed)
         streams = [np.random.default_rng(s) for s in ss.spawn(6)]
-        r_phys, r_press, r_render, r_tex, r_fx, r_net = streams
+        r_phys, r_press, r_render, _r_tex, r_fx, r_net = streams
         self.rng = r_phys
         self.rng_press = r_press
         cam = scenario.camera
@@ -135,17 +155,14 @@ class UaavWorld:
         self.net = DriftingNet(r_net, scenario.net) if scenario.net.enabled else None
 
         # static scene and textures
-        texel = 0.0006
-        deck_w, deck_h = 0.70, 0.80
-        deck_tex = textures.platform_texture(r_tex, int(deck_h / texel), int(deck_w / texel), texel)
-        sand = textures.sand_texture(r_tex, 700, 700)
+        texel = DECK_TEXEL_M
+        deck_w = DECK_SIZE_M[0]
+        deck_tex, sand, details = _uaav_textures(seed)
         self.planes = [
             Plane(g.pose(), deck_tex, texel, -deck_w / 2, -0.40, key="deck"),
             Plane(g.pose(t=(0, 0, -0.30)), sand, 0.003, -1.05, -1.05, key="sand"),
         ]
-        self.skid_detail = textures.detail_texture(r_tex)
-        self.jaw_detail = textures.detail_texture(r_tex)
-        self.debris_detail = textures.detail_texture(r_tex)
+        self.skid_detail, self.jaw_detail, self.debris_detail = details
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         self.renderer = StereoRenderer(self.calibration, optics, r_render)
 
@@ -160,8 +177,14 @@ class UaavWorld:
         return self.phase == "gone" and self._t - self.phase_t0 > 1.0
 
     def step(self, dt: float) -> None:
+        """Advance by dt seconds; a dt above 5 ms is split into equal sub-steps <= 5 ms."""
         if dt <= 0:
             return
+        n = max(1, math.ceil(dt / MAX_DT_S - 1e-9))
+        for _ in range(n):
+            self._step(dt / n)
+
+    def _step(self, dt: float) -> None:
         self._t += dt
         self._vehicle(dt)
         width = self._object_width() if self._between_jaws() else None
