@@ -25,6 +25,39 @@ M = TypeVar("M", bound=Message)
 log = logging.getLogger("cormorant.bus")
 
 
+#: decisions and commands must not be lost when the link is saturated by images: they block
+#: rather than drop, go first, and are sent at once (express) instead of batched
+_DECISION_KEYS = (
+    "state",
+    "event",
+    "operator/cmd",
+    "actuator/clamp/cmd",
+    "actuator/thrusters/cmd",
+    "sensor/nav/reset",
+)
+#: bulky streams yield to everything else and are dropped first under congestion
+_BULK_KEYS = ("sensor/stereo", "perception/gear/cloud")
+
+
+def publisher_qos(suffix: str) -> dict[str, Any]:
+    """Zenoh publisher options (priority, congestion control, express) for a key suffix."""
+    if suffix in _DECISION_KEYS:
+        return {
+            "priority": zenoh.Priority.INTERACTIVE_HIGH,
+            "congestion_control": zenoh.CongestionControl.BLOCK,
+            "express": True,
+        }
+    if suffix in _BULK_KEYS:
+        return {
+            "priority": zenoh.Priority.DATA_LOW,
+            "congestion_control": zenoh.CongestionControl.DROP,
+        }
+    return {
+        "priority": zenoh.Priority.DATA_HIGH,
+        "congestion_control": zenoh.CongestionControl.DROP,
+    }
+
+
 class BusError(RuntimeError):
     """The bus cannot be opened or used; the message says why in one line."""
 
@@ -81,7 +114,10 @@ class Bus:
         with self._lock:
             pub = self._publishers.get(key)
             if pub is None:
-                pub = self.session.declare_publisher(key, encoding=encoding)
+                qos = (
+                    publisher_qos(self.keys.suffix(key)) if key.startswith(self.keys.prefix) else {}
+                )
+                pub = self.session.declare_publisher(key, encoding=encoding, **qos)
                 self._publishers[key] = pub
             return pub
 
