@@ -38,9 +38,14 @@ def wait_for(pred, timeout: float = 5.0) -> bool:
     return pred()
 
 
-def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    env = dict(os.environ, CORMORANT_CONFIG="")
-    env.pop("CORMORANT_CONFIG")
+def cli_env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CORMORANT_")}
+    env.update(extra)
+    return env
+
+
+def run_cli(*args: str, timeout: float = 60.0, **env_extra: str) -> subprocess.CompletedProcess:
+    env = cli_env(**env_extra)
     return subprocess.run(
         [*CLI, "driver", *args], capture_output=True, text=True, timeout=timeout, env=env
     )
@@ -203,3 +208,50 @@ def test_settings_defaults_are_documented() -> None:
     d = Settings().drivers
     assert d.pressure_rate_hz >= 100 and d.nav_rate_hz >= 10 and d.clamp_status_rate_hz >= 20
     assert d.truth_rate_hz >= 30 and d.station_dt_s <= 0.005 and d.serial_baud == 921600
+
+
+def test_station_serves_an_emulated_esp32_to_the_real_driver() -> None:
+    """`driver station --emulate esp32`: the world behind a pty; `driver esp32 --hardware`
+    reads its pressure and drives its clamp like the real board."""
+    port = free_port()
+    station = subprocess.Popen(
+        [*CLI, "driver", "station", "--emulate", "esp32", "--listen", f"tcp/127.0.0.1:{port}"]
+        + ["--duration", "20"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cli_env(CORMORANT_DRIVERS__STEREO_RATE_HZ="5"),  # rendering is not under test
+    )
+    try:
+        path = None
+        end = time.monotonic() + 20
+        while path is None and time.monotonic() < end:
+            line = station.stdout.readline()  # type: ignore[union-attr]
+            if not line:
+                break
+            if line.startswith("esp32 emulated on "):
+                path = line.split(" on ", 1)[1].strip()
+        assert path, station.stderr.read() if station.poll() is not None else "no pty printed"
+        res = run_cli(
+            "esp32",
+            "--hardware",
+            "--port",
+            path,
+            "--duration",
+            "2",
+            "-e",
+            f"tcp/127.0.0.1:{port}",
+            # two processes sharing a loaded machine: the one-ESP32 timing is not under test
+            CORMORANT_DRIVERS__COMM_TIMEOUT_S="2.0",
+        )
+        assert res.returncode == 0, res.stderr
+        stats = json.loads(res.stdout.strip().splitlines()[-1])
+        assert stats["pressure"]["published"] >= 200, stats
+        assert stats["pressure"]["errors"] == 0, stats
+        assert stats["clamp"]["published"] >= 40 and stats["clamp"]["errors"] == 0
+    finally:
+        station.send_signal(signal.SIGTERM)
+        out, _ = station.communicate(timeout=10)
+    assert station.returncode == 0
+    sim = json.loads(out.strip().splitlines()[-1])
+    assert "pressure" not in sim and "clamp" not in sim and "stereo" in sim

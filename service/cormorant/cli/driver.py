@@ -160,6 +160,12 @@ def register(app: typer.Typer) -> None:
         duration: float = typer.Option(
             0.0, "--duration", help="stop after this many seconds (0 = run)"
         ),
+        emulate: list[str] = typer.Option(
+            None,
+            "--emulate",
+            help="station only: serve esp32 | nav | thrusters on a pty backed by the world "
+            "(instead of the twin), for the real serial drivers",
+        ),
     ) -> None:
         """Run one device driver (or the simulated station) on the bus until interrupted."""
         from cormorant.cli import fail
@@ -204,6 +210,12 @@ def register(app: typer.Typer) -> None:
             settings.sim.scenario = scenario
         if seed is not None:
             settings.sim.seed = seed
+        emulated = list(dict.fromkeys(emulate or []))
+        for e in emulated:
+            if e not in EMULATED:
+                fail(f"--emulate {e!r}: one of {', '.join(EMULATED)}")
+        if emulated and name != "station":
+            fail("--emulate is for the station")
         devices = ("pressure", "clamp") if name == "esp32" else (name,)
         if name == "station":
             use_sim = True
@@ -231,12 +243,18 @@ def register(app: typer.Typer) -> None:
                         bus,
                         settings,
                         clock,
-                        devices=DEVICES if name == "station" else devices,
+                        devices=_station_devices(DEVICES, emulated)
+                        if name == "station"
+                        else devices,
                         loop_trials=name == "station",
                     )
                 except Exception as exc:  # a world that cannot be built: one line
                     fail(f"cannot build the simulated world: {str(exc).splitlines()[0]}")
                 nodes = [station]
+                for e in emulated:
+                    emu, path = _emulator(e, station, settings, clock)
+                    nodes.append(emu)
+                    typer.echo(f"{e} emulated on {path}")
             else:
                 nodes = [cls(bus, settings, clock, factory) for cls, factory in hardware]
             for n in nodes:
@@ -264,6 +282,56 @@ def register(app: typer.Typer) -> None:
                 session.close()
             except Exception:
                 pass
+
+
+EMULATED = {"esp32": ("pressure", "clamp"), "nav": ("nav",), "thrusters": ("thrusters",)}
+
+
+def _station_devices(all_devices: tuple[str, ...], emulated: list[str]) -> tuple[str, ...]:
+    gone = {d for e in emulated for d in EMULATED[e]}
+    return tuple(d for d in all_devices if d not in gone)
+
+
+class _Emulator:
+    """An emulator on a pty as a node of this command (start/close)."""
+
+    def __init__(self, emu: Any) -> None:
+        self.emu = emu
+
+    def start(self) -> None:
+        self.emu.start()
+
+    def close(self) -> None:
+        self.emu.close()
+
+
+def _emulator(kind: str, station: Any, settings: Any, clock: Any) -> tuple[_Emulator, str]:
+    """The device side of ``kind`` on a fresh pty, backed by the station's world."""
+    from cormorant.drivers.esp32_emulator import Esp32Emulator, open_pty
+    from cormorant.drivers.nav import NavEmulator
+    from cormorant.drivers.thrusters import ThrusterEmulator
+
+    master, slave, path = open_pty()
+    w, c = station.world, settings.clamp
+    emu: Any
+    if kind == "esp32":
+        emu = Esp32Emulator.for_world(
+            master,
+            w,
+            clock,
+            c.gap_open_m,
+            c.gap_min_m,
+            sample_rate_hz=settings.drivers.pressure_rate_hz,
+            status_rate_hz=settings.drivers.clamp_status_rate_hz,
+        )
+    elif kind == "nav":
+        emu = NavEmulator(master, clock=clock, world=w, rate_hz=settings.drivers.nav_rate_hz)
+    else:
+        emu = ThrusterEmulator(
+            master, clock=clock, world=w, timeout_s=settings.drivers.thrusters_timeout_s
+        )
+    emu.adopt(master, slave)
+    return _Emulator(emu), path
 
 
 def _stats(nodes: list[Any]) -> dict[str, Any]:

@@ -143,12 +143,16 @@ class LineEmulator:
                 pass
         self._owned_fds.clear()
 
+    def adopt(self, *fds: int) -> None:
+        """Close these descriptors (e.g. the pty's two ends) when the emulator closes."""
+        self._owned_fds.extend(fds)
+
     @classmethod
     def on_pty(cls, *args: object, **kw: object):  # type: ignore[no-untyped-def]
         """Build the emulator on a fresh pty; returns (emulator, slave path). Not started."""
         master, slave, path = open_pty()
         emu = cls(master, *args, **kw)  # type: ignore[arg-type]
-        emu._owned_fds = [master, slave]
+        emu.adopt(master, slave)
         return emu, path
 
 
@@ -310,6 +314,8 @@ class WorldMechanism:
 # -- the emulator -------------------------------------------------------------------------------
 class Esp32Emulator(LineEmulator):
     """The ESP32 firmware's behaviour on a file descriptor (see the module docstring)."""
+
+    period_s = 0.002  # ticks at 500 Hz: a 200 Hz stream without burning a core
 
     def __init__(
         self,

@@ -206,6 +206,8 @@ class DriftingNavModel:
 class NavEmulator(LineEmulator):
     """The INS/DVL's side of the nav protocol, on a file descriptor."""
 
+    period_s = 0.005
+
     def __init__(
         self,
         fd: int,

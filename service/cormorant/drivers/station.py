@@ -56,6 +56,24 @@ class LockedWorld:
     def __init__(self, world: SimWorld, lock: threading.RLock | None = None) -> None:
         self.world = world
         self.lock = lock or threading.RLock()
+        self._held: dict[str, Any] = {}
+
+    def _sample(self, key: str, read: Callable[[], Any]) -> Any:
+        """Sample and hold: a read while the renderer holds the world (tens of ms) gets the
+        last value instead of waiting, as an ADC keeps sampling whatever the camera does. The
+        value is still the world's: it cannot step while the lock is held."""
+        if self.lock.acquire(timeout=0.002):
+            try:
+                value = read()
+            finally:
+                self.lock.release()
+            self._held[key] = value
+            return value
+        if key in self._held:
+            return self._held[key]
+        with self.lock:
+            value = self._held[key] = read()
+            return value
 
     def __getattr__(self, name: str) -> Any:  # profile, scenario, calibration, extras
         return getattr(self.world, name)
@@ -82,20 +100,17 @@ class LockedWorld:
             return self.world.render_stereo()
 
     def pressure_forces_n(self) -> tuple[float, float, float, float]:
-        with self.lock:
-            return self.world.pressure_forces_n()
+        return self._sample("pressure_forces_n", self.world.pressure_forces_n)
 
     def clamp_command(self, cmd: ClampCmd) -> None:
         with self.lock:
             self.world.clamp_command(cmd)
 
     def clamp_status(self) -> ClampStatus:
-        with self.lock:
-            return self.world.clamp_status()
+        return self._sample("clamp_status", self.world.clamp_status)
 
     def nav_pose(self) -> NavPose:
-        with self.lock:
-            return self.world.nav_pose()
+        return self._sample("nav_pose", self.world.nav_pose)
 
     def nav_reset(self, reset: NavReset) -> None:
         with self.lock:
@@ -106,8 +121,7 @@ class LockedWorld:
             self.world.thruster_command(cmd)
 
     def truth(self) -> SimTruth:
-        with self.lock:
-            return self.world.truth()
+        return self._sample("truth", self.world.truth)  # exact: the world cannot step meanwhile
 
     def finished(self) -> bool:
         with self.lock:
@@ -414,6 +428,7 @@ class SimStation:
         new = self._make_world(self.scenario, self.seed)
         with self.world.lock:
             self.world.world = new
+            self.world._held.clear()
             self._t_start = self.clock.now()
             self._world_t0 = new.t
             self._faults = self._load_faults()

@@ -100,6 +100,8 @@ class SimThrusters:
 class ThrusterEmulator(LineEmulator):
     """The thruster controller's side of the protocol, with its command timeout."""
 
+    period_s = 0.005
+
     def __init__(
         self,
         fd: int,
