@@ -17,8 +17,9 @@
    within 10 mm and 3 deg, fraction with fitness >= 0.3.
 2. time per frame on one core: image preparation (rectify, HSV, masks) and evolution with the
    wall-clock time box of the bus node, against the 33 ms frame period, and generations per frame.
-3. an approach run (1.0 m -> 0.22 m at 30 mm/s with sway and yaw, the seed 001 docking): fraction
-   of frames with fitness >= 0.3 (goal >= 99 %).
+3. a simulated docking run: the simulator's ``auv-iterative`` world (its own renderer, water and
+   vehicle dynamics) in closed loop on RM-GA's estimates with the P control of eqs 2-5 and the
+   conditions of eq 6: fraction of frames with fitness >= 0.3 (goal >= 99 %), errors to the truth.
 """
 
 from __future__ import annotations
@@ -200,24 +201,68 @@ def timing(model, cal, geom, n=60):
     return np.array(prep), np.array(total), np.array(gens), gen_ms
 
 
-def approach(model, cal, geom, gens, seed=11):
-    """Seed 001's docking: 1.0 m -> 0.22 m at 30 mm/s with sway and yaw; fitness >= 0.3 share."""
-    renderer = StereoRenderer(cal, CONDITIONS["clean"], np.random.default_rng(seed))
-    ms = MarkerScene(model, "clean", np.random.default_rng(seed))
-    ga = RMGA(model, geom, MarkerConfig(generations_per_frame=gens, seed=seed))
-    gates = HueGates()
-    fits, pe = [], []
-    n = int((1.0 - 0.22) / 0.03 / FRAME_S)
-    for k in range(0, n, 2):  # every other frame (the GA sees 15 Hz: a harder test)
-        t = k * FRAME_S
-        p = np.array([0.03 * np.sin(0.5 * t), 0.02 * np.sin(0.37 * t), 1.0 - 0.03 * t])
-        q = quat_from_rotvec(np.radians([0.0, 4.0 * np.sin(0.3 * t), 0.0]))
-        left, right = renderer.render(np.eye(4), ms.scene(p, q))
-        e = ga.track(prepare_frame(left, right, geom, model, gates))
-        fits.append(e.fitness)
-        pe.append(errors(e, p, q)[0])
-    fits = np.array(fits)
-    return fits, np.array(pe)
+def docking_run(model, gens: int, seconds: float, seed: int = 1):
+    """The simulator's ``auv-iterative`` world in closed loop on RM-GA's estimates (eqs 2-6).
+
+    Servo to d_s = 0.6 m, hold the conditions 165 ms, advance at 30 mm/s to d_f = 0.22 m, hold,
+    launch back to d_s, repeat: every camera frame (30 Hz) is rendered, tracked (fixed budget)
+    and fed to the P control. Returns per-frame fitness, position / rotation errors against the
+    truth, the camera-to-marker distance, and the number of completed dockings.
+    """
+    from cormorant.config import Settings
+    from cormorant.control.docking import HoldTimer, check_conditions, make_setpoint
+    from cormorant.control.servo import marker_rel_pose, p_control
+    from cormorant.msgs.types import ThrusterCmd
+    from cormorant.sim import make_world
+
+    world = make_world("auv-iterative", seed=seed)
+    geom = StereoGeometry(world.calibration)
+    cfg = MarkerConfig(generations_per_frame=gens, seed=seed)
+    ga = RMGA(model, geom, cfg)
+    gates = HueGates.of(cfg)
+    ctrl = Settings().control
+    sp = make_setpoint(ctrl)
+    hold = HoldTimer(ctrl.hold_s)
+    docked_since = None
+    rows = []
+    steps = int(round(FRAME_S / 0.005))
+    for _ in range(int(seconds / FRAME_S)):
+        for _ in range(steps):
+            world.step(FRAME_S / steps)
+        now = world.t
+        left, right = world.render_stereo()
+        est = ga.track(prepare_frame(left, right, geom, model, gates, stamp=now))
+        tr = world.truth()
+        p, q = np.array(tr.marker_position_m), np.array(tr.marker_quaternion_xyzw)
+        pe, re = errors(est, p, q)
+        rows.append((est.fitness, pe, re, float(tr.extras["distance_m"])))
+        if not est.detected:
+            world.thruster_command(ThrusterCmd(stamp=now, mode=0))
+            continue
+        rel = marker_rel_pose(tuple(est.position_m), tuple(est.quaternion_xyzw))
+        x_d = sp.update(now)
+        if sp.mode == "hold" and sp.at_d_s and hold.update(check_conditions(rel, ctrl).ok, now):
+            sp.advance(now)
+        if sp.at_d_f and sp.mode == "advance":
+            docked_since = docked_since or now
+            if now - docked_since >= 1.0:
+                sp.launch(now)
+                docked_since = None
+        if sp.mode == "launch" and sp.at_d_s:
+            sp.restart()
+            hold.reset()
+        v = p_control(rel, x_d, ctrl)
+        world.thruster_command(
+            ThrusterCmd(
+                stamp=now,
+                surge_mps=v.surge_mps,
+                sway_mps=v.sway_mps,
+                heave_mps=v.heave_mps,
+                yaw_radps=v.yaw_radps,
+                mode=32,
+            )
+        )
+    return np.array(rows), int(world.truth().extras["dockings"])
 
 
 def main() -> None:
@@ -260,12 +305,18 @@ def main() -> None:
                 flush=True,
             )
 
-    fits, pe = approach(model, cal, geom, gens)
-    print("\n## approach run 1.0 -> 0.22 m (seed 001 docking), RM-GA")
+    seconds = 20.0 if quick else 45.0
+    rows, _ = docking_run(model, gens, seconds)
+    fit, pe, re, dist = rows.T
+    print(f"\n## simulated docking run (auv-iterative, closed loop on RM-GA, {seconds:.0f} s)")
     print(
-        f"frames {len(fits)}, fitness >= 0.3 on {np.mean(fits >= 0.3):.1%}, "
-        f"min fitness {fits.min():.2f}, position error median {np.median(pe):.1f} mm "
-        f"p95 {np.percentile(pe, 95):.1f} mm"
+        f"frames {len(fit)}, range {dist.min():.2f}-{dist.max():.2f} m, "
+        f"fitness >= 0.3 on {np.mean(fit >= 0.3):.1%} (after the first second "
+        f"{np.mean(fit[30:] >= 0.3):.1%}), min fitness {fit[30:].min():.2f}"
+    )
+    print(
+        f"position error median {np.median(pe[30:]):.1f} mm p95 {np.percentile(pe[30:], 95):.1f}"
+        f" mm, rotation median {np.median(re[30:]):.2f} deg p95 {np.percentile(re[30:], 95):.2f}"
     )
 
 

@@ -241,6 +241,22 @@ class RMGA:
             projected_px=projected,
         )
 
+    def start_near(
+        self,
+        position_m: np.ndarray,
+        quat_xyzw: np.ndarray,
+        sigma_m: float = 0.03,
+        sigma_rad: float = np.radians(8.0),
+    ) -> None:
+        """Seed the population around a pose known roughly (from navigation, or a last fix)."""
+        n = self.cfg.population
+        pos = np.asarray(position_m, float)[None] + self.rng.normal(0, sigma_m, (n, 3))
+        quat = perturb_quat(np.tile(normalize_quat(np.asarray(quat_xyzw, float)), (n, 1)),
+                            sigma_rad, self.rng)  # fmt: skip
+        self.pos, self.quat = self._clip(pos), quat
+        self.fit = np.full(n, -1.0)
+        self.lost = 0
+
     def reset(self) -> None:
         """Forget the population (a new trial, a new vehicle)."""
         self.pos, self.quat = self.seed(self.cfg.population)
