@@ -107,7 +107,7 @@ class StereoCalibration:
             raise CalibrationError(f"calibration file {p} does not exist")
         try:
             fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-        except cv2.error as exc:
+        except (cv2.error, SystemError) as exc:  # SystemError: a non-FileStorage file
             raise CalibrationError(
                 f"calibration file {p} is not OpenCV FileStorage: {exc}"
             ) from exc

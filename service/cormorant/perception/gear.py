@@ -123,17 +123,26 @@ def axis_distance(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def _robust_gn(
-    fun, x0: np.ndarray, iters: int = 12, eps: float = 1e-6
+    fun, x0: np.ndarray, iters: int = 12, eps: float = 1e-6, tukey_after: int = 3
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt with Huber weights (scale from the MAD) and a numeric Jacobian."""
+    """Levenberg-Marquardt with robust weights (scale from the MAD) and a numeric Jacobian.
+
+    Huber weights for the first ``tukey_after`` iterations (a wide basin), then Tukey's
+    biweight, which gives points of a neighbouring structure (a jaw the skid touches) no weight.
+    The scale never drops below 0.3 mm, the depth noise floor.
+    """
     x = x0.astype(np.float64).copy()
     lam = 1e-3
     r = fun(x)
-    for _ in range(iters):
-        s = 1.4826 * float(np.median(np.abs(r))) + 1e-5
-        c = 1.345 * s
+    for it in range(iters):
+        s = max(1.4826 * float(np.median(np.abs(r))), 3e-4)
         a = np.abs(r)
-        w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
+        if it < tukey_after:
+            c = 1.345 * s
+            w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
+        else:
+            c = 4.685 * s
+            w = np.where(a < c, (1.0 - (a / c) ** 2) ** 2, 0.0)
         J = np.empty((r.size, x.size))
         for j in range(x.size):
             dx = np.zeros_like(x)
@@ -218,6 +227,7 @@ class Strip:
     lo: float
     hi: float
     votes: float
+    half_m: float = 0.0  # half width at half the peak: about the skid radius seen from above
 
 
 def _strips(h: np.ndarray, lo: float, bin_m: float, wbin: int, rmax_bins: int) -> list[Strip]:
@@ -241,162 +251,261 @@ def _strips(h: np.ndarray, lo: float, bin_m: float, wbin: int, rmax_bins: int) -
         while k1 < nb - 1 and k1 - i < rmax_bins and h[k1 + 1] > 0.1 * peak:
             k1 += 1
         used[max(0, k0 - half) : k1 + half + 1] = True
+        above = np.nonzero(h[k0 : k1 + 1] >= 0.5 * peak)[0]
+        fw = (above[-1] - above[0] + 1) * bin_m if above.size else bin_m
         out.append(
-            Strip(lo + (i + 0.5) * bin_m, lo + k0 * bin_m, lo + (k1 + 1) * bin_m, float(sm[i]))
+            Strip(
+                lo + (i + 0.5) * bin_m,
+                lo + k0 * bin_m,
+                lo + (k1 + 1) * bin_m,
+                float(sm[i]),
+                0.5 * fw,
+            )
         )
         if len(out) >= 6:
             break
     return out
 
 
-def _strip_pairs(
-    q: np.ndarray, cfg: GearConfig, angles: int = 180, bin_m: float = 0.002, top: int = 8
-) -> list[tuple[float, Strip, Strip, float]]:
-    """Candidate (angle, strip 1, strip 2, votes): parallel strips at a spacing of the prior.
-
-    Best first. A pair's votes are those of its weaker strip, so both skids must be there.
-    """
+def _angle_hist(q: np.ndarray, bin_m: float, angles: int = 180):
+    """Offset histograms of plane points across every direction: (angles, hist, lo)."""
     th = np.linspace(0.0, np.pi, angles, endpoint=False)
-    m = np.stack([-np.sin(th), np.cos(th)], axis=1)  # (A, 2) across-strip directions
-    rho = q @ m.T  # (N, A)
+    m = np.stack([-np.sin(th), np.cos(th)], axis=1)
+    rho = q @ m.T
     lo, hi = float(rho.min()), float(rho.max())
     nb = int(np.ceil((hi - lo) / bin_m)) + 1
     idx = np.clip(((rho - lo) / bin_m).astype(np.int64), 0, nb - 1)
     flat = (np.arange(angles)[None, :] * nb + idx).ravel()
     hist = np.bincount(flat, minlength=angles * nb).reshape(angles, nb).astype(np.float64)
-    # votes within a skid's width (the smallest skid fits inside, a big one piles up too)
+    return th, hist, lo
+
+
+def split_strips(
+    q: np.ndarray, cfg: GearConfig, bin_m: float = 0.002, directions: int = 3, per_dir: int = 3
+) -> tuple[list[tuple[float, Strip]], float]:
+    """Straight strips inside one structure: ([(direction, strip)], share of points they hold).
+
+    Directions are where the points' offsets across them pile up most sharply (a Hough vote over
+    in-plane directions, local maxima at least 10 deg apart); the strips are the peaks of that
+    direction's offset histogram with their bounds. A skid touching a jaw gives two directions,
+    two skids joined by struts two strips of one direction, a net many weak ones.
+    """
+    th, hist, lo = _angle_hist(q, bin_m)
     wbin = max(3, int(round((cfg.skid_radius_min_m + cfg.skid_radius_max_m) / bin_m)) | 1)
     cs = np.cumsum(np.pad(hist, ((0, 0), (wbin, wbin))), axis=1)
+    nb = hist.shape[1]
     sm = cs[:, wbin + wbin // 2 : wbin + wbin // 2 + nb] - cs[:, wbin // 2 : wbin // 2 + nb]
+    score = sm.max(axis=1)
     rmax_bins = int(np.ceil((cfg.skid_radius_max_m + 0.002) / bin_m))
-    ker = np.array([0.25, 0.5, 0.25])
-    cands: list[tuple[float, Strip, Strip, float]] = []
-    for a in np.nonzero(sm.max(axis=1) > 0)[0]:
-        strips = _strips(np.convolve(hist[a], ker, mode="same"), lo, bin_m, wbin, rmax_bins)
-        for i, s1 in enumerate(strips):
-            for s2 in strips[i + 1 :]:
-                sep = abs(s2.rho - s1.rho)
-                if cfg.spacing_min_m <= sep <= cfg.spacing_max_m:
-                    a1, a2 = (s1, s2) if s1.rho < s2.rho else (s2, s1)
-                    cands.append((float(th[a]), a1, a2, min(s1.votes, s2.votes)))
-    cands.sort(key=lambda c: -c[3])
-    # non-maximum suppression: the same pair seen from a neighbouring direction is one candidate
-    kept: list[tuple[float, Strip, Strip, float]] = []
-    for c in cands:
-        dup = False
-        for k in kept:
-            dth = min(abs(c[0] - k[0]), np.pi - abs(c[0] - k[0]))
-            same = abs(c[1].rho - k[1].rho) < 0.015 and abs(c[2].rho - k[2].rho) < 0.015
-            if dth < np.radians(4) and same:
-                dup = True
-                break
-        if not dup:
-            kept.append(c)
-        if len(kept) >= top:
+    m_all = np.stack([-np.sin(th), np.cos(th)], axis=1)
+    out: list[tuple[float, Strip]] = []
+    held = np.zeros(q.shape[0], bool)
+    taken: list[float] = []
+    for a in np.argsort(-score):
+        if len(taken) >= directions or score[a] < 0.15 * score.max():
             break
-    cands = kept
-    cands.sort(key=lambda c: -c[3])
-    return cands[:top]
+        if any(min(abs(th[a] - t), np.pi - abs(th[a] - t)) < np.radians(10) for t in taken):
+            continue
+        taken.append(float(th[a]))
+        smooth = np.convolve(hist[a], np.array([0.25, 0.5, 0.25]), mode="same")
+        rho = q @ m_all[a]
+        for st in _strips(smooth, lo, bin_m, wbin, rmax_bins)[:per_dir]:
+            if st.votes < 0.15 * score.max():
+                continue
+            out.append((float(th[a]), st))
+            held |= (rho >= st.lo) & (rho <= st.hi)
+    return out, float(held.mean()) if held.size else 0.0
 
 
 # -- 3. the whole reconstruction ----------------------------------------------------------------
-def reconstruct(P: np.ndarray, plane: Plane | None, cfg: GearConfig) -> GearFit:
-    """Fit the two-skid model to camera-frame points P (N, 3) of the fused mask, after SOR."""
+def reconstruct(
+    P: np.ndarray, plane: Plane | None, cfg: GearConfig, labels: np.ndarray | None = None
+) -> GearFit:
+    """Fit the two-skid model to camera-frame points P (N, 3) of the fused mask, after SOR.
+
+    ``labels`` (N,) says which fused instance each point came from; each instance is a candidate
+    structure. One that is not a single skid is split into straight strips (two skids joined by
+    struts, or a skid touching a jaw); one whose strips hold too little of it is mesh-like.
+    """
     n_in = int(P.shape[0])
     if n_in < 30:
-        return GearFit(False, points=n_in, rejected=None, details={"why": "too few points"})
+        return GearFit(False, points=n_in, details={"why": "too few points"})
     if plane is None:
         return GearFit(False, points=n_in, rejected="no platform plane in view to fit the skids on")
-    nrm = plane.normal
+    labels = np.zeros(n_in, np.int64) if labels is None else np.asarray(labels)
     h = plane.height_m(P)
-    P = P[h > 0.5 * cfg.height_min_m]
-    h = h[h > 0.5 * cfg.height_min_m]
+    up = h > 0.5 * cfg.height_min_m
+    P, h, labels = P[up], h[up], labels[up]
     if P.shape[0] < 30:
         return GearFit(False, points=int(P.shape[0]), details={"why": "nothing above the platform"})
-    e1, e2 = _basis(nrm)
-    q = np.stack([P @ e1, P @ e2], axis=1)
-    qv = q if q.shape[0] <= 2500 else q[np.random.default_rng(0).choice(q.shape[0], 2500, False)]
-    cands = _strip_pairs(qv, cfg)
-    if not cands:
-        return GearFit(
-            False,
-            points=int(P.shape[0]),
-            rejected="structure above the platform has no two parallel strips at a skid spacing",
-        )
+    e1, e2 = _basis(plane.normal)
+    q_all = np.stack([P @ e1, P @ e2], axis=1)
+    skids: list[Skid] = []
     reasons: list[str] = []
-    best: GearFit | None = None
-    fitted: dict[tuple[float, Strip], Skid | None] = {}
-    for theta, st1, st2, _votes in cands:
-        m2 = np.array([-np.sin(theta), np.cos(theta)])
-        d2 = np.array([np.cos(theta), np.sin(theta)])
-        u0 = d2[0] * e1 + d2[1] * e2
-        rho = q @ m2
-        skids: list[Skid] = []
-        for st in (st1, st2):
-            if (theta, st) not in fitted:
-                fitted[(theta, st)] = _fit_strip(P, h, q, rho, d2, m2, u0, st, plane, cfg)
-            sk = fitted[(theta, st)]
-            if sk is None:
-                break
+    for lab in np.unique(labels):
+        sel = labels == lab
+        if sel.sum() < 40:
+            continue
+        Pi, hi, qi = P[sel], h[sel], q_all[sel]
+        # the whole structure as one skid, seeded by its principal in-plane direction
+        qc = qi - qi.mean(axis=0)
+        w, V = np.linalg.eigh(qc.T @ qc)
+        d2 = V[:, 1]
+        theta = float(np.arctan2(d2[1], d2[0]))
+        rho = qi @ np.array([-d2[1], d2[0]])
+        q25, q50, q75 = np.quantile(rho, [0.25, 0.5, 0.75])
+        whole = Strip(
+            float(q50),
+            float(np.quantile(rho, 0.02)),
+            float(np.quantile(rho, 0.98)),
+            float(sel.sum()),
+            float(q75 - q25),
+        )
+        sk = _fit_strip(Pi, hi, qi, theta, whole, plane, cfg)
+        why = _skid_problem(sk, plane, cfg)
+        if why is None:
             skids.append(sk)
-        if len(skids) < 2:
-            reasons.append("a strip has too few points")
             continue
-        why = _check_priors(skids, plane, cfg)
-        if why:
+        strips, share = split_strips(qi, cfg)
+        if share < 0.5:
+            reasons.append(f"mesh-like structure ({share:.0%} in straight strips): {why}")
+            continue
+        found = False
+        for theta, st in strips:
+            sk = _fit_strip(Pi, hi, qi, theta, st, plane, cfg)
+            w2 = _skid_problem(sk, plane, cfg)
+            if w2 is None:
+                skids.append(sk)
+                found = True
+        if not found:
             reasons.append(why)
-            continue
-        fit = _joint_fit(skids, cfg)
+    skids, why_short = _merge_collinear(skids, plane, cfg)
+    reasons += why_short
+    best: GearFit | None = None
+    pairs = []
+    for i in range(len(skids)):
+        for j in range(i + 1, len(skids)):
+            why = _pair_problem(skids[i], skids[j], cfg)
+            if why is None:
+                score = min(len(skids[i].pts), len(skids[j].pts))
+                pairs.append((score, i, j))
+            else:
+                reasons.append(why)
+    for _score, i, j in sorted(pairs, reverse=True):
+        fit = _joint_fit([skids[i], skids[j]], cfg)
         if fit.fit_rmse_m is not None and fit.fit_rmse_m > cfg.max_fit_rmse_m:
-            reasons.append(f"joint fit rmse {fit.fit_rmse_m * 1000:.1f} mm too large")
+            reasons.append(f"joint fit rmse {fit.fit_rmse_m * 1000:.1f} mm")
             continue
-        best = fit  # candidates come best-voted first: the first that keeps the priors wins
+        clutter = _clutter_share(P, fit)
+        if clutter > CLUTTER_MAX:
+            reasons.append(
+                f"two skid-like strips with other structure over them ({clutter:.0%} of their "
+                "points; a net or debris): not trusted"
+            )
+            continue
+        best = fit
         break
     if best is None:
+        if not skids and not reasons:
+            return GearFit(False, points=int(P.shape[0]), details={"why": "no structure"})
+        if len(skids) == 1 and not pairs:
+            reasons.insert(0, "one skid-like structure, no second skid")
         return GearFit(
             False,
             points=int(P.shape[0]),
             rejected="structure above the platform breaks the gear priors: "
-            + "; ".join(reasons[:3]),
+            + "; ".join(list(dict.fromkeys(reasons))[:3]),
         )
+    best.details["skid_candidates"] = len(skids)
     return best
+
+
+def _subsample(P: np.ndarray, n: int) -> np.ndarray:
+    if P.shape[0] <= n:
+        return P
+    return P[np.random.default_rng(P.shape[0]).choice(P.shape[0], n, replace=False)]
 
 
 def _fit_strip(
     P: np.ndarray,
     h: np.ndarray,
     q: np.ndarray,
-    rho: np.ndarray,
-    d2: np.ndarray,
-    m2: np.ndarray,
-    u0: np.ndarray,
+    theta: float,
     st: Strip,
     plane: Plane,
     cfg: GearConfig,
 ) -> Skid | None:
-    """Cylinder fit of one strip's points (seeded from the strip and the plane)."""
-    sel = (rho >= st.lo - 0.002) & (rho <= st.hi + 0.002)
-    sel &= _longest_run(q @ d2, sel, gap_m=0.02)
-    if sel.sum() < 20:
+    """Cylinder fit of one strip's points, seeded from the strip's core and the plane.
+
+    The first fit uses only the strip's core (within its half width of the peak), where a
+    neighbouring structure that crosses or touches the strip contributes least; the points of
+    the wider band that lie on that cylinder are then re-selected and fitted again.
+    """
+    d2 = np.array([np.cos(theta), np.sin(theta)])
+    m2 = np.array([-np.sin(theta), np.cos(theta)])
+    e1, e2 = _basis(plane.normal)
+    u0 = d2[0] * e1 + d2[1] * e2
+    rho = q @ m2
+    t_along = q @ d2
+    r0 = float(np.clip(st.half_m, cfg.skid_radius_min_m, cfg.skid_radius_max_m))
+    core_w = max(st.half_m, cfg.skid_radius_min_m)
+    core = np.abs(rho - st.rho) <= core_w
+    core &= _longest_run(t_along, core, gap_m=0.02)
+    if core.sum() < 20:
         return None
-    Pk, hk = P[sel], h[sel]
-    full_k = Pk
-    if Pk.shape[0] > FIT_POINTS:  # the fit needs ~1000 points; extents use all
-        pick = np.random.default_rng(len(Pk)).choice(Pk.shape[0], FIT_POINTS, False)
-        Pk, hk = Pk[pick], hk[pick]
-    r0 = float(np.clip(0.5 * (st.hi - st.lo), cfg.skid_radius_min_m, cfg.skid_radius_max_m))
     # axis point: strip centre in the plane, a radius below the visible top. q are coordinates
     # along e1, e2 through the camera centre, so the plane point with coordinates q is the
     # camera's foot on the plane (-offset n) plus q1 e1 + q2 e2
-    e1, e2 = _basis(plane.normal)
-    t0 = float(np.median(q[sel] @ d2))
-    hz = max(float(np.quantile(hk, 0.9)) - r0, 0.5 * r0)
+    t0 = float(np.median(t_along[core]))
+    rc = float(np.median(rho[core]))
+    hz = max(float(np.quantile(h[core], 0.9)) - r0, 0.5 * r0)
     foot = -plane.offset_m * plane.normal
-    a0 = foot + e1 * (t0 * d2[0] + st.rho * m2[0]) + e2 * (t0 * d2[1] + st.rho * m2[1])
+    a0 = foot + e1 * (t0 * d2[0] + rc * m2[0]) + e2 * (t0 * d2[1] + rc * m2[1])
     a0 = a0 + plane.normal * hz
-    sk = fit_cylinder(Pk, a0, u0, r0, cfg.skid_radius_min_m, cfg.skid_radius_max_m)
-    sk.all_pts = full_k
+    rmin, rmax = cfg.skid_radius_min_m, cfg.skid_radius_max_m
+    sk = fit_cylinder(_subsample(P[core], FIT_POINTS), a0, u0, r0, rmin, rmax)
+    # re-select: every point of the band on this cylinder, in one run along it
+    band = np.abs(rho - st.rho) <= 2.0 * rmax + 0.004
+    res = np.abs(axis_distance(P, sk.point, sk.u) - sk.radius)
+    on = band & (res < max(3.0 * sk.rmse, 0.0015))
+    on &= _longest_run((P - sk.point) @ sk.u, on, gap_m=0.02)
+    if on.sum() < 20:
+        return None
+    sk = fit_cylinder(_subsample(P[on], FIT_POINTS), sk.point, sk.u, sk.radius, rmin, rmax)
+    sk.all_pts = P[on]
+    t = (P[on] - sk.point) @ sk.u
+    sk.t_lo, sk.t_hi = _extent(t)
     return sk
+
+
+CLUTTER_MAX = 0.15  # other points over the gear's footprint, as a share of the skids' points
+
+
+def _clutter_share(P: np.ndarray, fit: GearFit) -> float:
+    """Points that are not the skids' but lie over the gear's footprint, per skid point.
+
+    The footprint is the rectangle spanned by the two skids (spacing x length, 15 mm margin),
+    from the deck up to 0.3 m. A gear has nothing there at skid height or above it in view but
+    its skids; a net draped or drifting over strips, or clutter beside them, has.
+    """
+    if fit.center_m is None or fit.direction is None or fit.inliers is None:
+        return 1.0
+    u = fit.direction
+    c = fit.center_m
+    d = P - c
+    t = d @ u
+    v_dir = None
+    # across-skid direction in the gear plane: from the inliers' spread perpendicular to u
+    perp = (fit.inliers - c) - np.outer((fit.inliers - c) @ u, u)
+    w, V = np.linalg.eigh(perp.T @ perp)
+    v_dir = V[:, 2]
+    s_ = d @ v_dir
+    half_len = 0.5 * (fit.length_m or 0.0) + 0.015
+    half_w = 0.5 * (fit.spacing_m or 0.0) - 2.0 * (fit.radius_m or 0.0) - 0.005
+    if half_w <= 0:
+        return 0.0
+    inside = (np.abs(t) < half_len) & (np.abs(s_) < half_w)
+    return float(inside.sum()) / max(1, fit.points)
 
 
 def _longest_run(t: np.ndarray, sel: np.ndarray, gap_m: float) -> np.ndarray:
@@ -415,23 +524,82 @@ def _longest_run(t: np.ndarray, sel: np.ndarray, gap_m: float) -> np.ndarray:
     return out
 
 
-def _check_priors(sk: list[Skid], plane: Plane, cfg: GearConfig) -> str | None:
-    a, b = sk
-    for s in sk:
-        if s.rmse > cfg.max_fit_rmse_m:
-            return f"skid fit rmse {s.rmse * 1000:.1f} mm"
-        if s.length < cfg.skid_length_min_m:
-            return f"strip {s.length * 1000:.0f} mm long, shorter than a skid"
-        if not (cfg.skid_radius_min_m < s.radius < cfg.skid_radius_max_m):
-            return f"radius {s.radius * 1000:.1f} mm outside the prior"
-        ha = float(plane.height_m(s.mid[None])[0])
-        if ha < 0.5 * s.radius:
-            return f"axis {ha * 1000:.1f} mm above the deck: flat marking, not a skid"
+SEGMENT_MIN_M = 0.015  # a piece of skid seen between occluders (net strands) is at least this
+
+
+def _merge_collinear(
+    segs: list[Skid], plane: Plane, cfg: GearConfig
+) -> tuple[list[Skid], list[str]]:
+    """Join pieces of one skid (split by an occluder) and keep those long enough to be a skid."""
+    segs = sorted(segs, key=lambda s: -len(s.all_pts if s.all_pts is not None else s.pts))
+    groups: list[list[Skid]] = []
+    for s in segs:
+        for g in groups:
+            a = g[0]
+            if np.degrees(np.arccos(min(1.0, abs(float(a.u @ s.u))))) > cfg.parallel_tol_deg:
+                continue
+            if float(axis_distance(s.mid[None], a.point, a.u)[0]) > max(a.radius, 0.004):
+                continue
+            if abs(s.radius - a.radius) > cfg.radius_tol_m:
+                continue
+            g.append(s)
+            break
+        else:
+            groups.append([s])
+    out: list[Skid] = []
+    why: list[str] = []
+    for g in groups:
+        if len(g) == 1:
+            sk = g[0]
+        else:
+            pts = np.concatenate([x.all_pts if x.all_pts is not None else x.pts for x in g])
+            fit_pts = pts
+            if pts.shape[0] > FIT_POINTS:
+                pick = np.random.default_rng(len(pts)).choice(pts.shape[0], FIT_POINTS, False)
+                fit_pts = pts[pick]
+            a = g[0]
+            sk = fit_cylinder(
+                fit_pts, a.point, a.u, a.radius, cfg.skid_radius_min_m, cfg.skid_radius_max_m
+            )
+            t = (pts - sk.point) @ sk.u
+            sk.t_lo, sk.t_hi = _extent(t)
+            sk.all_pts = pts
+            w = _skid_problem(sk, plane, cfg, SEGMENT_MIN_M)
+            if w is not None:
+                why.append(w)
+                continue
+        if sk.length < cfg.skid_length_min_m:
+            why.append(f"{sk.length * 1000:.0f} mm long, shorter than a skid")
+            continue
+        out.append(sk)
+    return out, why
+
+
+def _skid_problem(
+    s: Skid | None, plane: Plane, cfg: GearConfig, min_len: float = SEGMENT_MIN_M
+) -> str | None:
+    """Why this fit is not a skid or a piece of one (None: it is)."""
+    if s is None:
+        return "too few points in a strip"
+    if s.rmse > cfg.max_fit_rmse_m:
+        return f"not a cylinder (fit rmse {s.rmse * 1000:.1f} mm)"
+    if s.length < min_len:
+        return f"{s.length * 1000:.0f} mm long, shorter than a skid"
+    if not (cfg.skid_radius_min_m < s.radius < cfg.skid_radius_max_m):
+        return f"radius {s.radius * 1000:.1f} mm outside the skid prior"
+    ha = float(plane.height_m(s.mid[None])[0])
+    if ha < 0.5 * s.radius:
+        return f"axis {ha * 1000:.1f} mm above the deck: a flat marking, not a skid"
+    return None
+
+
+def _pair_problem(a: Skid, b: Skid, cfg: GearConfig) -> str | None:
+    """Why two skids are not one gear (None: they are)."""
     if abs(a.radius - b.radius) > cfg.radius_tol_m:
         return f"unequal radii {a.radius * 1000:.1f}/{b.radius * 1000:.1f} mm"
     ang = np.degrees(np.arccos(min(1.0, abs(float(a.u @ b.u)))))
     if ang > cfg.parallel_tol_deg:
-        return f"strips {ang:.1f} deg from parallel"
+        return f"skids {ang:.1f} deg from parallel"
     u = a.u if float(a.u @ b.u) > 0 else -a.u
     dm = b.mid - a.mid
     along = abs(float(dm @ u))
@@ -484,11 +652,21 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     )
     inl = np.abs(r) < max(3.0 * scale, 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2)))
-    # centre along the skids: middle of the two skids' extents (the gear is symmetric)
-    t = (P[inl] - c) @ u
-    ta, tb = t[~side[inl]], t[side[inl]]
-    mids = [0.5 * sum(_extent(tt)) for tt in (ta, tb) if tt.size > 10]
-    lengths = [float(np.subtract(*_extent(tt)[::-1])) for tt in (ta, tb) if tt.size > 10]
+    # centre along the skids: the middle of each skid's seen extent, averaged over the two (the
+    # gear is symmetric). Pixels sample the near part of a skid far more densely than the far
+    # part, so quantiles or means along the axis are pulled towards the camera; the extreme
+    # points (after the outlier removal, the mean of the few outermost) are not.
+    Pi, si = P[inl], side[inl]
+    t = (Pi - c) @ u
+    mids, lengths = [], []
+    for sel in (~si, si):
+        ts = np.sort(t[sel])
+        if ts.size <= 20:
+            continue
+        k = max(3, ts.size // 400)
+        lo, hi = float(ts[:k].mean()), float(ts[-k:].mean())
+        mids.append(0.5 * (lo + hi))
+        lengths.append(hi - lo)
     c = c + u * float(np.mean(mids)) if mids else c
     return GearFit(
         True,

@@ -74,10 +74,18 @@ class GearPipeline:
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
         xyz = _xyz_image(depth, mask)
         keep = grid_sor(
-            xyz, mask, cfg.sor_neighbours, cfg.sor_std, max_points=cfg.max_points, rng=self._rng
+            xyz,
+            mask,
+            cfg.sor_neighbours,
+            cfg.sor_std,
+            max_points=cfg.max_points,
+            rng=np.random.default_rng(0),
         )
         P = xyz[keep].astype(np.float64)
-        fit = reconstruct(P, self.source_3d.plane, cfg)
+        label_img = np.zeros(mask.shape, np.int32)
+        for k, f in enumerate(fused):
+            label_img[f.mask] = k + 1
+        fit = reconstruct(P, self.source_3d.plane, cfg, labels=label_img[keep])
         res = self._result(fit, stamp)
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0

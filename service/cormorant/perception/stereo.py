@@ -148,7 +148,14 @@ class StereoDepth:
         """SGBM-3way disparity in pixels (float32), NaN where SGBM found none."""
         gl = left_rect if left_rect.ndim == 2 else cv2.cvtColor(left_rect, cv2.COLOR_BGR2GRAY)
         gr = right_rect if right_rect.ndim == 2 else cv2.cvtColor(right_rect, cv2.COLOR_BGR2GRAY)
-        d16 = self.sgbm.compute(gl, gr)
+        # SGBM leaves the first minDisparity + numDisparities columns empty, because it cannot
+        # search the whole range there; a black band of numDisparities columns on the left of
+        # both images lets it match every pixel whose partner is in the right image (a pixel
+        # whose partner would be in the band finds only black: no unique match, invalid)
+        pad = self.num_disparities
+        gl = cv2.copyMakeBorder(gl, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+        gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+        d16 = self.sgbm.compute(gl, gr)[:, pad:]
         d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
         d[d16 < self.min_disparity * 16] = np.nan
         return d

@@ -1,0 +1,217 @@
+"""Landing-gear perception: accuracy by condition on simulated frames, and time per frame.
+
+Run from the repository root::
+
+    python bench/perception.py              # the table of docs/benchmarks.md (a few minutes)
+    python bench/perception.py --frames 4   # quicker, fewer frames per condition
+
+Frames are rendered by the simulator (``cormorant.sim.make_world``) with seeded random landings:
+offsets |x| <= 100 mm (between the open jaws), |y| <= 150 mm, radius <= 150 mm, yaw to 38 deg. Each
+world is stepped until the gear has landed (or, for the net and the debris, for a few seconds),
+then one stereo pair is rendered and run through ``GearPipeline``. Errors are against
+``world.truth()`` in the camera frame: centre (3D distance), direction (angle, sign-free),
+spacing. Timing is the median over the same frames of the whole pipeline and of bare SGBM
+(``cv2.StereoSGBM.compute`` with the same parameters on the same rectified pair), printed as
+ratios: pipeline / SGBM and pipeline / the 33 ms frame period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FRAME_PERIOD_MS = 1000.0 / 30.0
+
+# name -> (scenario, overrides, object present)
+CONDITIONS: dict[str, tuple[str, dict, bool]] = {
+    "clean": ("uaav-nominal", {}, True),
+    "turbid": ("uaav-turbid", {}, True),
+    "bubbles": ("uaav-bubbles", {}, True),
+    "gear under net": ("uaav-nominal", {"net__enabled": True}, True),
+    "fishing net only": ("uaav-net", {}, False),
+    "debris only": ("uaav-debris", {}, False),
+}
+
+
+@dataclass
+class Row:
+    frames: int = 0
+    detected: int = 0
+    center_mm: list[float] = field(default_factory=list)
+    dir_deg: list[float] = field(default_factory=list)
+    spacing_mm: list[float] = field(default_factory=list)
+    ms: list[float] = field(default_factory=list)
+    sgbm_ms: list[float] = field(default_factory=list)
+    rejections: list[str] = field(default_factory=list)
+
+
+def landing(rng: np.random.Generator) -> dict:
+    """A random landing within the paper's envelope (150 mm radius, 38 deg)."""
+    while True:
+        x, y = rng.uniform(-0.10, 0.10), rng.uniform(-0.15, 0.15)
+        if np.hypot(x, y) <= 0.15:
+            break
+    return {
+        "offset_x_m": float(x),
+        "offset_y_m": float(y),
+        "angle_deg": float(rng.uniform(-38, 38)),
+    }
+
+
+JAW_CLEARANCE_M = 0.015  # the skids land between the open jaws, not inside them
+
+
+def gear_placement_ok(w) -> bool:
+    """The landed gear is physically between the open jaws and wholly in the picture.
+
+    The simulator lets a skid pass through a jaw (a real one would rest on it), and a landing far
+    along y puts a skid's end out of the camera's view; neither is what the accuracy table is
+    about (both are reported as limits in docs/perception-gear.md).
+    """
+    t = w.truth()
+    if t.gear_center_platform_m is None:
+        return False
+    x, y, z = t.gear_center_platform_m
+    th = t.gear_yaw_platform_rad
+    r = float(t.extras.get("skid_radius_m", 0.008))
+    half_len = 0.5 * float(t.extras.get("skid_length_m", 0.24))
+    u = np.array([-np.sin(th), np.cos(th), 0.0])
+    v = np.array([np.cos(th), np.sin(th), 0.0])
+    c = np.array([x, y, z])
+    ends = [
+        c + sv * 0.5 * t.gear_spacing_m * v + su * half_len * u for sv in (-1, 1) for su in (-1, 1)
+    ]
+    half_gap = 0.5 * (t.clamp_gap_m or 0.36)
+    if max(abs(e[0]) for e in ends) + r > half_gap - JAW_CLEARANCE_M:
+        return False
+    cal = w.calibration
+    cTp = np.linalg.inv(cal.platform_T_camera)
+    K = cal.K_l
+    for e in ends:
+        pc = cTp[:3, :3] @ e + cTp[:3, 3]
+        u_px, v_px = K[0, 0] * pc[0] / pc[2] + K[0, 2], K[1, 1] * pc[1] / pc[2] + K[1, 2]
+        if not (10 <= u_px < cal.image_width - 10 and 10 <= v_px < cal.image_height - 10):
+            return False
+    return True
+
+
+def settle(w, gear: bool) -> None:
+    if gear:
+        while w.truth().phase != "landed" and w.t < 8.0:
+            w.step(0.005)
+        for _ in range(40):  # settle 0.2 s
+            w.step(0.005)
+    else:
+        while w.t < 4.0:
+            w.step(0.005)
+
+
+def frame_of(scenario: str, overrides: dict, seed: int, gear: bool, rng=None):
+    """A rendered pair of one seeded world; with ``rng``, a random valid landing."""
+    from cormorant.sim import make_world
+
+    for _ in range(50):
+        o = dict(overrides)
+        if gear and rng is not None:
+            o.update(landing(rng))
+        w = make_world(scenario, seed=seed, **o)
+        settle(w, gear)
+        if not gear or rng is None or gear_placement_ok(w):
+            break
+    left, right = w.render_stereo()
+    return w, left, right
+
+
+def run(frames: int, seed: int) -> dict[str, Row]:
+    import cv2
+    from cormorant.perception.gear_pipeline import GearPipeline
+
+    rows: dict[str, Row] = {}
+    pipes: dict[int, GearPipeline] = {}
+    for name, (scenario, over, gear) in CONDITIONS.items():
+        row = rows.setdefault(name, Row())
+        rng = np.random.default_rng(seed * 1000 + zlib.crc32(name.encode()) % 1000)
+        for k in range(frames):
+            w, left, right = frame_of(scenario, over, seed + k, gear, rng)
+            key = id(type(w))
+            if key not in pipes:
+                pipes[key] = GearPipeline(w.calibration)
+            pipe = pipes[key]
+            pipe.process(left, right)  # warm (first-call allocations)
+            fr = pipe.process(left, right)
+            lr, rr = pipe.stereo.rectify(left, right)
+            gl, gr = cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY), cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
+            t0 = time.perf_counter()
+            pipe.stereo.sgbm.compute(gl, gr)
+            row.sgbm_ms.append((time.perf_counter() - t0) * 1000.0)
+            row.ms.append(fr.result.ms)
+            row.frames += 1
+            r, t = fr.result, w.truth()
+            if r.detected:
+                row.detected += 1
+            elif r.rejected:
+                row.rejections.append(r.rejected)
+            if r.detected and gear and t.gear_center_m is not None:
+                row.center_mm.append(
+                    float(np.linalg.norm(np.subtract(r.center_m, t.gear_center_m))) * 1000
+                )
+                cosang = abs(float(np.dot(r.direction, t.gear_direction)))
+                row.dir_deg.append(float(np.degrees(np.arccos(min(1.0, cosang)))))
+                row.spacing_mm.append(abs(r.spacing_m - t.gear_spacing_m) * 1000)
+    return rows
+
+
+def _q(v: list[float], q: float) -> str:
+    return f"{np.quantile(v, q):.2f}" if v else "-"
+
+
+def table(rows: dict[str, Row]) -> str:
+    out = [
+        "| condition | frames | detected | centre median / p95 (mm) | direction median / p95 "
+        "(deg) | spacing median / p95 (mm) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, r in rows.items():
+        out.append(
+            f"| {name} | {r.frames} | {r.detected} | "
+            f"{_q(r.center_mm, 0.5)} / {_q(r.center_mm, 0.95)}"
+            f" | {_q(r.dir_deg, 0.5)} / {_q(r.dir_deg, 0.95)} | {_q(r.spacing_mm, 0.5)} / "
+            f"{_q(r.spacing_mm, 0.95)} |"
+        )
+    allc = [v for r in rows.values() for v in r.center_mm]
+    if allc:
+        out.append(f"| all gear frames | {len(allc)} | | {_q(allc, 0.5)} / {_q(allc, 0.95)} | | |")
+    return "\n".join(out)
+
+
+def timing(rows: dict[str, Row]) -> str:
+    ms = [v for r in rows.values() for v in r.ms]
+    sg = [v for r in rows.values() for v in r.sgbm_ms]
+    pm, sm = float(np.median(ms)), float(np.median(sg))
+    return (
+        f"pipeline median {pm:.1f} ms/frame, bare SGBM median {sm:.1f} ms/frame (640x480, "
+        f"{len(ms)} frames); pipeline / SGBM = {pm / sm:.2f}, pipeline / 33 ms frame period = "
+        f"{pm / FRAME_PERIOD_MS:.2f}, SGBM / frame period = {sm / FRAME_PERIOD_MS:.2f}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=12, help="frames per condition")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    rows = run(args.frames, args.seed)
+    print(table(rows))
+    print()
+    print(timing(rows))
+    for name, r in rows.items():
+        for why in sorted(set(r.rejections))[:3]:
+            print(f"  {name}: rejected: {why}")
+
+
+if __name__ == "__main__":
+    main()

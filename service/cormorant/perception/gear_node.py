@@ -1,0 +1,161 @@
+"""The landing-gear pipeline as a bus node: ``sensor/stereo`` in, ``perception/gear`` out.
+
+Only the newest stereo pair is processed: a pair that arrives while the worker is busy replaces
+the waiting one (counted in ``dropped``), so the output never lags behind the camera by more
+than one frame, whatever the load. Every processed pair gives one ``GearResult`` (with the pair's
+stamp in ``frame_stamp`` and the processing time in ``ms``); the fitted points go out decimated
+on ``perception/gear/cloud`` at most ``GearConfig.cloud_rate_hz`` times a second.
+
+Calibration: the one given, else ``drivers.calibration``, else (simulated camera) the
+simulator's camera of the configured scenario, else an ideal 640x480 rig.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from cormorant.bus.keys import GEAR, GEAR_CLOUD
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.msgs.stereo import StereoPair
+from cormorant.msgs.types import GearResult, PointCloud
+from cormorant.perception.calibration import CalibrationError, StereoCalibration
+from cormorant.perception.gear_pipeline import GearPipeline
+
+log = logging.getLogger("cormorant.perception.gear")
+LIVELINESS = "perception-gear"
+
+
+def calibration_for(settings: Settings) -> StereoCalibration:
+    """The gear camera's calibration (see the module doc)."""
+    path: Path | None = settings.drivers.calibration
+    if path is not None:
+        return StereoCalibration.load(path)
+    if settings.drivers.stereo == "sim":
+        try:
+            from cormorant.sim import geometry as g
+            from cormorant.sim.scenarios import load_scenario
+            from cormorant.sim.uaav import make_calibration
+
+            sc = load_scenario(settings.sim.scenario, [settings.sim.scenarios_dir])
+            if sc.profile == "uaav":
+                cam = sc.camera
+                T = g.look_at(np.array(cam.position_m), np.array(cam.look_at_m))
+                return make_calibration(cam, T)
+        except Exception as exc:  # no simulator scene to copy: fall back to the ideal rig
+            log.warning("simulated camera calibration unavailable (%s); using an ideal rig", exc)
+    return StereoCalibration.ideal()
+
+
+def decimate(points: np.ndarray, n: int) -> np.ndarray:
+    """At most n points, evenly spread over the array (deterministic)."""
+    if points.shape[0] <= n:
+        return points
+    idx = np.linspace(0, points.shape[0] - 1, n).round().astype(np.int64)
+    return points[idx]
+
+
+class GearNode:
+    """Non-blocking ``start()``, idempotent ``close()``; one worker thread of its own."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        settings: Settings,
+        clock: Clock,
+        calibration: StereoCalibration | None = None,
+    ) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.clock = clock
+        self.calibration = calibration or calibration_for(settings)
+        self.pipeline = GearPipeline(self.calibration, settings.gear, settings.clamp)
+        self._cond = threading.Condition()
+        self._pending: StereoPair | None = None
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._handles: list = []
+        self._last_cloud: float | None = None
+        self.received = 0
+        self.frames = 0
+        self.dropped = 0
+        self.errors = 0
+        self.last: GearResult | None = None
+
+    def _on_pair(self, pair: StereoPair) -> None:
+        with self._cond:
+            self.received += 1
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = pair
+            self._cond.notify()
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="gear-node", daemon=True)
+        self._thread.start()
+        self._handles.append(self.bus.subscribe_stereo(self._on_pair))
+        self._handles.append(self.bus.declare_alive(LIVELINESS))
+
+    def close(self) -> None:
+        with self._cond:
+            if self._stop and self._thread is None:
+                return
+            self._stop = True
+            self._cond.notify_all()
+        for h in self._handles:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        self._handles = []
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait(timeout=0.5)
+                if self._stop:
+                    return
+                pair, self._pending = self._pending, None
+            try:
+                self.process(pair)
+            except Exception:
+                self.errors += 1
+                log.exception("gear pipeline failed on the frame of %.3f s", pair.stamp)
+
+    def process(self, pair: StereoPair) -> GearResult | None:
+        """Run one pair and publish its result (also usable without the worker)."""
+        try:
+            frame = self.pipeline.process(pair.left, pair.right, pair.stamp)
+        except CalibrationError as exc:
+            self.errors += 1
+            if self.errors == 1 or self.errors % 100 == 0:
+                log.warning("stereo frame does not match the calibration: %s", exc)
+            return None
+        res = frame.result
+        res.stamp = self.clock.now()
+        res.frame_stamp = pair.stamp
+        self.bus.publish(GEAR, res)
+        self.frames += 1
+        self.last = res
+        period = 1.0 / self.settings.gear.cloud_rate_hz
+        now = res.stamp
+        if frame.cloud_m.shape[0] and (
+            self._last_cloud is None or now - self._last_cloud >= period or now < self._last_cloud
+        ):
+            pts = decimate(frame.cloud_m, self.settings.gear.cloud_max_points)
+            cloud = PointCloud(stamp=now, points_m=[tuple(map(float, p)) for p in pts])
+            self.bus.publish(GEAR_CLOUD, cloud)
+            self._last_cloud = now
+        return res

@@ -1,0 +1,87 @@
+"""GearNode over a real Zenoh bus: results per frame, stale frames dropped, cloud rate and size."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from cormorant.bus.keys import GEAR, GEAR_CLOUD
+from cormorant.clock import VirtualClock
+from cormorant.config import Settings
+from cormorant.msgs.stereo import StereoPair
+from cormorant.msgs.types import GearResult, PointCloud
+from cormorant.perception.gear_node import GearNode, decimate
+
+from .test_gear_synth import Scene
+
+
+def wait_for(pred, timeout: float = 60.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+@pytest.fixture(scope="module")
+def scene_pair() -> tuple[Scene, np.ndarray, np.ndarray]:
+    sc = Scene(center_xy=(-0.02, 0.01), yaw_rad=np.radians(-8))
+    left, right = sc.pair()
+    return sc, left, right
+
+
+def test_node_publishes_gear_drops_stale_frames_and_rate_limits_the_cloud(
+    bus_pair, scene_pair
+) -> None:
+    a, b = bus_pair
+    sc, left, right = scene_pair
+    clock = VirtualClock(100.0)
+    node = GearNode(a, Settings(dock="test"), clock, calibration=sc.calib)
+    results: list[GearResult] = []
+    clouds: list[PointCloud] = []
+    alive: list[tuple[str, bool]] = []
+    lock = threading.Lock()
+
+    def on_gear(m: GearResult) -> None:
+        with lock:
+            results.append(m)
+
+    b.subscribe(GEAR, GearResult, on_gear)
+    b.subscribe(GEAR_CLOUD, PointCloud, lambda m: clouds.append(m))
+    b.watch_alive(lambda d, ok: alive.append((d, ok)))
+    node.start()
+    node.start()  # idempotent
+    try:
+        assert wait_for(lambda: ("perception-gear", True) in alive, 10)
+        time.sleep(0.3)  # let the subscriptions meet
+        for k in range(4):  # back to back: the node cannot keep up, keeps only the newest
+            b.publish_stereo(StereoPair(stamp=float(k), left=left, right=right, seq=k))
+        assert wait_for(lambda: any(r.frame_stamp == 3.0 for r in results))
+        assert wait_for(lambda: node.received == 4, 10)
+        assert node.dropped >= 1
+        assert node.frames + node.dropped == node.received
+        with lock:
+            last = [r for r in results if r.frame_stamp == 3.0][0]
+        assert last.detected and last.stamp == 100.0 and last.ms > 0
+        c_true, _ = sc.truth_camera()
+        assert np.linalg.norm(np.array(last.center_m) - c_true) < 0.003
+        # the virtual clock stood still: one cloud only (<= 5 Hz), at most 2000 points
+        assert wait_for(lambda: len(clouds) >= 1, 10)
+        assert len(clouds) == 1 and 100 < len(clouds[0].points_m) <= 2000
+        # a frame of the wrong size is counted, never raised
+        node.process(StereoPair(stamp=9.0, left=left[:240], right=right[:240]))
+        assert node.errors == 1
+    finally:
+        node.close()
+        node.close()
+    assert wait_for(lambda: ("perception-gear", False) in alive, 10)
+
+
+def test_decimate_is_even_and_bounded() -> None:
+    pts = np.arange(30000, dtype=float).reshape(-1, 3)
+    d = decimate(pts, 2000)
+    assert d.shape == (2000, 3) and d[0, 0] == 0 and d[-1, 0] == pts[-1, 0]
+    assert decimate(pts[:10], 2000).shape == (10, 3)
