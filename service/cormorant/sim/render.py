@@ -194,6 +194,9 @@ class StereoRenderer:
                 self._noise.append(
                     (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
                 )
+        #: the cameras do not move in the scene (the UAAV station's mast): enables ray caches
+        self.static_camera = False
+        self._dir_cache: dict[tuple[int, bytes], tuple[np.ndarray, ...]] = {}
         self._plane_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
 
@@ -355,7 +358,7 @@ class StereoRenderer:
                 box = _CUBE * half
                 box[:, k] = np.where(_CUBE[:, k] < 0, lo, hi)
                 roi = self._roi(cam, g.apply(cTb, box))
-                self._cast(cam, roi, self._box_hits, (cTb, s), col, rng_buf, attenuate)
+                self._cast(cam, roi, self._box_hits, (cTb, s, cam), col, rng_buf, attenuate)
             return
         self._cast(cam, roi, fn, args, col, rng_buf, attenuate)
 
@@ -365,21 +368,22 @@ class StereoRenderer:
         if u1 <= u0 or v1 <= v0:
             return
         rx, ry, rz = cam.rx[v0:v1, u0:u1], cam.ry[v0:v1, u0:u1], cam.rz[v0:v1, u0:u1]
-        t, hitm, colour = fn(rx, ry, rz, *args)
+        t, hitm, colour = fn(rx, ry, rz, roi, *args)
         if colour is None:
             return
         sub_r = rng_buf[v0:v1, u0:u1]
-        yy, xx = np.nonzero(hitm)  # the same row-major order as ``colour``
-        tm = t[yy, xx]
-        keep = tm < sub_r[yy, xx]
+        tm = t[hitm]  # row-major order, as ``colour``
+        keep = tm < sub_r[hitm]
         if not keep.any():
             return
-        yy, xx, tm, cm = yy[keep], xx[keep], tm[keep], colour[keep]
+        m = hitm.copy()
+        m[hitm] = keep  # hit and in front of what is there
+        tm, cm = tm[keep], colour[keep]
         if attenuate:
             T = np.exp(-tm[:, None] * self.c)
             cm = self.A + (cm - self.A) * T
-        col[v0 + yy, u0 + xx] = cm
-        sub_r[yy, xx] = tm
+        col[v0:v1, u0:u1][m] = cm
+        sub_r[m] = tm
 
     @staticmethod
     def _lookup(detail: np.ndarray, a: np.ndarray, b: np.ndarray, texel: float) -> np.ndarray:
@@ -388,7 +392,7 @@ class StereoRenderer:
         j = np.floor(b / texel).astype(np.int64) % n1
         return detail[i, j]
 
-    def _capsule_hits(self, rx, ry, rz, a, b, s: Capsule, up_c: np.ndarray):
+    def _capsule_hits(self, rx, ry, rz, roi, a, b, s: Capsule, up_c: np.ndarray):
         ba = b - a
         oa = -a
         baba = float(ba @ ba)
@@ -443,17 +447,44 @@ class StereoRenderer:
         lum = (1.0 - s.contrast + s.contrast * tex) * shade
         return t, hitm, (lum[:, None] * np.asarray(s.color_bgr, np.float32)).astype(np.float32)
 
-    def _box_hits(self, rx, ry, rz, cTb: np.ndarray, s: Box):
+    def _box_dirs(self, cam: _Camera, R: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """Full-image ray directions in a box's frame and their inverses, kept while a static
+        camera sees boxes of one orientation (the jaws): their slab tests then skip the
+        rotation and the divisions."""
+        if not self.static_camera:
+            return None
+        key = (id(cam), np.round(R, 12).tobytes())
+        hit = self._dir_cache.get(key)
+        if hit is None:
+            if len(self._dir_cache) >= 8:
+                self._dir_cache.clear()
+            Rf = [[float(v) for v in row] for row in R]
+            d = [cam.rx * Rf[0][k] + cam.ry * Rf[1][k] + cam.rz * Rf[2][k] for k in range(3)]
+            with np.errstate(divide="ignore"):
+                inv = [1.0 / dk for dk in d]
+            hit = (*d, *inv)
+            self._dir_cache[key] = hit
+        return hit
+
+    def _box_hits(self, rx, ry, rz, roi, cTb: np.ndarray, s: Box, cam: _Camera):
         R, c = cTb[:3, :3], cTb[:3, 3]
         o = -R.T @ c  # camera origin in the box frame
-        Rf = [[float(v) for v in row] for row in R]
         o = [float(v) for v in o]
-        d = [rx * Rf[0][k] + ry * Rf[1][k] + rz * Rf[2][k] for k in range(3)]
+        full = self._box_dirs(cam, R)
+        if full is not None:
+            u0, v0, u1, v1 = roi
+            d = [a[v0:v1, u0:u1] for a in full[:3]]
+            invs = [a[v0:v1, u0:u1] for a in full[3:]]
+        else:
+            Rf = [[float(v) for v in row] for row in R]
+            d = [rx * Rf[0][k] + ry * Rf[1][k] + rz * Rf[2][k] for k in range(3)]
+            with np.errstate(divide="ignore"):
+                invs = [1.0 / dk for dk in d]  # +-inf for rays parallel to a slab: still fine
         half = [float(v) for v in s.half_m]
         tmin = tmax = None
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for k in range(3):
-                inv_d = 1.0 / d[k]  # +-inf for rays parallel to a slab: the min/max still work
+                inv_d = invs[k]
                 t1 = inv_d * (-half[k] - o[k])
                 t2 = inv_d * (half[k] - o[k])
                 lo = np.minimum(t1, t2)
@@ -476,7 +507,7 @@ class StereoRenderer:
         lum = (1.0 - s.contrast + s.contrast * tex) * shade
         return t, hit, (lum[:, None] * np.asarray(s.color_bgr, np.float32)).astype(np.float32)
 
-    def _sphere_hits(self, rx, ry, rz, c: np.ndarray, s: Sphere):
+    def _sphere_hits(self, rx, ry, rz, roi, c: np.ndarray, s: Sphere):
         b = rx * float(c[0]) + ry * float(c[1]) + rz * float(c[2])
         h = b * b - (float(c @ c) - s.radius_m**2)
         t = np.where(h > 0, b - np.sqrt(np.maximum(h, 0)), -1.0).astype(np.float32)

@@ -165,6 +165,7 @@ class UaavWorld:
         self.skid_detail, self.jaw_detail, self.debris_detail = details
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         self.renderer = StereoRenderer(self.calibration, optics, r_render)
+        self.renderer.static_camera = True  # the mast camera never moves
 
     # -- SimWorld ---------------------------------------------------------------------------
     @property
