@@ -166,6 +166,7 @@ def _stats(v: list[float]) -> str:
 def main() -> None:
     quick = "--quick" in sys.argv[1:]
     n_cycles, n_fig6, n_debris, hours = (60, 10, 20, 0.25) if quick else (400, 50, 100, 1.0)
+    seeds = 1 if quick else 3
     print(f"1. detection delay ({n_cycles} cycles + {n_fig6} Fig. 6 traces, {n_debris} debris)")
     d = delays(n_cycles, n_fig6, n_debris)
     goals = {"contact": 0.1, "release_intent": 0.3}
@@ -179,12 +180,21 @@ def main() -> None:
         print(f"   {kind:15s} {line}  missed {d['miss'].get(kind, 0)}{ok}")
     print(f"   extra (false) events in these traces: {d['extra']}")
 
-    print(f"2. false events in {hours:g} h of hydrodynamic noise at 200 Hz")
-    fp = false_per_hour(hours)
-    print(f"   empty platform: {fp['empty']} false events ({fp['empty'] / hours:g} per hour)")
+    total = hours * seeds
+    print(f"2. false events in {seeds} x {hours:g} h of hydrodynamic noise at 200 Hz")
+    runs = []
+    for k in range(seeds):
+        runs.append(false_per_hour(hours, seed=1 + 10 * k))
+        if k:
+            runs[-1].pop("data")  # only the first hour is kept for the throughput part
+    fp = runs[0]
+    n_empty = sum(r["empty"] for r in runs)
+    n_locked = sum(r["locked"] for r in runs)
+    true_ok = all(r["locked_true"] == ["contact", "settled"] for r in runs)
+    print(f"   empty platform: {n_empty} false events in {total:g} h ({n_empty / total:g} / h)")
     print(
-        f"   locked vehicle: {fp['locked']} false events ({fp['locked'] / hours:g} per hour); "
-        f"true events seen: {fp['locked_true']}"
+        f"   locked vehicle: {n_locked} false events in {total:g} h ({n_locked / total:g} / h); "
+        f"contact and settled seen in every run: {true_ok}"
     )
 
     print(f"3. throughput on {fp['samples']} samples (x4 channels)")

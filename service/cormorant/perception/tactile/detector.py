@@ -56,7 +56,7 @@ S_EMPTY, S_CONTACT, S_STABLE, S_INTERACTION = range(4)
 _LOADED = (OCCUPIED, CONTACT, SETTLED, RISE, RELEASING, STATIC)
 
 REBASE_EVERY = 1 << 16  # running sums are re-based every this many samples (global index)
-HEALTH_EVERY = 16  # channel health is judged on every 16th sample (global index)
+HEALTH_EVERY = 32  # channel health is judged on every 32nd sample (global index)
 BLOCK = 16384  # the phase machine looks ahead at most this many samples at a time
 
 
@@ -327,8 +327,8 @@ class TactileDetector:
         sk = _extend_cumsum(self._hsk, dk)
         qk = _extend_cumsum(self._hqk, dk * dk)
         ib = np.arange(h, h + n)
-        ia_d = np.searchsorted(tt, t - c.w_det_s, "right") - 1
-        ia_r = np.searchsorted(tt, t - self._span, "right") - 1
+        ia_d = _last_at_or_before(tt, t - c.w_det_s, h)
+        ia_r = _last_at_or_before(tt, t - self._span, h)
         warm = (t - self._t_first) >= self.cfg.w_det_s + min(self.cfg.warmup_s, self.cfg.w_ref_s)
 
         # channel health on the grid of global indices, applied from the next sample
@@ -824,6 +824,28 @@ class TactileDetector:
         elif kind == "unlocked":
             self._enter(RELEASING, tj)
         return stop
+
+
+def _last_at_or_before(tt: np.ndarray, q: np.ndarray, h: int) -> np.ndarray:
+    """``searchsorted(tt, q, "right") - 1`` for sorted ``tt`` and ``q``; exact, and faster for
+    evenly spaced stamps: an arithmetic guess is verified and only misses are searched."""
+    n = tt.size - h
+    if n < 64:
+        return np.searchsorted(tt, q, "right") - 1
+    t0 = tt[h]
+    dt = (tt[-1] - t0) / (n - 1)
+    if not dt > 0:
+        return np.searchsorted(tt, q, "right") - 1
+    g = np.floor((q - t0) / dt).astype(np.int64) + h
+    np.clip(g, 0, tt.size - 2, out=g)
+    ok = (tt[g] <= q) & (q < tt[g + 1])
+    if not ok.all():
+        bad = ~ok
+        g[bad] = np.searchsorted(tt, q[bad], "right") - 1
+    # a query at or after the last stamp, or before the first
+    g[q >= tt[-1]] = tt.size - 1
+    g[q < tt[0]] = -1
+    return g
 
 
 def _extend_cumsum(hist: np.ndarray, d: np.ndarray) -> np.ndarray:
