@@ -224,3 +224,28 @@ def test_bubbles_are_bright_rings_at_their_projected_place() -> None:
     # every brightened pixel lies near some bubble's projection
     d = np.min(np.hypot(xs[:, None] - uv[None, :, 0], ys[:, None] - uv[None, :, 1]), axis=1)
     assert np.percentile(d, 95) < 15
+
+
+def test_a_real_rig_is_rendered_as_its_calibration_says() -> None:
+    """A right camera turned by a degree, with a 1 % longer focal: rectification with the
+    calibration must still give the true depth."""
+    w = landed(camera__right_rotation_deg=(0.4, -1.0, 0.6), right_focal_scale=1.01)
+    cal = w.calibration
+    assert not np.allclose(cal.R, np.eye(3))
+    assert cal.baseline_m == pytest.approx(0.06)
+    Z, _ = _sgbm_depth(w)
+    rect = cal.rectification
+    T = w.platform_T_camera
+    R, t = T[:3, :3], T[:3, 3]
+    n_cam = R.T @ np.array([0.0, 0.0, 1.0])
+    d0 = float(n_cam @ (-(R.T @ t)))
+    Kr = rect.K_rect
+    u, v = np.meshgrid(np.arange(640.0), np.arange(480.0))
+    ray = np.stack([(u - Kr[0, 2]) / Kr[0, 0], (v - Kr[1, 2]) / Kr[1, 1], np.ones_like(u)], -1)
+    ray_cam = ray @ rect.R1  # rectified -> left camera
+    Z_true = (d0 / (ray_cam @ n_cam)) * 1.0  # depth along the rectified optical axis
+    sel = np.zeros_like(Z, bool)
+    sel[300:470, 200:600] = True
+    err = np.abs(Z - Z_true)[sel]
+    err = err[np.isfinite(err)]
+    assert len(err) > 20000 and np.median(err) < 0.004

@@ -46,6 +46,17 @@ def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) ->
     )
     calib.D_l = np.asarray(cam.distortion, np.float64)
     calib.D_r = np.asarray(cam.distortion, np.float64)
+    rx, ry, rz = (math.radians(v) for v in cam.right_rotation_deg)
+    if rx or ry or rz or cam.right_focal_scale != 1.0:
+        # a real rig: the right camera slightly turned and with its own focal length; its
+        # centre stays at baseline_m along the left camera's x (X_r = R X_l + T)
+        R = g.rot_z(rz) @ g.rot_y(ry) @ g.rot_x(rx)
+        calib.R = R
+        calib.T = (-R @ np.array([cam.baseline_m, 0.0, 0.0])).reshape(3, 1)
+        K = calib.K_r.copy()
+        K[0, 0] *= cam.right_focal_scale
+        K[1, 1] *= cam.right_focal_scale
+        calib.K_r = K
     return calib
 
 

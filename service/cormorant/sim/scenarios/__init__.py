@@ -61,9 +61,12 @@ class CameraConfig(_Section):
     distortion: tuple[float, float, float, float, float] = Field(
         (0.0, 0.0, 0.0, 0.0, 0.0), description="k1 k2 p1 p2 k3 of both cameras"
     )
+    right_rotation_deg: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="right camera's small rotation vs the left (x, y, z), deg"
+    )
+    right_focal_scale: float = Field(1.0, gt=0, description="right focal length / left focal")
     position_m: Vec3 = Field(
-        (0.0, -0.30, 0.34),
-        description="uaav: left camera in the platform frame; auv: camera midpoint in body frame",
+        (0.0, -0.30, 0.34), description="uaav: the left camera in the platform frame, m"
     )
     look_at_m: Vec3 = Field((0.0, 0.03, 0.0), description="uaav: point the camera looks at")
 
