@@ -41,6 +41,7 @@ class TactileNode:
         clock: Clock,
         detector: TactileDetector | None = None,
         max_batch: int = 20000,
+        gather_s: float = 0.01,
     ) -> None:
         self.bus = bus
         self.settings = settings
@@ -49,6 +50,7 @@ class TactileNode:
         self.detector = detector or TactileDetector(self.cfg)
         self._period = 1.0 / self.cfg.publish_rate_hz
         self._max_batch = max_batch
+        self._gather_s = gather_s  # after a wake-up, let a few more samples arrive (CPU, not logic)
         self._queue: deque[tuple[float, tuple[float, float, float, float]]] = deque()
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
@@ -96,7 +98,8 @@ class TactileNode:
     def _on_sample(self, msg: PressureSample) -> None:
         with self._cv:
             self._queue.append((msg.stamp, msg.forces_n))
-            self._cv.notify()
+            if len(self._queue) >= 4:
+                self._cv.notify()
 
     def _on_state(self, msg: StateMsg) -> None:
         if msg.profile != "uaav":
@@ -108,8 +111,12 @@ class TactileNode:
     def _run(self) -> None:
         while True:
             with self._cv:
-                while not self._queue and not self._closed:
-                    self._cv.wait(timeout=0.5)
+                # woken by the 4th queued sample; a smaller batch waits at most one more period
+                while not self._closed and len(self._queue) < 4:
+                    had = bool(self._queue)
+                    self._cv.wait(timeout=self._gather_s)
+                    if had and self._queue:
+                        break
                 if self._closed and not self._queue:
                     return
                 n = min(len(self._queue), self._max_batch)
