@@ -169,7 +169,13 @@ class Hub:
             s = self.streams[name]
             if s.seq <= cursor:
                 return []
-            return [i for i in s.items if i.seq > cursor]
+            out = []
+            for i in reversed(s.items):  # from the newest: cost is what is new, not the ring
+                if i.seq <= cursor:
+                    break
+                out.append(i)
+        out.reverse()
+        return out
 
     def latest(self, name: str) -> Item | None:
         with self._lock:
