@@ -15,8 +15,10 @@
    from frame to frame; the first frames (convergence from a random population) are left out.
    Per cell: position error median / p95 (mm), rotation error median (deg), fraction of frames
    within 10 mm and 3 deg, fraction with fitness >= 0.3.
-2. time per frame on one core: image preparation (rectify, HSV, masks) and evolution with the
-   wall-clock time box of the bus node, against the 33 ms frame period, and generations per frame.
+2. time per frame on one core: CPU time of image preparation (rectify, HSV, masks), of one
+   generation and of the finish, against the 33 ms frame period (how many generations fit) and
+   against the blob baseline on the same frames; and the bus node's wall-clock time box as it
+   runs on this shared machine (generations per frame).
 3. a simulated docking run: the simulator's ``auv-iterative`` world (its own renderer, water and
    vehicle dynamics) in closed loop on RM-GA's estimates with the P control of eqs 2-5 and the
    conditions of eq 6: fraction of frames with fitness >= 0.3 (goal >= 99 %), errors to the truth.
@@ -131,7 +133,10 @@ def run_cell(model, cal, geom, condition, dist, frames, warm, gens, seed):
     rng = np.random.default_rng(seed)
     ms = MarkerScene(model, condition, rng)
     renderer = StereoRenderer(cal, CONDITIONS[condition], np.random.default_rng(seed + 1))
-    base_p = np.array([rng.uniform(-0.1, 0.1) * dist, rng.uniform(-0.08, 0.08) * dist, dist])
+    # off-centre by up to 10 % of the range; at the end of a docking (< 0.3 m) the vehicle is
+    # servoed onto the marker (+-5 mm), which then fills the view (the blue ball is cut at the top)
+    off = 0.005 if dist < 0.3 else 0.1 * dist
+    base_p = np.array([rng.uniform(-off, off), rng.uniform(-0.8 * off, 0.8 * off), dist])
     base_q = quat_from_rotvec(np.radians(rng.uniform(-8, 8, 3)))
     cfg = MarkerConfig(generations_per_frame=gens, seed=seed)
     ga = RMGA(model, geom, cfg)
@@ -172,33 +177,53 @@ def fmt(v: float, d: int = 1) -> str:
 
 
 def timing(model, cal, geom, n=60):
-    """Wall-clock time box like the bus node; ms per frame split into preparation and evolution."""
+    """CPU time per frame on one core (thread time, so other load on the machine does not count),
+    split into image preparation, one generation and the finish, beside the blob baseline on the
+    same frames; then the bus node's wall-clock time box as it runs here."""
+    from cormorant.perception.marker_refine import refine_pose
+
     renderer = StereoRenderer(cal, CONDITIONS["clean"], np.random.default_rng(5))
     ms = MarkerScene(model, "clean", np.random.default_rng(5))
-    cfg = MarkerConfig()
-    ga = RMGA(model, geom, cfg)
-    gates = HueGates.of(cfg)
     base_p, base_q = np.array([0.01, 0.0, 0.6]), quat_from_rotvec(np.radians([2, 4, 0]))
-    prep, total, gens = [], [], []
     pairs = []
     for k in range(n):
         p, q = sway(k * FRAME_S, base_p, base_q)
         pairs.append(renderer.render(np.eye(4), ms.scene(p, q)))
+    cfg = MarkerConfig(generations_per_frame=12)
+    gates = HueGates.of(cfg)
+    ga = RMGA(model, geom, cfg)
+    blob = BlobBaseline(model, geom, cfg)
+    prep, gen, fin, base = [], [], [], []
+    for left, right in pairs:
+        c0 = time.thread_time()
+        frame = prepare_frame(left, right, geom, model, gates)
+        c1 = time.thread_time()
+        ga.fit = ga.fitness(frame, ga.pos, ga.quat)
+        for _ in range(12):
+            ga._generation(frame)
+        c2 = time.thread_time()
+        best = int(np.argmax(ga.fit))
+        refine_pose(frame, ga.pos[best], ga.quat[best], model, geom)
+        c3 = time.thread_time()
+        blob.track(frame)
+        c4 = time.thread_time()
+        prep.append(c1 - c0)
+        gen.append((c2 - c1) / 12)
+        fin.append(c3 - c2)
+        base.append(c4 - c3 + (c1 - c0))
+    # the node's way: wall-clock time box, on this (shared) machine
+    node_cfg = MarkerConfig()
+    node_ga = RMGA(model, geom, node_cfg)
+    gens, wall = [], []
     for left, right in pairs:
         t0 = time.perf_counter()
         frame = prepare_frame(left, right, geom, model, gates)
         budget = max(0.002, FRAME_S - (time.perf_counter() - t0) - 0.006)
-        e = ga.track(frame, budget_s=min(budget, cfg.time_box_s))
-        total.append((time.perf_counter() - t0) * 1000)
-        prep.append(frame.prepare_ms)
+        e = node_ga.track(frame, budget_s=min(budget, node_cfg.time_box_s))
+        wall.append(time.perf_counter() - t0)
         gens.append(e.generations)
-    # one generation, alone, for the fixed budget of part 1
-    frame = prepare_frame(*pairs[-1], geom, model, gates)
-    t0 = time.perf_counter()
-    for _ in range(20):
-        ga._generation(frame)
-    gen_ms = (time.perf_counter() - t0) / 20 * 1000
-    return np.array(prep), np.array(total), np.array(gens), gen_ms
+    ms_ = {k: 1000 * np.median(v) for k, v in (("prep", prep), ("gen", gen), ("fin", fin))}
+    return ms_, 1000 * np.median(base), np.array(gens), 1000 * np.array(wall)
 
 
 def docking_run(model, gens: int, seconds: float, seed: int = 1):
@@ -272,16 +297,24 @@ def main() -> None:
     geom = StereoGeometry(cal)
     print(f"camera 640x480 f={geom.focal_px:.0f} px, baseline {geom.baseline_m * 1000:.0f} mm")
 
-    prep, total, gens_rt, gen_ms = timing(model, cal, geom, n=20 if quick else 60)
-    print("\n## time per frame, one core, wall-clock time box (bus node settings)")
-    print(f"image preparation  median {np.median(prep):.1f} ms  p95 {np.percentile(prep, 95):.1f}")
+    cpu, base_ms, gens_rt, wall = timing(model, cal, geom, n=20 if quick else 60)
+    gens = 12  # fixed budget of the tables (deterministic)
+    frame_ms = cpu["prep"] + gens * cpu["gen"] + cpu["fin"]
+    fit_gens = int((33.3 - cpu["prep"] - cpu["fin"]) / cpu["gen"])
+    print("\n## time per frame on one core (CPU time of the tracking thread, medians)")
+    print(f"image preparation (rectify, HSV, masks)  {cpu['prep']:.1f} ms")
+    print(f"one generation (population {MarkerConfig().population})          {cpu['gen']:.2f} ms")
+    print(f"sub-pixel finish                         {cpu['fin']:.1f} ms")
     print(
-        f"prep + evolution   median {np.median(total):.1f} ms  p95 {np.percentile(total, 95):.1f}"
-        f"  (frame period 33.3 ms: ratio {np.median(total) / 33.3:.2f})"
+        f"RM-GA frame with {gens} generations: {frame_ms:.1f} ms = {frame_ms / 33.3:.2f} of the "
+        f"33.3 ms period; {fit_gens} generations fit the period"
     )
-    print(f"generations/frame  median {np.median(gens_rt):.0f}  min {gens_rt.min()}")
-    print(f"one generation     {gen_ms:.2f} ms (population {MarkerConfig().population})")
-    gens = 12  # fixed budget for the tables: what the time box allows here, rounded down
+    print(f"blob baseline frame {base_ms:.1f} ms; RM-GA / baseline = {frame_ms / base_ms:.1f}x")
+    print(
+        f"bus node time box on the wall clock here (shared machine): {np.median(gens_rt):.0f} "
+        f"generations/frame (min {gens_rt.min()}), {np.median(wall):.1f} ms/frame "
+        f"(p95 {np.percentile(wall, 95):.1f})"
+    )
     print(f"\ntables use a fixed {gens} generations per frame (deterministic)")
 
     dists = [0.2, 0.6, 1.0] if quick else [0.2, 0.4, 0.6, 0.8, 1.0]

@@ -24,8 +24,10 @@ and a model lying inside a large blob of the right colour gives 0: a blob cannot
 model that is too small or too far. (Eq 1 as printed divides both sums by one ``N``; normalising
 each region by its own point count is what makes "perfect overlap = 1, miss = -1" hold for any
 point counts, and keeps the paper's threshold of 0.3 meaningful.) Points outside the image have no
-hue: each region is averaged over its points inside the image, and a ball with less than a third
-of its disc in view scores -1. All of it is vectorised over the population.
+hue: each region is averaged over its points inside the image; a ball with less than a third of
+its disc in view scores 0 (it is not observed, as at the end of a docking where the marker fills
+the view), and a model with fewer than two balls in view of a camera scores -1 there (one blob
+must not be "recognised"). All of it is vectorised over the population.
 """
 
 from __future__ import annotations
@@ -313,14 +315,17 @@ class Fitness:
             # inner point: +1 hue, 0 glare, -1 otherwise; envelope point: 1 against when hue.
             # Points beyond the image edge are not evidence either way: each region is averaged
             # over its points inside the image; a ball with under a third of its disc in view
-            # scores as a miss (so the GA cannot hide balls outside the image)
+            # scores 0 (unobserved), and a model with fewer than two balls in view scores -1
             p_in = (m[..., : self.n_in].astype(np.int16) - 1) * inside[..., : self.n_in]
             hit_out = (m[..., self.n_in :] == HUE) & inside[..., self.n_in :]
             n_in = inside[..., : self.n_in].sum(axis=-1)
             n_out = inside[..., self.n_in :].sum(axis=-1)
             s_in = p_in.sum(axis=-1) / np.maximum(n_in, 1)
             s_out = hit_out.sum(axis=-1) / np.maximum(n_out, 1)
-            out[cam] = np.where(n_in * 3 >= self.n_in, s_in - s_out, -1.0)
+            seen = n_in * 3 >= self.n_in
+            score = np.where(seen, s_in - s_out, 0.0)
+            # a model is only judged on what is in view, and needs two balls in view
+            out[cam] = np.where((seen.sum(axis=1) >= 2)[:, None], score, -1.0)
         return out
 
     def __call__(
