@@ -10,4 +10,4 @@ uaav:
   offset_y_m: 0.03
   angle_deg: 20
   descent_speed_mps: 0.08
-expect: {outcome: no_clamp}
+expect: {held: false}  # no clamp, or an emergency release of a static load

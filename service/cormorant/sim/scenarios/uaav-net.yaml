@@ -7,4 +7,4 @@ uaav:
   object: none
 net:
   enabled: true
-expect: {outcome: no_clamp}
+expect: {held: false, outcome: no_clamp}
