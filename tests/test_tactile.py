@@ -150,7 +150,7 @@ def test_bad_input_is_refused() -> None:
 
 
 # -- channels -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("mode", ["stuck", "zero"])
+@pytest.mark.parametrize("mode", ["stuck", "zero", "zero_noisy"])
 def test_dead_channel_while_locked_is_reported_and_tolerated(mode: str) -> None:
     base = traces.landing_takeoff(8)
     tr = traces.with_dead_channel(base, 1, base.truth_time("contact") + 2.5, mode)

@@ -212,11 +212,15 @@ def debris(
 
 
 def with_dead_channel(tr: Trace, channel: int, t_fail: float, mode: str = "stuck") -> Trace:
-    """A copy where ``channel`` is stuck at its last value (``stuck``) or reads 0 (``zero``)."""
+    """A copy where ``channel`` is stuck at its last value (``stuck``), reads 0 (``zero``) or
+    reads electrical noise around 0 (``zero_noisy``, 1 mN std) from ``t_fail`` on."""
     f = tr.forces.copy()
     i = int(np.searchsorted(tr.t, t_fail))
     if i < f.shape[0]:
-        f[i:, channel] = 0.0 if mode == "zero" else f[max(i - 1, 0), channel]
+        if mode == "zero_noisy":
+            f[i:, channel] = np.random.default_rng(channel).normal(0.0, 0.001, f.shape[0] - i)
+        else:
+            f[i:, channel] = 0.0 if mode == "zero" else f[max(i - 1, 0), channel]
     info = dict(tr.info, dead_channel=channel, dead_mode=mode, t_fail=t_fail)
     return Trace(tr.t.copy(), f, list(tr.truth), info)
 

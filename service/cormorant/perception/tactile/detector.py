@@ -169,6 +169,7 @@ class TactileDetector:
         self._bad_run = np.full(4, NAN)
         self._good_run = np.full(4, NAN)
         self._ch_mu_r = np.zeros(4)  # per-channel reference means at the last health check
+        self._floor = np.full(4, np.inf)  # lowest reference mean of each channel so far
         self._phase = EMPTY
         self._runs: dict[str, float] = {}
         self._informed = False
@@ -440,7 +441,10 @@ class TactileDetector:
         tg = t[gp]
         ok_g = np.empty((gp.size, 4), bool)
         sd_others = _median_of_others(sd)
-        mu_others = _median_of_others(np.abs(mu))
+        # "the others are loaded": above the lowest level each has shown (its tare, or less)
+        floor = np.minimum.accumulate(np.vstack([self._floor[None, :], mu]), axis=0)[1:]
+        self._floor = floor[-1].copy()
+        mu_others = _median_of_others(mu - floor)
         for k in range(4):
             sd_o, mu_o = sd_others[:, k], mu_others[:, k]
             flat = (sd[:, k] <= c.flat_ratio * sd_o) & (sd_o > 0)
