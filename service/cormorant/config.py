@@ -380,7 +380,7 @@ class TactileConfig(BaseModel):
         0.01, gt=0, description="flat = std below this fraction of the other channels' median (1)"
     )
     zero_n: float = Field(
-        0.002, gt=0, description="reads zero: |mean| below this while the others carry 50x, N"
+        0.002, gt=0, description="reads zero: |mean| below this while the others carry 50x more, N"
     )
     publish_rate_hz: float = Field(
         50.0, ge=50, description="tactile results per second of sample time (events: all), Hz"
