@@ -84,6 +84,9 @@ class DashboardNode:
             access_log=False,
             lifespan="on",
             ws_max_size=1 << 20,
+            # per-message deflate of every frame (JPEGs included) costs the process far more CPU
+            # than the bytes it saves on a LAN; the frames are compact JSON already
+            ws_per_message_deflate=False,
             timeout_graceful_shutdown=2,
         )
         self._server = uvicorn.Server(config)
