@@ -199,9 +199,12 @@ def main() -> None:
 
     print(f"3. throughput on {fp['samples']} samples (x4 channels)")
     empty, locked = fp["data"]
-    base = baseline_rate(empty)
-    whole = throughput(empty, repeat=2 if quick else 3)
-    whole_locked = throughput(locked, repeat=2 if quick else 3)
+    # interleaved, best of each: the shared machine's load moves between measurements
+    base = whole = whole_locked = 0.0
+    for _ in range(2 if quick else 4):
+        base = max(base, baseline_rate(empty, repeat=1))
+        whole = max(whole, throughput(empty, repeat=1))
+        whole_locked = max(whole_locked, throughput(locked, repeat=1))
     short = traces.Trace(empty.t[: 200 * 120], empty.forces[: 200 * 120])
     small = throughput(short, batch=10, repeat=1)
     print(f"   plain numpy pass      {base / 1e6:7.2f} M samples/s (baseline)")
