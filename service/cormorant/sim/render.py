@@ -16,7 +16,7 @@ Pipeline for one camera:
    camera), textured in their own surface coordinates (so both cameras see the same texture),
    then attenuated at their own range;
 4. particles (marine snow, bubble rings) and thin lines (a net) drawn at their projected size;
-5. sensor noise from a pre-drawn bank, distortion, uint8.
+5. forward-scattering blur, the lens distortion, then sensor noise from a pre-drawn bank.
 
 Every random choice comes from the generator it is given.
 """
@@ -235,13 +235,13 @@ class StereoRenderer:
             self._particles(cam, cTs, p, out, rng_buf)
         if self.optics.blur_px > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.optics.blur_px)
-        if self._noise is not None:
-            pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
-            out = cv2.subtract(cv2.add(out, pos), neg)
         if cam.dist_map is not None:
             out = cv2.remap(
                 out, cam.dist_map[0], cam.dist_map[1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
             )
+        if self._noise is not None:  # sensor noise is per published pixel: after the lens
+            pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
+            out = cv2.subtract(cv2.add(out, pos), neg)
         return out
 
     def _background(

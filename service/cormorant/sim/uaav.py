@@ -156,7 +156,6 @@ class UaavWorld:
         self.guided = False
         self.load_n = 0.0
         self.forces = (0.0, 0.0, 0.0, 0.0)
-        self.contact = False
 
         # water clutter
         w = scenario.water
