@@ -277,7 +277,12 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         dock="test",
         dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_port=free_port()),
         record=RecordConfig(directory=tmp_path / "trials"),
-        sim={"profile": "uaav", "scenario": "uaav-browser", "speed": 2.0, "scenarios_dir": scen},
+        sim={
+            "profile": "uaav",
+            "scenario": str(scen / "uaav-browser.yaml"),
+            "speed": 2.0,
+            "scenarios_dir": scen,
+        },
     )
     bus = Bus(listen_config(zport), dock="test")
     clock = ScaledClock(settings.sim.speed)

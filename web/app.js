@@ -59,9 +59,9 @@ function rx(name) { S.lastRx[name] = performance.now(); }
 function handle(f) {
   if (f.state) { rx("state"); setState(f.state); }
   if (f.event) { rx("event"); f.event.forEach(addEvent); }
-  if (f.operator) { f.operator.forEach((o) => addEvent({ kind: "operator", name: o.command,
-    reason: "by " + o.operator + (o.target_gap_m != null ? " gap " + o.target_gap_m : ""),
-    stamp: o.stamp })); }
+  // operator commands as received (f.operator) are in the record; the log shows the service's
+  // own Event for each, which carries its decision
+  if (f.operator) S.operatorCmds = (S.operatorCmds || 0) + f.operator.length;
   if (f.pressure) {
     rx("pressure");
     for (const p of f.pressure) S.pressure.push([p.stamp, p.forces_n]);
@@ -138,7 +138,8 @@ function addEvent(e) {
   li.className = e.kind || "";
   const t = e.stamp != null ? clock(e.stamp) : "";
   $("nevents").textContent = String(S.events);
-  const move = e.source || e.target ? ` ${e.source || "?"} → <b>${e.target || "?"}</b>` : "";
+  const move = e.target ? ` ${esc(e.source || "")} → <b>${esc(e.target)}</b>`
+    : e.source ? ` <span class="muted">in ${esc(e.source)}</span>` : "";
   li.innerHTML = `<span class="k">${t} ${esc(e.kind || "")}</span>${esc(e.name || "")}${move}` +
     (e.reason ? ` <span class="muted">— ${esc(e.reason)}</span>` : "");
   const ol = $("events");
