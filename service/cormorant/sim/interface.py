@@ -1,8 +1,9 @@
 """What the simulated world offers to the simulated twins of the drivers.
 
 The twins in ``cormorant.drivers`` (``SimStereoCamera``, ``SimPressureArray``, ``SimClamp``,
-``SimNav``, ``SimThrusters``) hold a ``SimWorld`` and read or command it; ``cormorant.sim.runner``
-steps it on a clock. One world serves one dock and one scenario.
+``SimNav``, ``SimThrusters``) hold a ``SimWorld`` and read or command it;
+``cormorant.drivers.station.SimStation`` (and the in-process trial runner) steps it on a clock.
+One world serves one dock and one scenario; ``cormorant.sim.make_world`` builds one.
 """
 
 from __future__ import annotations
