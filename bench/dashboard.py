@@ -19,6 +19,7 @@ Run: ``python -m bench dashboard`` (``--quick`` for a short run).
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -286,11 +287,14 @@ def main() -> None:
     secs = sum(c["seconds"] for c in r["clients"])
     errors = [e for c in r["clients"] for e in c["errors"]]
     print(f"dashboard under load: {CLIENTS} WebSocket clients at full rate (separate process)")
+    print(f"   machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"   tactile contact -> service -> clamp close, {len(wo)} / {len(wi)} samples")
-    print(f"   without clients  p50 {p50a:7.3f} ms  p99 {p99a:7.3f} ms")
-    print(f"   with {CLIENTS} clients  p50 {p50b:7.3f} ms  p99 {p99b:7.3f} ms")
+    p95a, p95b = _pct(wo, 0.95), _pct(wi, 0.95)
+    print(f"   without clients  p50 {p50a:7.3f} ms  p95 {p95a:7.3f} ms  p99 {p99a:7.3f} ms")
+    print(f"   with {CLIENTS} clients  p50 {p50b:7.3f} ms  p95 {p95b:7.3f} ms  p99 {p99b:7.3f} ms")
     print(
-        f"   ratio with/without  p50 {p50b / p50a:5.2f}  p99 {p99b / p99a:5.2f}  "
+        f"   ratio with/without  p50 {p50b / p50a:5.2f}  p95 {p95b / p95a:5.2f}  "
+        f"p99 {p99b / p99a:5.2f}  "
         f"(goal p99 < 1.20: {'met' if p99b / p99a < 1.2 else 'NOT met'})"
     )
     print(
