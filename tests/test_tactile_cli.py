@@ -117,3 +117,28 @@ def test_contact_soon_after_the_recording_starts(tmp_path: Path) -> None:
     late = _panel(tmp_path, "late.csv", 0.7, 5.0)  # only 0.4 s of empty platform
     assert [e["type"] for e in late["events"]] == ["contact", "settled"]
     assert 0.4 < late["events"][0]["t"] <= 0.5
+
+
+def test_lock_times_like_the_chart(tmp_path: Path) -> None:
+    tr = traces.fig6(5)
+    path = tmp_path / "fig6.csv"
+    tr.to_csv(path)
+    res = perceive("--csv", str(path), "--locked-at", "5.0")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert [e["type"] for e in out["events"]] == [
+        "contact",
+        "settled",
+        "release_intent",
+        "detached",
+    ]
+    assert out["events"][1]["t"] >= 5.0 + 1.04  # B only after the lock, from a stable segment
+    # the clamp opened before the press: no release intent, only the departure
+    res = perceive("--csv", str(path), "--locked-at", "5.0", "--unlocked-at", "8.0")
+    out = json.loads(res.stdout)
+    assert [e["type"] for e in out["events"]] == ["contact", "settled", "detached"]
+    # never locked: never settled (nor an intent), but the departure is seen
+    res = perceive("--csv", str(path), "--locked-at", "100")
+    assert [e["type"] for e in json.loads(res.stdout)["events"]] == ["contact", "detached"]
+    bad = perceive("--csv", str(path), "--unlocked-at", "3")
+    assert bad.exit_code == 2 and "--locked-at" in bad.stderr

@@ -9,8 +9,6 @@ or more of the largest load in the file, and many noise stds) the detector start
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from cormorant.config import TactileConfig
@@ -51,12 +49,30 @@ def initial_load(
 
 
 def analyse(
-    t: np.ndarray, forces: np.ndarray, cfg: TactileConfig | None = None, **kw: Any
+    t: np.ndarray,
+    forces: np.ndarray,
+    cfg: TactileConfig | None = None,
+    locks: list[tuple[float, bool]] | None = None,
 ) -> tuple[list[TactileEvent], TactileDetector]:
-    """Run the detector over a whole recording; returns its events and the detector."""
+    """Run the detector over a whole recording; returns its events and the detector.
+
+    ``locks`` lists (time, locked) changes of the clamp, as the chart would tell the node; with
+    any, the detector starts unlocked and "settled" waits for the lock.
+    """
     cfg = cfg or TactileConfig()
     det = TactileDetector(cfg)
     start = initial_load(t, forces, cfg)
     if start is not None:
         det.start_loaded(*start)
-    return det.feed(t, forces, **kw), det
+    if not locks:
+        return det.feed(t, forces), det
+    det.set_locked(False)
+    events: list[TactileEvent] = []
+    i = 0
+    for when, locked in sorted(locks):
+        j = int(np.searchsorted(t, when, "left"))
+        events += det.feed(t[i:j], forces[i:j])
+        det.set_locked(locked)
+        i = j
+    events += det.feed(t[i:], forces[i:])
+    return events, det
