@@ -169,11 +169,23 @@ class MarkerFrame:
     masks: dict[str, np.ndarray]  # camera -> (B, H, W) uint8
     prepare_ms: float = 0.0
     _flat: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    _pixels: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def size(self) -> tuple[int, int]:
         h, w = self.masks["left"].shape[1:]
         return w, h
+
+    def hue_pixels(self, camera: str, ball: int) -> np.ndarray:
+        """Flat indices (row * width + column) of pixels with ball ``ball``'s hue, cached."""
+        key = f"{camera}/{ball}"
+        idx = self._pixels.get(key)
+        if idx is None:
+            idx = np.flatnonzero(self.masks[camera][ball] == HUE)
+            if len(idx) > 4000:
+                idx = idx[:: len(idx) // 4000 + 1]
+            self._pixels[key] = idx
+        return idx
 
     def flat(self, camera: str) -> np.ndarray:
         f = self._flat.get(camera)

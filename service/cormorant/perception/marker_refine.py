@@ -6,8 +6,8 @@ about 10 mm there). So, starting from the GA's best pose, each ball's edge is se
 from its predicted centre in its own hue mask (bilinear, sub-pixel crossing of 0.5), a circle is
 fitted to the edge points with outlier rejection (an occluder's straight edge or a bubble is
 rejected, the visible arc is kept), and the pose is corrected by Gauss-Newton on the pixel
-residuals of the ball centres in both images. Three rounds, the first with a loose gate on
-the edge points (the GA's pose can be a few pixels off), the others tight. The radius of the
+residuals of the ball centres in both images. Two rounds, the first with a loose gate on
+the edge points (the GA's pose can be a few pixels off), the second tight. The radius of the
 fitted circles is not used, so halos of turbid water or the renderer's anti-aliasing do not
 bias the range: depth comes from the disparity of the centres, as stereo should. A ball the GA
 put a radius off is first re-centred on the best disc of its hue nearby; a weak prior on the GA's
@@ -36,7 +36,7 @@ from cormorant.perception.marker_model import MarkerModel
 from cormorant.perception.marker_pose import normalize_quat, quat_from_rotvec, quat_multiply
 
 RAYS = 48
-STEPS = 48
+STEPS = 40
 #: the prior's sigmas (position at 0.6 m, scaled with range; rotation), weighed like one pixel
 PRIOR_POS_M = 0.05
 PRIOR_ROT_RAD = np.radians(15.0)
@@ -95,7 +95,9 @@ def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 _ANG = 2 * np.pi * np.arange(RAYS) / RAYS
 _DIRS = np.stack([np.cos(_ANG), np.sin(_ANG)], axis=1)  # (K, 2)
-_S = np.linspace(0.3, 1.8, STEPS)  # along a ray, in predicted radii
+#: samples along a ray, in predicted radii: wide while the prediction is the GA's, then narrow
+_S_WIDE = np.linspace(0.3, 1.8, STEPS)
+_S_NARROW = np.linspace(0.65, 1.35, STEPS // 2)
 _ROWS = np.arange(RAYS)
 _GRID = np.stack(np.meshgrid(np.linspace(-1, 1, 13), np.linspace(-1, 1, 13)), -1).reshape(-1, 2)
 _DISC = 0.8 * inner_pattern(24)
@@ -109,9 +111,10 @@ def _ray_fit(
     c: np.ndarray,
     rho: float,
     gate: float,
+    wide: bool = True,
 ) -> tuple[np.ndarray, float] | None:
     """Circle (centre, radius) fitted to ball ``b``'s edge along rays from ``c``, or None."""
-    t = _S * rho  # (T,)
+    t = (_S_WIDE if wide else _S_NARROW) * rho  # (T,)
     px = c[0] + _DIRS[:, 0:1] * t[None, :]
     py = c[1] + _DIRS[:, 1:2] * t[None, :]
     m, g = _bilinear(flat, shape, np.full(px.shape, b), px, py)
@@ -126,7 +129,7 @@ def _ray_fit(
     frac = np.clip((m0 - 0.5) / np.maximum(m0 - m1, 1e-9), 0, 1)
     te = t[k] + frac * (t[1] - t[0])
     # glare (a bubble, a speck) at the crossing: the edge may be the bubble's
-    kk = np.clip(k[:, None] + np.arange(-1, 3)[None, :], 0, STEPS - 1)
+    kk = np.clip(k[:, None] + np.arange(-1, 3)[None, :], 0, len(t) - 1)
     has &= g[_ROWS[:, None], kk].max(axis=1) < 0.25
     pts = c[None, :] + _DIRS * te[:, None]
     # an edge on the image border is the border, not the ball
@@ -202,7 +205,7 @@ def measure_balls(
             rho = float(radius[cam][b])
             if not (np.all(np.isfinite(c)) and np.isfinite(rho) and rho >= 1.5):
                 continue
-            got = _ray_fit(flat, shape, b, c, rho, gate)
+            got = _ray_fit(flat, shape, b, c, rho, gate, wide=gate > 0.2)
             reach = 0.5
             if got is None:  # the prediction is off the ball: start again from its hue centroid
                 start = _recentre(flat, shape, b, c, rho)
@@ -242,8 +245,8 @@ def refine_pose(
     quat: np.ndarray,
     model: MarkerModel,
     geom: StereoGeometry,
-    rounds: int = 3,
-    gn_iterations: int = 4,
+    rounds: int = 2,
+    gn_iterations: int = 3,
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """A refined pose and the RMS pixel residual of the measured ball centres after it.
 

@@ -28,6 +28,7 @@ from cormorant.clock import Clock
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
     CAMERAS,
+    HUE,
     Fitness,
     HueGates,
     MarkerFrame,
@@ -39,6 +40,7 @@ from cormorant.perception.marker_pose import (
     nlerp,
     normalize_quat,
     perturb_quat,
+    quat_to_rot,
     random_quat_near_identity,
 )
 from cormorant.perception.marker_refine import refine_pose
@@ -118,18 +120,48 @@ class RMGA:
         self.frames = 0
 
     # -- population ---------------------------------------------------------------------------
-    def seed(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """``n`` poses in view: a random left-image pixel at a random range, near-facing."""
+    def seed(self, n: int, frame: MarkerFrame | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` poses in view, near-facing.
+
+        Half are a random left-image pixel at a random range. Given a frame, the other half put a
+        random ball on a random pixel of its hue in the left image, at the range of a random pixel
+        of the same hue on the same row of the right image (rectified: the epipolar line): the
+        initial population of seed 001 is random in the search space, this only draws it where
+        the images say the balls may be, so acquisition takes frames, not seconds.
+        """
         w, h = self.geom.size
         P = self.geom.P["left"]
         f, cx, cy = P[0, 0], P[0, 2], P[1, 2]
         u = self.rng.uniform(0, w, n)
         v = self.rng.uniform(0, h, n)
         z = self.rng.uniform(max(self.lo[2], 0.05), self.hi[2], n)
-        xr = np.stack([(u - cx) / f * z, (v - cy) / f * z, z], axis=1)
-        pos = np.clip(xr @ self.geom.R1, self.lo, self.hi)  # rectified -> left optical frame
         quat = random_quat_near_identity(n, self.max_tilt, self.rng)
-        return pos, quat
+        ball = np.full(n, -1)
+        if frame is not None:
+            nb = len(self.model.spheres)
+            fb = f * self.geom.baseline_m
+            for i in range(n // 2, n):
+                b = int(self.rng.integers(nb))
+                pix = frame.hue_pixels("left", b)
+                if len(pix) == 0:
+                    continue
+                k = int(pix[self.rng.integers(len(pix))])
+                row, col = divmod(k, w)
+                u[i], v[i] = col + self.rng.random(), row + self.rng.random()
+                right = np.flatnonzero(frame.masks["right"][b, row, :col] == HUE)
+                if len(right):
+                    d = u[i] - (right[self.rng.integers(len(right))] + self.rng.random())
+                    z[i] = np.clip(fb / max(d, 0.5), self.lo[2], self.hi[2])
+                ball[i] = b
+        xr = np.stack([(u - cx) / f * z, (v - cy) / f * z, z], axis=1)
+        centre = xr @ self.geom.R1  # rectified -> left optical frame
+        # where the drawn point is a ball's centre, the marker origin sits back from it
+        offs = np.zeros((n, 3))
+        sel = ball >= 0
+        if sel.any():
+            r = quat_to_rot(quat[sel])
+            offs[sel] = np.einsum("nij,nj->ni", r, self.model.positions_m[ball[sel]])
+        return np.clip(centre - offs, self.lo, self.hi), quat
 
     def _clip(self, pos: np.ndarray) -> np.ndarray:
         return np.clip(pos, self.lo, self.hi)
@@ -162,7 +194,7 @@ class RMGA:
         sig_p = cfg.mutation_position_m * scale * depth
         c_pos = c_pos + rng.normal(size=(n_child, 3)) * sig_p[:, None] * np.array([1, 1, 2.5])
         c_quat = perturb_quat(c_quat, np.radians(cfg.mutation_rotation_deg) * scale, rng)
-        i_pos, i_quat = self.seed(n_imm)
+        i_pos, i_quat = self.seed(n_imm, frame)
         new_pos = np.vstack([self._clip(c_pos), i_pos])
         new_quat = np.vstack([c_quat, i_quat])
         new_fit = self.fitness(frame, new_pos, new_quat)
@@ -182,7 +214,7 @@ class RMGA:
         reseeded = False
         if self.lost >= cfg.lost_frames:
             # lost: the old population sits on a false peak or on nothing; start over
-            self.pos, self.quat = self.seed(cfg.population)
+            self.pos, self.quat = self.seed(cfg.population, frame)
             reseeded = True
             self.lost = 0
         self.fit = self.fitness(frame, self.pos, self.quat)
