@@ -74,6 +74,12 @@ def test_overrides_apply_and_bad_ones_are_refused() -> None:
     assert (sc.uaav.offset_x_m, sc.uaav.angle_deg, sc.water.noise_dn) == (0.1, 12.0, 0.0)
     with pytest.raises(ScenarioError, match="unknown scenario parameter"):
         load_scenario("uaav-offset", offset_q_m=1.0)
+    assert load_scenario("auv-push", push__torque_nm=3.0).auv.push.torque_nm == 3.0
+    from cormorant.sim.scenarios import _resolve
+
+    with pytest.raises(ScenarioError, match="ambiguous: use one of a__x, b__x"):
+        _resolve({"a": {"x": 1}, "b": {"x": 2}}, "x")
+    assert _resolve({"a": {"x": 1}, "b": {"x": 2}}, "b__x") == ["b", "x"]
     with pytest.raises(ScenarioError, match="bad override"):
         load_scenario("uaav-offset", descent_speed_mps=-1.0)
 

@@ -249,7 +249,10 @@ class AuvWorld:
         self.tau += (tau_cmd - self.tau) * min(1.0, dt / a.thruster_tau_s)
         f_ext_w, tq = self._push()
         f_ext_b = Rt @ f_ext_w
-        ext = np.array([f_ext_b[0], f_ext_b[1], f_ext_b[2], tq])
+        # the sway thrusters also turn the vehicle a little (seed 001 sec. 4.2)
+        ext = np.array(
+            [f_ext_b[0], f_ext_b[1], f_ext_b[2], tq + a.sway_yaw_coupling_m * self.tau[1]]
+        )
         acc = (self.tau - dl * nu_r - dq * np.abs(nu_r) * nu_r + ext) / self.M
         self.nu += acc * dt
         R = Rt.T

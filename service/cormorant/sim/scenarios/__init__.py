@@ -155,6 +155,10 @@ class AuvConfig(_Section):
         (80.0, 60.0, 60.0, 25.0), description="thruster limits surge, sway, heave N; yaw N m"
     )
     velocity_gain_per_s: float = Field(1.5, gt=0, description="thrusters' velocity loop gain")
+    sway_yaw_coupling_m: float = Field(
+        0.05,
+        description="yaw torque per newton of sway thrust (seed 001: they disturb each other), m",
+    )
     thruster_tau_s: float = Field(0.25, gt=0, description="thruster first-order lag, s")
     push: PushConfig | None = None
     ins_bias_mps: Vec3 = Field((0.004, -0.003, 0.0), description="initial DVL bias, body, m/s")
@@ -201,28 +205,23 @@ class Scenario(_Section):
 
 
 def _resolve(data: dict[str, Any], key: str) -> list[str]:
-    if "__" in key:
-        path = key.split("__")
-        node: Any = data
-        for part in path[:-1]:
-            if not isinstance(node, dict) or not isinstance(node.get(part), dict):
-                raise ScenarioError(f"unknown scenario parameter {key!r}")
-            node = node[part]
-        if not isinstance(node, dict) or path[-1] not in node:
-            raise ScenarioError(f"unknown scenario parameter {key!r}")
-        return path
-    if key in data:
-        return [key]
+    """The path of ``key`` in the scenario: ``a__b__c`` from the top or as a unique path
+    ending (``push__t_s`` = ``auv__push__t_s``), or a unique leaf name."""
+    want = key.split("__")
     hits: list[list[str]] = []
 
     def walk(node: dict[str, Any], prefix: list[str]) -> None:
         for k, v in node.items():
-            if k == key:
-                hits.append(prefix + [k])
+            path = prefix + [k]
+            if path[-len(want) :] == want:
+                hits.append(path)
             if isinstance(v, dict):
-                walk(v, prefix + [k])
+                walk(v, path)
 
     walk(data, [])
+    exact = [h for h in hits if h == want]
+    if exact:
+        return exact[0]
     if not hits:
         raise ScenarioError(f"unknown scenario parameter {key!r}")
     if len(hits) > 1:

@@ -8,5 +8,5 @@ water:
 auv:
   start_distance_m: 0.95
   dockings: 1
-  push: {t_s: 14.0, duration_s: 1.5, force_n: [-20.0, 90.0, 0.0], torque_nm: 18.0}
+  push: {t_s: 14.0, duration_s: 1.5, force_n: [-20.0, 110.0, 0.0], torque_nm: 40.0}
 expect: {outcome: docked}
