@@ -280,3 +280,32 @@ def test_a_long_step_is_split_into_physics_steps_of_5_ms() -> None:
     assert ta.phase == tb.phase
     assert ta.gear_center_platform_m == pytest.approx(tb.gear_center_platform_m)
     assert a.pressure_forces_n() == pytest.approx(b.pressure_forces_n())
+
+
+@pytest.mark.parametrize("scenario", ["uaav-nominal", "auv-iterative"])
+def test_worlds_implement_the_sim_world_protocol(scenario: str) -> None:
+    from cormorant.sim.interface import SimWorld
+
+    w = make_world(scenario, 1)
+    names = [n for n in dir(SimWorld) if not n.startswith("_")] + ["profile", "scenario"]
+    for n in names + ["calibration"]:
+        assert hasattr(w, n), n
+    assert w.profile == scenario.split("-")[0] and w.scenario == scenario
+    assert w.calibration.size == (640, 480)
+    w.step(DT)
+    st = w.clamp_status()
+    assert st.stamp == pytest.approx(w.t) and st.gap_m > 0
+    assert len(w.pressure_forces_n()) == 4
+    assert w.nav_pose().stamp == pytest.approx(w.t)
+    assert w.truth().profile == w.profile and not w.finished()
+
+
+def test_finished_when_the_vehicle_is_gone_or_time_is_up() -> None:
+    w = make_world("uaav-nominal", 1, hold_s=1.0)
+    run(w, 10.0, 0.5)
+    assert w.truth().phase == "gone" and w.finished()
+    short = make_world("uaav-net", 1, duration_s=0.5)
+    run(short, 0.45, 0.1)
+    assert not short.finished()
+    run(short, 0.1, 0.1)
+    assert short.finished()

@@ -287,7 +287,13 @@ class ChartsConfig(BaseModel):
 
     charts_dir: Path | None = Field(None, description="folder of chart files; None = shipped")
     vision_lost_s: float = Field(
-        5.0, gt=0, description="T_v: no gear seen this long while locked = emergency, seconds"
+        3.0, gt=0, description="T_v: no gear seen this long while locked = emergency, seconds"
+    )
+    locked_min_points: int = Field(
+        1000,
+        ge=1,
+        description="while locked, a rejected gear result with this many points counts as the "
+        "held gear seen (the jaws occlude the skids), points",
     )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
