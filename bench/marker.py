@@ -35,6 +35,7 @@ from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_baseline import BlobBaseline
 from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
 from cormorant.perception.marker_model import MarkerModel, load_marker_model
+from cormorant.perception.marker_node import FINISH_RESERVE_S
 from cormorant.perception.marker_pose import (
     quat_angle_rad,
     quat_from_rotvec,
@@ -218,7 +219,7 @@ def timing(model, cal, geom, n=60):
     for left, right in pairs:
         t0 = time.perf_counter()
         frame = prepare_frame(left, right, geom, model, gates)
-        budget = max(0.002, FRAME_S - (time.perf_counter() - t0) - 0.006)
+        budget = max(0.002, FRAME_S - (time.perf_counter() - t0) - FINISH_RESERVE_S)
         e = node_ga.track(frame, budget_s=min(budget, node_cfg.time_box_s))
         wall.append(time.perf_counter() - t0)
         gens.append(e.generations)

@@ -188,7 +188,7 @@ class MarkerConfig(BaseModel):
     threshold: float = Field(0.3, description="fitness at or above which the marker is recognised")
     population: int = Field(60, ge=8, description="assumed models (individuals) in the GA")
     time_box_s: float = Field(
-        0.022, gt=0, description="evolution time per frame, seconds (frame period 33 ms)"
+        0.02, gt=0, description="evolution time per frame, seconds (frame period 33 ms)"
     )
     generations_per_frame: int | None = Field(
         None, ge=1, description="fixed generations per frame instead of the time box (tests)"

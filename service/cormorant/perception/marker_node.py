@@ -3,8 +3,8 @@
 ``MarkerNode(bus, settings, clock)`` subscribes to ``sensor/stereo``, keeps only the newest pair
 (a pair that arrives while one is being processed replaces the waiting one: stale frames are
 dropped and counted, never queued), and on its own thread prepares the frame, evolves the RM-GA
-within the frame period on the wall clock (33 ms minus the time the image preparation took, unless
-``marker.generations_per_frame`` fixes the budget) and publishes a
+within the frame period on the wall clock (33 ms minus the image preparation and a reserve for
+the finish, unless ``marker.generations_per_frame`` fixes the budget) and publishes a
 :class:`~cormorant.msgs.types.MarkerResult` with the pose, the fitness and the projected model
 (u, v, radius per ball in both rectified images) for the dashboard's overlay. It holds the
 liveliness token ``perception-marker``. The population is re-seeded when a trial starts.
@@ -31,6 +31,8 @@ from cormorant.perception.rmga import RMGA, MarkerEstimate
 log = logging.getLogger("cormorant.perception.marker")
 FRAME_PERIOD_S = 1.0 / 30.0
 LIVELINESS = "perception-marker"
+#: time kept free in each frame for the sub-pixel finish and publishing, seconds
+FINISH_RESERVE_S = 0.009
 
 
 def calibration_for(settings: Settings) -> StereoCalibration:
@@ -160,7 +162,7 @@ class MarkerNode:
         """Track one pair and publish the result (also used directly by tests and tools)."""
         t0 = time.perf_counter()
         frame = prepare_frame(pair.left, pair.right, self.geom, self.model, self.gates, pair.stamp)
-        budget = max(0.002, FRAME_PERIOD_S - (time.perf_counter() - t0) - 0.006)
+        budget = max(0.002, FRAME_PERIOD_S - (time.perf_counter() - t0) - FINISH_RESERVE_S)
         est = self.tracker.track(frame, budget_s=min(budget, self.settings.marker.time_box_s))
         msg = estimate_to_result(est, self.clock.now(), pair.stamp)
         self.bus.publish(MARKER, msg)
