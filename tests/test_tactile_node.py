@@ -32,8 +32,8 @@ def publish(bus: Bus, tr: traces.Trace, start: int = 0, stop: int | None = None)
             PRESSURE,
             PressureSample(stamp=float(tr.t[i]), forces_n=(f[0], f[1], f[2], f[3]), seq=i),
         )
-        if i % 200 == 0:
-            time.sleep(0.002)  # let the subscriber breathe, like a 200 Hz board would
+        if i % 20 == 0:
+            time.sleep(0.01)  # about 2 kHz: ten times the board's rate, never a flood
 
 
 class Collector:
@@ -66,6 +66,7 @@ def test_node_publishes_every_event_at_50_hz(bus_pair: tuple[Bus, Bus]) -> None:
         tr = traces.fig6(2)
         publish(b, tr)
         assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert wait_for(lambda: node.samples == tr.t.size, 5.0)  # nothing lost on the way
         offline = TactileDetector(settings.tactile).feed(tr.t, tr.forces)
         got = col.events()
         assert [(e.t, e.type) for e in got] == [(e.t, e.type) for e in offline]
