@@ -17,6 +17,7 @@ def register(app: typer.Typer) -> None:
             None, "--connect", "-e", help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447"
         ),
         viser_port: int = typer.Option(None, "--viser-port", help="loopback port of the 3D scene"),
+        dock: str = typer.Option(None, "--dock", help="dock id to show (default: settings)"),
     ) -> None:
         """Serve the dashboard (REST, live stream, page, 3D scene) for the bus of one dock."""
         from cormorant.bus.session import Bus, BusError
@@ -39,9 +40,11 @@ def register(app: typer.Typer) -> None:
             settings.dashboard.viser_port = viser_port
         if connect:
             settings.bus.connect = list(connect)
+        if dock:
+            settings.dock = dock
         try:
             bus = Bus(settings.bus, settings.dock)
-        except BusError as exc:
+        except (BusError, ValueError) as exc:
             fail(str(exc))
         node = DashboardNode(bus, settings, WallClock())
         try:

@@ -68,6 +68,7 @@ def register(app: typer.Typer) -> None:
         speed: float = typer.Option(1.0, "--speed", help="simulated devices: 1 = real time"),
         diagram: str = typer.Option(None, "--diagram", help="print a profile's mermaid chart"),
         describe: str = typer.Option(None, "--describe", help="print a profile's chart as JSON"),
+        dock: str = typer.Option(None, "--dock", help="dock id (default: settings)"),
     ) -> None:
         """Run the statechart service: bus messages in, decisions and actuator commands out."""
         from cormorant.charts.loader import ChartError
@@ -105,9 +106,11 @@ def register(app: typer.Typer) -> None:
         if speed <= 0:
             fail("--speed must be > 0")
         clock = WallClock() if speed == 1.0 else ScaledClock(speed)
+        if dock:
+            settings.dock = dock
         try:
             bus = Bus(settings.bus, settings.dock)
-        except BusError as exc:
+        except (BusError, ValueError) as exc:
             fail(str(exc))
         nodes: list[Any] = []
         try:
