@@ -66,16 +66,18 @@ def camera_model(settings: Settings) -> dict[str, Any]:
     from (the calibration file, or the simulator's ideal camera when none is configured)."""
     from cormorant.perception.calibration import StereoCalibration
 
-    source = "simulator default (no calibration configured)"
     cal = None
-    path = settings.drivers.calibration
-    if path is not None:
-        try:
-            cal = StereoCalibration.load(path)
-            source = str(path)
-        except Exception as exc:
-            log.warning("calibration %s unusable (%s); using the ideal camera", path, exc)
+    # the same calibration the profile's pipeline uses (file, else the simulated camera's)
+    module = "gear_node" if settings.sim.profile == "uaav" else "marker_node"
+    source = f"as cormorant.perception.{module}"
+    try:
+        import importlib
+
+        cal = importlib.import_module(f"cormorant.perception.{module}").calibration_for(settings)
+    except Exception as exc:
+        log.warning("camera model of the %s pipeline unavailable (%s)", module, exc)
     if cal is None:
+        source = "ideal camera (no calibration available)"
         cal = StereoCalibration.ideal()
     # results are in the rectified left frame; the page draws on the raw left image, so it rotates
     # by R1^T back into the raw camera and projects with K_l (distortion ignored: a few pixels)
@@ -133,6 +135,9 @@ class Scene:
     def _static(self) -> None:
         sc = self.server.scene
         sc.set_up_direction("+z")
+        # the platform is ~0.4 m across: start close, looking at the clamping region
+        self.server.initial_camera.position = (0.55, -0.75, 0.55)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.03)
         sc.add_grid("/platform/grid", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
         sc.add_frame("/platform", axes_length=0.1, axes_radius=0.004)
         pose = self.camera_pose
@@ -147,7 +152,7 @@ class Scene:
         fov = 2.0 * math.atan(cam["height"] / (2.0 * cam["fy"]))
         aspect = cam["width"] / cam["height"]
         sc.add_camera_frustum(
-            "/camera/frustum", fov=fov, aspect=aspect, scale=0.08, color=(40, 90, 200)
+            "/camera/frustum", fov=fov, aspect=aspect, scale=0.05, color=(40, 90, 200)
         )
         self._jaws(self.settings.clamp.gap_open_m)
 
