@@ -127,7 +127,9 @@ def test_time_map_follows_the_least_delayed_sample() -> None:
     assert tm.stamp(1000, 100.010) == pytest.approx(100.010)
     assert tm.stamp(1005, 100.013) == pytest.approx(100.013)  # less delay: new offset
     assert tm.stamp(1010, 100.030) == pytest.approx(100.018, abs=1e-5)  # late: device time
+    assert tm.stamp(1015, 101.0) == pytest.approx(100.023, abs=1e-5)  # 1 s late: still
     assert tm.stamp(0, 200.0) == pytest.approx(200.0)  # device restarted
+    assert tm.stamp(5, 300.0) == pytest.approx(300.0)  # host clock stepped
 
 
 def test_rate_is_exact_and_skips_when_behind() -> None:
@@ -157,15 +159,12 @@ def test_pressure_array_streams_at_200hz_and_counts_drops(esp32) -> None:
     arr = Esp32PressureArray(path, s.drivers, WallClock())
     try:
         assert isinstance(arr, PressureArray)
-        time.sleep(0.3)
-        arr.read()
-        t0 = time.monotonic()
-        time.sleep(1.0)
-        got = arr.read()
-        elapsed = time.monotonic() - t0
-        assert len(got) >= 0.6 * 200 * elapsed, f"{len(got)} samples in {elapsed:.2f} s"
+        got: list = []
+        assert wait_for(lambda: not got.extend(arr.read()) and len(got) >= 100, 10)
         seqs = [x.seq for x in got]
-        assert seqs == sorted(seqs) and arr.dropped == 0
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs))) and arr.dropped == 0
+        spacing = np.median(np.diff([x.stamp for x in got]))
+        assert spacing == pytest.approx(0.005, abs=0.001)  # the device's 200 Hz, mapped
         assert np.mean([x.forces_n[3] for x in got]) == pytest.approx(3.5, abs=0.05)
         stamps = [x.stamp for x in got]
         assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))
@@ -185,12 +184,20 @@ def test_pressure_array_raises_when_the_device_goes_silent(esp32) -> None:
     s = Settings()
     arr = Esp32PressureArray(path, s.drivers, WallClock())
     try:
-        time.sleep(0.2)
-        assert arr.read()
+        assert wait_for(lambda: len(arr.read()) > 0, 5)
         emu.mute = True
-        time.sleep(s.drivers.comm_timeout_s + 0.2)
-        with pytest.raises(DeviceError, match="silent"):
-            arr.read()
+        errors: list[str] = []
+
+        def silent() -> bool:
+            try:
+                arr.read()  # what was still on the way is returned first
+            except DeviceError as exc:
+                errors.append(str(exc))
+                return True
+            return False
+
+        assert wait_for(silent, 5)
+        assert "silent" in errors[0]
     finally:
         arr.close()
 
@@ -303,22 +310,33 @@ def test_driver_guard_stops_on_stall_load_even_if_firmware_does_not() -> None:
     assert stop and st.fault == "limit"  # the closed switch at 0.2 m: a lost position
 
 
-def test_watchdog_stops_the_stepper_when_the_host_dies(esp32) -> None:
-    emu, path = esp32
+def test_watchdog_stops_the_stepper_when_the_host_dies() -> None:
+    """The emulated firmware runs on a virtual clock, so the watchdog period is exact."""
+    clock = VirtualClock(0.0)
+    emu, path = Esp32Emulator.on_pty(BallScrewModel(), clock)
+    emu.start()
     s = Settings()
     clamp = Esp32Clamp(path, s.drivers, s.clamp, WallClock())
-    clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.12, speed_mps=0.01))
-    assert wait_for(lambda: emu.mech.moving, 1)
-    time.sleep(0.6)  # keep-alives hold it moving past the watchdog period
-    assert emu.mech.moving and emu.watchdog_trips == 0
-    clamp.link.line.close()  # the cable is cut: no more keep-alives, no stop either
-    closed = time.monotonic()
     try:
+        clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.12, speed_mps=0.01))
+        assert wait_for(lambda: emu.mech.moving, 2)
+        for _ in range(10):  # 1 s of firmware time with the host's keep-alives coming in
+            clock.advance(0.1)
+            assert wait_for(lambda: emu.last_host_rx == clock.now(), 2)
+        assert emu.mech.moving and emu.watchdog_trips == 0
+        clamp.link.line.close()  # the cable is cut: no more keep-alives, no stop either
+        time.sleep(0.3)  # let the last bytes through
+        cut = clock.now()
+        clock.advance(s.drivers.esp32_watchdog_ms / 1000 - 0.05)
+        time.sleep(0.1)
+        assert emu.mech.moving, "stopped before the watchdog period"
+        clock.advance(0.1)
         assert wait_for(lambda: not emu.mech.moving, 2)
-        assert time.monotonic() - closed < s.drivers.esp32_watchdog_ms / 1000 + 0.3
         assert emu.mech.fault == "watchdog" and emu.watchdog_trips == 1
+        assert emu.last_host_rx is not None and emu.last_host_rx <= cut
     finally:
         clamp.close()
+        emu.close()
 
 
 def test_closing_the_driver_stops_moving_jaws(esp32) -> None:
@@ -375,22 +393,27 @@ def test_serial_nav_drifts_and_resets() -> None:
 
 
 def test_thrusters_forward_commands_and_time_out_to_zero() -> None:
-    emu, path = ThrusterEmulator.on_pty(WallClock(), timeout_s=0.3)
+    """The controller's command timeout, on a virtual clock."""
+    clock = VirtualClock(0.0)
+    emu, path = ThrusterEmulator.on_pty(clock, timeout_s=0.3)
     emu.start()
     thr = SerialThrusters(path, 115200, WallClock())
     try:
         assert isinstance(thr, ThrusterSet)
         cmd = ThrusterCmd(stamp=0, surge_mps=0.2, sway_mps=-0.1, heave_mps=0.05, yaw_radps=0.1)
-        for _ in range(5):
-            thr.command(cmd)
-            time.sleep(0.05)
-        assert wait_for(lambda: emu.current.surge_mps == pytest.approx(0.2), 1)
+        thr.command(cmd)
+        assert wait_for(lambda: emu.current.surge_mps == pytest.approx(0.2), 2)
         assert emu.current.sway_mps == pytest.approx(-0.1) and not emu.timed_out
-        last = time.monotonic()
-        assert wait_for(lambda: emu.timed_out, 1.5)
-        assert time.monotonic() - last >= 0.25
-        assert emu.current.surge_mps == 0.0 and emu.current.mode == 0
-        assert wait_for(lambda: thr.timed_out, 1)  # the status sentence says so
+        clock.advance(0.25)
+        time.sleep(0.05)
+        assert not emu.timed_out  # within the timeout: still thrusting
+        clock.advance(0.1)
+        assert wait_for(lambda: emu.timed_out, 2)
+        assert emu.current.surge_mps == 0.0 and emu.current.mode == 0 and emu.timeouts == 1
+        clock.advance(0.1)  # the next status sentence says so
+        assert wait_for(lambda: thr.timed_out, 2)
+        thr.command(cmd)  # a new command thrusts again
+        assert wait_for(lambda: not emu.timed_out and emu.current.surge_mps > 0, 2)
         thr.check()
     finally:
         thr.close()

@@ -184,8 +184,9 @@ class TimeMap:
     """Maps the device's millisecond counter to the host clock.
 
     The offset is the smallest (host - device) seen — the sample with the least transport delay —
-    relaxed by 1 µs a sample so that a few hundred ppm of clock drift is followed; a jump of more
-    than 0.5 s (device reset, counter wrap) starts again.
+    relaxed by 1 µs a sample so that a few hundred ppm of clock drift is followed. A device
+    counter that goes back (reset, wrap) or a host clock that jumps by more than 2 s (a stepped
+    wall clock) starts again; a late burst (a loaded host) keeps the device's spacing.
     """
 
     def __init__(self) -> None:
@@ -200,7 +201,7 @@ class TimeMap:
             or self._last_ms is None
             or t_ms < self._last_ms
             or cand < self._offset
-            or cand - self._offset > 0.5
+            or cand - self._offset > 2.0
         ):
             self._offset = cand
         else:

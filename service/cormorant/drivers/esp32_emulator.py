@@ -233,14 +233,15 @@ class BallScrewModel:
         d = self.target_gap_m - before
         new = before + np.sign(d) * min(abs(d), self.rate_mps * dt)
         done = abs(self.target_gap_m - new) <= 1e-7
-        if new < before:  # closing: the gear pushes back
-            load = self.load_at(new)
-            if load >= self.stall_load_n:
-                new = self.gear_width_m - self.stall_load_n / self.stiffness  # type: ignore[operator]
-                self.trip("stall")
-            elif self.max_load_n is not None and load >= self.max_load_n:
+        if new < before:  # closing: the gear pushes back; the load grows as the gap shrinks,
+            load = self.load_at(new)  # so of the two limits the lower one is met first
+            hold = self.max_load_n is not None and self.max_load_n < self.stall_load_n
+            if hold and load >= self.max_load_n:  # type: ignore[operator]
                 new = self.gear_width_m - self.max_load_n / self.stiffness  # type: ignore[operator]
                 done = True
+            elif load >= self.stall_load_n:
+                new = self.gear_width_m - self.stall_load_n / self.stiffness  # type: ignore[operator]
+                self.trip("stall")
         new = min(max(new, self.gap_min_m), self.gap_open_m)
         if new <= self.gap_min_m or new >= self.gap_open_m:
             done = True
@@ -441,6 +442,7 @@ class Esp32Emulator(LineEmulator):
             self._send_status(now)
         n = 0
         while now >= self._next_p and n < 20:  # catch up a little, never flood
+            t_sample = self._next_p  # a timer-driven ADC: the sample's own time, not the loop's
             self._next_p += self.sample_period
             n += 1
             if self.skip_samples > 0:
@@ -448,7 +450,8 @@ class Esp32Emulator(LineEmulator):
                 self._pseq = (self._pseq + 1) % SEQ_MOD
                 continue
             forces = self.pressure_fn()
-            self.write_line(encode_pressure(PressureLine(self._pseq, self._ms(now), forces)))
+            line = PressureLine(self._pseq, self._ms(t_sample), forces)
+            self.write_line(encode_pressure(line))
             self._pseq = (self._pseq + 1) % SEQ_MOD
         if now - self._next_p > 1.0:
             self._next_p = now

@@ -53,35 +53,42 @@ class Esp32PressureArray:
 class SimPressureArray:
     """Samples the simulated platform sensors at ``rate_hz`` of the clock's time."""
 
-    def __init__(self, world: SimWorld, rate_hz: float, clock: Clock) -> None:
+    def __init__(
+        self, world: SimWorld, rate_hz: float, clock: Clock, external_pump: bool = False
+    ) -> None:
         self.world = world
         self.period = 1.0 / rate_hz
         self.clock = clock
+        self.external_pump = external_pump  # the station calls pump() after each physics step
         self._t0: float | None = None
         self._k = 0  # samples since _t0: stamps are t0 + k * period, without accumulated error
         self._seq = 0
         self._lock = threading.Lock()
         self._buffer: list[PressureSample] = []
-        self.pumped = False
 
     def pump(self, now: float) -> None:
-        """Take the samples due up to ``now`` (the station calls this after each physics step)."""
+        """Take the samples due up to ``now``. The world is read outside this object's lock, so
+        a reader draining the buffer never waits for the world."""
+        due: list[tuple[float, int]] = []
         with self._lock:
-            self.pumped = True
             if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
                 self._t0, self._k = now, 0  # first call, or the caller stalled: do not backfill
             while self._t0 + self._k * self.period <= now + 1e-9:
-                f = self.world.pressure_forces_n()
-                forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
-                stamp = self._t0 + self._k * self.period
-                self._buffer.append(PressureSample(stamp=stamp, forces_n=forces, seq=self._seq))
+                due.append((self._t0 + self._k * self.period, self._seq))
                 self._seq = (self._seq + 1) % 2**32
                 self._k += 1
+        samples = []
+        for stamp, seq in due:
+            f = self.world.pressure_forces_n()
+            forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
+            samples.append(PressureSample(stamp=stamp, forces_n=forces, seq=seq))
+        if samples:
+            with self._lock:
+                self._buffer.extend(samples)
 
     def read(self) -> list[PressureSample]:
-        if not self.pumped:  # standalone: sample on the caller's clock
+        if not self.external_pump:  # standalone: sample on the caller's clock
             self.pump(self.clock.now())
-            self.pumped = False
         with self._lock:
             out, self._buffer = self._buffer, []
         return out

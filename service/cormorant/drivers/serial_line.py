@@ -57,6 +57,10 @@ class SerialLine:
         self.name = name
         self.parser = LineParser()
         self._ser = open_serial(port, baud)
+        try:  # what the device sent before we listened is stale: its stamps would be wrong
+            self._ser.reset_input_buffer()
+        except (serial.SerialException, OSError, AttributeError):
+            pass
         self._on_sentence = on_sentence
         self._wlock = threading.Lock()
         self._stop = threading.Event()

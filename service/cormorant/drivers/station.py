@@ -238,6 +238,9 @@ class SimStation:
         self._closed = False
         self.truth_published = 0
         self.steps = 0
+        self._truths: list[SimTruth] = []
+        self.skipped_s = 0.0  # simulated time dropped because the machine could not keep up
+        self._skip_logged = False
         self.faults_applied: list[dict[str, Any]] = []
         self._finished_reported = False
 
@@ -250,7 +253,7 @@ class SimStation:
             if name == "stereo":
                 inner = SimStereoCamera(w, c)  # type: ignore[arg-type]
             elif name == "pressure":
-                inner = SimPressureArray(w, s.drivers.pressure_rate_hz, c)  # type: ignore[arg-type]
+                inner = SimPressureArray(w, s.drivers.pressure_rate_hz, c, external_pump=True)  # type: ignore[arg-type]
             elif name == "clamp":
                 inner = SimClamp(w, s.clamp, c)  # type: ignore[arg-type]
             elif name == "nav":
@@ -311,21 +314,30 @@ class SimStation:
 
     # -- stepping --------------------------------------------------------------------------------
     def _run(self) -> None:
-        """Real or scaled time: keep the world's time on the clock's, at most 1 s behind."""
+        """Real or scaled time: keep the world's time on the clock's, at most 1 s behind.
+
+        The steps due are taken in one batch under the world's lock: one acquisition instead of
+        several a step, because on a loaded machine every contended lock costs a GIL hand-off."""
         while not self._stop.is_set():
             target = self.clock.now() - self._t_start
-            done = self.world.t - self._world_t0
-            n = 0
-            while done + self.dt / 2 <= target and n < 400 and not self._stop.is_set():
-                self.world.step(self.dt)
-                self.steps += 1
-                done += self.dt
-                n += 1
-                self._after_step(self.clock.now(), tick_nodes=False)
-            if target - done > 1.0:  # the machine cannot keep up: drop time, say so once
-                log.warning("sim station %.1f s behind the clock: skipping ahead", target - done)
+            with self.world.lock:
+                done = self.world.t - self._world_t0
+                n = 0
+                while done + self.dt / 2 <= target and n < 400 and not self._stop.is_set():
+                    self.world.step(self.dt)
+                    self.steps += 1
+                    done += self.dt
+                    n += 1
+                    self._pump(self._t_start + done)
+                    self._capture_truth(self._t_start + done)
+            # publishing and faults outside the lock: a bus callback may want the world
+            self._after_step(self._t_start + done, tick_nodes=False)
+            if target - done > 1.0:  # the machine cannot keep up: drop time rather than lag
+                self.skipped_s += target - done
+                log_once = log.warning if not self._skip_logged else log.debug
+                self._skip_logged = True
+                log_once("sim station %.1f s behind the clock: skipping ahead", target - done)
                 self._t_start += target - done
-            self._after_step(self.clock.now(), tick_nodes=False)
             self.clock.sleep(self.dt)
 
     def step_until(self, t: float) -> None:
@@ -338,21 +350,31 @@ class SimStation:
             self.world.step(self.dt)
             self.steps += 1
             self.clock.advance(self.dt)
+            self._pump(self.clock.now())
             self._after_step(self.clock.now(), tick_nodes=True)
 
     def run_for(self, seconds: float) -> None:
         """Virtual clock only: :meth:`step_until` ``seconds`` from now."""
         self.step_until(self.clock.now() + seconds)
 
-    def _after_step(self, now: float, tick_nodes: bool) -> None:
-        self._apply_faults()
+    def _pump(self, now: float) -> None:
+        """Pressure is sampled right after each physics step, so each sample is the world at
+        its stamp even when the pressure node's thread runs late."""
         twin = self._twins.get("pressure")
         if twin is not None and isinstance(twin.inner, SimPressureArray):
-            # sampled here, right after the physics step, so each sample is the world at its
-            # stamp even when the pressure node's thread runs late
-            twin.inner.pump(self._t_start + (self.world.t - self._world_t0))
+            twin.inner.pump(now)
+
+    def _capture_truth(self, now: float) -> None:
+        """The truth at its rate in simulated time (kept to publish after the step batch)."""
         if self._truth_rate.due(now):
-            truth = self.world.truth().model_copy(update={"stamp": now})
+            self._truths.append(self.world.truth().model_copy(update={"stamp": now}))
+
+    def _after_step(self, now: float, tick_nodes: bool) -> None:
+        self._apply_faults()
+        if not self.threaded:
+            self._capture_truth(now)
+        truths, self._truths = self._truths, []
+        for truth in truths:
             self.bus.publish(K.SIM_TRUTH, truth)
             self.truth_published += 1
         if tick_nodes:
