@@ -112,6 +112,8 @@ class Scene:
         self.camera_pose = self._camera_pose()
         self.updates = 0
         self._marker: Any = None
+        #: what is drawn, by scene name (viser handles)
+        self.handles: dict[str, Any] = {}
 
     def _camera_pose(self) -> np.ndarray:
         ptc = self.camera["platform_T_camera"]
@@ -138,10 +140,12 @@ class Scene:
         # the platform is ~0.4 m across: start close, looking at the clamping region
         self.server.initial_camera.position = (0.55, -0.75, 0.55)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.03)
-        sc.add_grid("/platform/grid", width=1.0, height=1.0, cell_size=0.05, section_size=0.25)
-        sc.add_frame("/platform", axes_length=0.1, axes_radius=0.004)
+        self.handles["/platform/grid"] = sc.add_grid(
+            "/platform/grid", width=1.0, height=1.0, cell_size=0.05, section_size=0.25
+        )
+        self.handles["/platform"] = sc.add_frame("/platform", axes_length=0.1, axes_radius=0.004)
         pose = self.camera_pose
-        sc.add_frame(
+        self.handles["/camera"] = sc.add_frame(
             "/camera",
             wxyz=wxyz_of(pose[:3, :3]),
             position=tuple(pose[:3, 3]),
@@ -151,7 +155,7 @@ class Scene:
         cam = self.camera
         fov = 2.0 * math.atan(cam["height"] / (2.0 * cam["fy"]))
         aspect = cam["width"] / cam["height"]
-        sc.add_camera_frustum(
+        self.handles["/camera/frustum"] = sc.add_camera_frustum(
             "/camera/frustum", fov=fov, aspect=aspect, scale=0.05, color=(40, 90, 200)
         )
         self._jaws(self.settings.clamp.gap_open_m)
@@ -161,11 +165,15 @@ class Scene:
         c = self.settings.clamp
         color = (220, 60, 40) if load_n > 0.5 else (120, 120, 130)
         for side, name in ((-1.0, "left"), (1.0, "right")):
-            sc.add_box(
-                f"/platform/jaw_{name}",
-                color=color,
-                dimensions=(0.015, c.d_eff_m, 0.04),
-                position=(side * (gap_m / 2 + 0.0075), 0.0, 0.02),
+            key = f"/platform/jaw_{name}"
+            pos = (side * (gap_m / 2 + 0.0075), 0.0, 0.02)
+            h = self.handles.get(key)
+            if h is not None:  # move the jaw rather than re-creating it at 50 Hz
+                h.position = pos
+                h.color = color
+                continue
+            self.handles[key] = sc.add_box(
+                key, color=color, dimensions=(0.015, c.d_eff_m, 0.04), position=pos
             )
 
     def _new(self, name: str) -> Any:
@@ -181,7 +189,7 @@ class Scene:
         cloud = self._new("cloud")
         if cloud is not None and cloud.points_m:
             pts = np.asarray(cloud.points_m, dtype=np.float32)
-            sc.add_point_cloud(
+            self.handles["/camera/gear_cloud"] = sc.add_point_cloud(
                 "/camera/gear_cloud", points=pts, colors=(30, 200, 120), point_size=0.004
             )
         gear = self._new("gear")
@@ -195,7 +203,7 @@ class Scene:
             ok = marker.detected and marker.position_m and marker.quaternion_xyzw
             if ok:
                 x, y, z, w = marker.quaternion_xyzw
-                self._marker = sc.add_frame(
+                self._marker = self.handles["/camera/marker"] = sc.add_frame(
                     "/camera/marker",
                     wxyz=(w, x, y, z),
                     position=marker.position_m,
@@ -216,10 +224,10 @@ class Scene:
             c = np.asarray(gear.center_platform_m, dtype=float)
             d = np.array([-math.sin(th), math.cos(th), 0.0])
             segs = skid_segments(c, d, spacing, np.array([0.0, 0.0, 1.0]))
-            sc.add_line_segments(
+            self.handles["/platform/skids"] = sc.add_line_segments(
                 "/platform/skids", points=segs, colors=(250, 180, 0), thickness=0.006
             )
-            sc.add_frame(
+            self.handles["/platform/vehicle"] = sc.add_frame(
                 "/platform/vehicle",
                 wxyz=wxyz_of(
                     np.array(
@@ -238,7 +246,7 @@ class Scene:
             c = np.asarray(gear.center_m, dtype=float)
             d = np.asarray(gear.direction, dtype=float)
             segs = skid_segments(c, d, spacing, np.array([0.0, 0.0, 1.0]))
-            sc.add_line_segments(
+            self.handles["/camera/skids"] = sc.add_line_segments(
                 "/camera/skids", points=segs, colors=(250, 180, 0), thickness=0.006
             )
 
