@@ -26,7 +26,7 @@ def test_eq6_range_is_linear_from_r_s_at_d_s_to_r_f_at_d_f() -> None:
 
 
 def test_docking_conditions_need_all_three_axes() -> None:
-    cfg = ControlConfig()
+    cfg = ControlConfig(y_d_m=0.0)
     assert check_conditions(RelPose(0.6, 0.039, 0.0, 0.0), cfg).ok
     assert not check_conditions(RelPose(0.6, 0.041, 0.0, 0.0), cfg).ok
     assert not check_conditions(RelPose(0.22, 0.025, 0.0, 0.0), cfg).ok  # r shrank to 20 mm
@@ -62,7 +62,7 @@ def test_advance_setpoint_x_d_is_d_s_minus_30_mm_per_s_and_freezes() -> None:
 
 
 def test_p_control_uses_the_paper_gains_and_drives_the_error_down() -> None:
-    cfg = ControlConfig(max_speed_mps=10.0, max_yaw_rate_radps=10.0)
+    cfg = ControlConfig(max_speed_mps=10.0, max_yaw_rate_radps=10.0, y_d_m=0.0)
     v = p_control(RelPose(0.8, 0.1, -0.05, math.radians(10)), 0.6, cfg)
     assert v.surge_mps == pytest.approx(0.5 * 0.2)  # k_p2 = 0.5: marker too far -> forward
     assert v.sway_mps == pytest.approx(0.4 * 0.1)  # k_p3 = 0.4: marker to the left -> left

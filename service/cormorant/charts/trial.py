@@ -190,7 +190,8 @@ class TrialRunner:
         self.ins_errors.append(
             {"t": round(self.clock.now(), 3), "before_m": before, "after_m": None}
         )
-        self._ins_after_at = self.clock.now() + 0.5
+        # right after the reset (one nav period): what the reset left, not the drift since
+        self._ins_after_at = self.clock.now() + 1.0 / self.settings.drivers.nav_rate_hz
 
     def _measure_ins_after(self, now: float) -> None:
         if self._ins_after_at is not None and now >= self._ins_after_at:
