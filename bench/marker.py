@@ -164,13 +164,14 @@ def summarise(rows):
     a = np.array(rows)
     pe, re, fit = a[:, 0], a[:, 1], a[:, 2]
     ok = (pe <= 10.0) & (re <= 3.0)
-    return (
-        float(np.median(pe)),
-        float(np.percentile(pe, 95)),
-        float(np.median(re)),
-        float(ok.mean()),
-        float((fit >= 0.3).mean()),
-    )
+    with np.errstate(invalid="ignore"):  # misses are inf
+        return (
+            float(np.percentile(pe, 50, method="higher")),
+            float(np.percentile(pe, 95, method="higher")),
+            float(np.percentile(re, 50, method="higher")),
+            float(ok.mean()),
+            float((fit >= 0.3).mean()),
+        )
 
 
 def fmt(v: float, d: int = 1) -> str:

@@ -243,7 +243,7 @@ class RMGA:
                 # eq 1 still recognises it
                 r_px = float(np.mean(project_model(rp[None], rq[None], self.model, self.geom)
                                      .radius["left"]))  # fmt: skip
-                good = rms_px <= max(1.0, 0.03 * r_px) and rf >= max(cfg.threshold, fit - 0.15)
+                good = rms_px <= max(1.0, 0.05 * r_px) and rf >= max(cfg.threshold, fit - 0.35)
                 if good and np.all(rp >= self.lo) and np.all(rp <= self.hi):
                     pos, quat, fit, refined = rp, rq, rf, True
                     worst = int(np.argmin(self.fit))
