@@ -395,3 +395,24 @@ def test_port_in_use_is_a_one_line_error(zport: int, tmp_path: Path) -> None:
     finally:
         bus.close()
         s.close()
+
+
+def test_a_damaged_trial_index_is_503_not_500(zport: int, tmp_path: Path) -> None:
+    (tmp_path / "index.sqlite").write_bytes(b"this is not a database" * 100)
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), viser_enabled=False),
+        record=RecordConfig(directory=tmp_path),
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    node = DashboardNode(bus, settings, WallClock())
+    node.start()
+    try:
+        with httpx.Client(base_url=node.url) as c:
+            r = c.get("/api/trials")
+            assert r.status_code == 503 and "trial index cannot be read" in r.json()["detail"]
+            assert c.get("/api/trials/t-1/log").status_code == 503
+            assert c.get("/api/health").json()["recorder"]["trials"] is None
+    finally:
+        node.close()
+        bus.close()

@@ -121,13 +121,17 @@ def test_late_joiner_gets_state_and_events_at_once(door: tuple[Bus, DashboardNod
     assert first["state"]["leaf"] == "locked"
     assert first["event"][-1]["name"] == "clamped"
     # a change is pushed; an unchanged state is not repeated
-    peer.publish(
-        "state",
-        StateMsg(stamp=3.0, profile="uaav", active=["root", "release"], leaf="release", since=3.0),
-    )
+    rel = StateMsg(stamp=3.0, profile="uaav", active=["root", "release"], leaf="release", since=3.0)
+    peer.publish("state", rel)
     f = until(ws, lambda f: "state" in f)
     assert f is not None and f["state"]["leaf"] == "release"
+    # the service republishes its state every second: an unchanged state is not sent again
+    for _ in range(3):
+        rel.stamp += 1.0
+        peer.publish("state", rel)
+        time.sleep(0.1)
     later = frames(ws, 0.6)
+    assert node.hub is not None and node.hub.latest("state").msg.stamp == rel.stamp
     assert all("state" not in f for f in later)
     ws.close()
 

@@ -391,13 +391,20 @@ def create_app(
             raise HTTPException(422, "trial id must be letters, digits and ._- (max 128)")
         return trial_id
 
+    def _index(fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except Exception as exc:  # a locked or damaged index: say so, no 500
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise HTTPException(503, f"the trial index cannot be read: {first}") from exc
+
     @app.get("/api/trials", tags=["trials"], summary="recorded trials, newest first")
     def get_trials(_: Principal = Depends(viewer)) -> list[dict[str, Any]]:
-        return [as_dict(t) for t in trials.list()]
+        return [as_dict(t) for t in _index(trials.list)]
 
     @app.get("/api/trials/{trial_id}", tags=["trials"], summary="one trial")
     def get_trial(trial_id: str, _: Principal = Depends(viewer)) -> dict[str, Any]:
-        rec = trials.get(_trial_id(trial_id))
+        rec = _index(trials.get, _trial_id(trial_id))
         if rec is None:
             raise HTTPException(404, f"no trial {trial_id}")
         return as_dict(rec)
@@ -409,7 +416,7 @@ def create_app(
         response_class=FileResponse,
     )
     def get_trial_log(trial_id: str, _: Principal = Depends(viewer)) -> FileResponse:
-        path = trials.path_of(_trial_id(trial_id))
+        path = _index(trials.path_of, _trial_id(trial_id))
         if path is None or not Path(path).is_file():
             raise HTTPException(404, f"no log for trial {trial_id}")
         return FileResponse(

@@ -101,6 +101,7 @@ class LiveClient:
         self.last_sent_at: dict[str, float] = {}
         self.frames = 0
         self.closed = False
+        self.last_state_key: Any = None
 
     def _first_cursors(self) -> None:
         for name in RESULT_STREAMS + ("image",):
@@ -127,7 +128,11 @@ class LiveClient:
                 continue
             self.cursor[name] = items[-1].seq
             if name == "state":
-                parts.append(f'"state":{items[-1].json}')
+                # on change only: the service republishes its state every second
+                key = self._state_key(items[-1])
+                if key != self.last_state_key:
+                    self.last_state_key = key
+                    parts.append(f'"state":{items[-1].json}')
             else:
                 parts.append(f'"{name}":[{",".join(i.json for i in items)}]')
         for name in BATCH_STREAMS:
@@ -159,6 +164,11 @@ class LiveClient:
         if not parts:
             return None
         return "{" + f'"t":{self.hub.clock.now()!r},' + ",".join(parts) + "}"
+
+    @staticmethod
+    def _state_key(item: Item) -> Any:
+        m = item.msg
+        return (tuple(m.active), m.leaf, m.trial_id, m.lease_holder, m.last_event, m.since)
 
     def _due(self, what: str, now: float, rate_hz: float) -> bool:
         if rate_hz <= 0:
