@@ -231,7 +231,8 @@ def test_feasible_landing_is_guided_to_the_axis_and_held() -> None:
     run(w, 3.0, 0.5)
     tr = w.truth()
     assert tr.phase == "landed" and tr.extras["feasible"]
-    assert abs(tr.gear_yaw_platform_rad) == pytest.approx(math.radians(30), abs=1e-6)
+    # the landing angle, give or take the live vehicle's rocking
+    assert abs(tr.gear_yaw_platform_rad) == pytest.approx(math.radians(30), abs=0.01)
     close_on_gear(w)
     s = run(w, 8.0, 0.05)
     tr = s[-1][2]

@@ -101,8 +101,8 @@ def _sgbm_depth(w) -> tuple[np.ndarray, np.ndarray]:
         minDisparity=0,
         numDisparities=160,
         blockSize=5,
-        P1=8 * 3 * 25,
-        P2=32 * 3 * 25,
+        P1=8 * 25,  # 8 cn blockSize^2, one (grey) channel
+        P2=32 * 25,
         uniquenessRatio=5,
         speckleWindowSize=50,
         speckleRange=2,
@@ -249,3 +249,22 @@ def test_a_real_rig_is_rendered_as_its_calibration_says() -> None:
     err = np.abs(Z - Z_true)[sel]
     err = err[np.isfinite(err)]
     assert len(err) > 20000 and np.median(err) < 0.004
+
+
+def test_sgbm_measures_the_skids_in_the_rendered_pair() -> None:
+    """The skids are rendered consistently in both cameras: SGBM's disparity on them is within
+    a pixel of the true one (so the gear pipeline gets a real 3D gear, not a smoothed bump)."""
+    from cormorant.sim.render import Scene
+
+    w = landed(water__snow_per_m3=0.0)
+    _, d = _sgbm_depth(w)
+    sc = w.scene()
+    T = w.platform_T_camera
+    rng_skids = w.renderer.range_image(T, Scene(planes=sc.planes, solids=sc.solids))
+    rng_deck = w.renderer.range_image(T, Scene(planes=sc.planes))
+    cam = w.renderer.cams[0]
+    skid = rng_skids < rng_deck - 0.002
+    assert skid.sum() > 3000
+    truth = 600.0 * 0.06 / (rng_skids * cam.rz)
+    err = np.abs(d - truth)[skid & (d > 0)]
+    assert np.median(err) < 1.0 and np.percentile(err, 75) < 1.5

@@ -149,6 +149,7 @@ class UaavWorld:
         self.fluct = BandNoise(r_press, u.fluct_band_hz)
         self.cop_x = BandNoise(r_press, u.fluct_band_hz)
         self.cop_y = BandNoise(r_press, u.fluct_band_hz)
+        self.rock = [BandNoise(r_phys, u.fluct_band_hz, 5) for _ in range(3)]
         self.tare = r_press.normal(0, 0.02, 4)
         self.touchdown_t: float | None = None
         self.press_attempts = 0
@@ -392,10 +393,22 @@ class UaavWorld:
         self.forces = tuple(float(v) for v in f)  # type: ignore[assignment]
 
     # -- the picture -----------------------------------------------------------------------
+    def pose(self) -> tuple[float, float, float, float]:
+        """Where the object is seen: (x, y, z, theta) in the platform frame. A live vehicle
+        resting on the deck, not gripped by the jaws, rocks a little with the water."""
+        x, y, z, th = self.x, self.y, self.z, self.theta
+        if self.object == "gear" and self._on_deck() and not self._gripped():
+            t, u = self._t, self.u
+            x += u.rock_m * self.rock[0](t) / 1.41
+            y += u.rock_m * self.rock[1](t) / 1.41
+            th += math.radians(u.rock_deg) * self.rock[2](t) / 1.41
+        return x, y, z, th
+
     def _skids(self) -> list[tuple[np.ndarray, np.ndarray]]:
         gr = self.u.gear
-        R = g.rot_z(self.theta)
-        c = np.array([self.x, self.y, self.z])
+        x, y, z, th = self.pose()
+        R = g.rot_z(th)
+        c = np.array([x, y, z])
         out = []
         for side in (-1.0, 1.0):
             a = c + R @ np.array([side * gr.spacing_m / 2, -gr.length_m / 2 + gr.radius_m, 0.0])
@@ -460,16 +473,17 @@ class UaavWorld:
         }
         kw: dict = {}
         visible = self.phase not in ("gone", "empty")
+        x, y, z, th = self.pose()
         if self.object == "gear" and visible:
-            c_p = np.array([self.x, self.y, self.z])
-            d_p = np.array([-math.sin(self.theta), math.cos(self.theta), 0.0])
+            c_p = np.array([x, y, z])
+            d_p = np.array([-math.sin(th), math.cos(th), 0.0])
             R = self.camera_T_platform[:3, :3]
             kw = {
                 "gear_center_m": tuple(float(v) for v in g.apply(self.camera_T_platform, c_p)),
                 "gear_direction": tuple(float(v) for v in R @ d_p),
                 "gear_spacing_m": self.u.gear.spacing_m,
-                "gear_center_platform_m": (self.x, self.y, self.z),
-                "gear_yaw_platform_rad": self.theta,
+                "gear_center_platform_m": (x, y, z),
+                "gear_yaw_platform_rad": th,
             }
             extras["skid_radius_m"] = self.u.gear.radius_m
             extras["skid_length_m"] = self.u.gear.length_m

@@ -97,6 +97,8 @@ class UaavConfig(_Section):
     fluct_frac: float = Field(0.035, ge=0, description="hydrodynamic fluctuation, rms fraction")
     fluct_band_hz: tuple[float, float] = Field((1.0, 5.0), description="fluctuation band, Hz")
     sensor_noise_n: float = Field(0.02, ge=0, description="per-channel white noise, newtons")
+    rock_m: float = Field(0.0008, ge=0, description="a live vehicle's rocking on the deck, m")
+    rock_deg: float = Field(0.25, ge=0, description="and its rocking in theta, degrees")
     hold_s: float = Field(9.0, ge=0, description="time on the platform before take-off intent")
     press_frac: float = Field(0.45, ge=0, description="take-off press: extra load fraction")
     press_rise_s: float = Field(0.4, gt=0, description="time for the press to build up, s")
