@@ -259,7 +259,7 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
 
 def test_thruster_node_zeroes_after_the_command_timeout(buses) -> None:
     from cormorant.drivers.node import ThrusterNode
-    from cormorant.drivers.thrusters import SerialThrusters, ThrusterEmulator
+    from cormorant.drivers.thrusters import ThrusterEmulator
     from cormorant.msgs.types import ThrusterCmd
 
     a, b = buses
@@ -268,7 +268,8 @@ def test_thruster_node_zeroes_after_the_command_timeout(buses) -> None:
     emu, path = ThrusterEmulator.on_pty(WallClock(), timeout_s=5.0)  # only the node's timeout
     emu.start()
     clock = WallClock()
-    node = ThrusterNode(a, s, clock, lambda: SerialThrusters(path, 115200, clock))
+    s.drivers.thrusters_port = path
+    node = ThrusterNode(a, s, clock)  # the configuration's real device
     node.start()
     try:
         watcher = AliveWatcher(b)
@@ -333,3 +334,16 @@ def test_real_serial_drivers_against_the_simulated_world(buses) -> None:
         station.close()
         os.close(master)
         os.close(slave)
+
+
+def test_a_node_without_a_factory_opens_the_configured_device(buses, tmp_path) -> None:
+    from cormorant.drivers.base import DeviceError
+    from cormorant.drivers.node import StereoNode
+
+    a, _ = buses
+    s = Settings()
+    with pytest.raises(DeviceError, match="no stereo calibration"):
+        StereoNode(a, s, WallClock())
+    s.drivers.calibration = tmp_path / "missing.yaml"
+    with pytest.raises(DeviceError, match="does not exist"):
+        StereoNode(a, s, WallClock())

@@ -64,67 +64,20 @@ def _first_then(opened: Any, factory: Any) -> Any:
 def _hardware_devices(name: str, settings: Any, clock: Any) -> list[tuple[Any, Any]]:
     """Open the real device(s) once (the startup checks): (node class, device factory) pairs."""
     from cormorant.cli import fail
-    from cormorant.drivers import node as N
     from cormorant.drivers.base import DeviceError
-    from cormorant.perception.calibration import CalibrationError, StereoCalibration
+    from cormorant.drivers.hardware import hardware_factory
+    from cormorant.drivers.node import NODE_TYPES
 
-    d = settings.drivers
+    devices = ("pressure", "clamp") if name == "esp32" else (name,)
     nodes: list[tuple[Any, Any]] = []
     opened: list[Any] = []
     try:
-        if name == "stereo":
-            from cormorant.drivers.camera import VideoStereoCamera
-
-            if d.calibration is None:
-                fail("no stereo calibration: set drivers.calibration or --calib FILE")
-            try:
-                calib = StereoCalibration.load(d.calibration)
-            except CalibrationError as exc:
-                fail(str(exc).splitlines()[0])
-
-            def cam() -> Any:
-                """Open and check the image size against the calibration (on every reopen:
-                a camera replugged in another mode must not pass silently)."""
-                c = VideoStereoCamera(d.camera_left, d.camera_right, clock)
-                try:
-                    c.check_calibration(calib)
-                except DeviceError:
-                    c.close()
-                    raise
-                return c
-
-            nodes.append((N.StereoNode, _first_then(_keep(opened, cam()), cam)))
-        if name in ("pressure", "esp32"):
-            from cormorant.drivers.pressure import Esp32PressureArray
-
-            def parr() -> Any:
-                return Esp32PressureArray(d.serial_port, d, clock)
-
-            nodes.append((N.PressureNode, _first_then(_keep(opened, parr()), parr)))
-        if name in ("clamp", "esp32"):
-            from cormorant.drivers.clamp import Esp32Clamp
-
-            def clamp() -> Any:
-                return Esp32Clamp(d.serial_port, d, settings.clamp, clock)
-
-            nodes.append((N.ClampNode, _first_then(_keep(opened, clamp()), clamp)))
-        if name == "nav":
-            from cormorant.drivers.nav import SerialNav
-
-            def nav() -> Any:
-                return SerialNav(d.nav_port, d.nav_baud, clock, d.comm_timeout_s)
-
-            nodes.append((N.NavNode, _first_then(_keep(opened, nav()), nav)))
-        if name == "thrusters":
-            from cormorant.drivers.thrusters import SerialThrusters
-
-            def thr() -> Any:
-                return SerialThrusters(d.thrusters_port, d.thrusters_baud, clock, d.comm_timeout_s)
-
-            nodes.append((N.ThrusterNode, _first_then(_keep(opened, thr()), thr)))
+        for dev in devices:
+            factory = hardware_factory(dev, settings, clock)
+            nodes.append((NODE_TYPES[dev], _first_then(_keep(opened, factory()), factory)))
     except DeviceError as exc:
-        for dev in opened:
-            dev.close()
+        for d in opened:
+            d.close()
         fail(str(exc))
     return nodes
 
@@ -341,6 +294,7 @@ def _stats(nodes: list[Any]) -> dict[str, Any]:
             out["sim"] = {
                 "truth": n.truth_published,
                 "steps": n.steps,
+                "skipped_s": round(n.skipped_s, 3),
                 "faults": n.faults_applied,
                 "scenario": n.scenario,
                 "seed": n.seed,

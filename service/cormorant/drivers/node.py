@@ -65,15 +65,19 @@ class DeviceNode:
         bus: Bus,
         settings: Settings,
         clock: Clock,
-        device_factory: Callable[[], Any],
+        device_factory: Callable[[], Any] | None = None,
         name: str | None = None,
     ) -> None:
         self.bus = bus
         self.settings = settings
         self.clock = clock
-        self.factory = device_factory
         if name:
             self.name = name
+        if device_factory is None:  # the real device of the configuration
+            from cormorant.drivers.hardware import hardware_factory
+
+            device_factory = hardware_factory(self.name, settings, clock)
+        self.factory = device_factory
         self.device: Any = None
         self._dev_lock = threading.RLock()
         self._token: Any = None
@@ -267,7 +271,7 @@ class StereoNode(DeviceNode):
     name = "stereo"
 
     def __init__(
-        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable
+        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable | None = None
     ) -> None:
         super().__init__(bus, settings, clock, device_factory)
         self.rate = Rate(settings.drivers.stereo_rate_hz)
@@ -311,7 +315,7 @@ class ClampNode(DeviceNode):
     poll_hz = 100.0
 
     def __init__(
-        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable
+        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable | None = None
     ) -> None:
         super().__init__(bus, settings, clock, device_factory)
         self.rate = Rate(settings.drivers.clamp_status_rate_hz)
@@ -363,7 +367,7 @@ class NavNode(DeviceNode):
     name = "nav"
 
     def __init__(
-        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable
+        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable | None = None
     ) -> None:
         super().__init__(bus, settings, clock, device_factory)
         self.rate = Rate(settings.drivers.nav_rate_hz)
@@ -400,7 +404,7 @@ class ThrusterNode(DeviceNode):
     poll_hz = 50.0
 
     def __init__(
-        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable
+        self, bus: Bus, settings: Settings, clock: Clock, device_factory: Callable | None = None
     ) -> None:
         super().__init__(bus, settings, clock, device_factory)
         self.timeout_s = settings.drivers.thrusters_timeout_s
