@@ -142,3 +142,15 @@ def test_lock_times_like_the_chart(tmp_path: Path) -> None:
     assert [e["type"] for e in json.loads(res.stdout)["events"]] == ["contact", "detached"]
     bad = perceive("--csv", str(path), "--unlocked-at", "3")
     assert bad.exit_code == 2 and "--locked-at" in bad.stderr
+
+
+def test_fast_and_careful_readers_agree(tmp_path: Path) -> None:
+    from cormorant.perception.tactile import csvio
+
+    tr = traces.landing_takeoff(7)
+    path = tmp_path / "a.csv"
+    tr.to_csv(path)
+    t1, f1 = csvio.read_pressure_csv(path)
+    t2, f2 = csvio._read_careful(path)
+    assert csvio._read_fast(path) is not None
+    assert (t1 == t2).all() and (f1 == f2).all() and f1.shape == (tr.t.size, 4)

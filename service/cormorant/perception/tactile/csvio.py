@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +32,43 @@ def _number(text: str, line: int, col: str) -> float:
 
 
 def read_pressure_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Stamps (N,) and forces (N, 4) from ``path``; raises :class:`CsvError`."""
+    """Stamps (N,) and forces (N, 4) from ``path``; raises :class:`CsvError`.
+
+    A well-formed file is parsed by numpy in one go; anything unusual (or wrong) goes through
+    the line-by-line reader, which names the offending line.
+    """
     p = Path(path)
     if not p.is_file():
         raise CsvError(f"{p}: no such file")
+    fast = _read_fast(p)
+    if fast is not None:
+        return fast
+    return _read_careful(p)
+
+
+def _read_fast(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """numpy's parser for the plain case (header, then rows of numbers); None if unsure."""
+    try:
+        with p.open(encoding="utf-8-sig") as fh:
+            header = fh.readline()
+            names = [c.strip().lower() for c in header.strip().split(",")]
+            if any(c not in names for c in COLUMNS):
+                return None
+            cols = [names.index(c) for c in COLUMNS]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "no data": the careful reader says it better
+                data = np.loadtxt(fh, delimiter=",", usecols=cols, ndmin=2, dtype=float)
+    except (ValueError, UnicodeDecodeError, OSError):
+        return None
+    if data.shape[0] == 0 or not np.isfinite(data).all():
+        return None
+    t = np.ascontiguousarray(data[:, 0])
+    if t.size > 1 and bool(np.any(np.diff(t) < 0)):
+        return None
+    return t, np.ascontiguousarray(data[:, 1:5])
+
+
+def _read_careful(p: Path) -> tuple[np.ndarray, np.ndarray]:
     ts: list[float] = []
     fs: list[tuple[float, float, float, float]] = []
     cols: list[int] | None = None
