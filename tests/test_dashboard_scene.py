@@ -93,6 +93,12 @@ def test_scene_draws_what_the_pipelines_report(scene: Scene, bus_pair: tuple[Bus
     assert h["/camera/marker"].visible is False
 
 
+def test_the_scene_cannot_be_shared_around_the_door(scene: Scene) -> None:
+    # viser's own request_share_url opens a tunnel to a public relay; ours is replaced
+    assert "request_share_url" in vars(scene.server)
+    assert scene.server.request_share_url() is None
+
+
 def test_frames_and_segments() -> None:
     t = default_camera_pose("uaav")
     assert np.allclose(t[:3, :3] @ np.array([0, 0, 1.0]), (0, 0, 1))  # looks up

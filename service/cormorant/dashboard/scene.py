@@ -129,6 +129,10 @@ class Scene:
             host="127.0.0.1", port=self.port, label="Cormorant", verbose=False
         )
         self.port = int(self.server.get_port())
+        # viser can open a public share tunnel on a client's request: the scene must stay behind
+        # the door, so the button is hidden and the request does nothing
+        self.server.gui.configure_theme(show_share_button=False)
+        self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
         self._static()
         self._thread = threading.Thread(target=self._run, name="dashboard-scene", daemon=True)
         self._thread.start()
