@@ -147,7 +147,9 @@ def register(app: typer.Typer) -> None:
         ),
         margin_deg: float = typer.Option(6.0, "--margin-deg", help="widen measured ranges"),
         min_saturation: float = typer.Option(0.35, "--min-saturation", help="0-1"),
-        min_value: float = typer.Option(0.2, "--min-value", help="0-1"),
+        min_value: float = typer.Option(
+            0.6, "--min-value", help="0-1; lit LEDs are the brightest colours in view"
+        ),
         out: Path | None = typer.Option(None, "--out", help="write the model YAML here"),
     ) -> None:
         """Measure per-camera hue ranges of the marker's balls; print a marker model YAML."""
