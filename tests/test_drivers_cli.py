@@ -109,37 +109,55 @@ def _video(path: Path, w: int, h: int) -> None:
 
 def test_startup_checks_are_one_line_with_exit_2(tmp_path: Path) -> None:
     listen = ["--listen", f"tcp/127.0.0.1:{free_port()}"]
-    _one_line_error(
-        run_cli("pressure", "--hardware", "--port", "/dev/cormorant-none", *listen),
-        "serial port /dev/cormorant-none does not exist",
-    )
+    calib = tmp_path / "calib.yaml"
+    StereoCalibration.ideal(640, 480).save(calib)
+    video = tmp_path / "sbs.avi"
+    _video(video, 64, 48)
     emu, path = Esp32Emulator.on_pty()
-    held = open_serial(path, 921600)
-    try:
-        _one_line_error(run_cli("clamp", "--hardware", "--port", path, *listen), "is busy")
+    held = open_serial(path, 921600)  # the port is busy while this test holds it
+    cases = [
+        (
+            ["pressure", "--hardware", "--port", "/dev/cormorant-none", *listen],
+            "serial port /dev/cormorant-none does not exist",
+        ),
+        (["clamp", "--hardware", "--port", path, *listen], "is busy"),
+        (["stereo", "--hardware", "--camera", "57", *listen], "no stereo calib"),
+        (
+            ["stereo", "--hardware", "--camera", "57", "--calib", str(calib), *listen],
+            "camera 57 is absent",
+        ),
+        (
+            ["stereo", "--hardware", "--camera", str(video), "--calib", "/nonexist.yaml"],
+            "calibration file /nonexist.yaml does not exist",
+        ),
+        (
+            ["stereo", "--hardware", "--camera", str(video), "--calib", str(calib), *listen],
+            "camera gives 64x48 images but the calibration is for 640x480",
+        ),
+        (["station", "-e", f"tcp/127.0.0.1:{free_port()}"], "unreachable"),
+        (["station", "--scenario", "nope", *listen], "unknown scenario 'nope'"),
+        (["station", "--emulate", "gps", *listen], "--emulate 'gps'"),
+        (["gripper", *listen], "unknown driver 'gripper'"),
+    ]
+    try:  # all at once: each is a process start, the machine has two cores for everyone
+        procs = [
+            subprocess.Popen(
+                [*CLI, "driver", *args],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                env=cli_env(),
+            )
+            for args, _ in cases
+        ]
+        for proc, (_, match) in zip(procs, cases, strict=True):
+            out, err = proc.communicate(timeout=90)
+            _one_line_error(
+                subprocess.CompletedProcess(proc.args, proc.returncode, out, err), match
+            )
     finally:
         held.close()
         emu.close()
-    calib = tmp_path / "calib.yaml"
-    StereoCalibration.ideal(640, 480).save(calib)
-    _one_line_error(run_cli("stereo", "--hardware", "--camera", "57", *listen), "no stereo calib")
-    _one_line_error(
-        run_cli("stereo", "--hardware", "--camera", "57", "--calib", str(calib), *listen),
-        "camera 57 is absent",
-    )
-    video = tmp_path / "sbs.avi"
-    _video(video, 64, 48)
-    _one_line_error(
-        run_cli("stereo", "--hardware", "--camera", str(video), "--calib", "/nonexist.yaml"),
-        "calibration file /nonexist.yaml does not exist",
-    )
-    _one_line_error(
-        run_cli("stereo", "--hardware", "--camera", str(video), "--calib", str(calib), *listen),
-        "camera gives 64x48 images but the calibration is for 640x480",
-    )
-    _one_line_error(run_cli("station", "-e", f"tcp/127.0.0.1:{free_port()}"), "unreachable")
-    _one_line_error(run_cli("station", "--scenario", "nope", *listen), "unknown scenario 'nope'")
-    _one_line_error(run_cli("gripper", *listen), "unknown driver 'gripper'")
 
 
 def test_stereo_driver_runs_on_a_matching_video(tmp_path: Path) -> None:
