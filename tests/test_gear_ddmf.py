@@ -58,3 +58,14 @@ def test_2d_only_instance_is_kept_by_the_union_branch() -> None:
     assert sorted(f.branch for f in out) == ["union", "union"]
     assert fused_mask(out, (40, 60)).sum() == 50
     assert fuse([], [], 0.5) == []
+
+
+def test_a_speck_touching_a_mask_is_not_its_pair() -> None:
+    skid_3d = InstanceMask(box(5, 15, 0, 60), 0.9, "3d")  # 600 px
+    speck = InstanceMask(box(4, 8, 10, 14), 0.9, "2d")  # 16 px, 12 inside: IoU 0.02
+    out = fuse([speck], [skid_3d], 0.5)
+    assert sorted(f.branch for f in out) == ["union", "union"]
+    assert fused_mask(out, (40, 60)).sum() == 600 + 4
+    # the same overlap with a 10x looser pairing threshold is a pair: intersection
+    out = fuse([speck], [skid_3d], 0.5, pair_iou=0.01)
+    assert [f.branch for f in out] == ["intersection"] and out[0].area == 12

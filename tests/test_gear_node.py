@@ -52,17 +52,22 @@ def test_node_publishes_gear_drops_stale_frames_and_rate_limits_the_cloud(
     b.subscribe(GEAR, GearResult, on_gear)
     b.subscribe(GEAR_CLOUD, PointCloud, lambda m: clouds.append(m))
     b.watch_alive(lambda d, ok: alive.append((d, ok)))
+    # three pairs arrive before the worker runs: only the newest is kept
+    for k in range(3):
+        node._on_pair(StereoPair(stamp=float(k), left=left, right=right, seq=k))
+    assert node.dropped == 2 and node.received == 3
     node.start()
     node.start()  # idempotent
     try:
         assert wait_for(lambda: ("perception-gear", True) in alive, 10)
-        time.sleep(0.3)  # let the subscriptions meet
-        for k in range(4):  # back to back: the node cannot keep up, keeps only the newest
-            b.publish_stereo(StereoPair(stamp=float(k), left=left, right=right, seq=k))
-        assert wait_for(lambda: any(r.frame_stamp == 3.0 for r in results))
-        assert wait_for(lambda: node.received == 4, 10)
-        assert node.dropped >= 1
-        assert node.frames + node.dropped == node.received
+        assert wait_for(lambda: any(r.frame_stamp == 2.0 for r in results))
+        assert not any(r.frame_stamp in (0.0, 1.0) for r in results)
+        # and over the bus (re-sent if the transport drops a large sample under load)
+        for _ in range(10):
+            b.publish_stereo(StereoPair(stamp=3.0, left=left, right=right, seq=3))
+            if wait_for(lambda: any(r.frame_stamp == 3.0 for r in results), 20):
+                break
+        assert wait_for(lambda: node.frames + node.dropped == node.received, 30)
         with lock:
             last = [r for r in results if r.frame_stamp == 3.0][0]
         assert last.detected and last.stamp == 100.0 and last.ms > 0

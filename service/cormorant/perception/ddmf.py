@@ -5,8 +5,10 @@ Masks count only when their confidence exceeds tau. For a candidate pair (M2D_i,
     f_fuse = M2D_i ∩ M3D_j   if they overlap   (precision: both domains agree)
              M2D_i ∪ M3D_j   if they do not    (recall: each domain keeps what it saw)
 
-Pairing. Every valid 2D instance is paired with every valid 3D instance it overlaps; each such
-overlapping pair contributes its intersection, and a 3D instance's fused mask is the union of its
+Pairing. A candidate pair is two masks of the same object: a valid 2D and a valid 3D instance
+whose overlap is at least ``pair_iou`` of their union (10 % by default; a speck of marine snow
+that touches a skid's depth mask is not the skid's 2D mask, and intersecting with it would erase
+the skid). Each such pair contributes its intersection, and a 3D instance's fused mask is the union of its
 pairs' intersections (a skid that the 2D source split in two is still one structure, and one 2D
 blob over both skids still yields two). A valid
 instance that overlaps no instance of the other domain forms a pair with an empty intersection,
@@ -43,7 +45,10 @@ class FusedInstance:
 
 
 def fuse(
-    masks_2d: list[InstanceMask], masks_3d: list[InstanceMask], tau: float
+    masks_2d: list[InstanceMask],
+    masks_3d: list[InstanceMask],
+    tau: float,
+    pair_iou: float = 0.1,
 ) -> list[FusedInstance]:
     """Eq 7 over all instances of both domains (pairing as in the module doc)."""
     v2 = [m for m in masks_2d if m.confidence > tau]
@@ -51,12 +56,15 @@ def fuse(
     out: list[FusedInstance] = []
     if not v2 and not v3:
         return out
-    overlap = np.zeros((len(v2), len(v3)), dtype=np.int64)
+    overlap = np.zeros((len(v2), len(v3)), dtype=bool)
     for i, a in enumerate(v2):
         for j, b in enumerate(v3):
-            overlap[i, j] = int(np.count_nonzero(a.mask & b.mask))
+            inter = int(np.count_nonzero(a.mask & b.mask))
+            if inter:
+                union = a.area + b.area - inter
+                overlap[i, j] = inter >= pair_iou * union
     for j, b in enumerate(v3):
-        mine = [i for i in range(len(v2)) if overlap[i, j] > 0]
+        mine = [i for i in range(len(v2)) if overlap[i, j]]
         if mine:
             m = np.zeros_like(b.mask)
             for i in mine:

@@ -45,7 +45,9 @@ class GearFit:
     details: dict = field(default_factory=dict)
 
 
-FIT_POINTS = 1000  # per skid, for the iterative fits
+FIT_POINTS = 500  # per candidate skid, for the iterative fits (extents and the joint fit use all)
+JOINT_POINTS = 1500  # per skid, for the joint two-skid fit
+MAX_STRUCTURES = 10  # the largest fused instances considered as candidate structures
 
 
 # -- 1. statistical outlier removal -------------------------------------------------------------
@@ -98,11 +100,19 @@ def grid_sor(
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors orthogonal to n and to each other."""
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1 = _cross(n, a)
+    e1 /= np.sqrt(e1 @ e1)
+    e2 = _cross(n, e1)
+    e2 /= np.sqrt(e2 @ e2)
     return e1, e2
 
 
@@ -177,6 +187,7 @@ class Skid:
     t_hi: float
     pts: np.ndarray  # the points the fit used
     all_pts: np.ndarray | None = None  # every point of the strip (extents, final inliers)
+    confirmed: bool = False  # its mask was confirmed by both domains (eq 7 intersection)
 
     @property
     def mid(self) -> np.ndarray:
@@ -193,25 +204,69 @@ def _extent(t: np.ndarray) -> tuple[float, float]:
 
 
 def fit_cylinder(
-    P: np.ndarray, a0: np.ndarray, u0: np.ndarray, r0: float, rmin: float, rmax: float
+    P: np.ndarray,
+    a0: np.ndarray,
+    u0: np.ndarray,
+    r0: float,
+    rmin: float,
+    rmax: float,
+    iters: int = 12,
 ) -> Skid:
-    """One skid: axis through ~a0 along ~u0, radius ~r0 (clamped to the prior's range)."""
-    u0 = u0 / np.linalg.norm(u0)
-    e1, e2 = _basis(u0)
+    """One skid: axis through ~a0 along ~u0, radius ~r0 (kept in the prior's range).
 
-    def model(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        a = a0 + x[0] * e1 + x[1] * e2
-        u = u0 + x[2] * e1 + x[3] * e2
-        u /= np.linalg.norm(u)
-        return a, u, float(np.clip(x[4], rmin, rmax))
+    Robust Gauss-Newton (Levenberg damped) with the analytic Jacobian, re-linearised about the
+    current axis at every step. Residual: distance to the axis minus r. With n the unit vector
+    from the axis to a point and t its coordinate along the axis, moving the axis by e (ortho-
+    gonal to u) changes the residual by -n.e, tilting u towards e by -t n.e, and r by -1.
+    Weights: Huber for three steps, then Tukey's biweight (scale from the MAD, >= 0.3 mm).
+    """
+    a = np.asarray(a0, float).copy()
+    u = np.asarray(u0, float) / np.linalg.norm(u0)
+    rad = float(np.clip(r0, rmin, rmax))
+    lam = 1e-3
 
-    def res(x: np.ndarray) -> np.ndarray:
-        a, u, r = model(x)
-        return axis_distance(P, a, u) - r
+    def resid(
+        a: np.ndarray, u: np.ndarray, rad: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d = P - a
+        t = d @ u
+        w = d - np.outer(t, u)
+        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
+        return dist - rad, w / np.maximum(dist, 1e-12)[:, None], t
 
-    x, r = _robust_gn(res, np.array([0.0, 0.0, 0.0, 0.0, r0]))
-    a, u, rad = model(x)
-    t = (P - a) @ u
+    r, n, t = resid(a, u, rad)
+    for it in range(iters):
+        sc = max(1.4826 * float(np.median(np.abs(r))), 3e-4)
+        ab = np.abs(r)
+        if it < 3:
+            c = 1.345 * sc
+            wt = np.where(ab <= c, 1.0, c / np.maximum(ab, 1e-12))
+        else:
+            c = 4.685 * sc
+            wt = np.where(ab < c, (1.0 - (ab / c) ** 2) ** 2, 0.0)
+        e1, e2 = _basis(u)
+        ne1, ne2 = n @ e1, n @ e2
+        J = np.stack([-ne1, -ne2, -t * ne1, -t * ne2, -np.ones_like(t)], axis=1)
+        JW = J * wt[:, None]
+        A = JW.T @ J
+        g = JW.T @ r
+        cost = float((wt * r * r).sum())
+        for _ in range(6):
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
+            an = a + step[0] * e1 + step[1] * e2
+            un = u + step[2] * e1 + step[3] * e2
+            un /= np.linalg.norm(un)
+            rn_rad = float(np.clip(rad + step[4], rmin, rmax))
+            rn, nn, tn = resid(an, un, rn_rad)
+            if float((wt * rn * rn).sum()) < cost:
+                a, u, rad, r, n, t = an, un, rn_rad, rn, nn, tn
+                lam = max(lam / 3.0, 1e-7)
+                break
+            lam *= 4.0
+        else:
+            break
+        if np.linalg.norm(step[:4]) < 1e-7:
+            break
     lo, hi = _extent(t)
     inl = np.abs(r) < max(3.0 * 1.4826 * float(np.median(np.abs(r))), 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else float("inf")
@@ -281,7 +336,7 @@ def _angle_hist(q: np.ndarray, bin_m: float, angles: int = 180):
 
 
 def split_strips(
-    q: np.ndarray, cfg: GearConfig, bin_m: float = 0.002, directions: int = 3, per_dir: int = 3
+    q: np.ndarray, cfg: GearConfig, bin_m: float = 0.002, directions: int = 2, per_dir: int = 3
 ) -> tuple[list[tuple[float, Strip]], float]:
     """Straight strips inside one structure: ([(direction, strip)], share of points they hold).
 
@@ -319,7 +374,11 @@ def split_strips(
 
 # -- 3. the whole reconstruction ----------------------------------------------------------------
 def reconstruct(
-    P: np.ndarray, plane: Plane | None, cfg: GearConfig, labels: np.ndarray | None = None
+    P: np.ndarray,
+    plane: Plane | None,
+    cfg: GearConfig,
+    labels: np.ndarray | None = None,
+    confirmed: np.ndarray | None = None,
 ) -> GearFit:
     """Fit the two-skid model to camera-frame points P (N, 3) of the fused mask, after SOR.
 
@@ -333,24 +392,30 @@ def reconstruct(
     if plane is None:
         return GearFit(False, points=n_in, rejected="no platform plane in view to fit the skids on")
     labels = np.zeros(n_in, np.int64) if labels is None else np.asarray(labels)
+    confirmed = np.zeros(n_in, bool) if confirmed is None else np.asarray(confirmed, bool)
     h = plane.height_m(P)
     up = h > 0.5 * cfg.height_min_m
-    P, h, labels = P[up], h[up], labels[up]
+    P, h, labels, confirmed = P[up], h[up], labels[up], confirmed[up]
     if P.shape[0] < 30:
         return GearFit(False, points=int(P.shape[0]), details={"why": "nothing above the platform"})
     e1, e2 = _basis(plane.normal)
     q_all = np.stack([P @ e1, P @ e2], axis=1)
     skids: list[Skid] = []
     reasons: list[str] = []
-    for lab in np.unique(labels):
+    labs, counts = np.unique(labels, return_counts=True)
+    for lab in labs[np.argsort(-counts)][:MAX_STRUCTURES]:
         sel = labels == lab
         if sel.sum() < 40:
             continue
-        Pi, hi, qi = P[sel], h[sel], q_all[sel]
+        Pi, hi, qi, ci = P[sel], h[sel], q_all[sel], confirmed[sel]
         # the whole structure as one skid, seeded by its principal in-plane direction
         qc = qi - qi.mean(axis=0)
         w, V = np.linalg.eigh(qc.T @ qc)
         d2 = V[:, 1]
+        span = float(np.ptp(qc @ d2))
+        if span < SEGMENT_MIN_M:
+            reasons.append(f"{span * 1000:.0f} mm long, shorter than a skid")
+            continue
         theta = float(np.arctan2(d2[1], d2[0]))
         rho = qi @ np.array([-d2[1], d2[0]])
         q25, q50, q75 = np.quantile(rho, [0.25, 0.5, 0.75])
@@ -361,10 +426,13 @@ def reconstruct(
             float(sel.sum()),
             float(q75 - q25),
         )
-        sk = _fit_strip(Pi, hi, qi, theta, whole, plane, cfg)
+        sk = _fit_strip(Pi, hi, qi, theta, whole, plane, cfg, ci)
         why = _skid_problem(sk, plane, cfg)
         if why is None:
             skids.append(sk)
+            continue
+        if span < cfg.skid_length_min_m or sel.sum() < 200:
+            reasons.append(why)  # too small to hold a skid beside something else
             continue
         strips, share = split_strips(qi, cfg)
         if share < 0.5:
@@ -372,7 +440,7 @@ def reconstruct(
             continue
         found = False
         for theta, st in strips:
-            sk = _fit_strip(Pi, hi, qi, theta, st, plane, cfg)
+            sk = _fit_strip(Pi, hi, qi, theta, st, plane, cfg, ci)
             w2 = _skid_problem(sk, plane, cfg)
             if w2 is None:
                 skids.append(sk)
@@ -434,6 +502,7 @@ def _fit_strip(
     st: Strip,
     plane: Plane,
     cfg: GearConfig,
+    confirmed: np.ndarray | None = None,
 ) -> Skid | None:
     """Cylinder fit of one strip's points, seeded from the strip's core and the plane.
 
@@ -464,6 +533,9 @@ def _fit_strip(
     a0 = a0 + plane.normal * hz
     rmin, rmax = cfg.skid_radius_min_m, cfg.skid_radius_max_m
     sk = fit_cylinder(_subsample(P[core], FIT_POINTS), a0, u0, r0, rmin, rmax)
+    if sk.rmse > 2.0 * cfg.max_fit_rmse_m:
+        sk.all_pts = P[core]
+        return sk  # not a cylinder at all: no second look
     # re-select: every point of the band on this cylinder, in one run along it
     band = np.abs(rho - st.rho) <= 2.0 * rmax + 0.004
     res = np.abs(axis_distance(P, sk.point, sk.u) - sk.radius)
@@ -473,6 +545,7 @@ def _fit_strip(
         return None
     sk = fit_cylinder(_subsample(P[on], FIT_POINTS), sk.point, sk.u, sk.radius, rmin, rmax)
     sk.all_pts = P[on]
+    sk.confirmed = bool(confirmed is not None and confirmed[on].mean() > 0.5)
     t = (P[on] - sk.point) @ sk.u
     sk.t_lo, sk.t_hi = _extent(t)
     return sk
@@ -564,6 +637,7 @@ def _merge_collinear(
             t = (pts - sk.point) @ sk.u
             sk.t_lo, sk.t_hi = _extent(t)
             sk.all_pts = pts
+            sk.confirmed = all(x.confirmed for x in g)
             w = _skid_problem(sk, plane, cfg, SEGMENT_MIN_M)
             if w is not None:
                 why.append(w)
@@ -587,9 +661,11 @@ def _skid_problem(
         return f"{s.length * 1000:.0f} mm long, shorter than a skid"
     if not (cfg.skid_radius_min_m < s.radius < cfg.skid_radius_max_m):
         return f"radius {s.radius * 1000:.1f} mm outside the skid prior"
+    # a skid's axis cannot be under the deck; allow half a radius for the depth noise of murky
+    # water (which flattens the seen profile: larger radius, lower axis)
     ha = float(plane.height_m(s.mid[None])[0])
-    if ha < 0.5 * s.radius:
-        return f"axis {ha * 1000:.1f} mm above the deck: a flat marking, not a skid"
+    if ha < -0.5 * s.radius:
+        return f"axis {-ha * 1000:.1f} mm under the deck: not a skid"
     return None
 
 
@@ -611,6 +687,17 @@ def _pair_problem(a: Skid, b: Skid, cfg: GearConfig) -> str | None:
     return None
 
 
+def lateral_radius(s: Skid) -> float:
+    """Half the skid's seen width across the line of sight (silhouette to silhouette), m."""
+    P = s.all_pts if s.all_pts is not None else s.pts
+    mid = s.mid
+    across = _cross(s.u, mid / np.linalg.norm(mid))
+    across /= np.linalg.norm(across)
+    lat = (P - s.point) @ across
+    lo, hi = np.quantile(lat, [0.003, 0.997])
+    return 0.5 * float(hi - lo)
+
+
 def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     a, b = sk
     u0 = a.u if float(a.u @ b.u) > 0 else -a.u
@@ -623,14 +710,24 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     v0 = dv / s0
     w0 = np.cross(u0, v0)
     r0 = 0.5 * (a.radius + b.radius)
-    P = np.concatenate([a.pts, b.pts])
-    side = np.concatenate([np.zeros(len(a.pts), bool), np.ones(len(b.pts), bool)])
+    rlo, rhi = cfg.skid_radius_min_m, cfg.skid_radius_max_m
+    if a.confirmed and b.confirmed:
+        # both masks confirmed by appearance: their silhouettes are the skids' true outline,
+        # and the seen width (unbiased by the block matcher's smoothing of a small convex
+        # surface, which shrinks the radius of a depth-only fit) gives the radius
+        r_lat = 0.5 * (lateral_radius(a) + lateral_radius(b))
+        if rlo < r_lat < rhi:
+            r0 = rlo = rhi = r_lat
+    pa0 = _subsample(a.all_pts if a.all_pts is not None else a.pts, JOINT_POINTS)
+    pb0 = _subsample(b.all_pts if b.all_pts is not None else b.pts, JOINT_POINTS)
+    P = np.concatenate([pa0, pb0])
+    side = np.concatenate([np.zeros(len(pa0), bool), np.ones(len(pb0), bool)])
 
     def model(x: np.ndarray):
         R = _rodrigues(x[2:5])
         u, v = R @ u0, R @ v0
         c = c0 + x[0] * v0 + x[1] * w0
-        return c, u, v, x[5], float(np.clip(x[6], cfg.skid_radius_min_m, cfg.skid_radius_max_m))
+        return c, u, v, x[5], float(np.clip(x[6], rlo, rhi))
 
     def res(x: np.ndarray) -> np.ndarray:
         c, u, v, s, r = model(x)

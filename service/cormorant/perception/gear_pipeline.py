@@ -83,9 +83,14 @@ class GearPipeline:
         )
         P = xyz[keep].astype(np.float64)
         label_img = np.zeros(mask.shape, np.int32)
+        both = np.zeros(mask.shape, bool)  # pixels whose mask both domains confirmed
         for k, f in enumerate(fused):
             label_img[f.mask] = k + 1
-        fit = reconstruct(P, self.source_3d.plane, cfg, labels=label_img[keep])
+            if f.branch == "intersection":
+                both |= f.mask
+        fit = reconstruct(
+            P, self.source_3d.plane, cfg, labels=label_img[keep], confirmed=both[keep]
+        )
         res = self._result(fit, stamp)
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0

@@ -76,4 +76,27 @@ class AppearanceMaskSource:
             med = float(np.median(c[m]))
             return (med - self.chi2) / (2.0 * self.chi2)
 
-        return components(binary, self.name, confidence, self.min_area_px)
+        out = components(binary, self.name, confidence, self.min_area_px)
+        for inst in out:
+            inst.mask = self._half_contrast(c, inst.mask)
+        return out
+
+    def _half_contrast(self, c: np.ndarray, m: np.ndarray) -> np.ndarray:
+        """The instance's outline where its contrast falls to half its typical amplitude.
+
+        A fixed threshold on a smoothed image puts a high-contrast outline outside the true edge
+        (and a faint one inside); half the amplitude is where a blurred step really is. The
+        contrast is a squared distance, so half the amplitude is a quarter of it.
+        """
+        ys, xs = np.nonzero(m)
+        y0, y1 = max(0, ys.min() - 4), min(m.shape[0], ys.max() + 5)
+        x0, x1 = max(0, xs.min() - 4), min(m.shape[1], xs.max() + 5)
+        sub_m = m[y0:y1, x0:x1].astype(np.uint8)
+        sub_c = c[y0:y1, x0:x1]
+        amp = float(np.median(sub_c[sub_m > 0]))
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+        near = cv2.dilate(sub_m, k) > 0
+        refined = near & (sub_c >= 0.25 * amp)
+        out = np.zeros_like(m)
+        out[y0:y1, x0:x1] = refined
+        return out
