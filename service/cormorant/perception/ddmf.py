@@ -8,12 +8,12 @@ Masks count only when their confidence exceeds tau. For a candidate pair (M2D_i,
 Pairing. A candidate pair is two masks of the same object: a valid 2D and a valid 3D instance
 whose overlap is at least ``pair_iou`` of their union (10 % by default; a speck of marine snow
 that touches a skid's depth mask is not the skid's 2D mask, and intersecting with it would erase
-the skid). Each such pair contributes its intersection, and a 3D instance's fused mask is the union of its
-pairs' intersections (a skid that the 2D source split in two is still one structure, and one 2D
-blob over both skids still yields two). A valid
-instance that overlaps no instance of the other domain forms a pair with an empty intersection,
-so the union branch keeps it whole. The fused instances keep the branch that made them, so the
-reconstruction can tell which evidence each region rests on.
+the skid). Each such pair contributes its intersection, and a 3D instance's fused mask is the
+union of its pairs' intersections (a skid that the 2D source split in two is still one structure,
+and one 2D blob over both skids still yields two). A valid instance that overlaps no instance
+of the other domain forms a pair with an empty intersection, so the union branch keeps it whole.
+The fused instances keep the branch that made them, so the reconstruction can tell which
+evidence each region rests on.
 """
 
 from __future__ import annotations
