@@ -110,6 +110,7 @@ def register(app: typer.Typer) -> None:
         dock: str = typer.Option(None, "--dock", help="dock id (default: settings)"),
         scenario: str = typer.Option(None, "--scenario", help="simulated scenario"),
         seed: int = typer.Option(None, "--seed", help="random seed of the simulated world"),
+        speed: float = typer.Option(None, "--speed", help="simulation speed (1 = real time)"),
         duration: float = typer.Option(
             0.0, "--duration", help="stop after this many seconds (0 = run)"
         ),
@@ -122,7 +123,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run one device driver (or the simulated station) on the bus until interrupted."""
         from cormorant.cli import fail
-        from cormorant.clock import WallClock
+        from cormorant.clock import ScaledClock, WallClock
         from cormorant.config import ConfigError, load_settings
 
         if name not in DEVICE_NAMES:
@@ -163,6 +164,8 @@ def register(app: typer.Typer) -> None:
             settings.sim.scenario = scenario
         if seed is not None:
             settings.sim.seed = seed
+        if speed is not None:
+            settings.sim.speed = speed
         emulated = list(dict.fromkeys(emulate or []))
         for e in emulated:
             if e not in EMULATED:
@@ -183,7 +186,11 @@ def register(app: typer.Typer) -> None:
             if settings.sim.scenario not in known and not settings.sim.scenario.endswith(".yaml"):
                 fail(f"unknown scenario {settings.sim.scenario!r}; known: {', '.join(known)}")
 
-        clock = WallClock()
+        # hardware runs on the wall clock; a simulated station may run faster (sim.speed)
+        speed = settings.sim.speed if use_sim else 1.0
+        if speed <= 0:
+            fail(f"sim.speed must be > 0, not {speed}")
+        clock = WallClock() if speed == 1.0 else ScaledClock(speed)
         hardware = [] if use_sim else _hardware_devices(name, settings, clock)
         bus, session = _open_bus(settings)
         nodes: list[Any] = []
