@@ -53,6 +53,10 @@ LEAF_LOG = """
 """
 
 
+EVENT_NAMES = "[...document.querySelectorAll('#events li')].map((li) => li.dataset.name)"
+DETACHED = f"{EVENT_NAMES}.includes('detached')"  # an event named so, not a guard's text
+
+
 def sign_in(b: Browser, token: str, name: str = "tester") -> None:
     b.type_into("#token", token)
     b.eval("document.getElementById('opname').value = ''")
@@ -226,7 +230,7 @@ def test_page_follows_the_bus_and_commands_through_it(
         log = b.eval("window.leafLog")
         assert log.index("opening") < log.index("detaching") < log.index("approach")
         events = b.eval("document.getElementById('events').textContent")
-        assert "detached" in events and "operator release" in events
+        assert b.eval(DETACHED) and "operator release" in events
         assert svc.commands[-1] == "release"
         shot = b.screenshot(tmp_path / "dashboard-fake-service.png")
         assert shot.stat().st_size > 10_000
@@ -250,14 +254,15 @@ FULL_STACK = all(
 SCENARIO = """
 name: uaav-browser
 profile: uaav
-description: nominal landing that holds long enough for an operator to release it
+description: nominal landing held long enough for an operator to release it; the vehicle lifts
+  off when it presses 30 s after touchdown and finds the jaws open
 duration_s: 90
 uaav:
   object: gear
   offset_x_m: 0.02
   offset_y_m: 0.01
   angle_deg: 4
-  hold_s: 18
+  hold_s: 30
 expect: {outcome: released}
 """
 
@@ -277,6 +282,8 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         dock="test",
         dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_port=free_port()),
         record=RecordConfig(directory=tmp_path / "trials"),
+        # the vehicle leaves when it wants to (hold_s after touchdown): let the chart wait for it
+        charts={"detach_timeout_s": 90.0},
         sim={
             "profile": "uaav",
             "scenario": str(scen / "uaav-browser.yaml"),
@@ -309,9 +316,8 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         result = b.wait_for("document.getElementById('cmdresult').textContent", 10)
         assert "accepted" in result, result
         assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
-        assert b.wait_for(
-            "document.getElementById('events').textContent.includes('detached')", 90
-        ), b.eval("window.leafLog")
+        assert b.wait_for(DETACHED, 90), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
+        assert b.wait_for("window.leafLog.at(-1) === 'approach'", 20), b.eval("window.leafLog")
         b.screenshot(tmp_path / "dashboard-uaav-trial.png")
         log = b.eval("window.leafLog")
         first_release = min(log.index(x) for x in ("opening", "detaching") if x in log)

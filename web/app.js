@@ -3,6 +3,7 @@
 "use strict";
 
 const WINDOW_S = 30;          // pressure / fitness trace window, seconds
+const GAP_S = 0.5;            // samples further apart than this are not joined by a line
 const COLORS = ["#4aa3ff", "#f0a030", "#3cb371", "#d05ce3"];
 const S = {
   meta: null, token: sessionStorage.getItem("cormorant.token") || "",
@@ -58,7 +59,10 @@ function rx(name) { S.lastRx[name] = performance.now(); }
 
 function handle(f) {
   if (f.state) { rx("state"); setState(f.state); }
-  if (f.event) { rx("event"); f.event.forEach(addEvent); }
+  if (f.event) {
+    rx("event"); f.event.forEach(addEvent);
+    if (f.event.some((e) => e.kind === "trial")) setTimeout(loadTrials, 1500);  // index updated
+  }
   // operator commands as received (f.operator) are in the record; the log shows the service's
   // own Event for each, which carries its decision
   if (f.operator) S.operatorCmds = (S.operatorCmds || 0) + f.operator.length;
@@ -136,6 +140,8 @@ function addEvent(e) {
   S.events++;
   const li = document.createElement("li");
   li.className = e.kind || "";
+  li.dataset.kind = e.kind || "";
+  li.dataset.name = e.name || "";
   const t = e.stamp != null ? clock(e.stamp) : "";
   $("nevents").textContent = String(S.events);
   const move = e.target ? ` ${esc(e.source || "")} → <b>${esc(e.target)}</b>`
@@ -313,7 +319,12 @@ function drawPressure() {
   const X = axes(g, W, H, 0, hi, "sensors, N"), Y = yscale(H, 0, hi);
   for (let ch = 0; ch < 4; ch++) {
     g.strokeStyle = COLORS[ch]; g.lineWidth = 1.2; g.beginPath();
-    P.forEach(([t, f], i) => { const x = X(t, tEnd), y = Y(f[ch]); i ? g.lineTo(x, y) : g.moveTo(x, y); });
+    let prev = null;
+    for (const [t, f] of P) {
+      const x = X(t, tEnd), y = Y(f[ch]);
+      prev !== null && t - prev < GAP_S ? g.lineTo(x, y) : g.moveTo(x, y);  // no line across a gap
+      prev = t;
+    }
     g.stroke();
   }
   const cv2 = $("load"), g2 = cv2.getContext("2d"), W2 = cv2.width, H2 = cv2.height;
@@ -337,12 +348,13 @@ function drawPressure() {
 
 function line(g, arr, idx, color, X, Y, tEnd) {
   g.strokeStyle = color; g.lineWidth = 1.4; g.beginPath();
-  let pen = false;
+  let pen = false, prev = null;
   for (const row of arr) {
     const v = row[idx];
     if (v == null) { pen = false; continue; }
     const x = X(row[0], tEnd), y = Y(v);
-    pen ? g.lineTo(x, y) : g.moveTo(x, y); pen = true;
+    pen && row[0] - prev < GAP_S ? g.lineTo(x, y) : g.moveTo(x, y);
+    pen = true; prev = row[0];
   }
   g.stroke();
 }
