@@ -215,7 +215,9 @@ class SimStation:
         for d in self.devices:
             if d not in DEVICES:
                 raise ValueError(f"unknown device {d!r}; known: {', '.join(DEVICES)}")
-        self._make_world = world_factory or _default_world_factory
+        self._make_world = world_factory or (
+            lambda scenario, seed: _default_world_factory(scenario, seed, settings)
+        )
         self.scenario = settings.sim.scenario
         self.seed = settings.sim.seed
         self.world = LockedWorld(
@@ -465,7 +467,7 @@ class SimStation:
         self._event("restart", f"scenario {self.scenario} seed {self.seed}", {"seed": self.seed})
 
 
-def _default_world_factory(scenario: str, seed: int) -> SimWorld:
+def _default_world_factory(scenario: str, seed: int, settings: Settings) -> SimWorld:
     from cormorant.sim import make_world  # the simulator room
 
-    return make_world(scenario, seed)
+    return make_world(scenario, seed, settings=settings)
