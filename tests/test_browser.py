@@ -181,11 +181,17 @@ class FakeService:
         self.q.undeclare()
 
 
-@pytest.fixture
-def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, FakeService]]:
+@pytest.fixture(params=["open", "closed"])
+def door(
+    request: pytest.FixtureRequest, tmp_path: Path, zport: int
+) -> Iterator[tuple[DashboardNode, FakeService]]:
+    """The door with viewing open, or closed behind a viewer token."""
+    viewer = "view-browser-1717" if request.param == "closed" else None
     settings = Settings(
         dock="test",
-        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_enabled=False),
+        dashboard=DashboardConfig(
+            port=free_port(), operator_token=OP, viewer_token=viewer, viser_enabled=False
+        ),
         record=RecordConfig(directory=tmp_path / "trials"),
     )
     bus = Bus(listen_config(zport), dock="test")
@@ -204,17 +210,25 @@ def test_page_follows_the_bus_and_commands_through_it(
     door: tuple[DashboardNode, FakeService], tmp_path: Path
 ) -> None:
     node, svc = door
+    closed = node.settings.dashboard.viewer_token is not None
     b = Browser()
     try:
         b.goto(node.url + "/")
         b.eval(LEAF_LOG)
-        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
-        assert b.wait_for("document.getElementById('conn').textContent === 'live'", 5)
-        assert pressure_moves(b)
         # a viewer's controls are disabled; the e-stop is on the page anyway
         assert b.eval("document.querySelector('[data-cmd=release]').disabled") is True
         assert b.eval("getComputedStyle(document.getElementById('estop')).display") != "none"
+        if closed:  # nothing to see before signing in
+            time.sleep(1.0)
+            assert b.eval("document.getElementById('leaf').textContent") == "–"
+            assert b.eval("document.getElementById('conn').textContent").startswith("offline")
+        else:
+            assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
         sign_in(b, OP)
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        assert b.wait_for("document.getElementById('conn').textContent === 'live'", 5)
+        assert pressure_moves(b)
+        assert b.eval("document.querySelector('[data-cmd=release]').disabled") is False
         # a refused command shows the chart's reason
         b.hold("[data-cmd=reset]", 1.3)
         assert b.wait_for(
@@ -232,7 +246,9 @@ def test_page_follows_the_bus_and_commands_through_it(
         events = b.eval("document.getElementById('events').textContent")
         assert b.eval(DETACHED) and "operator release" in events
         assert svc.commands[-1] == "release"
-        shot = b.screenshot(tmp_path / "dashboard-fake-service.png")
+        shot = b.screenshot(
+            tmp_path / f"dashboard-fake-service-{'closed' if closed else 'open'}.png"
+        )
         assert shot.stat().st_size > 10_000
         assert not [c for c in b.console if c.startswith("EXCEPTION")], b.console
     finally:

@@ -470,6 +470,7 @@ async function login() {
   if (!r.ok) { $("cmdresult").textContent = "sign in: " + (r.data && r.data.detail); S.token = ""; setRole("viewer"); return; }
   sessionStorage.setItem("cormorant.token", S.token);
   $("token").value = "";
+  await loadMeta();
   setRole(r.data.role);
   connect(); loadTrials(); loadChart();
 }
@@ -512,16 +513,20 @@ async function loadChart() {
 }
 
 // ---------------------------------------------------------------- start
-async function main() {
-  const m = await api("/api/meta");
+async function loadMeta() {
+  const m = await api("/api/meta");  // 401 until signed in when viewing needs a token
   if (m.ok) {
     S.meta = m.data;
     $("dock").textContent = m.data.dock;
     applyProfile(m.data.profile);
-  } else {
+  } else if (!S.meta) {
     S.meta = { stale_s: 2, offline_s: 5, control: false };
   }
   S.staleS = S.meta.stale_s; S.offlineS = S.meta.offline_s; S.staleMs = S.staleS * 1000;
+}
+
+async function main() {
+  await loadMeta();
   $("opname").value = S.name;
   document.querySelectorAll("button.hold").forEach(holdButton);
   $("estop").addEventListener("click", () => command("estop"));
