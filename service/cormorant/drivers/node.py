@@ -101,6 +101,8 @@ class DeviceNode:
     # -- lifetime --------------------------------------------------------------------------------
     def start(self, threaded: bool = True) -> None:
         """Subscribe to the node's commands and, when ``threaded``, run ticks in a thread."""
+        if self._subs or self._thread is not None or self._closed:
+            return  # started already (or closed): starting twice must not subscribe twice
         self._subscribe()
         if threaded and self._thread is None:
             self._thread = threading.Thread(target=self._run, name=f"{self.name}-node", daemon=True)
