@@ -347,3 +347,37 @@ def test_a_node_without_a_factory_opens_the_configured_device(buses, tmp_path) -
     s.drivers.calibration = tmp_path / "missing.yaml"
     with pytest.raises(DeviceError, match="does not exist"):
         StereoNode(a, s, WallClock())
+
+
+def test_nav_and_thruster_emulators_backed_by_the_auv_world() -> None:
+    """The serial nav and thruster drivers against emulators serving a simulated AUV."""
+    from cormorant.drivers.nav import NavEmulator, SerialNav
+    from cormorant.drivers.station import LockedWorld
+    from cormorant.drivers.thrusters import SerialThrusters, ThrusterEmulator
+    from cormorant.msgs.types import NavReset, ThrusterCmd
+    from cormorant.sim import make_world
+
+    world = LockedWorld(make_world("auv-iterative", 3))
+    clock = WallClock()
+    nav_emu, nav_path = NavEmulator.on_pty(clock=clock, world=world, rate_hz=20.0)
+    thr_emu, thr_path = ThrusterEmulator.on_pty(clock, world=world, timeout_s=5.0)
+    nav_emu.start()
+    thr_emu.start()
+    nav = SerialNav(nav_path, 115200, clock)
+    thr = SerialThrusters(thr_path, 115200, clock)
+    try:
+        truth = world.nav_pose()
+        pose = nav.read()
+        assert pose.position_m == pytest.approx(truth.position_m, abs=1e-3)
+        nav.reset(NavReset(stamp=0, position_m=(0.5, -0.2, 1.0), yaw_rad=0.1, reason="docked"))
+        assert world.nav_pose().resets == 1
+        assert world.nav_pose().position_m == pytest.approx((0.5, -0.2, 1.0), abs=1e-6)
+        assert wait_for(lambda: nav.read().resets == 1, 3)
+        thr.command(ThrusterCmd(stamp=0, surge_mps=0.1, mode=32))
+        assert wait_for(lambda: world.world.cmd.surge_mps == pytest.approx(0.1), 3)
+        assert world.world.cmd.mode == 32
+    finally:
+        nav.close()
+        thr.close()
+        nav_emu.close()
+        thr_emu.close()
