@@ -177,7 +177,8 @@ function normaliseChart(d) {
     }
   }
   for (const t of d.transitions || []) {
-    out.transitions.push({ source: t.source || t.from, target: t.target || t.to, event: t.event || "" });
+    out.transitions.push({ source: t.source || t.from, target: t.target || t.to, event: t.event || "",
+      guard: t.guard || "" });
   }
   return out;
 }
@@ -236,6 +237,13 @@ function flatKids(kids, name, depth = 0, out = []) {
 function lightChart() {
   if (!S.state) return;
   const on = new Set(S.state.active);
+  if (S.chart) {  // the transitions the active configuration can take, innermost first
+    const order = S.state.active.slice().reverse();
+    const next = S.chart.transitions.filter((t) => on.has(t.source) && t.target)
+      .sort((a, b) => order.indexOf(a.source) - order.indexOf(b.source));
+    $("next").innerHTML = next.slice(0, 12).map((t) => `<li><b>${esc(t.event || "(auto)")}</b>` +
+      `${t.guard ? ` [${esc(t.guard)}]` : ""} → ${esc(t.target)} <span class="muted">(${esc(t.source)})</span></li>`).join("");
+  }
   document.querySelectorAll("#chart rect.st").forEach((r) => {
     const n = r.getAttribute("data-state");
     r.classList.toggle("on", on.has(n));
