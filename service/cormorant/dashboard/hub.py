@@ -14,6 +14,7 @@ Streams have one of three policies:
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import deque
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ from cormorant.msgs.types import (
 )
 
 Policy = Literal["all", "batch", "latest"]
+log = logging.getLogger("cormorant.dashboard")
 
 
 @dataclass
@@ -103,7 +105,7 @@ class Hub:
         self.streams: dict[str, Stream] = {}
         for name, suffix, _t, policy, maxlen, live in STREAMS:
             self.streams[name] = Stream(name, suffix, policy, maxlen, live)
-        self._raw_stereo: tuple[int, bytes] | None = None
+        self._raw_stereo: tuple[int, Any] | None = None
         self._jpeg: tuple[int, float, str] | None = None  # (stereo seq, encoded at, json)
         self._jpeg_lock = threading.Lock()
         self._subs: list[Any] = []
@@ -113,7 +115,11 @@ class Hub:
             if msg_type is None:
                 continue
             self._subs.append(self.bus.subscribe(suffix, msg_type, self._make_cb(name)))
-        self._subs.append(self.bus.subscribe_raw(self.bus.keys.stereo, self._on_stereo))
+        # stereo pairs are big (up to ~2 MB at 30 Hz): keep a reference to Zenoh's buffer and copy
+        # it only when a client wants an image (a few per second), not every frame
+        self._subs.append(
+            self.bus.session.declare_subscriber(self.bus.keys.stereo, self._on_stereo_sample)
+        )
 
     def _make_cb(self, name: str) -> Any:
         def cb(msg: Message) -> None:
@@ -152,8 +158,14 @@ class Hub:
             env = {"go": False, "why": f"envelope not computable: {exc}", "rows": []}
         self.push("envelope", json.dumps(env), env)
 
-    def _on_stereo(self, _key: str, payload: bytes) -> None:
-        # keep the raw payload only; decode and encode lazily, at the rate clients ask for
+    def _on_stereo_sample(self, sample: Any) -> None:
+        try:
+            self._on_stereo(sample.payload)
+        except Exception:  # never raise into Zenoh's callback thread
+            log.exception("stereo sample not kept")
+
+    def _on_stereo(self, payload: Any) -> None:
+        """Keep the newest pair's payload (bytes or ZBytes); decoded lazily, when asked for."""
         now = self.clock.now()
         with self._lock:
             s = self.streams["image"]
@@ -210,6 +222,8 @@ class Hub:
         if raw is None:
             return None
         seq, payload = raw
+        if not isinstance(payload, bytes | bytearray):
+            payload = payload.to_bytes()
         with self._jpeg_lock:
             now = self.clock.now()
             cached = self._jpeg
