@@ -2,10 +2,15 @@
 # the systemd units. Every field and its unit: docs/configuration.md.
 dock: dock1
 bus:
+  # Every station process is a peer that meets the others at the station's router
+  # (cormorant-router.service) and then talks to them directly over loopback: each listens on
+  # an ephemeral loopback port (port 0) that the router's gossip hands to the others. So the
+  # drivers-to-service loop does not go through the router and survives it restarting; the
+  # shore only ever reaches the router. (Peers with no listen endpoint could not mesh, and a
+  # Zenoh router does not relay between peers: they would not hear each other.)
   mode: peer
-  # the station's router (cormorant-router.service); keys are cormorant/dock1/...
   connect: ["tcp/127.0.0.1:7447"]
-  listen: []
+  listen: ["tcp/127.0.0.1:0"]
 drivers:
   stereo: hardware
   pressure: hardware

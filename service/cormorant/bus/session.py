@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -82,6 +83,7 @@ def open_session(cfg: BusConfig) -> zenoh.Session:
         return zenoh.open(zenoh_config(cfg))
     except Exception as exc:  # zenoh raises ZError with a multi-line text
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = re.sub(r"\s+at \S+\.rs:\d+\.?", "", first).strip()  # Zenoh's source location
         where = ", ".join(cfg.connect or cfg.listen) or "(no endpoint)"
         raise BusError(f"cannot open the Zenoh session ({cfg.mode} at {where}): {first}") from exc
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import socket
 import threading
 
 import typer
@@ -42,6 +43,7 @@ def register(app: typer.Typer) -> None:
             settings.bus.connect = list(connect)
         if dock:
             settings.dock = dock
+        _check_port(settings.dashboard.host, settings.dashboard.port)
         try:
             bus = Bus(settings.bus, settings.dock)
         except (BusError, ValueError) as exc:
@@ -66,3 +68,15 @@ def register(app: typer.Typer) -> None:
             pass
         node.close()
         bus.close()
+
+
+def _check_port(host: str, port: int) -> None:
+    """A port in use is a one-line reason here, before uvicorn would log its own error."""
+    from cormorant.cli import fail
+
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind((host, port))
+    except OSError as exc:
+        fail(f"cannot serve the dashboard on {host}:{port}: {exc.strerror or exc}")
