@@ -381,3 +381,43 @@ def test_nav_and_thruster_emulators_backed_by_the_auv_world() -> None:
         thr.close()
         nav_emu.close()
         thr_emu.close()
+
+
+def test_twins_implement_the_device_interfaces() -> None:
+    from cormorant.drivers.base import (
+        ClampActuator,
+        NavSensor,
+        PressureArray,
+        StereoCamera,
+        ThrusterSet,
+    )
+    from cormorant.drivers.camera import SimStereoCamera
+    from cormorant.drivers.clamp import ClampRefused, SimClamp
+    from cormorant.drivers.nav import SimNav
+    from cormorant.drivers.pressure import SimPressureArray
+    from cormorant.drivers.thrusters import SimThrusters
+    from cormorant.sim import make_world
+
+    world = make_world("uaav-nominal", 1)
+    clock = VirtualClock(50.0)
+    cam, clamp, nav = SimStereoCamera(world, clock), SimClamp(world), SimNav(world, clock)
+    arr, thr = SimPressureArray(world, 200.0, clock), SimThrusters(world)
+    for dev, proto in (
+        (cam, StereoCamera),
+        (arr, PressureArray),
+        (clamp, ClampActuator),
+        (nav, NavSensor),
+        (thr, ThrusterSet),
+    ):
+        assert isinstance(dev, proto)
+    pair = cam.read()
+    assert pair is not None and pair.stamp == 50.0 and pair.size == world.calibration.size
+    assert len(arr.read()) == 1
+    clock.advance(0.1)
+    assert len(arr.read()) == 20  # 200 Hz of the clock's time, standalone
+    with pytest.raises(ClampRefused):
+        clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=1.0))
+    clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.2))
+    for _ in range(100):
+        world.step(0.005)
+    assert clamp.status().gap_m < 0.36 and nav.read().stamp == pytest.approx(50.1)

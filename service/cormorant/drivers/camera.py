@@ -14,7 +14,7 @@ import os
 import cv2
 import numpy as np
 
-from cormorant.clock import Clock
+from cormorant.clock import Clock, WallClock
 from cormorant.drivers.base import DeviceError
 from cormorant.msgs.stereo import StereoPair
 from cormorant.perception.calibration import StereoCalibration
@@ -136,9 +136,11 @@ class VideoStereoCamera:
 class SimStereoCamera:
     """The simulated camera: ``world.render_stereo()`` stamped on the station clock."""
 
-    def __init__(self, world: SimWorld, clock: Clock, frame_id: str = "camera") -> None:
+    def __init__(
+        self, world: SimWorld, clock: Clock | None = None, frame_id: str = "camera"
+    ) -> None:
         self.world = world
-        self.clock = clock
+        self.clock = clock or WallClock()
         self.frame_id = frame_id
         self._seq = 0
 

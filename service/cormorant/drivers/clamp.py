@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 
-from cormorant.clock import Clock
+from cormorant.clock import Clock, WallClock
 from cormorant.config import ClampConfig, DriversConfig
 from cormorant.drivers.base import DeviceError
 from cormorant.drivers.esp32 import (
@@ -189,9 +189,12 @@ def _mm(v: float | None) -> str:
 class SimClamp:
     """The simulated clamp: the same interlocks, then ``world.clamp_command``."""
 
-    def __init__(self, world: SimWorld, clamp_cfg: ClampConfig, clock: Clock) -> None:
+    def __init__(
+        self, world: SimWorld, clamp_cfg: ClampConfig | None = None, clock: Clock | None = None
+    ) -> None:
         self.world = world
-        self.clock = clock
+        self.clock = clock or WallClock()
+        clamp_cfg = clamp_cfg or ClampConfig()
         self.interlock = ClampInterlock(clamp_cfg)
         self.guard = FaultGuard(clamp_cfg)
 

@@ -139,9 +139,9 @@ class SerialNav:
 class SimNav:
     """The simulated INS/DVL: the world's dead-reckoned pose, stamped on the station clock."""
 
-    def __init__(self, world: SimWorld, clock: Clock) -> None:
+    def __init__(self, world: SimWorld, clock: Clock | None = None) -> None:
         self.world = world
-        self.clock = clock
+        self.clock = clock or WallClock()
 
     def read(self) -> NavPose:
         return self.world.nav_pose().model_copy(update={"stamp": self.clock.now()})
