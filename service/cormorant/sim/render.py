@@ -199,6 +199,7 @@ class StereoRenderer:
         self._dir_cache: dict[tuple[int, bytes], tuple[np.ndarray, ...]] = {}
         self._plane_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
+        self._u8_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # -- public ----------------------------------------------------------------------------
     def render(self, scene_T_camera: np.ndarray, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -224,11 +225,14 @@ class StereoRenderer:
     # -- one camera ------------------------------------------------------------------------
     def _render_one(self, idx: int, cam: _Camera, cTs: np.ndarray, scene: Scene) -> np.ndarray:
         img, rng_buf = self._background(idx, cam, cTs, scene.planes, scene.background)
-        img = img.copy()
+        u8 = self._u8_cache.get(idx)
+        if u8 is None or u8[0] is not img:  # the background's 8-bit image, made once
+            u8 = (img, np.clip(img + 0.5, 0, 255).astype(np.uint8))
+            self._u8_cache[idx] = u8
+        out = u8[1].copy()
         rng_buf = rng_buf.copy()
-        for s in scene.solids:
-            self._solid(cam, cTs, s, img, rng_buf, attenuate=True)
-        out = np.clip(img, 0, 255).astype(np.uint8)
+        for s in scene.solids:  # moving solids straight into the 8-bit image
+            self._solid(cam, cTs, s, out, rng_buf, attenuate=True)
         for lines in scene.lines:
             self._lines(cam, cTs, lines, out)
         for p in scene.particles:
@@ -382,6 +386,8 @@ class StereoRenderer:
         if attenuate:
             T = np.exp(-tm[:, None] * self.c)
             cm = self.A + (cm - self.A) * T
+        if col.dtype == np.uint8:
+            cm = np.clip(cm + 0.5, 0, 255).astype(np.uint8)
         col[v0:v1, u0:u1][m] = cm
         sub_r[m] = tm
 
