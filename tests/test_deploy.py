@@ -52,15 +52,15 @@ def assert_one_line(res: subprocess.CompletedProcess, *needles: str) -> None:
         assert n in err, (n, err)
 
 
-def test_an_unreachable_zenoh_endpoint_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    """The station's processes in client mode, their router absent: a one-line reason naming the
-    endpoint (the drivers' own check is in test_drivers_cli)."""
+def test_an_unreachable_zenoh_endpoint_is_one_line_and_exit_2() -> None:
+    """The service and the dashboard in client mode, their router absent: a one-line reason
+    naming the endpoint (the recorder and the bus tools open their session with the same code;
+    the drivers' own check is in test_drivers_cli)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
     env = env_of(CORMORANT_BUS__MODE="client", CORMORANT_BUS__CONNECT=json.dumps([endpoint]))
     commands = {
         "serve": ["serve"],
         "dashboard": ["dashboard", "--port", str(free_port())],
-        "recorder": ["recorder", "--dir", str(tmp_path / "trials")],
     }
     running = {
         name: subprocess.Popen(
