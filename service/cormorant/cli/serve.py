@@ -45,8 +45,11 @@ def parse_devices(text: str | None) -> list[str]:
 
 
 def wait_until_interrupted() -> None:
+    """Block until SIGINT or SIGTERM. Both get an explicit handler: a library in the process may
+    have taken SIGINT's default (KeyboardInterrupt) away, and then Ctrl-C would do nothing."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         while not stop.wait(0.5):
             pass
