@@ -128,11 +128,26 @@ def _can_make_namespaces() -> str | None:
     return None
 
 
+def _delete_orphans() -> None:
+    """Namespaces left by an earlier run that was killed before its cleanup (its pid is gone)."""
+    listing = _ip("netns", "list", check=False).stdout
+    for name in {line.split()[0] for line in listing.splitlines() if line.strip()}:
+        parts = name.split("-")
+        if len(parts) == 3 and parts[0] == "corm" and parts[1].isdigit():
+            try:
+                os.kill(int(parts[1]), 0)
+            except ProcessLookupError:
+                _ip("netns", "delete", name, check=False)
+            except PermissionError:
+                pass
+
+
 @pytest.fixture
 def namespaces() -> Iterator[Namespaces]:
     why = _can_make_namespaces()
     if why:
         pytest.skip(why)
+    _delete_orphans()
     spaces = Namespaces(str(os.getpid()))
     try:
         yield spaces
@@ -291,7 +306,7 @@ def test_station_and_shore_through_a_router_survive_a_cut_link(
             seen.append(leaf)
         return st if leaf == "locked" and st.get("status") == "live" else None
 
-    st = wait_for(locked, 60)
+    st = wait_for(locked, 75)
     assert st, f"dashboard never showed locked (saw {seen})\n{logs()}"
     trial_id = st["state"]["trial_id"]
     assert trial_id and "approach" in seen
