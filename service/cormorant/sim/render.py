@@ -200,6 +200,7 @@ class StereoRenderer:
         self._plane_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._u8_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._last_bg_key: dict[int, bytes] = {}
 
     # -- public ----------------------------------------------------------------------------
     def render(self, scene_T_camera: np.ndarray, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -224,14 +225,24 @@ class StereoRenderer:
 
     # -- one camera ------------------------------------------------------------------------
     def _render_one(self, idx: int, cam: _Camera, cTs: np.ndarray, scene: Scene) -> np.ndarray:
-        img, rng_buf = self._background(idx, cam, cTs, scene.planes, scene.background)
+        # slow solids (the jaws) join the cached background once they stop; while they move
+        # they are cast with the moving solids, which spares re-making the whole background
+        skey = b"".join(_solid_key(s) for s in scene.background)
+        moving = skey != self._last_bg_key.get(idx)
+        self._last_bg_key[idx] = skey
+        if moving:
+            img, rng_buf = self._background(idx, cam, cTs, scene.planes)
+            extra = scene.background
+        else:
+            img, rng_buf = self._background(idx, cam, cTs, scene.planes, scene.background)
+            extra = []
         u8 = self._u8_cache.get(idx)
         if u8 is None or u8[0] is not img:  # the background's 8-bit image, made once
             u8 = (img, np.clip(img + 0.5, 0, 255).astype(np.uint8))
             self._u8_cache[idx] = u8
         out = u8[1].copy()
         rng_buf = rng_buf.copy()
-        for s in scene.solids:  # moving solids straight into the 8-bit image
+        for s in (*extra, *scene.solids):  # moving solids straight into the 8-bit image
             self._solid(cam, cTs, s, out, rng_buf, attenuate=True)
         for lines in scene.lines:
             self._lines(cam, cTs, lines, out)
