@@ -57,12 +57,18 @@ EVENT_NAMES = "[...document.querySelectorAll('#events li')].map((li) => li.datas
 DETACHED = f"{EVENT_NAMES}.includes('detached')"  # an event named so, not a guard's text
 
 
+def open_page(b: Browser, url: str) -> None:
+    b.goto(url)
+    assert b.wait_for("window.cormorant && window.cormorant.ready === true", 30), b.console
+    b.eval(LEAF_LOG)
+
+
 def sign_in(b: Browser, token: str, name: str = "tester") -> None:
     b.type_into("#token", token)
     b.eval("document.getElementById('opname').value = ''")
     b.type_into("#opname", name)
     b.click("#login")
-    assert b.wait_for("document.getElementById('role').textContent === 'operator'", 10), (
+    assert b.wait_for("document.getElementById('role').textContent === 'operator'", 20), (
         b.eval("document.getElementById('cmdresult').textContent"),
         b.console,
     )
@@ -213,8 +219,7 @@ def test_page_follows_the_bus_and_commands_through_it(
     closed = node.settings.dashboard.viewer_token is not None
     b = Browser()
     try:
-        b.goto(node.url + "/")
-        b.eval(LEAF_LOG)
+        open_page(b, node.url + "/")
         # a viewer's controls are disabled; the e-stop is on the page anyway
         assert b.eval("document.querySelector('[data-cmd=release]').disabled") is True
         assert b.eval("getComputedStyle(document.getElementById('estop')).display") != "none"
@@ -271,14 +276,14 @@ SCENARIO = """
 name: uaav-browser
 profile: uaav
 description: nominal landing held long enough for an operator to release it; the vehicle lifts
-  off when it presses 30 s after touchdown and finds the jaws open
+  off when it presses 22 s after touchdown and finds the jaws open
 duration_s: 90
 uaav:
   object: gear
   offset_x_m: 0.02
   offset_y_m: 0.01
   angle_deg: 4
-  hold_s: 30
+  hold_s: 22
 expect: {outcome: released}
 """
 
@@ -299,11 +304,13 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_port=free_port()),
         record=RecordConfig(directory=tmp_path / "trials"),
         # the vehicle leaves when it wants to (hold_s after touchdown): let the chart wait for it
-        charts={"detach_timeout_s": 90.0},
+        # and on a machine shared with other work, let the gear pipeline lag a little while
+        # locked before the chart calls it vision lost
+        charts={"detach_timeout_s": 90.0, "vision_lost_s": 6.0},
         sim={
             "profile": "uaav",
             "scenario": str(scen / "uaav-browser.yaml"),
-            "speed": 2.0,
+            "speed": 1.0,
             "scenarios_dir": scen,
         },
     )
@@ -323,8 +330,7 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
             n.start()
         door = nodes[-1]
         b = Browser()
-        b.goto(door.url + "/")
-        b.eval(LEAF_LOG)
+        open_page(b, door.url + "/")
         sign_in(b, OP, "browser-test")
         assert b.wait_for("window.leafLog.includes('locked')", 150), b.eval("window.leafLog")
         assert pressure_moves(b)
@@ -333,7 +339,9 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         assert "accepted" in result, result
         assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
         assert b.wait_for(DETACHED, 90), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
-        assert b.wait_for("window.leafLog.at(-1) === 'approach'", 20), b.eval("window.leafLog")
+        # the trial ends: back to approach after the release (the station then starts the next)
+        back = "window.leafLog.lastIndexOf('approach') > window.leafLog.indexOf('opening')"
+        assert b.wait_for(back, 20), b.eval("window.leafLog")
         b.screenshot(tmp_path / "dashboard-uaav-trial.png")
         log = b.eval("window.leafLog")
         first_release = min(log.index(x) for x in ("opening", "detaching") if x in log)

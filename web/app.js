@@ -560,6 +560,7 @@ async function main() {
   setInterval(loadHealth, 2000);
   setInterval(loadTrials, 10000);
   setInterval(marks, 500);
+  S.ready = true;  // handlers attached (a test driving the page waits for this)
   setInterval(() => { drawPressure(); drawFitness(); drawCamera(); }, 100);
 }
 main();
