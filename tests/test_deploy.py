@@ -195,6 +195,76 @@ def test_station_processes_outlive_their_router(tmp_path: Path) -> None:
         ps.stop()
 
 
+def _bus(mode: str, connect: str, dock: str, listen: list[str] | None = None) -> Any:
+    from cormorant.bus.session import Bus, BusError
+    from cormorant.config import BusConfig
+
+    cfg = BusConfig(mode=mode, connect=[connect], listen=listen or [])  # type: ignore[arg-type]
+    end = time.monotonic() + 20
+    while True:
+        try:
+            return Bus(cfg, dock=dock)
+        except BusError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.2)
+
+
+def test_station_routers_under_a_shore_router(tmp_path: Path) -> None:
+    """Topology 3 of docs/deployment.md: each station has its router, the shore router connects
+    to both (`cormorant router --connect ...`), the station processes are peers of their own
+    router (station.yaml), the shore tools clients of the shore router. Each shore client sees its
+    dock's samples and liveliness, never the other dock's."""
+    from cormorant.msgs.types import PressureSample
+
+    p1, p2, ps_ = free_port(), free_port(), free_port()
+    ep = {n: f"tcp/127.0.0.1:{p}" for n, p in (("dock1", p1), ("dock2", p2), ("shore", ps_))}
+    procs = _Procs(tmp_path)
+    buses: list[Any] = []
+    try:
+        procs.start("router-dock1", ["router", "--listen", ep["dock1"]], env_of())
+        procs.start("router-dock2", ["router", "--listen", ep["dock2"]], env_of())
+        procs.start(
+            "router-shore",
+            ["router", "--listen", ep["shore"], "--connect", ep["dock1"], "--connect", ep["dock2"]],
+            env_of(),
+        )
+        station = {d: _bus("peer", ep[d], d, ["tcp/127.0.0.1:0"]) for d in ("dock1", "dock2")}
+        shore = {d: _bus("client", ep["shore"], d) for d in ("dock1", "dock2")}
+        buses += [*station.values(), *shore.values()]
+        got: dict[str, list[float]] = {"dock1": [], "dock2": []}
+        alive: dict[str, list[tuple[str, bool]]] = {"dock1": [], "dock2": []}
+        for d, b in shore.items():
+            b.subscribe(
+                "sensor/pressure", PressureSample, lambda m, d=d: got[d].append(m.forces_n[0])
+            )
+            b.watch_alive(lambda name, up, d=d: alive[d].append((name, up)))
+        tokens = [station["dock1"].declare_alive("clamp"), station["dock2"].declare_alive("nav")]
+
+        def publish_until_both_seen() -> bool:
+            station["dock1"].publish(
+                "sensor/pressure", PressureSample(stamp=0, forces_n=(1, 1, 1, 1))
+            )
+            station["dock2"].publish(
+                "sensor/pressure", PressureSample(stamp=0, forces_n=(2, 2, 2, 2))
+            )
+            return bool(got["dock1"] and got["dock2"])
+
+        assert wait_for(publish_until_both_seen, 20, poll=0.2), (got, procs.logs())
+        assert set(got["dock1"]) == {1.0} and set(got["dock2"]) == {2.0}, got
+        assert wait_for(lambda: ("clamp", True) in alive["dock1"], 10), alive
+        assert wait_for(lambda: ("nav", True) in alive["dock2"], 10), alive
+        assert all(n != "nav" for n, _ in alive["dock1"]) and all(
+            n != "clamp" for n, _ in alive["dock2"]
+        )
+        for t in tokens:
+            t.undeclare()
+    finally:
+        for b in reversed(buses):
+            b.close()
+        procs.stop()
+
+
 # -- the deploy/ files call commands and options that exist -------------------------------------
 
 
