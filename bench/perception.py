@@ -46,6 +46,7 @@ class Row:
     spacing_mm: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
     sgbm_ms: list[float] = field(default_factory=list)
+    stages: list[dict] = field(default_factory=list)
     rejections: list[str] = field(default_factory=list)
 
 
@@ -149,6 +150,7 @@ def run(frames: int, seed: int) -> dict[str, Row]:
             pipe.stereo.sgbm.compute(gl, gr)
             row.sgbm_ms.append((time.perf_counter() - t0) * 1000.0)
             row.ms.append(fr.result.ms)
+            row.stages.append(fr.stage_ms)
             row.frames += 1
             r, t = fr.result, w.truth()
             if r.detected:
@@ -192,7 +194,11 @@ def timing(rows: dict[str, Row]) -> str:
     ms = [v for r in rows.values() for v in r.ms]
     sg = [v for r in rows.values() for v in r.sgbm_ms]
     pm, sm = float(np.median(ms)), float(np.median(sg))
+    stages = [st for r in rows.values() for st in r.stages]
+    names = list(stages[0]) if stages else []
+    per = ", ".join(f"{n} {np.median([st[n] for st in stages]) / pm:.0%}" for n in names)
     return (
+        f"median share of the pipeline by stage: {per}\n"
         f"pipeline median {pm:.1f} ms/frame, bare SGBM median {sm:.1f} ms/frame (640x480, "
         f"{len(ms)} frames); pipeline / SGBM = {pm / sm:.2f}, pipeline / 33 ms frame period = "
         f"{pm / FRAME_PERIOD_MS:.2f}, SGBM / frame period = {sm / FRAME_PERIOD_MS:.2f}"

@@ -57,9 +57,15 @@ def fuse(
     if not v2 and not v3:
         return out
     overlap = np.zeros((len(v2), len(v3)), dtype=bool)
+    box2 = [_bbox(m.mask) for m in v2]
+    box3 = [_bbox(m.mask) for m in v3]
     for i, a in enumerate(v2):
         for j, b in enumerate(v3):
-            inter = int(np.count_nonzero(a.mask & b.mask))
+            (ay0, ay1, ax0, ax1), (by0, by1, bx0, bx1) = box2[i], box3[j]
+            y0, y1, x0, x1 = max(ay0, by0), min(ay1, by1), max(ax0, bx0), min(ax1, bx1)
+            if y0 >= y1 or x0 >= x1:
+                continue
+            inter = int(np.count_nonzero(a.mask[y0:y1, x0:x1] & b.mask[y0:y1, x0:x1]))
             if inter:
                 union = a.area + b.area - inter
                 overlap[i, j] = inter >= pair_iou * union
@@ -80,6 +86,14 @@ def fuse(
             parts = [f"{a.source}#{i}"]
             out.append(FusedInstance(a.mask.copy(), "union", a.confidence, None, parts))
     return out
+
+
+def _bbox(m: np.ndarray) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1), end exclusive; empty masks give an empty box."""
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if rows.size == 0:
+        return 0, 0, 0, 0
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
 def fused_mask(instances: list[FusedInstance], shape: tuple[int, int]) -> np.ndarray:

@@ -5,8 +5,8 @@ as two parallel skids of equal radius, symmetric about the centre, or a rejectio
 
 1. Statistical outlier removal on the pixel grid: a point's neighbours are the masked pixels of a
    3 x 3 window (depth discontinuities are exactly where they disagree); a point whose mean
-   distance to its ``k`` nearest such neighbours exceeds the mean + ``std`` sigma of all points
-   is dropped.
+   distance to its ``k`` nearest such neighbours, over its depth (the pixel footprint), exceeds
+   the mean + ``std`` sigma of all points is dropped.
 2. Skid lines: points standing on the platform are seen from above as two parallel strips. A
    Hough vote over the in-plane direction finds directions where the points' offsets across it
    pile up in two strips whose separation is in the spacing prior.
@@ -42,6 +42,7 @@ class GearFit:
     length_m: float | None = None
     rejected: str | None = None
     inliers: np.ndarray | None = None  # (n, 3) points the final fit used
+    across: np.ndarray | None = None  # unit vector from one skid axis to the other
     details: dict = field(default_factory=dict)
 
 
@@ -89,6 +90,10 @@ def grid_sor(
     cnt = finite.sum(axis=1)
     total = np.where(finite, nearest, 0).sum(axis=1)
     mean_d = np.where(cnt > 0, total / np.maximum(cnt, 1), np.inf)
+    # neighbouring pixels are Z/f apart on a fronto-parallel surface: compare distances in
+    # pixel-footprint units, or the far end of a skid (sparser in 3D) is trimmed more than the
+    # near end and its centre moves towards the camera
+    mean_d = mean_d / np.maximum(np.abs(P[:, 2]), 1e-3)
     ok = cnt >= max(2, kk // 2)
     if ok.sum() < 3:
         return np.zeros_like(mask)
@@ -775,4 +780,5 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
         points=int(inl.sum()),
         length_m=float(np.mean(lengths)) if lengths else None,
         inliers=P[inl],
+        across=v,
     )

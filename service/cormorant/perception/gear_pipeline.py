@@ -12,7 +12,7 @@ optical frame (``R1^T``), which is the camera frame of the bus contract.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +39,7 @@ class GearFrame:
     fused: list[FusedInstance]
     fit: GearFit
     cloud_m: np.ndarray  # (n, 3) fitted points, camera frame
+    stage_ms: dict[str, float] = field(default_factory=dict)  # time per stage, milliseconds
 
 
 class GearPipeline:
@@ -67,9 +68,16 @@ class GearPipeline:
     def process(self, left: np.ndarray, right: np.ndarray, stamp: float = 0.0) -> GearFrame:
         t0 = time.perf_counter()
         cfg = self.cfg
+        ms: dict[str, float] = {}
         depth = self.stereo.compute(left, right)
+        t1 = time.perf_counter()
+        ms["depth"] = (t1 - t0) * 1000.0
         m3 = self.source_3d(depth)
+        t2 = time.perf_counter()
+        ms["mask_3d"] = (t2 - t1) * 1000.0
         m2 = self.source_2d(depth.left)
+        t3 = time.perf_counter()
+        ms["mask_2d"] = (t3 - t2) * 1000.0
         fused = fuse(m2, m3, cfg.tau)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
         xyz = _xyz_image(depth, mask)
@@ -88,13 +96,17 @@ class GearPipeline:
             label_img[f.mask] = k + 1
             if f.branch == "intersection":
                 both |= f.mask
+        t4 = time.perf_counter()
+        ms["fuse_sor"] = (t4 - t3) * 1000.0
         fit = reconstruct(
             P, self.source_3d.plane, cfg, labels=label_img[keep], confirmed=both[keep]
         )
+        t5 = time.perf_counter()
+        ms["fit"] = (t5 - t4) * 1000.0
         res = self._result(fit, stamp)
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0
-        return GearFrame(res, depth, m2, m3, fused, fit, cloud)
+        return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms)
 
     def _result(self, fit: GearFit, stamp: float) -> GearResult:
         if not fit.detected:

@@ -127,8 +127,13 @@ class DepthMaskSource:
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 
         def confidence(m: np.ndarray) -> float:
-            filled = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
-            cover = float(np.count_nonzero(m & valid)) / max(1, int(np.count_nonzero(filled)))
+            ys, xs = np.nonzero(m)
+            y0, y1 = max(0, ys.min() - 5), ys.max() + 6
+            x0, x1 = max(0, xs.min() - 5), xs.max() + 6
+            sub = m[y0:y1, x0:x1]
+            filled = cv2.morphologyEx(sub.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
+            cover = float(np.count_nonzero(sub & valid[y0:y1, x0:x1]))
+            cover /= max(1, int(np.count_nonzero(filled)))
             lift = float(np.nanmedian(hm[m])) / (4.0 * max(self.height_min_m, 1e-4))
             return cover * min(1.0, lift)
 
