@@ -57,8 +57,8 @@ def fuse(
     if not v2 and not v3:
         return out
     overlap = np.zeros((len(v2), len(v3)), dtype=bool)
-    box2 = [_bbox(m.mask) for m in v2]
-    box3 = [_bbox(m.mask) for m in v3]
+    box2 = [m.bbox or _bbox(m.mask) for m in v2]
+    box3 = [m.bbox or _bbox(m.mask) for m in v3]
     for i, a in enumerate(v2):
         for j, b in enumerate(v3):
             (ay0, ay1, ax0, ax1), (by0, by1, bx0, bx1) = box2[i], box3[j]

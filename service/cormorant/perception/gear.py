@@ -341,7 +341,7 @@ def _angle_hist(q: np.ndarray, bin_m: float, angles: int = 180):
 
 
 def split_strips(
-    q: np.ndarray, cfg: GearConfig, bin_m: float = 0.002, directions: int = 2, per_dir: int = 3
+    q: np.ndarray, cfg: GearConfig, bin_m: float = 0.002, directions: int = 2, per_dir: int = 2
 ) -> tuple[list[tuple[float, Strip]], float]:
     """Straight strips inside one structure: ([(direction, strip)], share of points they hold).
 
@@ -602,7 +602,7 @@ def _longest_run(t: np.ndarray, sel: np.ndarray, gap_m: float) -> np.ndarray:
     return out
 
 
-SEGMENT_MIN_M = 0.015  # a piece of skid seen between occluders (net strands) is at least this
+SEGMENT_MIN_M = 0.03  # a piece of skid seen between occluders is at least this long
 
 
 def _merge_collinear(

@@ -61,7 +61,7 @@ class AppearanceMaskSource:
         Linv = np.linalg.inv(np.linalg.cholesky(cov))
         M = np.hstack([Linv, (-Linv @ mean)[:, None]]).astype(np.float32)
         z = cv2.transform(lab, M)
-        m2 = cv2.multiply(z, z).sum(axis=2, dtype=np.float32)
+        m2 = cv2.transform(cv2.multiply(z, z), np.ones((1, 3), np.float32))
         m2[~valid] = 0.0
         return m2
 
@@ -78,19 +78,23 @@ class AppearanceMaskSource:
 
         out = components(binary, self.name, confidence, self.min_area_px)
         for inst in out:
-            inst.mask = self._half_contrast(c, inst.mask)
+            inst.mask, inst.bbox = self._half_contrast(c, inst.mask, inst.bbox)
         return out
 
-    def _half_contrast(self, c: np.ndarray, m: np.ndarray) -> np.ndarray:
+    def _half_contrast(
+        self, c: np.ndarray, m: np.ndarray, bbox: tuple[int, int, int, int] | None
+    ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
         """The instance's outline where its contrast falls to half its typical amplitude.
 
         A fixed threshold on a smoothed image puts a high-contrast outline outside the true edge
         (and a faint one inside); half the amplitude is where a blurred step really is. The
         contrast is a squared distance, so half the amplitude is a quarter of it.
         """
-        ys, xs = np.nonzero(m)
-        y0, y1 = max(0, ys.min() - 4), min(m.shape[0], ys.max() + 5)
-        x0, x1 = max(0, xs.min() - 4), min(m.shape[1], xs.max() + 5)
+        if bbox is None:
+            ys, xs = np.nonzero(m)
+            bbox = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+        y0, y1 = max(0, bbox[0] - 4), min(m.shape[0], bbox[1] + 4)
+        x0, x1 = max(0, bbox[2] - 4), min(m.shape[1], bbox[3] + 4)
         sub_m = m[y0:y1, x0:x1].astype(np.uint8)
         sub_c = c[y0:y1, x0:x1]
         amp = float(np.median(sub_c[sub_m > 0]))
@@ -99,4 +103,4 @@ class AppearanceMaskSource:
         refined = near & (sub_c >= 0.25 * amp)
         out = np.zeros_like(m)
         out[y0:y1, x0:x1] = refined
-        return out
+        return out, (y0, y1, x0, x1)

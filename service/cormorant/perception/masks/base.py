@@ -17,6 +17,7 @@ class InstanceMask:
     confidence: float
     source: str
     label: str = ""
+    bbox: tuple[int, int, int, int] | None = None  # (y0, y1, x0, x1), end exclusive, if known
 
     @property
     def area(self) -> int:
@@ -37,6 +38,16 @@ def components(
     for i in order[:max_instances]:
         if stats[i, cv2.CC_STAT_AREA] < min_area_px:
             break
-        m = labels == i
-        out.append(InstanceMask(m, float(np.clip(confidence(m), 0.0, 1.0)), source))
+        x0, y0 = int(stats[i, cv2.CC_STAT_LEFT]), int(stats[i, cv2.CC_STAT_TOP])
+        box = (
+            y0,
+            y0 + int(stats[i, cv2.CC_STAT_HEIGHT]),
+            x0,
+            x0 + int(stats[i, cv2.CC_STAT_WIDTH]),
+        )
+        m = np.zeros(labels.shape, bool)
+        m[box[0] : box[1], box[2] : box[3]] = labels[box[0] : box[1], box[2] : box[3]] == i
+        inst = InstanceMask(m, 0.0, source, bbox=box)
+        inst.confidence = float(np.clip(confidence(m), 0.0, 1.0))
+        out.append(inst)
     return out

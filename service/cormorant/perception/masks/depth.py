@@ -127,14 +127,14 @@ class DepthMaskSource:
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 
         def confidence(m: np.ndarray) -> float:
-            ys, xs = np.nonzero(m)
-            y0, y1 = max(0, ys.min() - 5), ys.max() + 6
-            x0, x1 = max(0, xs.min() - 5), xs.max() + 6
+            rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+            y0, y1 = max(0, rows[0] - 5), rows[-1] + 6
+            x0, x1 = max(0, cols[0] - 5), cols[-1] + 6
             sub = m[y0:y1, x0:x1]
             filled = cv2.morphologyEx(sub.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
             cover = float(np.count_nonzero(sub & valid[y0:y1, x0:x1]))
             cover /= max(1, int(np.count_nonzero(filled)))
-            lift = float(np.nanmedian(hm[m])) / (4.0 * max(self.height_min_m, 1e-4))
+            lift = float(np.nanmedian(hm[y0:y1, x0:x1][sub])) / (4.0 * max(self.height_min_m, 1e-4))
             return cover * min(1.0, lift)
 
         return components(binary, self.name, confidence, self.min_area_px)
