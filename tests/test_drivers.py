@@ -139,6 +139,9 @@ def test_rate_is_exact_and_skips_when_behind() -> None:
     r2 = Rate(10.0)
     assert r2.due(0.0) and not r2.due(0.05) and r2.due(0.1)
     assert r2.due(5.0) and not r2.due(5.01)  # 5 s late: one tick, not 49
+    r3 = Rate(10.0)
+    assert r3.due(0.0) and r3.due(0.25)  # 0.15 s late (jitter): catch up, one a poll
+    assert r3.due(0.26) and not r3.due(0.27) and r3.due(0.3)  # back on 0.1 s instants
 
 
 # -- ESP32 against its emulator on a pty -----------------------------------------------------------

@@ -32,8 +32,13 @@ log = logging.getLogger("cormorant.drivers")
 
 
 class Rate:
-    """Instants ``t0 + k / hz``: ``due(now)`` is true once per period, with no accumulated error;
-    a caller that falls more than a period behind skips ahead instead of bursting."""
+    """Instants ``t0 + k / hz``: ``due(now)`` is true once per period, with no accumulated error.
+
+    A caller a few periods late (scheduling jitter on a loaded machine) catches up one tick a
+    poll, so the average rate holds; one more than ``CATCH_UP`` periods behind skips ahead
+    instead of bursting stale readings."""
+
+    CATCH_UP = 5
 
     def __init__(self, hz: float) -> None:
         self.period = 1.0 / hz
@@ -46,7 +51,7 @@ class Rate:
         if now + 1e-9 < self._t0 + self._k * self.period:
             return False
         self._k += 1
-        if now - (self._t0 + self._k * self.period) > self.period:
+        if now - (self._t0 + self._k * self.period) > self.CATCH_UP * self.period:
             self._t0, self._k = now, 1
         return True
 
