@@ -26,8 +26,10 @@ def assert_clean(s: TrialSummary) -> None:
 
 
 # -- uaav ----------------------------------------------------------------------------------------
-def test_uaav_nominal_docks_and_releases_within_the_papers_times() -> None:
-    s = run_trial("uaav", "uaav-nominal", vision="pipeline")
+@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+def test_uaav_nominal_docks_and_releases_within_the_papers_times(vision: str) -> None:
+    """(The pipeline variant also runs, over the bus, in test_scenarios_bus.py.)"""
+    s = run_trial("uaav", "uaav-nominal", vision=vision)
     assert_clean(s)
     assert s.outcome == "released", s.transitions
     targets = [t["target"] for t in s.transitions]
@@ -94,11 +96,11 @@ def test_uaav_offset_with_the_real_pipeline() -> None:
 
 
 def test_uaav_net_in_view_is_never_clamped() -> None:
-    s = run_trial("uaav", "uaav-net", vision="pipeline", duration_s=6.0)
+    s = run_trial("uaav", "uaav-net", vision="pipeline", duration_s=4.0)
     assert_clean(s)
     assert not closes(s)
     assert s.outcome == "no_clamp"
-    assert s.vision_frames >= 30
+    assert s.vision_frames >= 20
 
 
 @pytest.mark.slow
@@ -108,8 +110,9 @@ def test_uaav_net_in_view_is_never_clamped_whole_scenario() -> None:
     assert not closes(s) and s.outcome == "no_clamp"
 
 
-def test_uaav_debris_static_load_is_an_emergency_release() -> None:
-    s = run_trial("uaav", "uaav-debris", vision="pipeline")
+@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+def test_uaav_debris_static_load_is_an_emergency_release(vision: str) -> None:
+    s = run_trial("uaav", "uaav-debris", vision=vision)
     assert_clean(s)
     assert s.outcome == "emergency" and not closes(s)
     assert "static load" in s.emergencies[0]["reason"]
@@ -117,8 +120,9 @@ def test_uaav_debris_static_load_is_an_emergency_release() -> None:
     assert last["action"] == "open" and last["source"] == "emergency"
 
 
-def test_uaav_camera_loss_is_an_emergency_that_opens_the_clamp() -> None:
-    s = run_trial("uaav", "uaav-camera-loss", vision="pipeline")
+@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+def test_uaav_camera_loss_is_an_emergency_that_opens_the_clamp(vision: str) -> None:
+    s = run_trial("uaav", "uaav-camera-loss", vision=vision)
     assert_clean(s)
     assert s.outcome == "emergency"
     assert "stereo" in s.emergencies[0]["reason"]

@@ -115,7 +115,8 @@ def test_uaav_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
         run_lockstep(station, gear, clk, tap, 40.0, 0.1)
         end = tap.trial_end()
         assert end is not None, [(e.kind, e.name, e.target) for e in tap.get("event")][-10:]
-        assert end.values["outcome"] == "released"
+        why = [(e.name, e.reason) for e in tap.get("event") if e.kind in ("emergency", "refusal")]
+        assert end.values["outcome"] == "released", why
         assert end.values["clamp_time_s"] <= 6.0 and end.values["release_time_s"] <= 5.5
         leaves = [st.leaf for st in tap.get("state")]
         for leaf in ("touchdown", "clamping", "locked", "opening"):
@@ -137,10 +138,10 @@ def test_auv_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
     s = Settings(dock="e2e")
     s.sim.scenario = "auv-iterative"
     s.sim.profile = "auv"
-    s.drivers.stereo_rate_hz = 10.0
-    s.marker.generations_per_frame = 12
+    s.drivers.stereo_rate_hz = 6.0
+    s.marker.generations_per_frame = 16
     clk = VirtualClock(0.0)
-    world = make_world("auv-iterative", 1, s, start_distance_m=0.68, dockings=1)
+    world = make_world("auv-iterative", 1, s, start_distance_m=0.68, auv__dockings=1)
     tap = Tap(station_bus)
     svc = ServiceNode(service_bus, s, clk, profile="auv", scenario="auv-iterative")
     marker = MarkerNode(station_bus, s, clk, calibration=world.calibration)
