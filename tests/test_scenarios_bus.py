@@ -77,11 +77,17 @@ def run_lockstep(
         time.sleep(0.004)
 
 
+def _slack(cfg: Any) -> Any:
+    """A longer link lease: on a loaded machine a starved peer must not look dead (the
+    liveliness emergencies have their own tests)."""
+    return cfg.model_copy(update={"liveliness_timeout_s": 5.0})
+
+
 @pytest.fixture
 def two_peers() -> Any:
     port = free_port()
-    a = Bus(listen_config(port), dock="e2e")
-    b = Bus(connect_config(port), dock="e2e")
+    a = Bus(_slack(listen_config(port)), dock="e2e")
+    b = Bus(_slack(connect_config(port)), dock="e2e")
     yield a, b
     b.close()
     a.close()
