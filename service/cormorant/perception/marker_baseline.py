@@ -29,6 +29,7 @@ from cormorant.perception.marker_fitness import (
 )
 from cormorant.perception.marker_model import MarkerModel
 from cormorant.perception.marker_pose import rot_to_quat
+from cormorant.perception.rmga import MarkerEstimate
 
 MIN_AREA_PX = 6
 
@@ -71,9 +72,7 @@ class BlobBaseline:
             model, geom, self.cfg.inner_points, self.cfg.outer_points, self.cfg.outer_radius_ratio
         )
 
-    def track(self, frame: MarkerFrame):  # -> MarkerEstimate (import cycle avoided)
-        from cormorant.perception.rmga import MarkerEstimate
-
+    def track(self, frame: MarkerFrame) -> MarkerEstimate:
         t0 = time.perf_counter()
         cl, okl = blob_centroids(frame.masks["left"])
         cr, okr = blob_centroids(frame.masks["right"])
