@@ -69,7 +69,8 @@ def _bilinear(
                         (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):  # fmt: skip
         xi, yi = x0 + dx, y0 + dy
         inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-        v = flat[base + np.clip(yi, 0, h - 1) * w + np.clip(xi, 0, w - 1)]
+        # off-image samples read some other pixel (clamped to the array), then count as 0
+        v = np.take(flat, base + yi * w + xi, mode="clip")
         hue += wgt * ((v == HUE) & inside)
         glare += wgt * ((v == GLARE) & inside)
     return hue, glare
