@@ -407,6 +407,7 @@ def reconstruct(
     q_all = np.stack([P @ e1, P @ e2], axis=1)
     skids: list[Skid] = []
     reasons: list[str] = []
+    to_split: list[tuple] = []
     labs, counts = np.unique(labels, return_counts=True)
     for lab in labs[np.argsort(-counts)][:MAX_STRUCTURES]:
         sel = labels == lab
@@ -435,33 +436,54 @@ def reconstruct(
         why = _skid_problem(sk, plane, cfg)
         if why is None:
             skids.append(sk)
-            continue
-        if span < cfg.skid_length_min_m or sel.sum() < 200:
+        elif span < cfg.skid_length_min_m or sel.sum() < 200:
             reasons.append(why)  # too small to hold a skid beside something else
-            continue
-        strips, share = split_strips(qi, cfg)
-        if share < 0.5:
-            reasons.append(f"mesh-like structure ({share:.0%} in straight strips): {why}")
-            continue
-        found = False
-        for theta, st in strips:
-            sk = _fit_strip(Pi, hi, qi, theta, st, plane, cfg, ci)
-            w2 = _skid_problem(sk, plane, cfg)
-            if w2 is None:
-                skids.append(sk)
-                found = True
-        if not found:
-            reasons.append(why)
-    skids, why_short = _merge_collinear(skids, plane, cfg)
+        else:
+            to_split.append((Pi, hi, qi, ci, why))
+    best = _best_pair(P, skids, plane, cfg, reasons)
+    if best is None and to_split:
+        # second look: structures that are not one skid may hold one (a skid touching a jaw,
+        # two skids joined by struts); split them into straight strips
+        for Pi, hi, qi, ci, why in to_split:
+            strips, share = split_strips(qi, cfg)
+            if share < 0.5:
+                reasons.append(f"mesh-like structure ({share:.0%} in straight strips): {why}")
+                continue
+            found = False
+            for theta, st in strips:
+                sk = _fit_strip(Pi, hi, qi, theta, st, plane, cfg, ci)
+                if _skid_problem(sk, plane, cfg) is None:
+                    skids.append(sk)
+                    found = True
+            if not found:
+                reasons.append(why)
+        best = _best_pair(P, skids, plane, cfg, reasons)
+    if best is None:
+        if not skids and not reasons:
+            return GearFit(False, points=int(P.shape[0]), details={"why": "no structure"})
+        if len(skids) == 1:
+            reasons.insert(0, "one skid-like structure, no second skid")
+        return GearFit(
+            False,
+            points=int(P.shape[0]),
+            rejected="structure above the platform breaks the gear priors: "
+            + "; ".join(list(dict.fromkeys(reasons))[:3]),
+        )
+    return best
+
+
+def _best_pair(
+    P: np.ndarray, cands: list[Skid], plane: Plane, cfg: GearConfig, reasons: list[str]
+) -> GearFit | None:
+    """The joint fit of the best pair of skid candidates that keeps every prior, or None."""
+    skids, why_short = _merge_collinear(list(cands), plane, cfg)
     reasons += why_short
-    best: GearFit | None = None
     pairs = []
     for i in range(len(skids)):
         for j in range(i + 1, len(skids)):
             why = _pair_problem(skids[i], skids[j], cfg)
             if why is None:
-                score = min(len(skids[i].pts), len(skids[j].pts))
-                pairs.append((score, i, j))
+                pairs.append((min(len(skids[i].pts), len(skids[j].pts)), i, j))
             else:
                 reasons.append(why)
     for _score, i, j in sorted(pairs, reverse=True):
@@ -476,21 +498,9 @@ def reconstruct(
                 "points; a net or debris): not trusted"
             )
             continue
-        best = fit
-        break
-    if best is None:
-        if not skids and not reasons:
-            return GearFit(False, points=int(P.shape[0]), details={"why": "no structure"})
-        if len(skids) == 1 and not pairs:
-            reasons.insert(0, "one skid-like structure, no second skid")
-        return GearFit(
-            False,
-            points=int(P.shape[0]),
-            rejected="structure above the platform breaks the gear priors: "
-            + "; ".join(list(dict.fromkeys(reasons))[:3]),
-        )
-    best.details["skid_candidates"] = len(skids)
-    return best
+        fit.details["skid_candidates"] = len(skids)
+        return fit
+    return None
 
 
 def _subsample(P: np.ndarray, n: int) -> np.ndarray:
@@ -556,6 +566,7 @@ def _fit_strip(
     return sk
 
 
+LENGTH_RATIO_MIN = 0.8  # a symmetric gear in full view shows two skids of one length
 CLUTTER_MAX = 0.15  # other points over the gear's footprint, as a share of the skids' points
 
 
@@ -689,6 +700,11 @@ def _pair_problem(a: Skid, b: Skid, cfg: GearConfig) -> str | None:
         return f"spacing {sep * 1000:.0f} mm outside the prior"
     if along > cfg.symmetry_tol_m:
         return f"skids offset {along * 1000:.0f} mm along their length: not symmetric"
+    if min(a.length, b.length) < LENGTH_RATIO_MIN * max(a.length, b.length):
+        return (
+            f"skids seen {a.length * 1000:.0f}/{b.length * 1000:.0f} mm long: one is partly "
+            "hidden, or they are not a gear"
+        )
     return None
 
 
