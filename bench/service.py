@@ -119,10 +119,8 @@ def step_cost(n: int) -> None:
     print(
         f"   auv control tick (eqs 2-5, thruster cmd) {control:8.1f}   ratio {control / base:5.1f}"
     )
-    print(
-        f"   -> a 30 Hz camera + 50 Hz tactile + 50 Hz clamp stream: "
-        f"{(30 * moved + 100 * ignored) / 1e4:.2f} % of one core"
-    )
+    load = (30 * ignored + 30 * control) / 1e4
+    print(f"   -> 30 gear results + 30 control ticks a second: {load:.2f} % of one core")
 
 
 # -- 2. latency over the bus ---------------------------------------------------------------------
