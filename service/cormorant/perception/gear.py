@@ -46,7 +46,7 @@ class GearFit:
     details: dict = field(default_factory=dict)
 
 
-FIT_POINTS = 500  # per candidate skid, for the iterative fits (extents and the joint fit use all)
+FIT_POINTS = 300  # per candidate skid, for the iterative fits (extents and the joint fit use all)
 JOINT_POINTS = 1500  # per skid, for the joint two-skid fit
 MAX_STRUCTURES = 10  # the largest fused instances considered as candidate structures
 
