@@ -174,19 +174,21 @@ def _q(v: list[float], q: float) -> str:
 def table(rows: dict[str, Row]) -> str:
     out = [
         "| condition | frames | detected | centre median / p95 (mm) | direction median / p95 "
-        "(deg) | spacing median / p95 (mm) |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "(deg) | spacing median / p95 (mm) | pipeline / SGBM (median) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in rows.items():
         out.append(
             f"| {name} | {r.frames} | {r.detected} | "
             f"{_q(r.center_mm, 0.5)} / {_q(r.center_mm, 0.95)}"
             f" | {_q(r.dir_deg, 0.5)} / {_q(r.dir_deg, 0.95)} | {_q(r.spacing_mm, 0.5)} / "
-            f"{_q(r.spacing_mm, 0.95)} |"
+            f"{_q(r.spacing_mm, 0.95)} | {np.median(np.divide(r.ms, r.sgbm_ms)):.2f} |"
         )
     allc = [v for r in rows.values() for v in r.center_mm]
     if allc:
-        out.append(f"| all gear frames | {len(allc)} | | {_q(allc, 0.5)} / {_q(allc, 0.95)} | | |")
+        out.append(
+            f"| all gear frames | {len(allc)} | | {_q(allc, 0.5)} / {_q(allc, 0.95)} | | | |"
+        )
     return "\n".join(out)
 
 
