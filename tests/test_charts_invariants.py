@@ -63,6 +63,7 @@ class UaavMachine(RuleBasedStateMachine):
         self.gear_t: float | None = None
         self.gear_ok = False
         self.contact = False
+        self.contact_event = False
         self.episode_ok = False
         self.violations: list[str] = []
         self.svc = ChartService(self.s, self.clk, self.out, "uaav")
@@ -123,14 +124,22 @@ class UaavMachine(RuleBasedStateMachine):
             self.gear_ok = in_zone and bool(feasible)
         self._step("gear", lambda: self.svc.handle(g))
 
+    @rule(dt=st.floats(0.0, 1.0), state=st.sampled_from(["empty", "contact", "stable"]))
+    def landing(self, dt: float, state: str) -> None:
+        """The common path, so that random runs reach clamping and locked often: the gear in the
+        zone, some time, then a contact."""
+        self.gear(in_zone=True, feasible=True, detected=True)
+        self.time_passes(dt)
+        self.tactile("contact", state)
+
     @rule(kind=st.sampled_from(TACTILE), state=st.sampled_from(["empty", "contact", "stable"]))
     def tactile(self, kind: str, state: str) -> None:
+        # touch confirms: a contact event not yet followed by a detachment, and a load now
         if kind == "contact":
-            self.contact = state != "empty"
+            self.contact_event = True
         if kind == "detached":
-            self.contact = False
-        if state == "empty":
-            self.contact = False if kind != "contact" else self.contact
+            self.contact_event = False
+        self.contact = self.contact_event and state != "empty"
         msg = TactileResult(
             stamp=self.clk.now(),
             state=state,
@@ -143,7 +152,7 @@ class UaavMachine(RuleBasedStateMachine):
         dgap=st.floats(-0.1, 0.1),
         moving=st.booleans(),
         load=st.floats(0, 70),
-        fault=st.sampled_from([None, None, None, "stall"]),
+        fault=st.sampled_from([None] * 9 + ["stall"]),
     )
     def clamp_status(self, dgap: float, moving: bool, load: float, fault: str | None) -> None:
         self.gap = min(0.36, max(0.05, self.gap + dgap))
