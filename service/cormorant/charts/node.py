@@ -91,16 +91,16 @@ class ServiceNode:
             return self
         self._started = True
         b, svc = self.bus, self.service
-        if self.profile == "uaav":
-            b.subscribe(K.GEAR, GearResult, svc.handle)
-            b.subscribe(K.TACTILE, TactileResult, svc.handle)
-            b.subscribe(K.CLAMP_STATUS, ClampStatus, svc.handle)
-        else:
-            b.subscribe(K.MARKER, MarkerResult, svc.handle)
-            b.subscribe(K.NAV, NavPose, svc.handle)
+        subs: list[tuple[str, type[Any]]] = (
+            [(K.GEAR, GearResult), (K.TACTILE, TactileResult), (K.CLAMP_STATUS, ClampStatus)]
+            if self.profile == "uaav"
+            else [(K.MARKER, MarkerResult), (K.NAV, NavPose)]
+        )
+        for suffix, msg_type in subs:
+            self._handles.append(b.subscribe(suffix, msg_type, svc.handle))
         self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
         self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
-        b.declare_alive("service")
+        self._handles.append(b.declare_alive("service"))
         self._thread = threading.Thread(target=self._loop, name="cormorant-service", daemon=True)
         self._thread.start()
         return self
