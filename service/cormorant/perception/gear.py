@@ -7,14 +7,17 @@ as two parallel skids of equal radius, symmetric about the centre, or a rejectio
    3 x 3 window (depth discontinuities are exactly where they disagree); a point whose mean
    distance to its ``k`` nearest such neighbours, over its depth (the pixel footprint), exceeds
    the mean + ``std`` sigma of all points is dropped.
-2. Skid lines: points standing on the platform are seen from above as two parallel strips. A
-   Hough vote over the in-plane direction finds directions where the points' offsets across it
-   pile up in two strips whose separation is in the spacing prior.
-3. Per skid, a cylinder fit (axis, radius) by robust Gauss-Newton; per candidate pair the priors
-   are checked (radius range, equal radii, parallel axes, spacing range, both skids resting above
-   the plane, the two skids level along their length = symmetric), then the joint model is fitted:
-   one direction u, centre c, spacing s, radius r, axes c +- s/2 v. Its residual is the point's
-   distance to its axis minus r; the centre along u is the middle of the skids' extent.
+2. Candidate skids: each fused instance is first fitted whole as one cylinder (robust
+   Gauss-Newton, analytic Jacobian). Only when no gear comes out of those are the instances that
+   are not one skid split into straight strips (a Hough vote over in-plane directions of the
+   points' offsets across them: a skid touching a jaw, two skids joined by struts); an instance
+   whose strips hold under half its points is mesh-like (a net). Pieces of one skid split by an
+   occluder are merged when collinear.
+3. Pairs must keep the priors (radius range, equal radii, parallel axes, spacing range, level
+   along their length = symmetric, one seen length); the best pair gets the joint model: one
+   direction u, centre c, spacing s, radius r, axes c +- s/2 v; residual = distance to the axis
+   minus r; the centre along u is the middle of the skids' seen extents. A pair with other
+   structure over its footprint (a net draped over strips) is not trusted.
 
 Physical definitions (shared with the simulator): centre = midpoint between the two skid axes at
 the skid-axis height, direction = unit vector along the skids, spacing = distance between axes.
