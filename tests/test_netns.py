@@ -419,8 +419,12 @@ def test_drivers_cut_off_from_the_service_is_an_emergency_within_the_liveliness_
         )
 
     assert wait_for(all_alive, 40), f"service and drivers never all alive\n{logs()}"
-    st = _state(sp)
-    assert "operating" in (st.get("state") or {}).get("active", []), st
+
+    def operating() -> dict[str, Any] | None:  # state comes on change and at 1 Hz
+        st = _state(sp)
+        return st if "operating" in (st.get("state") or {}).get("active", []) else None
+
+    assert wait_for(operating, 10), f"the dashboard never saw the service operating\n{logs()}"
 
     sp.set_link("dv", "to-rt", up=False)
     cut_wall = time.time()
