@@ -26,8 +26,10 @@ M = TypeVar("M", bound=Message)
 log = logging.getLogger("cormorant.bus")
 
 
-#: decisions and commands must not be lost when the link is saturated by images: they block
-#: rather than drop, go first, and are sent at once (express) instead of batched
+#: decisions and commands must not be lost when the link is saturated by images: their
+#: publishers block rather than drop. Every key keeps one priority on purpose: Zenoh delivers
+#: samples of one priority in publication order, and consumers rely on that order across keys
+#: (the recorder splits trials at the trial events; a sample must not overtake the event after it).
 _DECISION_KEYS = (
     "state",
     "event",
@@ -36,27 +38,13 @@ _DECISION_KEYS = (
     "actuator/thrusters/cmd",
     "sensor/nav/reset",
 )
-#: bulky streams yield to everything else and are dropped first under congestion
-_BULK_KEYS = ("sensor/stereo", "perception/gear/cloud")
 
 
 def publisher_qos(suffix: str) -> dict[str, Any]:
-    """Zenoh publisher options (priority, congestion control, express) for a key suffix."""
+    """Zenoh publisher options for a key suffix: decisions block, streams drop when congested."""
     if suffix in _DECISION_KEYS:
-        return {
-            "priority": zenoh.Priority.INTERACTIVE_HIGH,
-            "congestion_control": zenoh.CongestionControl.BLOCK,
-            "express": True,
-        }
-    if suffix in _BULK_KEYS:
-        return {
-            "priority": zenoh.Priority.DATA_LOW,
-            "congestion_control": zenoh.CongestionControl.DROP,
-        }
-    return {
-        "priority": zenoh.Priority.DATA_HIGH,
-        "congestion_control": zenoh.CongestionControl.DROP,
-    }
+        return {"congestion_control": zenoh.CongestionControl.BLOCK}
+    return {"congestion_control": zenoh.CongestionControl.DROP}
 
 
 class BusError(RuntimeError):
