@@ -110,7 +110,7 @@ def test_uaav_net_in_view_is_never_clamped_whole_scenario() -> None:
     assert not closes(s) and s.outcome == "no_clamp"
 
 
-@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+@pytest.mark.parametrize("vision", ["pipeline", "truth"])
 def test_uaav_debris_static_load_is_an_emergency_release(vision: str) -> None:
     s = run_trial("uaav", "uaav-debris", vision=vision)
     assert_clean(s)
@@ -120,7 +120,7 @@ def test_uaav_debris_static_load_is_an_emergency_release(vision: str) -> None:
     assert last["action"] == "open" and last["source"] == "emergency"
 
 
-@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+@pytest.mark.parametrize("vision", ["pipeline", "truth"])
 def test_uaav_camera_loss_is_an_emergency_that_opens_the_clamp(vision: str) -> None:
     s = run_trial("uaav", "uaav-camera-loss", vision=vision)
     assert_clean(s)
@@ -132,21 +132,11 @@ def test_uaav_camera_loss_is_an_emergency_that_opens_the_clamp(vision: str) -> N
     assert s.emergencies[0]["t"] - s.faults[0]["t"] <= 1.5  # lease + one tick
 
 
-@pytest.mark.slow
 def test_uaav_turbid_water_still_docks_and_releases() -> None:
     s = run_trial("uaav", "uaav-turbid", vision="pipeline")
     assert_clean(s)
     assert s.outcome == "released"
     assert s.clamp_time_s is not None and s.clamp_time_s <= 6.0
-
-
-@pytest.mark.slow
-def test_uaav_turbid_water_short() -> None:
-    """The turbid landing up to the lock (the release is the nominal one; full run is slow)."""
-    s = run_trial("uaav", "uaav-turbid", vision="pipeline", duration_s=9.0)
-    assert_clean(s)
-    assert "locked" in [t["target"] for t in s.transitions], s.transitions
-    assert s.trials[0]["clamp_time_s"] <= 6.0
 
 
 # -- auv -----------------------------------------------------------------------------------------
@@ -168,6 +158,7 @@ def test_auv_one_docking_with_rmga_vision() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_auv_iterative_ten_dockings_with_rmga_vision() -> None:
     s = run_trial("auv", "auv-iterative", vision="pipeline", dockings=10)
     assert_clean(s)
