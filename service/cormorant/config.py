@@ -418,7 +418,9 @@ class RecordConfig(BaseModel):
     enabled: bool = Field(True, description="run the recorder in `cormorant demo` / `serve`")
     directory: Path = Field(Path("var/trials"), description="where MCAP files and index.sqlite go")
     image_rate_hz: float = Field(5.0, gt=0, description="stereo frames kept per second in the log")
-    jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of logged images, 10-100")
+    jpeg_quality: int = Field(
+        80, ge=10, le=100, description="JPEG quality of logged images, 10-100"
+    )
     compression: Literal["zstd", "lz4", "none"] = Field(
         "zstd", description="MCAP chunk compression"
     )
