@@ -51,6 +51,7 @@ class GearFit:
 
 FIT_POINTS = 300  # per candidate skid, for the iterative fits (extents and the joint fit use all)
 JOINT_POINTS = 1500  # per skid, for the joint two-skid fit
+CORE_ITERS = 6  # iterations of a strip's first (core) cylinder fit
 MAX_STRUCTURES = 10  # the largest fused instances considered as candidate structures
 
 
@@ -219,6 +220,7 @@ def fit_cylinder(
     rmin: float,
     rmax: float,
     iters: int = 12,
+    tol: float = 1e-5,
 ) -> Skid:
     """One skid: axis through ~a0 along ~u0, radius ~r0 (kept in the prior's range).
 
@@ -227,6 +229,9 @@ def fit_cylinder(
     from the axis to a point and t its coordinate along the axis, moving the axis by e (ortho-
     gonal to u) changes the residual by -n.e, tilting u towards e by -t n.e, and r by -1.
     Weights: Huber for three steps, then Tukey's biweight (scale from the MAD, >= 0.3 mm).
+    Stops once a step moves the axis by less than ``tol`` (metres, and radians of tilt): 10 um
+    by default, two orders below the depth noise, where the reweighting otherwise keeps taking
+    ever smaller steps until the iteration limit.
     """
     a = np.asarray(a0, float).copy()
     u = np.asarray(u0, float) / np.linalg.norm(u0)
@@ -273,7 +278,7 @@ def fit_cylinder(
             lam *= 4.0
         else:
             break
-        if np.linalg.norm(step[:4]) < 1e-7:
+        if it >= 3 and np.linalg.norm(step[:4]) < tol:
             break
     lo, hi = _extent(t)
     inl = np.abs(r) < max(3.0 * 1.4826 * float(np.median(np.abs(r))), 1e-3)
@@ -536,6 +541,11 @@ def _fit_strip(
     t_along = q @ d2
     r0 = float(np.clip(st.half_m, cfg.skid_radius_min_m, cfg.skid_radius_max_m))
     core_w = max(st.half_m, cfg.skid_radius_min_m)
+    band = np.abs(rho - st.rho) <= 2.0 * rmax_band(cfg)
+    if _longest_span(t_along, band, gap_m=0.02) < SPAN_MARGIN * SEGMENT_MIN_M:
+        # the final points are a subset of this band in one run (gaps <= 20 mm), so their seen
+        # length cannot exceed the band's longest run: too short to be a skid, skip the fits
+        return None
     core = np.abs(rho - st.rho) <= core_w
     core &= _longest_run(t_along, core, gap_m=0.02)
     if core.sum() < 20:
@@ -550,12 +560,12 @@ def _fit_strip(
     a0 = foot + e1 * (t0 * d2[0] + rc * m2[0]) + e2 * (t0 * d2[1] + rc * m2[1])
     a0 = a0 + plane.normal * hz
     rmin, rmax = cfg.skid_radius_min_m, cfg.skid_radius_max_m
-    sk = fit_cylinder(_subsample(P[core], FIT_POINTS), a0, u0, r0, rmin, rmax)
+    # this first fit only selects the band's points for the second, which iterates fully
+    sk = fit_cylinder(_subsample(P[core], FIT_POINTS), a0, u0, r0, rmin, rmax, iters=CORE_ITERS)
     if sk.rmse > 2.0 * cfg.max_fit_rmse_m:
         sk.all_pts = P[core]
         return sk  # not a cylinder at all: no second look
     # re-select: every point of the band on this cylinder, in one run along it
-    band = np.abs(rho - st.rho) <= 2.0 * rmax + 0.004
     res = np.abs(axis_distance(P, sk.point, sk.u) - sk.radius)
     on = band & (res < max(3.0 * sk.rmse, 0.0015))
     on &= _longest_run((P - sk.point) @ sk.u, on, gap_m=0.02)
@@ -598,6 +608,25 @@ def _clutter_share(P: np.ndarray, fit: GearFit) -> float:
         return 0.0
     inside = (np.abs(t) < half_len) & (np.abs(s_) < half_w)
     return float(inside.sum()) / max(1, fit.points)
+
+
+def rmax_band(cfg: GearConfig) -> float:
+    """Half width of the band around a strip whose points may belong to its skid, metres."""
+    return cfg.skid_radius_max_m + 0.002
+
+
+SPAN_MARGIN = 0.8  # the strip direction may differ from the fitted axis (a tilt shortens spans)
+
+
+def _longest_span(t: np.ndarray, sel: np.ndarray, gap_m: float) -> float:
+    """Greatest extent along t of a run of selected points with no gap wider than gap_m."""
+    ts = np.sort(t[sel])
+    if ts.size < 2:
+        return 0.0
+    breaks = np.nonzero(np.diff(ts) > gap_m)[0]
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [ts.size - 1]])
+    return float((ts[ends] - ts[starts]).max())
 
 
 def _longest_run(t: np.ndarray, sel: np.ndarray, gap_m: float) -> np.ndarray:

@@ -49,8 +49,14 @@ def fit_platform_plane(
     iterations: int = 256,
     samples: int = 4000,
     rng: np.random.Generator | None = None,
+    prior: Plane | None = None,
 ) -> Plane | None:
-    """RANSAC plane in (u, v, d) over the valid disparities; None when there is too little."""
+    """RANSAC plane in (u, v, d) over the valid disparities; None when there is too little.
+
+    ``prior`` (the previous frame's plane): when it still holds at least 90 % of the inlier
+    share it had, it seeds the least-squares refinement and the random hypotheses are skipped;
+    it is re-verified on every frame, so a moved camera or a new scene falls back to RANSAC.
+    """
     rng = rng or np.random.default_rng(0)
     d = frame.disparity_px
     v, u = np.nonzero(np.isfinite(d))
@@ -61,6 +67,10 @@ def fit_platform_plane(
         u, v = u[pick], v[pick]
     dd = d[v, u].astype(np.float64)
     A = np.stack([u, v, np.ones_like(u)], axis=1).astype(np.float64)
+    if prior is not None:
+        inl = np.abs(A @ prior.abc - dd) < tol_px
+        if inl.mean() >= PRIOR_KEEP * prior.inlier_ratio and inl.sum() >= 3:
+            return _refine(A, dd, inl, tol_px, frame)
     idx = rng.integers(0, u.size, size=(iterations, 3))
     M = A[idx]  # (it, 3, 3)
     y = dd[idx]
@@ -72,7 +82,15 @@ def fit_platform_plane(
     counts = (res < tol_px).sum(axis=0)
     best = H[int(np.argmax(counts))]
     inl = np.abs(A @ best - dd) < tol_px
-    for _ in range(2):  # least squares on the inliers, then re-select
+    return _refine(A, dd, inl, tol_px, frame)
+
+
+PRIOR_KEEP = 0.9  # a cached plane is kept while it holds this share of its inliers
+
+
+def _refine(A: np.ndarray, dd: np.ndarray, inl: np.ndarray, tol_px: float, frame: DepthFrame):
+    """Least squares on the inliers, then re-select, twice; the plane in 3D form."""
+    for _ in range(2):
         best = np.linalg.lstsq(A[inl], dd[inl], rcond=None)[0]
         inl = np.abs(A @ best - dd) < tol_px
     return _plane_from_disparity(best, frame.K, frame.fb, float(inl.mean()))
@@ -113,7 +131,7 @@ class DepthMaskSource:
         self.height: np.ndarray | None = None
 
     def __call__(self, frame: DepthFrame) -> list[InstanceMask]:
-        self.plane = fit_platform_plane(frame, self.plane_tol_px)
+        self.plane = fit_platform_plane(frame, self.plane_tol_px, prior=self.plane)
         if self.plane is None:
             self.height = None
             return []
