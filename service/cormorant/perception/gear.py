@@ -207,6 +207,16 @@ class Skid:
         return self.t_hi - self.t_lo
 
 
+def _median(x: np.ndarray) -> float:
+    """Median of a 1-D array (np.median without its generic-axis overhead)."""
+    n = x.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    p = np.partition(x, (k - 1, k))
+    return 0.5 * float(p[k - 1] + p[k])
+
+
 def _extent(t: np.ndarray) -> tuple[float, float]:
     lo, hi = np.quantile(t, [0.005, 0.995])
     return float(lo), float(hi)
@@ -243,14 +253,15 @@ def fit_cylinder(
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d = P - a
         t = d @ u
-        w = d - np.outer(t, u)
+        w = d - t[:, None] * u
         dist = np.sqrt(np.einsum("ij,ij->i", w, w))
         return dist - rad, w / np.maximum(dist, 1e-12)[:, None], t
 
     r, n, t = resid(a, u, rad)
+    diag = np.arange(5)
     for it in range(iters):
-        sc = max(1.4826 * float(np.median(np.abs(r))), 3e-4)
         ab = np.abs(r)
+        sc = max(1.4826 * _median(ab), 3e-4)
         if it < 3:
             c = 1.345 * sc
             wt = np.where(ab <= c, 1.0, c / np.maximum(ab, 1e-12))
@@ -264,8 +275,11 @@ def fit_cylinder(
         A = JW.T @ J
         g = JW.T @ r
         cost = float((wt * r * r).sum())
+        dA = A[diag, diag] + 1e-12
         for _ in range(6):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
+            Al = A.copy()
+            Al[diag, diag] += lam * dA
+            step = np.linalg.solve(Al, -g)
             an = a + step[0] * e1 + step[1] * e2
             un = u + step[2] * e1 + step[3] * e2
             un /= np.linalg.norm(un)
