@@ -111,11 +111,10 @@ def register(app: typer.Typer) -> None:
         if generated:
             typer.echo(f"  operator token {token}  (generated; set CORMORANT_OPERATOR_TOKEN)")
         typer.echo("Ctrl-C to stop.")
+        # explicit handlers: with Zenoh's threads running, the default SIGINT is not always seen
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        while not stop.wait(0.5):
             pass
         typer.echo("stopping…")
         for n in reversed(nodes):
