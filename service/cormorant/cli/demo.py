@@ -117,7 +117,10 @@ def register(app: typer.Typer) -> None:
         while not stop.wait(0.5):
             pass
         typer.echo("stopping…")
-        for n in reversed(nodes):
+        # the service goes first, so that shutting the drivers down is not taken for their loss
+        # (an emergency in the log of the last trial); the recorder goes last, to keep it all
+        rank = {"ServiceNode": 0, "RecorderNode": 2}
+        for n in sorted(reversed(nodes), key=lambda n: rank.get(type(n).__name__, 1)):
             try:
                 n.close()
             except Exception as exc:
