@@ -198,9 +198,10 @@ def timing(rows: dict[str, Row]) -> str:
     pm, sm = float(np.median(ms)), float(np.median(sg))
     stages = [st for r in rows.values() for st in r.stages]
     names = list(stages[0]) if stages else []
-    per = ", ".join(f"{n} {np.median([st[n] for st in stages]) / pm:.0%}" for n in names)
+    med = {n: float(np.median([st[n] for st in stages])) for n in names}
+    per = ", ".join(f"{n} {med[n]:.1f} ms ({med[n] / pm:.0%})" for n in names)
     return (
-        f"median share of the pipeline by stage: {per}\n"
+        f"median time (share of the pipeline) by stage: {per}\n"
         f"pipeline median {pm:.1f} ms/frame, bare SGBM median {sm:.1f} ms/frame (640x480, "
         f"{len(ms)} frames); pipeline / SGBM = {pm / sm:.2f}, pipeline / 33 ms frame period = "
         f"{pm / FRAME_PERIOD_MS:.2f}, SGBM / frame period = {sm / FRAME_PERIOD_MS:.2f}"
