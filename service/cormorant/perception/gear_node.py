@@ -13,7 +13,6 @@ simulator's camera of the configured scenario, else an ideal 640x480 rig.
 from __future__ import annotations
 
 import logging
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import GearResult, PointCloud
 from cormorant.perception.calibration import CalibrationError, StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline
+from cormorant.perception.newest_frame import NewestFrameWorker
 
 log = logging.getLogger("cormorant.perception.gear")
 LIVELINESS = "perception-gear"
@@ -75,64 +75,51 @@ class GearNode:
         self.clock = clock
         self.calibration = calibration or calibration_for(settings)
         self.pipeline = GearPipeline(self.calibration, settings.gear, settings.clamp)
-        self._cond = threading.Condition()
-        self._pending: StereoPair | None = None
-        self._stop = False
-        self._thread: threading.Thread | None = None
+        self._worker = NewestFrameWorker("gear-node", self._on_frame)
+        self._started = False
         self._handles: list = []
         self._last_cloud: float | None = None
-        self.received = 0
         self.frames = 0
-        self.dropped = 0
         self.errors = 0
         self.last: GearResult | None = None
 
+    @property
+    def received(self) -> int:
+        return self._worker.received
+
+    @property
+    def dropped(self) -> int:
+        return self._worker.dropped
+
     def _on_pair(self, pair: StereoPair) -> None:
-        with self._cond:
-            self.received += 1
-            if self._pending is not None:
-                self.dropped += 1
-            self._pending = pair
-            self._cond.notify()
+        self._worker.offer(pair)
 
     def start(self) -> None:
-        if self._thread is not None:
+        if self._started:
             return
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, name="gear-node", daemon=True)
-        self._thread.start()
+        self._started = True
+        self._worker.start()
         self._handles.append(self.bus.subscribe_stereo(self._on_pair))
         self._handles.append(self.bus.declare_alive(LIVELINESS))
 
     def close(self) -> None:
-        with self._cond:
-            if self._stop and self._thread is None:
-                return
-            self._stop = True
-            self._cond.notify_all()
+        if not self._started:
+            return
+        self._started = False
         for h in self._handles:
             try:
                 h.undeclare()
             except Exception:
                 pass
         self._handles = []
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        self._worker.close(timeout_s=5.0)
 
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait(timeout=0.5)
-                if self._stop:
-                    return
-                pair, self._pending = self._pending, None
-            try:
-                self.process(pair)
-            except Exception:
-                self.errors += 1
-                log.exception("gear pipeline failed on the frame of %.3f s", pair.stamp)
+    def _on_frame(self, pair: StereoPair) -> None:
+        try:
+            self.process(pair)
+        except Exception:
+            self.errors += 1
+            log.exception("gear pipeline failed on the frame of %.3f s", pair.stamp)
 
     def process(self, pair: StereoPair) -> GearResult | None:
         """Run one pair and publish its result (also usable without the worker)."""

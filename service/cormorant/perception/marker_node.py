@@ -26,6 +26,7 @@ from cormorant.msgs.types import Event, MarkerResult
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
 from cormorant.perception.marker_model import MarkerModel, load_marker_model
+from cormorant.perception.newest_frame import NewestFrameWorker
 from cormorant.perception.rmga import RMGA, MarkerEstimate
 
 log = logging.getLogger("cormorant.perception.marker")
@@ -78,85 +79,72 @@ class MarkerNode:
         self.geom = StereoGeometry(self.calibration)
         self.gates = HueGates.of(cfg)
         self.tracker = RMGA(self.model, self.geom, cfg)  # time box on the wall clock
-        self._pending: StereoPair | None = None
-        self._cond = threading.Condition()
-        self._stop = False
-        self._thread: threading.Thread | None = None
+        self._worker = NewestFrameWorker("marker-node", self._on_frame)
+        self._started = False
         self._handles: list = []
         self.frames = 0
-        self.received = 0
-        self.last_received_stamp: float | None = None
-        self.dropped = 0
         self.errors = 0
-        self._reset = False
+        self._reset = threading.Event()  # a new trial: forget the last pose before the next frame
         self.last: MarkerResult | None = None
 
     # -- bus side ----------------------------------------------------------------------------
+    @property
+    def received(self) -> int:
+        return self._worker.received
+
+    @property
+    def dropped(self) -> int:
+        return self._worker.dropped
+
+    @property
+    def last_received_stamp(self) -> float | None:
+        return self._worker.last_received_stamp
+
     def _on_pair(self, pair: StereoPair) -> None:
-        with self._cond:
-            self.received += 1
-            self.last_received_stamp = pair.stamp
-            if self._pending is not None:
-                self.dropped += 1
-            self._pending = pair
-            self._cond.notify()
+        self._worker.offer(pair)
 
     def _on_event(self, ev: Event) -> None:
         if ev.kind == "trial" and ev.name == "start":
-            with self._cond:
-                self._reset = True
+            self._reset.set()
 
     def start(self) -> None:
-        if self._thread is not None:
+        if self._started:
             return
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, name="marker-node", daemon=True)
-        self._thread.start()
+        self._started = True
+        self._worker.start()
         self._handles.append(self.bus.subscribe_stereo(self._on_pair))
         self._handles.append(self.bus.subscribe(EVENT, Event, self._on_event))
         self._handles.append(self.bus.declare_alive(LIVELINESS))
 
     def close(self) -> None:
-        with self._cond:
-            if self._stop and self._thread is None:
-                return
-            self._stop = True
-            self._cond.notify_all()
+        if not self._started:
+            return
+        self._started = False
         for h in self._handles:
             try:
                 h.undeclare()
             except Exception:
                 pass
         self._handles = []
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._worker.close(timeout_s=2.0)
 
     # -- worker ------------------------------------------------------------------------------
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait(timeout=0.5)
-                if self._stop:
-                    return
-                pair, self._pending = self._pending, None
-                reset, self._reset = self._reset, False
-            if reset:
-                self.tracker.reset()
-            try:
-                self.process(pair)
-            except Exception as exc:  # a bad frame must not stop tracking
-                self.errors += 1
-                log.warning("marker frame %s rejected: %s", pair.seq, exc)
+    def _on_frame(self, pair: StereoPair) -> None:
+        if self._reset.is_set():
+            self._reset.clear()
+            self.tracker.reset()
+        try:
+            self.process(pair)
+        except Exception as exc:  # a bad frame must not stop tracking
+            self.errors += 1
+            log.warning("marker frame %s rejected: %s", pair.seq, exc)
 
     @property
     def idle(self) -> bool:
         """No frame waiting and none being processed (tests, tools)."""
-        with self._cond:
-            return self._pending is None and self.frames + self.dropped + self.errors == (
-                self.received
-            )
+        return not self._worker.waiting and self.frames + self.dropped + self.errors == (
+            self.received
+        )
 
     def process(self, pair: StereoPair) -> MarkerResult:
         """Track one pair and publish the result (also used directly by tests and tools)."""
