@@ -20,7 +20,6 @@ import numpy as np
 
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
-    CAMERAS,
     HUE,
     Fitness,
     MarkerFrame,
@@ -90,14 +89,7 @@ class BlobBaseline:
             pos, quat = t, rot_to_quat(r)
             fit = float(self.fitness(frame, pos[None], quat[None])[0])
         detected = fit >= self.cfg.threshold
-        proj = project_model(pos[None], quat[None], self.model, self.geom)
-        projected = {
-            cam: [
-                (float(u), float(v), float(rr))
-                for (u, v), rr in zip(proj.centres[cam][0], proj.radius[cam][0], strict=True)
-            ]
-            for cam in CAMERAS
-        }
+        projected = project_model(pos[None], quat[None], self.model, self.geom).pixels(0)
         ms = (time.perf_counter() - t0) * 1000.0 + frame.prepare_ms
         return MarkerEstimate(
             detected=detected,

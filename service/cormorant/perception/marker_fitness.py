@@ -230,6 +230,18 @@ class Projection:
     def valid(self) -> np.ndarray:
         return self.depth > 0.02
 
+    def pixels(self, candidate: int = 0) -> dict[str, list[tuple[float, float, float]]]:
+        """Per camera, (u, v, radius) of each ball of one candidate, pixels (for drawing)."""
+        return {
+            cam: [
+                (float(u), float(v), float(r))
+                for (u, v), r in zip(
+                    self.centres[cam][candidate], self.radius[cam][candidate], strict=True
+                )
+            ]
+            for cam in self.centres
+        }
+
 
 def silhouette(
     xc: np.ndarray, radius_m: np.ndarray, focal_px: float

@@ -27,7 +27,6 @@ import numpy as np
 from cormorant.clock import Clock
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
-    CAMERAS,
     HUE,
     Fitness,
     HueGates,
@@ -251,14 +250,7 @@ class RMGA:
         detected = fit >= cfg.threshold
         self.lost = 0 if detected else self.lost + 1
         self.frames += 1
-        proj = project_model(pos[None], quat[None], self.model, self.geom)
-        projected = {
-            cam: [
-                (float(u), float(v), float(r))
-                for (u, v), r in zip(proj.centres[cam][0], proj.radius[cam][0], strict=True)
-            ]
-            for cam in CAMERAS
-        }
+        projected = project_model(pos[None], quat[None], self.model, self.geom).pixels(0)
         ms = (time.perf_counter() - wall0) * 1000.0 + frame.prepare_ms
         return MarkerEstimate(
             detected=detected,
