@@ -38,7 +38,7 @@ from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, MarineSnow
 from cormorant.sim.render import Box, Capsule, Plane, Scene, Sphere, StereoRenderer, WaterOptics
 from cormorant.sim.scenarios import Scenario
-from cormorant.sim.uaav import MAX_DT_S, make_calibration
+from cormorant.sim.uaav import make_calibration, substep
 
 #: marker frame axes in the world: x_m = -y_w, y_m = -z_w, z_m = +x_w
 R_WORLD_MARKER = np.column_stack([(0.0, -1.0, 0.0), (0.0, 0.0, -1.0), (1.0, 0.0, 0.0)])
@@ -173,11 +173,7 @@ class AuvWorld:
 
     def step(self, dt: float) -> None:
         """Advance by dt seconds; a dt above 5 ms is split into equal sub-steps <= 5 ms."""
-        if dt <= 0:
-            return
-        n = max(1, math.ceil(dt / MAX_DT_S - 1e-9))
-        for _ in range(n):
-            self._step(dt / n)
+        substep(dt, self._step)
 
     def _step(self, dt: float) -> None:
         self._t += dt

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -38,6 +39,18 @@ JAW_THICK_M = 0.03
 JAW_HEIGHT_M = 0.045
 GONE_HEIGHT_M = 0.5
 MAX_DT_S = 0.005  # the physics step never exceeds 5 ms
+
+
+def substep(dt: float, step: Callable[[float], None], max_dt: float = MAX_DT_S) -> None:
+    """Run ``step`` over ``dt`` seconds in equal sub-steps of at most ``max_dt`` (none if dt <= 0).
+
+    Both worlds use it, so a caller's frame period never changes the physics' resolution.
+    """
+    if dt <= 0:
+        return
+    n = max(1, math.ceil(dt / max_dt - 1e-9))
+    for _ in range(n):
+        step(dt / n)
 
 
 def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) -> StereoCalibration:
@@ -190,11 +203,7 @@ class UaavWorld:
 
     def step(self, dt: float) -> None:
         """Advance by dt seconds; a dt above 5 ms is split into equal sub-steps <= 5 ms."""
-        if dt <= 0:
-            return
-        n = max(1, math.ceil(dt / MAX_DT_S - 1e-9))
-        for _ in range(n):
-            self._step(dt / n)
+        substep(dt, self._step)
 
     def _step(self, dt: float) -> None:
         self._t += dt
