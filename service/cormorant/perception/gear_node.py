@@ -76,8 +76,6 @@ class GearNode:
         self.calibration = calibration or calibration_for(settings)
         self.pipeline = GearPipeline(self.calibration, settings.gear, settings.clamp)
         self._worker = NewestFrameWorker("gear-node", self._on_frame)
-        self._started = False
-        self._handles: list = []
         self._last_cloud: float | None = None
         self.frames = 0
         self.errors = 0
@@ -95,23 +93,11 @@ class GearNode:
         self._worker.offer(pair)
 
     def start(self) -> None:
-        if self._started:
-            return
-        self._started = True
-        self._worker.start()
-        self._handles.append(self.bus.subscribe_stereo(self._on_pair))
-        self._handles.append(self.bus.declare_alive(LIVELINESS))
+        self._worker.start(
+            lambda: [self.bus.subscribe_stereo(self._on_pair), self.bus.declare_alive(LIVELINESS)]
+        )
 
     def close(self) -> None:
-        if not self._started:
-            return
-        self._started = False
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
-        self._handles = []
         self._worker.close(timeout_s=5.0)
 
     def _on_frame(self, pair: StereoPair) -> None:

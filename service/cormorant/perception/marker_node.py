@@ -80,8 +80,6 @@ class MarkerNode:
         self.gates = HueGates.of(cfg)
         self.tracker = RMGA(self.model, self.geom, cfg)  # time box on the wall clock
         self._worker = NewestFrameWorker("marker-node", self._on_frame)
-        self._started = False
-        self._handles: list = []
         self.frames = 0
         self.errors = 0
         self._reset = threading.Event()  # a new trial: forget the last pose before the next frame
@@ -108,24 +106,15 @@ class MarkerNode:
             self._reset.set()
 
     def start(self) -> None:
-        if self._started:
-            return
-        self._started = True
-        self._worker.start()
-        self._handles.append(self.bus.subscribe_stereo(self._on_pair))
-        self._handles.append(self.bus.subscribe(EVENT, Event, self._on_event))
-        self._handles.append(self.bus.declare_alive(LIVELINESS))
+        self._worker.start(
+            lambda: [
+                self.bus.subscribe_stereo(self._on_pair),
+                self.bus.subscribe(EVENT, Event, self._on_event),
+                self.bus.declare_alive(LIVELINESS),
+            ]
+        )
 
     def close(self) -> None:
-        if not self._started:
-            return
-        self._started = False
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
-        self._handles = []
         self._worker.close(timeout_s=2.0)
 
     # -- worker ------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import Any
 
 from cormorant.msgs.stereo import StereoPair
 
@@ -23,6 +24,7 @@ class NewestFrameWorker:
         self._pending: StereoPair | None = None
         self._stop = False
         self._thread: threading.Thread | None = None
+        self._handles: list[Any] = []
         self.received = 0
         self.dropped = 0
         self.last_received_stamp: float | None = None
@@ -43,14 +45,26 @@ class NewestFrameWorker:
         with self._cond:
             return self._pending is not None
 
-    def start(self) -> None:
+    def start(self, declare: Callable[[], list[Any]] = list) -> None:
+        """Start the thread, then ``declare()`` the node's subscriptions and tokens (idempotent).
+
+        The handles ``declare`` returns are undeclared by :meth:`close` before the thread stops,
+        so no pair arrives once closing has begun.
+        """
         if self._thread is not None:
             return
         self._stop = False
         self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
         self._thread.start()
+        self._handles = list(declare())
 
     def close(self, timeout_s: float = 5.0) -> None:
+        handles, self._handles = self._handles, []
+        for h in handles:
+            try:
+                h.undeclare()
+            except Exception:  # the session may already be closed
+                pass
         with self._cond:
             self._stop = True
             self._cond.notify_all()
