@@ -90,7 +90,7 @@ class MarkerScene:
         r = quat_to_rot(q)
         solids: list = []
         box_T = sg.pose(r, p + r @ np.array([0.0, 0.0, 0.05]))
-        solids.append(Box(box_T, (0.055, 0.055, 0.05), (55.0, 58.0, 60.0), self.detail))
+        solids.append(Box(box_T, (0.05, 0.05, 0.05), (55.0, 58.0, 60.0), self.detail))
         for s in self.model.spheres:
             c = p + r @ np.asarray(s.position_m)
             solids.append(Sphere(c, s.radius_m, EMISSION_BGR.get(s.color, (200.0, 200.0, 200.0))))

@@ -62,6 +62,16 @@ def test_bad_models_are_refused_with_a_reason() -> None:
         parse_marker_model({"spheres": [MODEL_SPHERE, MODEL_SPHERE]})
     with pytest.raises(MarkerModelError, match="0-360"):
         parse_marker_model({"spheres": [dict(MODEL_SPHERE, hue_deg=[10, 400])] * 3})
+    with pytest.raises(MarkerModelError, match="face_z_m"):
+        parse_marker_model({"spheres": [MODEL_SPHERE] * 3, "face_z_m": "front"})
+    with pytest.raises(MarkerModelError, match="face_half_m"):
+        parse_marker_model({"spheres": [MODEL_SPHERE] * 3, "face_z_m": 0, "face_half_m": [0.05]})
+
+
+def test_the_mounting_face_is_part_of_the_model() -> None:
+    assert MODEL.face_z_m == 0.0 and MODEL.face_half_m == (0.05, 0.05)
+    free = parse_marker_model({"spheres": [MODEL_SPHERE] * 3})
+    assert free.face_z_m is None and free.face_half_m is None
 
 
 MODEL_SPHERE = {"color": "red", "hue_deg": [340, 20], "radius_m": 0.02, "position_m": [0, 0, 0]}
@@ -257,3 +267,46 @@ def test_baseline_on_a_clean_frame_and_its_failure_on_a_same_hue_distractor() ->
     for _ in range(6):
         good = ga.track(frame)
     assert good.detected and errors(good, TRUE_P, TRUE_Q)[0] < 2.0
+
+
+# -- the finish and the mounting face ----
+def test_the_finish_fits_the_limb_of_balls_sunk_into_the_face() -> None:
+    """Seed 001's red and green balls sit in the box face to their centres: seen at an angle,
+    the face hides a sliver of their limb, and that side's edge is the face's cut, tenths of a
+    pixel inside. Ray-cast frames (the simulator's renderer, no noise): with the face in the
+    prediction the measured centres sit on the true silhouette centres; taken for whole balls,
+    the cut ball's centre is pulled off by more than 0.1 px (1 mm of range at 0.8 m)."""
+    from dataclasses import replace
+
+    from cormorant.perception.marker_refine import measure_balls, predict_views
+    from cormorant.sim import geometry as sg
+    from cormorant.sim.render import Box, Scene, Sphere, StereoRenderer, WaterOptics
+
+    optics = WaterOptics((0.1, 0.08, 0.2), (40.0, 30.0, 10.0), 0.0)
+    renderer = StereoRenderer(CAL, optics, np.random.default_rng(0))
+    emission = {"red": (40.0, 40.0, 340.0), "green": (60.0, 320.0, 50.0), "blue": (330, 110, 20)}
+    q = quat_from_rotvec(np.radians([4.0, -9.0, 2.0]))
+    r = quat_to_rot(q)
+    free = replace(MODEL, face_z_m=None, face_half_m=None)
+    err_face, err_free = [], []
+    for k in range(12):  # sub-pixel phases: 0.28 px and 0.19 px a step
+        p = np.array([0.04 + 0.00037 * k, -0.02 + 0.00025 * k, 0.8])
+        solids = [Box(sg.pose(r, p + r @ np.array([0.0, 0.0, 0.05])), (0.05, 0.05, 0.05),
+                      (55.0, 58.0, 60.0), np.ones((8, 8), np.float32))]  # fmt: skip
+        solids += [
+            Sphere(p + r @ np.asarray(s.position_m), s.radius_m, emission[s.color])
+            for s in MODEL.spheres
+        ]
+        left, right = renderer.render(np.eye(4), Scene(solids=solids))
+        frame = prepare_frame(left, right, GEOM, MODEL)
+        views = predict_views(p, q, MODEL, GEOM)
+        assert max(np.abs(views.lift[c]).max() for c in ("left", "right")) > 0.1  # a real cut
+        plain = predict_views(p, q, free, GEOM)
+        with_face = measure_balls(frame, views.centres, views.radius, 0.12, views)
+        as_whole = measure_balls(frame, plain.centres, plain.radius, 0.12, plain)
+        for m, out in ((with_face, err_face), (as_whole, err_free)):
+            assert all(m.ok[c].all() for c in ("left", "right"))
+            out.append(np.stack([m.centres[c] - views.centres[c] for c in ("left", "right")]))
+    bias_face = np.abs(np.mean(err_face, axis=0)).max()  # worst ball/camera/axis, mean over phases
+    bias_free = np.abs(np.mean(err_free, axis=0)).max()
+    assert bias_face < 0.05 and bias_free > 0.1, (bias_face, bias_free)

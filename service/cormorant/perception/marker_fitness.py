@@ -256,6 +256,14 @@ def silhouette(
     ``f tan(rho) / cos(alpha)``. The disc used for matching has the mean of the two half-axes.
     ``xc`` is ``(..., 3)`` in a (rectified) camera frame.
     """
+    centre, radial, tangential = silhouette_axes(xc, radius_m, focal_px)
+    return centre, 0.5 * (radial + tangential)
+
+
+def silhouette_axes(
+    xc: np.ndarray, radius_m: np.ndarray, focal_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre offset ``(..., 2)``, radial and tangential half-axes of a sphere's image, pixels."""
     x, y, z = xc[..., 0], xc[..., 1], np.maximum(xc[..., 2], 1e-6)
     lat = np.hypot(x, y)
     d = np.sqrt(lat * lat + z * z)
@@ -266,7 +274,7 @@ def silhouette(
     radial = 0.5 * focal_px * (t_hi - t_lo)
     tangential = focal_px * np.tan(rho) / np.cos(alpha)
     scale = np.where(lat > 1e-12, r_img / np.maximum(lat, 1e-12), focal_px / z)
-    return np.stack([x * scale, y * scale], axis=-1), 0.5 * (radial + tangential)
+    return np.stack([x * scale, y * scale], axis=-1), radial, tangential
 
 
 def project_model(

@@ -3,6 +3,11 @@
 Format (DESIGN.md): ``spheres: [{color, hue_deg: [min, max], radius_m, position_m}]``; hue in
 degrees 0-360, a range with min > max wraps through 0; ``hue_deg`` may also be a mapping
 ``{left: [min, max], right: [min, max]}`` for cameras whose hue differs (seed 001, Table 2).
+An optional ``face_z_m`` gives the plane ``z = face_z_m`` of the marker frame that carries the balls
+(the marker's box face; the body of the marker lies at larger z): a ball sunk into it shows only its
+part in front of it, which the sub-pixel finish must know (the silhouette there is the cut, not the
+ball's limb), and ``face_half_m: [x, y]`` its half sizes about the marker origin (past its edge
+nothing hides a ball). Leave them out for balls that stand free.
 Models shipped with Cormorant live in ``cormorant/data/markers/`` and can be named without a path
 (``seed001``).
 """
@@ -38,6 +43,10 @@ class Sphere:
 class MarkerModel:
     name: str
     spheres: tuple[Sphere, ...]
+    #: the mounting face z = face_z_m (marker frame, metres) hiding what lies behind it, or None
+    face_z_m: float | None = None
+    #: the face's half sizes along marker x and y about the marker origin (metres), None = unbounded
+    face_half_m: tuple[float, float] | None = None
 
     @property
     def positions_m(self) -> np.ndarray:
@@ -96,7 +105,26 @@ def parse_marker_model(data: object, source: str = "marker model") -> MarkerMode
         spheres.append(Sphere(str(s["color"]), hl, hr, float(r), tuple(float(v) for v in p)))
     if len(spheres) < 3:
         raise MarkerModelError(f"{source}: a 6-DOF pose needs at least 3 spheres")
-    return MarkerModel(str(data.get("name", Path(source).stem)), tuple(spheres))
+    face = data.get("face_z_m")
+    if face is not None and (not isinstance(face, int | float) or isinstance(face, bool)):
+        raise MarkerModelError(f"{source}: face_z_m must be a number (metres) or left out")
+    half = data.get("face_half_m")
+    if half is not None:
+        if (
+            not isinstance(half, list | tuple)
+            or len(half) != 2
+            or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in half
+            )
+        ):
+            raise MarkerModelError(f"{source}: face_half_m must be [x, y] metres, both > 0")
+        half = (float(half[0]), float(half[1]))
+    return MarkerModel(
+        str(data.get("name", Path(source).stem)),
+        tuple(spheres),
+        None if face is None else float(face),
+        half,
+    )
 
 
 def load_marker_model(path_or_name: str | Path) -> MarkerModel:

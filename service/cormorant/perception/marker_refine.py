@@ -14,6 +14,23 @@ put a radius off is first re-centred on the best disc of its hue nearby; a weak 
 pose holds the degrees of freedom no measured ball pins (a ball hidden, or cut by the image edge
 at short range). The caller keeps the result when its pixel residual is small and eq 1 still
 recognises it.
+
+Two things about the outline the circle fit must respect, both from the geometry of the pose:
+
+* a ball sunk into the marker's face (``MarkerModel.face_z_m``: seed 001's red and green balls
+  sit on the box face to their centres) shows only its part in front of the face. Wherever its
+  limb falls behind the face, the image edge is the cut, a few tenths of a pixel inside the limb
+  (the face is seen at an angle), and always on the side towards the box; fitting a circle to
+  the whole outline pulled the two cameras' centres by different amounts, a 0.1-0.14 px error of
+  disparity (1-1.6 mm of range at 0.8 m). The rays whose limb point lies behind the face (or
+  within a twentieth of the radius of it) are left out; the visible limb arc is fitted.
+* the silhouette is an ellipse stretched along the radial direction from the principal point
+  (:func:`~cormorant.perception.marker_fitness.silhouette_axes`); once part of the outline is left
+  out a circle fit is no longer symmetric, so edge points are squashed along that direction to the
+  circle of the tangential half-axis before the fit and the centre is stretched back after.
+
+Everything is batched over the balls of a camera (one bilinear lookup, one batched 3x3 solve per
+fit), which keeps the finish a few milliseconds.
 """
 
 from __future__ import annotations
@@ -31,12 +48,20 @@ from cormorant.perception.marker_fitness import (
     inner_pattern,
     outer_pattern,
     project_model,
+    silhouette_axes,
 )
 from cormorant.perception.marker_model import MarkerModel
-from cormorant.perception.marker_pose import normalize_quat, quat_from_rotvec, quat_multiply
+from cormorant.perception.marker_pose import (
+    normalize_quat,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rot,
+    transform_points,
+)
 
 RAYS = 48
 STEPS = 40
+MIN_EDGE_POINTS = 12
 #: the prior's sigmas (position at 0.6 m, scaled with range; rotation), weighed like one pixel
 PRIOR_POS_M = 0.05
 PRIOR_ROT_RAD = np.radians(15.0)
@@ -49,6 +74,132 @@ class BallMeasurement:
     centres: dict[str, np.ndarray]
     radius: dict[str, np.ndarray]
     ok: dict[str, np.ndarray]
+
+
+@dataclass
+class BallViews:
+    """How each ball should look in each camera at one pose (all per camera, B balls).
+
+    ``centres`` (B, 2) silhouette centres and ``radius`` (B,) mean half-axes, px; ``radial``
+    (B, 2) unit radial direction and ``squash`` (B,) tangential over radial half-axis of the
+    silhouette ellipse; ``lift`` (B, RAYS) px to add to an edge found on each ray to bring it
+    out to the ball's limb (non-zero where the mounting face hides the limb and the edge is the
+    face's cut), and ``use`` (B, RAYS) the rays that can be trusted.
+    """
+
+    centres: dict[str, np.ndarray]
+    radius: dict[str, np.ndarray]
+    radial: dict[str, np.ndarray]
+    squash: dict[str, np.ndarray]
+    lift: dict[str, np.ndarray]
+    use: dict[str, np.ndarray]
+
+
+_ANG = 2 * np.pi * np.arange(RAYS) / RAYS
+_DIRS = np.stack([np.cos(_ANG), np.sin(_ANG)], axis=1)  # (R, 2)
+#: samples along a ray, in predicted radii: wide while the prediction is the GA's, then narrow
+_S_WIDE = np.linspace(0.3, 1.8, STEPS)
+_S_NARROW = np.linspace(0.65, 1.35, STEPS // 2)
+_GRID = np.stack(np.meshgrid(np.linspace(-1, 1, 13), np.linspace(-1, 1, 13)), -1).reshape(-1, 2)
+_DISC = 0.8 * inner_pattern(24)
+_PATTERN = np.concatenate([_DISC, outer_pattern(16, 1.3)])
+_NEAR = np.arange(-1, 3)
+_PHI = 2 * np.pi * np.arange(96) / 96  # points on a face's circle of a sphere
+
+
+def predict_views(
+    position_m: np.ndarray, quat: np.ndarray, model: MarkerModel, geom: StereoGeometry
+) -> BallViews:
+    """The balls' silhouettes at one pose, and where the mounting face cuts them.
+
+    A limb point of a sphere of radius ``r`` at ``C`` (camera frame, distance ``d``) is
+    ``C + r n`` with ``n . C = -r``; the one seen along image direction ``u`` has its tangential
+    part along ``(J E)^-1 u`` (``J`` the projection's Jacobian at ``C``, ``E`` a basis across the
+    line of sight), exact to first order in ``r / d``. Where that point lies behind the face the
+    outline is the face's circle of the sphere (centre ``C - h N``, radius ``sqrt(r^2 - h^2)``,
+    ``h`` the centre's height behind the face along its normal ``N``), projected; the ray's
+    ``lift`` is the limb's distance (the silhouette ellipse) minus that outline's distance.
+    """
+    q = normalize_quat(quat)
+    pts = transform_points(position_m[None], q[None], model.positions_m)[0]  # (B, 3)
+    xl = geom.to_rect(pts)
+    radii = model.radii_m
+    nb = len(radii)
+    f = geom.focal_px
+    face = model.face_z_m
+    if face is not None:
+        rq = quat_to_rot(q)
+        normal = geom.to_rect(rq[:, 2])  # the face's normal, pointing into the marker body
+        height = (xl - geom.to_rect(position_m + face * rq[:, 2])) @ normal  # (B,) behind it
+        cut_r = np.sqrt(np.maximum(radii**2 - height**2, 0.0))
+        u1 = np.cross(normal, [0.0, 1.0, 0.0] if abs(normal[1]) < 0.9 else [1.0, 0.0, 0.0])
+        u1 /= np.linalg.norm(u1)
+        u2 = np.cross(normal, u1)
+        ring = np.cos(_PHI)[:, None] * u1 + np.sin(_PHI)[:, None] * u2  # (F, 3)
+        cut_pts = (xl - height[:, None] * normal)[:, None, :] + cut_r[:, None, None] * ring
+    v: dict[str, dict[str, np.ndarray]] = {k: {} for k in ("c", "r", "e", "s", "l", "u")}
+    for cam in CAMERAS:
+        P = geom.P[cam]
+        shift = P[0, 3] / P[0, 0]  # this camera's frame: rectified frames share orientation
+        xc = xl.copy()
+        xc[:, 0] += shift
+        off, radial, tangential = silhouette_axes(xc, radii, f)
+        centre = off + np.array([P[0, 2], P[1, 2]])
+        lat = np.linalg.norm(off, axis=1)
+        e_r = np.where(
+            lat[:, None] > 1e-6, off / np.maximum(lat, 1e-6)[:, None], np.array([1.0, 0.0])
+        )
+        v["c"][cam], v["r"][cam], v["e"][cam] = centre, 0.5 * (radial + tangential), e_r
+        v["s"][cam] = tangential / np.maximum(radial, 1e-9)
+        lift = np.zeros((nb, RAYS))
+        use = np.ones((nb, RAYS), dtype=bool)
+        if face is not None:
+            d = np.linalg.norm(xc, axis=1)
+            ch = xc / d[:, None]
+            s = np.clip(radii / d, 0.0, 0.999)
+            e1 = np.cross(ch, np.array([0.0, 1.0, 0.0]))
+            e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+            basis = np.stack([e1, np.cross(ch, e1)], axis=2)  # (B, 3, 2)
+            z = xc[:, 2]
+            jac = np.zeros((nb, 2, 3))
+            jac[:, 0, 0] = jac[:, 1, 1] = f / z
+            jac[:, 0, 2] = -f * xc[:, 0] / z**2
+            jac[:, 1, 2] = -f * xc[:, 1] / z**2
+            w = np.linalg.solve(jac @ basis, np.broadcast_to(_DIRS.T, (nb, 2, RAYS)))
+            w /= np.linalg.norm(w, axis=1, keepdims=True)  # (B, 2, R)
+            n = -s[:, None, None] * ch[:, :, None] + np.sqrt(1 - s * s)[:, None, None] * (basis @ w)
+            # limb points (B, 3, R) relative to the ball's centre: behind the face or not
+            behind = height[:, None] + radii[:, None] * np.einsum("bkr,k->br", n, normal)
+            hidden = behind > 0
+            if model.face_half_m is not None:  # past the face's edge nothing hides the limb
+                limb_m = (pts[:, :, None] + radii[:, None, None] * (geom.R1.T @ n)) - position_m[
+                    None, :, None
+                ]
+                mx, my = np.einsum("ki,bkr->ibr", rq[:, :2], limb_m)
+                hidden &= (np.abs(mx) <= model.face_half_m[0]) & (
+                    np.abs(my) <= model.face_half_m[1]
+                )
+            for b in np.flatnonzero(hidden.any(axis=1)):
+                if cut_r[b] <= 0:  # the whole ball behind the face: nothing to fit
+                    use[b] = False
+                    continue
+                qc = cut_pts[b].copy()
+                qc[:, 0] += shift
+                uv = f * qc[:, :2] / qc[:, 2:3] + np.array([P[0, 2], P[1, 2]]) - centre[b]
+                ang = np.unwrap(np.arctan2(uv[:, 1], uv[:, 0]))
+                step = np.diff(ang)
+                if not (np.all(step > 0) or np.all(step < 0)):
+                    use[b, hidden[b]] = False  # the centre is outside the cut: no polar outline
+                    continue
+                rho_cut = np.interp(_ANG, ang, np.linalg.norm(uv, axis=1), period=2 * np.pi)
+                cb = _DIRS @ e_r[b]
+                sb = _DIRS[:, 0] * e_r[b, 1] - _DIRS[:, 1] * e_r[b, 0]
+                rho_limb = 1.0 / np.sqrt((cb / radial[b]) ** 2 + (sb / tangential[b]) ** 2)
+                lift[b] = np.where(hidden[b], rho_limb - rho_cut, 0.0)
+            # a lift beyond a fifth of the radius is no small cut: do not trust the ray
+            use &= np.abs(lift) <= 0.2 * v["r"][cam][:, None]
+        v["l"][cam], v["u"][cam] = lift, use
+    return BallViews(v["c"], v["r"], v["e"], v["s"], v["l"], v["u"])
 
 
 def _bilinear(
@@ -76,86 +227,89 @@ def _bilinear(
     return hue, glare
 
 
-def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """Algebraic (Kasa) least-squares circle through ``(M, 2)`` points (normal equations)."""
-    if len(pts) < 3:
-        return None
-    mean = pts.mean(axis=0)
-    d = pts - mean  # centred for conditioning
-    a = np.column_stack([2 * d[:, 0], 2 * d[:, 1], np.ones(len(d))])
-    rhs = (d**2).sum(axis=1)
-    ata = a.T @ a
-    if abs(np.linalg.det(ata)) < 1e-9:
-        return None
-    cx, cy, c = np.linalg.solve(ata, a.T @ rhs)
-    r2 = c + cx * cx + cy * cy
-    if r2 <= 0:
-        return None
-    return np.array([cx, cy]) + mean, float(np.sqrt(r2))
+def _fit_circles(d: np.ndarray, use: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Algebraic (Kasa) least-squares circles through the used points of each row of ``d``.
+
+    ``d`` (M, R, 2) points (centred near the circle for conditioning), ``use`` (M, R) bool.
+    Returns centres (M, 2), radii (M,) and whether each fit exists.
+    """
+    wgt = use.astype(np.float64)
+    x, y = d[..., 0], d[..., 1]
+    a = np.stack([2 * x, 2 * y, np.ones_like(x)], axis=-1)  # (M, R, 3)
+    rhs = x * x + y * y
+    ata = np.einsum("mr,mri,mrj->mij", wgt, a, a)
+    atb = np.einsum("mr,mri,mr->mi", wgt, a, rhs)
+    good = np.abs(np.linalg.det(ata)) > 1e-9
+    ata[~good] = np.eye(3)
+    sol = np.linalg.solve(ata, atb[..., None])[..., 0]
+    r2 = sol[:, 2] + sol[:, 0] ** 2 + sol[:, 1] ** 2
+    good &= r2 > 0
+    return sol[:, :2], np.sqrt(np.maximum(r2, 0.0)), good
 
 
-_ANG = 2 * np.pi * np.arange(RAYS) / RAYS
-_DIRS = np.stack([np.cos(_ANG), np.sin(_ANG)], axis=1)  # (K, 2)
-#: samples along a ray, in predicted radii: wide while the prediction is the GA's, then narrow
-_S_WIDE = np.linspace(0.3, 1.8, STEPS)
-_S_NARROW = np.linspace(0.65, 1.35, STEPS // 2)
-_ROWS = np.arange(RAYS)
-_GRID = np.stack(np.meshgrid(np.linspace(-1, 1, 13), np.linspace(-1, 1, 13)), -1).reshape(-1, 2)
-_DISC = 0.8 * inner_pattern(24)
-_PATTERN = np.concatenate([_DISC, outer_pattern(16, 1.3)])
-
-
-def _ray_fit(
+def _ray_fits(
     flat: np.ndarray,
     shape: tuple[int, int, int],
-    b: int,
+    balls: np.ndarray,
     c: np.ndarray,
-    rho: float,
+    rho: np.ndarray,
+    lift: np.ndarray,
+    use: np.ndarray,
+    radial: np.ndarray,
+    squash: np.ndarray,
     gate: float,
-    wide: bool = True,
-) -> tuple[np.ndarray, float] | None:
-    """Circle (centre, radius) fitted to ball ``b``'s edge along rays from ``c``, or None."""
-    t = (_S_WIDE if wide else _S_NARROW) * rho  # (T,)
-    px = c[0] + _DIRS[:, 0:1] * t[None, :]
-    py = c[1] + _DIRS[:, 1:2] * t[None, :]
-    m, g = _bilinear(flat, shape, np.full(px.shape, b), px, py)
+    wide: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Circles fitted to the edges of balls ``balls`` (M,) along rays from centres ``c`` (M, 2).
+
+    ``rho`` (M,) predicted radii, ``lift`` and ``use`` (M, RAYS) the :class:`BallViews`
+    rays, ``radial`` (M, 2) and ``squash`` (M,) the predicted ellipse. Returns centres (M, 2),
+    radii (M,), ok (M,).
+    """
+    s = _S_WIDE if wide else _S_NARROW
+    t = s[None, :] * rho[:, None]  # (M, T)
+    px = c[:, 0, None, None] + _DIRS[None, :, 0, None] * t[:, None, :]  # (M, R, T)
+    py = c[:, 1, None, None] + _DIRS[None, :, 1, None] * t[:, None, :]
+    m, g = _bilinear(flat, shape, balls[:, None, None], px, py)
     above = m >= 0.5
     # first inside -> outside transition on each ray that starts inside the ball
-    trans = above[:, :-1] & ~above[:, 1:]
-    has = above[:, 0] & trans.any(axis=1)
-    if has.sum() < 12:
-        return None
-    k = np.argmax(trans, axis=1)
-    m0, m1 = m[_ROWS, k], m[_ROWS, k + 1]
+    trans = above[..., :-1] & ~above[..., 1:]
+    has = above[..., 0] & trans.any(axis=-1) & use  # (M, R)
+    k = np.argmax(trans, axis=-1)
+    m0 = np.take_along_axis(m, k[..., None], -1)[..., 0]
+    m1 = np.take_along_axis(m, k[..., None] + 1, -1)[..., 0]
     frac = np.clip((m0 - 0.5) / np.maximum(m0 - m1, 1e-9), 0, 1)
-    te = t[k] + frac * (t[1] - t[0])
+    te = (s[k] + frac * (s[1] - s[0])) * rho[:, None]  # (M, R) distance from c
     # glare (a bubble, a speck) at the crossing: the edge may be the bubble's
-    kk = np.clip(k[:, None] + np.arange(-1, 3)[None, :], 0, len(t) - 1)
-    has &= g[_ROWS[:, None], kk].max(axis=1) < 0.25
-    pts = c[None, :] + _DIRS * te[:, None]
+    kk = np.clip(k[..., None] + _NEAR, 0, len(s) - 1)
+    has &= np.take_along_axis(g, kk, -1).max(axis=-1) < 0.25
+    d = _DIRS[None] * te[..., None]  # (M, R, 2) edge points relative to c
     # an edge on the image border is the border, not the ball
     h, w = shape[1], shape[2]
-    has &= (pts[:, 0] > 1.5) & (pts[:, 0] < w - 2.5) & (pts[:, 1] > 1.5) & (pts[:, 1] < h - 2.5)
-    pts = pts[has]
+    ex, ey = c[:, 0, None] + d[..., 0], c[:, 1, None] + d[..., 1]
+    has &= (ex > 1.5) & (ex < w - 2.5) & (ey > 1.5) & (ey < h - 2.5)
     # first inliers: near the predicted circle (an occluder's edge lies well inside it)
-    pts = pts[np.abs(np.linalg.norm(pts - c, axis=1) - rho) <= max(2.0, gate * rho)]
-    if len(pts) < 12:
-        return None
-    fit = _fit_circle(pts)
+    has &= np.abs(te - rho[:, None]) <= np.maximum(2.0, gate * rho)[:, None]
+    # where the face cuts the ball, the edge is the cut: lift it out to where the limb is
+    d = d + _DIRS[None] * lift[..., None]
+    # squash the predicted ellipse to a circle (its tangential half-axis) for the fit
+    along = d @ radial[..., None]  # (M, R, 1)
+    d = d + (squash[:, None, None] - 1.0) * along * radial[:, None, :]
+    ok = has.sum(axis=1) >= MIN_EDGE_POINTS
+    centre, radius, good = _fit_circles(d, has)
+    ok &= good
     for _ in range(2):  # reject points off the circle (occluder edges, bubbles)
-        if fit is None:
-            return None
-        d = np.abs(np.linalg.norm(pts - fit[0], axis=1) - fit[1])
-        keep = d <= max(0.75, 0.06 * fit[1])
-        if keep.sum() < 12:
-            return None
-        if keep.all():
+        dist = np.abs(np.linalg.norm(d - centre[:, None, :], axis=-1) - radius[:, None])
+        keep = has & (dist <= np.maximum(0.75, 0.06 * radius)[:, None])
+        ok &= keep.sum(axis=1) >= MIN_EDGE_POINTS
+        if np.array_equal(keep, has):
             break
-        pts = pts[keep]
-        fit = _fit_circle(pts)
-    if fit is None:
-        return None
-    return fit
+        has = keep
+        centre, radius, good = _fit_circles(d, has)
+        ok &= good
+    along_c = np.sum(centre * radial, axis=1, keepdims=True)
+    centre = centre + (1.0 / squash[:, None] - 1.0) * along_c * radial
+    return c + centre, radius, ok
 
 
 def _recentre(
@@ -187,38 +341,51 @@ def measure_balls(
     centres: dict[str, np.ndarray],
     radius: dict[str, np.ndarray],
     gate: float = 0.35,
+    views: BallViews | None = None,
 ) -> BallMeasurement:
     """Fit each ball's silhouette near its predicted centre ``(B, 2)`` and radius ``(B,)``.
 
     Edge points farther than ``gate`` predicted radii (at least 2 px) from the predicted circle
     are left out before the first fit: loose while the prediction is the GA's, tight after. When
     most rays from the predicted centre start outside the ball (the GA is a radius off), the
-    search starts again from the centroid of the ball's hue around the prediction.
+    search starts again from the centroid of the ball's hue around the prediction. ``views``
+    (from :func:`predict_views`) adds the mounting face's cut and the ellipse's shape; without
+    it every ray is used and the outline is taken for a circle.
     """
     out_c, out_r, out_ok = {}, {}, {}
     for cam in CAMERAS:
         shape = frame.masks[cam].shape
         flat = frame.flat(cam)
         nb = shape[0]
+        c = np.asarray(centres[cam], dtype=np.float64).reshape(nb, 2)
+        rho = np.asarray(radius[cam], dtype=np.float64).reshape(nb)
+        if views is None:
+            lift, use = np.zeros((nb, RAYS)), np.ones((nb, RAYS), dtype=bool)
+            radial, squash = np.tile([1.0, 0.0], (nb, 1)), np.ones(nb)
+        else:
+            lift, use = views.lift[cam], views.use[cam]
+            radial, squash = views.radial[cam], views.squash[cam]
         cs, rs, oks = np.zeros((nb, 2)), np.zeros(nb), np.zeros(nb, bool)
-        for b in range(nb):
-            c = np.asarray(centres[cam][b], dtype=np.float64)
-            rho = float(radius[cam][b])
-            if not (np.all(np.isfinite(c)) and np.isfinite(rho) and rho >= 1.5):
-                continue
-            got = _ray_fit(flat, shape, b, c, rho, gate, wide=gate > 0.2)
-            reach = 0.5
-            if got is None:  # the prediction is off the ball: start again from its hue centroid
-                start = _recentre(flat, shape, b, c, rho)
-                got = None if start is None else _ray_fit(flat, shape, b, start, rho, 0.35)
-                reach = 1.5
-            if got is None:
-                continue
-            fc, fr = got
-            far = np.linalg.norm(fc - c) > reach * rho + 3
-            if far or not (0.6 * rho <= fr <= 1.6 * rho):
-                continue
-            cs[b], rs[b], oks[b] = fc, fr, True
+        valid = np.all(np.isfinite(c), axis=1) & np.isfinite(rho) & (rho >= 1.5)
+        idx = np.flatnonzero(valid)
+        if len(idx):
+            fc, fr, ok = _ray_fits(flat, shape, idx, c[idx], rho[idx], lift[idx], use[idx],
+                                   radial[idx], squash[idx], gate, wide=gate > 0.2)  # fmt: skip
+            reach = np.full(len(idx), 0.5)
+            for j in np.flatnonzero(~ok):
+                # the prediction is off the ball: start again from its hue centroid
+                b = int(idx[j])
+                start = _recentre(flat, shape, b, c[b], float(rho[b]))
+                if start is None:
+                    continue
+                one = np.array([b])
+                g = _ray_fits(flat, shape, one, start[None], rho[one], lift[one], use[one],
+                              radial[one], squash[one], 0.35, wide=True)  # fmt: skip
+                fc[j], fr[j], ok[j] = g[0][0], g[1][0], g[2][0]
+                reach[j] = 1.5
+            far = np.linalg.norm(fc - c[idx], axis=1) > reach * rho[idx] + 3
+            ok &= ~far & (0.6 * rho[idx] <= fr) & (fr <= 1.6 * rho[idx])
+            cs[idx[ok]], rs[idx[ok]], oks[idx[ok]] = fc[ok], fr[ok], True
         out_c[cam], out_r[cam], out_ok[cam] = cs, rs, oks
     return BallMeasurement(out_c, out_r, out_ok)
 
@@ -261,12 +428,9 @@ def refine_pose(
     sigma = np.array([PRIOR_POS_M] * 3 + [PRIOR_ROT_RAD] * 3) * max(pos0[2], 0.1) / 0.6
     sigma[3:] = PRIOR_ROT_RAD
     for i in range(rounds):
-        proj = project_model(pos[None], q[None], model, geom)
+        views = predict_views(pos, q, model, geom)
         meas = measure_balls(
-            frame,
-            {c: proj.centres[c][0] for c in CAMERAS},
-            {c: proj.radius[c][0] for c in CAMERAS},
-            gate=0.35 if i == 0 else 0.12,
+            frame, views.centres, views.radius, gate=0.35 if i == 0 else 0.12, views=views
         )
         ok = np.stack([meas.ok[c] for c in CAMERAS])  # (2, B)
         both = ok.all(axis=0)

@@ -2,6 +2,10 @@
 # (their hue scale is camera-specific; these do not suit our simulator). Kept for comparison and
 # as an example of per-camera ranges.
 name: seed001-table2
+# the box face (marker z = 0) carries the balls: the red and green ones are sunk into it to their
+# centres, so the face (100 x 100 mm) hides the part of them behind it
+face_z_m: 0.0
+face_half_m: [0.05, 0.05]
 spheres:
   - color: red
     hue_deg: {left: [160, 200], right: [160, 200]}

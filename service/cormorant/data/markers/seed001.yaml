@@ -6,6 +6,10 @@
 # These ranges suit the simulator's renderer and ordinary RGB LEDs; calibrate a physical marker
 # with `cormorant marker hue`.
 name: seed001-rgb
+# the box face (marker z = 0) carries the balls: the red and green ones are sunk into it to their
+# centres, so the face (100 x 100 mm) hides the part of them behind it
+face_z_m: 0.0
+face_half_m: [0.05, 0.05]
 spheres:
   - color: red
     hue_deg: {left: [340, 20], right: [338, 22]}

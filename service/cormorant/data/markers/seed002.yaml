@@ -1,6 +1,10 @@
 # Seed 002's variant for the BlueROV2 docking: red, green and blue 40 mm spheres set as a
 # triangle on a 100 x 100 x 100 mm waterproof box, the blue one on a standoff for depth.
 name: seed002-rgb
+# the box face (marker z = 0) carries the balls: the red and green ones are sunk into it to their
+# centres, so the face (100 x 100 mm) hides the part of them behind it
+face_z_m: 0.0
+face_half_m: [0.05, 0.05]
 spheres:
   - color: red
     hue_deg: {left: [340, 20], right: [340, 20]}
