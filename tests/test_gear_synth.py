@@ -56,6 +56,7 @@ class Scene:
         height: float = 0.0,
         net: bool = False,
         seed: int = 1,
+        round_ends: bool = False,
     ) -> None:
         rng = np.random.default_rng(seed)
         self.tex_deck = _texture(rng)
@@ -65,6 +66,7 @@ class Scene:
         self.v = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
         self.spacing, self.radius, self.length = spacing, radius, length
         self.gear, self.net = gear, net
+        self.round_ends = round_ends  # hemispherical caps within the length, else cut tubes
         self.platform_T_camera = look_at([0.0, -0.30, 0.36], [0.0, 0.0, 0.0])
         self.calib = StereoCalibration.ideal(
             640, 480, 600.0, 0.06, platform_T_camera=self.platform_T_camera
@@ -119,7 +121,22 @@ class Scene:
                 tc = np.where(hit, (-B - np.sqrt(np.maximum(disc, 0))) / (2 * A), np.inf)
                 pc = o + d * np.where(hit, tc, 0.0)[:, None]
                 along = (pc - a) @ self.u
-                hit &= (tc > 0) & (np.abs(along) < 0.5 * self.length) & (tc < tbest)
+                half = 0.5 * self.length - (self.radius if self.round_ends else 0.0)
+                hit &= (tc > 0) & (np.abs(along) < half) & (tc < tbest)
+                if self.round_ends:
+                    for end in (-1.0, 1.0):
+                        e = a + end * half * self.u
+                        oe = o - e
+                        Bs = 2 * (d @ oe)
+                        Cs = oe @ oe - self.radius**2
+                        As = (d * d).sum(1)
+                        ds = Bs * Bs - 4 * As * Cs
+                        ts = np.where(ds > 0, (-Bs - np.sqrt(np.maximum(ds, 0))) / (2 * As), np.inf)
+                        cap = (ts > 0) & (ts < np.where(hit, tc, tbest))
+                        tc = np.where(cap, ts, tc)
+                        hit |= cap
+                    pc = o + d * np.where(hit, tc, 0.0)[:, None]
+                    along = (pc - a) @ self.u
                 rad = pc - a - np.outer(along, self.u)
                 phi = np.arctan2(rad @ np.array([0, 0, 1.0]), rad @ self.v)
                 sx = ((along / self.length + 0.5) * 511).astype(np.float32)
@@ -142,7 +159,7 @@ class Scene:
 def nominal() -> tuple[Scene, object]:
     sc = Scene(center_xy=(0.03, -0.02), yaw_rad=np.radians(12))
     left, right = sc.pair()
-    return sc, GearPipeline(sc.calib, GearConfig()).process(left, right, 1.0)
+    return sc, GearPipeline(sc.calib, GearConfig(skid_ends="flat")).process(left, right, 1.0)
 
 
 def test_synthetic_gear_is_measured_to_the_millimetre(nominal) -> None:
@@ -181,3 +198,22 @@ def test_net_alone_is_not_a_gear() -> None:
     sc = Scene(gear=False, net=True)
     r = GearPipeline(sc.calib).process(*sc.pair()).result
     assert not r.detected
+
+
+def test_round_skid_ends_put_the_centre_between_the_tips() -> None:
+    """Seen from above at an angle, a round far end shows less of itself than the near one.
+
+    With the end shape configured the centre is where the tips say; modelled as cut tubes the
+    same skids put it towards the camera by a good part of a millimetre.
+    """
+    sc = Scene(center_xy=(0.0, 0.02), yaw_rad=np.radians(5), radius=0.009, round_ends=True)
+    left, right = sc.pair()
+    c_true, u_true = sc.truth_camera()
+    along = {}
+    for ends in ("round", "flat"):
+        r = GearPipeline(sc.calib, GearConfig(skid_ends=ends)).process(left, right).result
+        assert r.detected, r.rejected
+        e = np.array(r.center_m) - c_true
+        along[ends] = float(e @ u_true)  # u_true points away from the camera here
+    assert abs(along["round"]) < 0.8e-3, along
+    assert along["flat"] < along["round"] - 1.0e-3, along

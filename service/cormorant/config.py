@@ -140,6 +140,17 @@ class GearConfig(BaseModel):
         description="flat-port refraction compensation: water/air index ratio (e.g. 1.333); "
         "None = off (calibration made in water)",
     )
+    deck_band: bool = Field(
+        True,
+        description="search SGBM only in a band around the platform deck once its plane is known "
+        "(from platform_T_camera or the previous frame); False = the whole depth range always",
+    )
+    band_above_m: float = Field(
+        0.08, gt=0, description="deck band: how far above the deck SGBM searches, metres"
+    )
+    band_below_m: float = Field(
+        0.02, ge=0, description="deck band: how far below the deck SGBM searches, metres"
+    )
     tau: float = Field(0.5, ge=0, le=1, description="DDMF confidence threshold tau of eq 7")
     onnx_model: Path | None = Field(
         None, description="YOLO-seg ONNX model for the learned 2D mask source (None = classical)"
@@ -160,6 +171,11 @@ class GearConfig(BaseModel):
     radius_tol_m: float = Field(0.004, gt=0, description="prior: skid radii equal within, m")
     symmetry_tol_m: float = Field(
         0.04, gt=0, description="prior: skid mid-points level along the skids within, metres"
+    )
+    skid_ends: Literal["round", "flat"] = Field(
+        "round",
+        description="shape of the skids' ends: round (tube bent or capped, the far end shows "
+        "less of itself) or flat (cut tube); sets where the seen ends put the centre",
     )
     max_fit_rmse_m: float = Field(0.004, gt=0, description="reject a skid fit worse than this")
     sor_neighbours: int = Field(8, ge=1, description="statistical outlier removal: neighbours k")

@@ -765,6 +765,20 @@ def lateral_radius(s: Skid) -> float:
     return 0.5 * float(hi - lo)
 
 
+def _cap_reach(end_m: np.ndarray, outward: np.ndarray) -> float:
+    """How far along ``outward`` (in radii) the seen surface of a round skid end reaches.
+
+    A hemispherical cap (a tube bent or closed round at its end) shows its tip when the end faces
+    the camera; when it faces away, the farthest seen point is on the silhouette circle, which
+    is perpendicular to the line of sight ``w``: ``sqrt(1 - (outward . w)^2)`` radii beyond the
+    cap's centre. Seen from above at an angle, the far end of a skid thus looks shorter than the
+    near one, which would move the centre towards the camera by up to a third of a radius.
+    """
+    w = end_m / max(float(np.linalg.norm(end_m)), 1e-9)
+    c = float(outward @ w)
+    return 1.0 if c <= 0.0 else float(np.sqrt(max(0.0, 1.0 - c * c)))
+
+
 def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     a, b = sk
     u0 = a.u if float(a.u @ b.u) > 0 else -a.u
@@ -823,12 +837,16 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     Pi, si = P[inl], side[inl]
     t = (Pi - c) @ u
     mids, lengths = [], []
-    for sel in (~si, si):
+    for sel, sv in ((~si, -0.5), (si, 0.5)):
         ts = np.sort(t[sel])
         if ts.size <= 20:
             continue
         k = max(3, ts.size // 400)
         lo, hi = float(ts[:k].mean()), float(ts[-k:].mean())
+        if cfg.skid_ends == "round":
+            axis_pt = c + sv * s * v
+            lo -= rad * (1.0 - _cap_reach(axis_pt + lo * u, -u))
+            hi += rad * (1.0 - _cap_reach(axis_pt + hi * u, u))
         mids.append(0.5 * (lo + hi))
         lengths.append(hi - lo)
     c = c + u * float(np.mean(mids)) if mids else c

@@ -64,15 +64,46 @@ class GearPipeline:
         self._cam_R_rect = calibration.rectification.R1.T.copy()
         self.geometry = ClampGeometry.from_config(self.clamp)
         self._rng = np.random.default_rng(0)
+        self._calib_deck = _calibrated_deck(calibration, self.stereo.K, self.stereo.fb)
+        self._calib_deck_failed = False
+
+    def _next_band(self, depth: DepthFrame) -> None:
+        """Choose the deck band of the next frame from what this one found (module doc of
+        ``stereo``): the measured platform plane while it is trusted, else the calibrated deck
+        (once: if the deck is not where the calibration says, the whole range is searched)."""
+        if not self.cfg.deck_band:
+            return
+        plane = self.source_3d.plane
+        if plane is not None and plane.inlier_ratio >= MIN_DECK_SHARE:
+            current = self.stereo.band
+            if current is not None and _deck_moved_px(current.deck_abc, plane.abc, self) < 0.5:
+                return  # the same band: keep its maps
+            self.stereo.use_band(self.stereo.deck_band(plane.abc))
+            return
+        if depth.band is not None and self._calib_deck is not None:
+            self._calib_deck_failed = True
+        self.stereo.use_band(None)
+
+    def _first_band(self) -> None:
+        if (
+            self.cfg.deck_band
+            and self.stereo.band is None
+            and self.source_3d.plane is None
+            and self._calib_deck is not None
+            and not self._calib_deck_failed
+        ):
+            self.stereo.use_band(self.stereo.deck_band(self._calib_deck))
 
     def process(self, left: np.ndarray, right: np.ndarray, stamp: float = 0.0) -> GearFrame:
         t0 = time.perf_counter()
         cfg = self.cfg
         ms: dict[str, float] = {}
+        self._first_band()
         depth = self.stereo.compute(left, right)
         t1 = time.perf_counter()
         ms["depth"] = (t1 - t0) * 1000.0
         m3 = self.source_3d(depth)
+        self._next_band(depth)
         t2 = time.perf_counter()
         ms["mask_3d"] = (t2 - t1) * 1000.0
         m2 = self.source_2d(depth.left)
@@ -99,7 +130,11 @@ class GearPipeline:
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
         fit = reconstruct(
-            P, self.source_3d.plane, cfg, labels=label_img[keep], confirmed=both[keep]
+            P,
+            self.source_3d.plane,
+            cfg,
+            labels=label_img[keep],
+            confirmed=both[keep],
         )
         t5 = time.perf_counter()
         ms["fit"] = (t5 - t4) * 1000.0
@@ -150,6 +185,28 @@ class GearPipeline:
                 and cp[2] <= self.cfg.touchdown_height_m
             )
         return res
+
+
+MIN_DECK_SHARE = 0.5  # the platform plane steers the next band while it holds this share
+
+
+def _calibrated_deck(calib: StereoCalibration, K: np.ndarray, fb: float) -> np.ndarray | None:
+    """The deck (platform z = 0) as a disparity plane (a, b, c) of the rectified left image."""
+    T = calib.platform_T_camera
+    if T is None:
+        return None
+    n_cam = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # platform z axis in the camera frame
+    k = -float(T[2, 3])  # n_cam . P = k on the deck
+    if abs(k) < 1e-6:
+        return None
+    n_rect = calib.rectification.R1 @ n_cam
+    return fb / k * (np.linalg.inv(K).T @ n_rect)
+
+
+def _deck_moved_px(abc_old, abc_new, pipe: GearPipeline) -> float:
+    w, h = pipe.calibration.size
+    diff = np.asarray(abc_new, float) - np.asarray(abc_old, float)
+    return max(abs(diff[0] * u + diff[1] * v + diff[2]) for u in (0, w - 1) for v in (0, h - 1))
 
 
 def _xyz_image(depth: DepthFrame, mask: np.ndarray) -> np.ndarray:

@@ -15,6 +15,15 @@ compensated image is a pinhole camera in water whose focal length is ``n f`` (sa
 axis), and its pixel at normalised radius ``r_w = tan(theta_w)`` is fetched from the rectified
 air image at ``r_a = tan(asin(n sin(theta_w)))``. Leave it off when the calibration was made
 in water: the lens distortion then already absorbs most of the refraction.
+
+Deck band. The station camera looks at a known platform deck, and the gear stands at most a few
+centimetres on it, so most of SGBM's disparity range is spent on depths where nothing of interest
+can be. For a rectified pair a plane is a plane in disparity, ``d = a u + b v + c``; given the
+deck's plane (:meth:`StereoDepth.deck_band`), each right-image row ``v`` is fetched shifted by the
+whole-pixel deck disparity of that row, ``s(v)``, so that the matcher only searches a narrow
+residual band ``[d - s(v)]`` from ``band_below_m`` below the deck to ``band_above_m`` above it.
+The shift is folded into the right rectification map (whole pixels: no resampling), and
+``d = residual + s(v)`` afterwards. Nothing outside the band is measured (it is invalid, NaN).
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ class DepthFrame:
     depth_m: np.ndarray  # float32, NaN where invalid
     K: np.ndarray  # 3x3 intrinsics of the rectified (compensated) left image
     fb: float  # focal length (px) times baseline (m)
+    band: DeckBand | None = None  # the deck band searched, None = the whole configured range
 
     @property
     def valid(self) -> np.ndarray:
@@ -94,6 +104,16 @@ def refraction_maps(K: np.ndarray, size: tuple[int, int], n: float):
     return mx, my, K_out
 
 
+@dataclass(frozen=True)
+class DeckBand:
+    """A per-row disparity search band around a deck plane (see the module doc)."""
+
+    deck_abc: tuple[float, float, float]  # deck disparity plane d = a u + b v + c, pixels
+    deck_px: np.ndarray  # (H, W) float32, the deck's disparity at each pixel
+    min_disparity: int  # residual band searched, pixels
+    num_disparities: int
+
+
 class StereoDepth:
     """Rectify + (refraction) + SGBM-3way + eq 6 for one calibration and one configuration."""
 
@@ -119,13 +139,22 @@ class StereoDepth:
             self.fb = float(K_out[0, 0]) * rect.baseline_m
         self._map_l = cv2.convertMaps(ml[0], ml[1], cv2.CV_16SC2)
         self._map_r = cv2.convertMaps(mr[0], mr[1], cv2.CV_16SC2)
+        self._map_r_float = (mr[0], mr[1])
+        self._band: DeckBand | None = None
+        self._band_map_r: tuple[np.ndarray, np.ndarray] | None = None
+        self._band_sgbm: cv2.StereoSGBM | None = None
         self.min_disparity, self.num_disparities = sgbm_disparity_range(
             self.fb, cfg.depth_min_m, cfg.depth_max_m
         )
+        #: the matcher over the whole configured depth range (no deck band)
+        self.sgbm = self._matcher(self.min_disparity, self.num_disparities)
+
+    def _matcher(self, min_disparity: int, num_disparities: int) -> cv2.StereoSGBM:
+        cfg = self.cfg
         bs = cfg.block_size | 1
-        self.sgbm = cv2.StereoSGBM_create(
-            minDisparity=self.min_disparity,
-            numDisparities=self.num_disparities,
+        return cv2.StereoSGBM_create(
+            minDisparity=min_disparity,
+            numDisparities=num_disparities,
             blockSize=bs,
             P1=cfg.sgbm_p1 if cfg.sgbm_p1 is not None else 8 * bs * bs,
             P2=cfg.sgbm_p2 if cfg.sgbm_p2 is not None else 32 * bs * bs,
@@ -136,6 +165,68 @@ class StereoDepth:
             preFilterCap=63,
             mode=cv2.StereoSGBM_MODE_SGBM_3WAY,
         )
+
+    def deck_band(self, deck_abc: np.ndarray) -> DeckBand | None:
+        """The band around the deck plane ``d = a u + b v + c``; None when it does not apply.
+
+        It does not apply when the deck is not in front of the camera over the whole image
+        (a deck disparity <= 0 in some row), or when the band would reach the camera.
+        """
+        cfg = self.cfg
+        a, b, c = (float(t) for t in deck_abc)
+        w, h = self.calibration.size
+        corners = [a * u + b * v + c for u in (0, w - 1) for v in (0, h - 1)]
+        d_lo, d_hi = min(corners), max(corners)
+        n_len = float(np.linalg.norm([a * self.K[0, 0], b * self.K[1, 1], 0.0]))
+        n_len = float(np.hypot(n_len, a * self.K[0, 2] + b * self.K[1, 2] + c))
+        if d_lo <= 0.0 or n_len <= 0.0:
+            return None
+        offset_m = self.fb / n_len  # camera centre to deck plane
+        if cfg.band_above_m >= offset_m:
+            return None
+        # residual disparity of a point h above the deck: d_deck h / (offset - h)
+        above = d_hi * cfg.band_above_m / (offset_m - cfg.band_above_m)
+        below = d_hi * cfg.band_below_m / (offset_m + cfg.band_below_m)
+        across = 0.5  # a margin for the plane's own error, pixels
+        lo = int(np.floor(-below - across))
+        hi = int(np.ceil(above + across))
+        num = max(16, int(np.ceil((hi - lo + 1) / 16.0)) * 16)
+        if num >= self.num_disparities:
+            return None  # no narrower than the whole range
+        u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        deck = (np.float32(a) * u + np.float32(b) * v + np.float32(c)).astype(np.float32)
+        return DeckBand((a, b, c), deck, lo, num)
+
+    def use_band(self, band: DeckBand | None) -> None:
+        """Search ``band`` from the next frame on (None = the whole configured range)."""
+        if band is None:
+            self._band = self._band_map_r = None
+            return
+        old = self._band
+        if old is not None and old.deck_abc == band.deck_abc:
+            return
+        # right map fetching right'(u, v) = right(u - d_deck(u, v), v), one remap of the maps
+        mx, my = self._map_r_float
+        h, w = mx.shape[:2]
+        u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        sx = u - band.deck_px
+        bx = cv2.remap(mx, sx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        by = cv2.remap(my, sx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        self._band_map_r = cv2.convertMaps(bx, by, cv2.CV_16SC2)
+        if (
+            self._band_sgbm is None
+            or (old is None)
+            or (
+                (old.min_disparity, old.num_disparities)
+                != (band.min_disparity, band.num_disparities)
+            )
+        ):
+            self._band_sgbm = self._matcher(band.min_disparity, band.num_disparities)
+        self._band = band
+
+    @property
+    def band(self) -> DeckBand | None:
+        return self._band
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.calibration.check_image(left, "left image")
@@ -161,6 +252,28 @@ class StereoDepth:
         return d
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> DepthFrame:
-        lr, rr = self.rectify(left, right)
-        d = self.disparity(lr, rr)
-        return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb)
+        band = self._band
+        if band is None:
+            lr, rr = self.rectify(left, right)
+            d = self.disparity(lr, rr)
+        else:
+            self.calibration.check_image(left, "left image")
+            self.calibration.check_image(right, "right image")
+            lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
+            rr = cv2.remap(right, self._band_map_r[0], self._band_map_r[1], cv2.INTER_LINEAR)
+            d = self._band_disparity(lr, rr, band)
+        return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb, band)
+
+    def _band_disparity(self, lr: np.ndarray, rr: np.ndarray, band: DeckBand) -> np.ndarray:
+        gl = lr if lr.ndim == 2 else cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY)
+        gr = rr if rr.ndim == 2 else cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
+        pad = max(0, band.min_disparity + band.num_disparities)
+        if pad:
+            gl = cv2.copyMakeBorder(gl, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+            gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+        d16 = self._band_sgbm.compute(gl, gr)[:, pad:]
+        d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
+        d += band.deck_px
+        d[d16 < band.min_disparity * 16] = np.nan
+        d[d <= 0] = np.nan
+        return d
