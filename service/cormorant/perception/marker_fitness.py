@@ -127,8 +127,13 @@ class HueGates:
         return cls(cfg.min_saturation, cfg.min_value, cfg.glare_value)  # type: ignore[attr-defined]
 
 
-#: mask values: no hue of this ball / glare (a bubble, a speck, a highlight) / this ball's hue
-NONE, GLARE, HUE = 0, 1, 2
+#: mask values: no hue of this ball / glare (a bubble, a speck, a highlight) / this ball's hue /
+#: beyond the image edge (only in the border of :attr:`MarkerFrame.stack`)
+NONE, GLARE, HUE, OUT = 0, 1, 2, 3
+#: border of :attr:`MarkerFrame.stack` around each mask, pixels
+PAD = 2
+#: hue-channel codes (OpenCV hue is 0-179) for pixels without a hue and for glare
+_NO_HUE, _GLARE_CODE = 255, 254
 
 
 def hue_lut(lo_deg: float, hi_deg: float, value: int = 1) -> np.ndarray:
@@ -138,11 +143,19 @@ def hue_lut(lo_deg: float, hi_deg: float, value: int = 1) -> np.ndarray:
     return lut
 
 
-def hue_masks(bgr: np.ndarray, model: MarkerModel, camera: str, gates: HueGates) -> np.ndarray:
+def hue_masks(
+    bgr: np.ndarray,
+    model: MarkerModel,
+    camera: str,
+    gates: HueGates,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """``(B, H, W)`` uint8 masks per ball: :data:`HUE` (2), :data:`GLARE` (1) or :data:`NONE`.
 
     Glare pixels (bright and colourless: bubbles, marine snow, highlights) hide what is behind
     them, so the fitness counts them as no evidence either way rather than as "not the ball".
+    The gates are folded into the hue channel first (code 255: no hue, 254: glare), so each ball
+    costs one table lookup. ``out`` may be given (a view into a larger array is fine).
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3:
         raise ValueError("marker matching needs colour (BGR) images")
@@ -151,30 +164,51 @@ def hue_masks(bgr: np.ndarray, model: MarkerModel, camera: str, gates: HueGates)
     gate = cv2.inRange(hsv, (0, s_min, int(round(gates.min_value * 255))), (255, 255, 255))
     v_glare = int(round(gates.glare_value * 255))
     glare = cv2.inRange(hsv, (0, 0, v_glare), (255, max(s_min - 1, 0), 255))
-    glare = cv2.bitwise_and(glare, GLARE)
-    h = cv2.extractChannel(hsv, 0)
-    out = np.empty((len(model.spheres),) + h.shape, dtype=np.uint8)
+    # a glare pixel never passes the saturation gate, so it is 255 before the subtraction
+    code = cv2.bitwise_or(cv2.extractChannel(hsv, 0), cv2.bitwise_not(gate))
+    code = cv2.subtract(code, cv2.bitwise_and(glare, 255 - _GLARE_CODE))
+    if out is None:
+        out = np.empty((len(model.spheres),) + code.shape, dtype=np.uint8)
     for b, sph in enumerate(model.spheres):
-        cv2.bitwise_and(cv2.LUT(h, hue_lut(*sph.hue_deg(camera), HUE)), gate, dst=out[b])
-        cv2.bitwise_or(out[b], glare, dst=out[b])
+        lut = hue_lut(*sph.hue_deg(camera), HUE)
+        lut[_GLARE_CODE] = GLARE
+        cv2.LUT(code, lut, dst=out[b])
     return out
 
 
 @dataclass
 class MarkerFrame:
-    """A stereo pair ready for matching: rectified images and per-ball hue masks per camera."""
+    """A stereo pair ready for matching: rectified images and per-ball hue masks per camera.
+
+    ``stack`` holds both cameras' masks in one array ``(2, B, H + 2 PAD, W + 2 PAD)`` with a
+    border of :data:`OUT`, so that sampling needs no bounds test: a point is clipped into the
+    border and reads "outside". ``masks[cam]`` are views of its interior.
+    """
 
     stamp: float
     images: dict[str, np.ndarray]
     masks: dict[str, np.ndarray]  # camera -> (B, H, W) uint8
     prepare_ms: float = 0.0
+    stack: np.ndarray | None = field(default=None, repr=False)
     _flat: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     _pixels: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.stack is None:
+            nb, h, w = self.masks["left"].shape
+            self.stack = np.full((2, nb, h + 2 * PAD, w + 2 * PAD), OUT, dtype=np.uint8)
+            for i, cam in enumerate(CAMERAS):
+                self.stack[i, :, PAD:-PAD, PAD:-PAD] = self.masks[cam]
 
     @property
     def size(self) -> tuple[int, int]:
         h, w = self.masks["left"].shape[1:]
         return w, h
+
+    @property
+    def stack_flat(self) -> np.ndarray:
+        """:attr:`stack` flattened (a view)."""
+        return self.stack.reshape(-1)  # type: ignore[union-attr]
 
     def hue_pixels(self, camera: str, ball: int) -> np.ndarray:
         """Flat indices (row * width + column) of pixels with ball ``ball``'s hue, cached."""
@@ -188,9 +222,10 @@ class MarkerFrame:
         return idx
 
     def flat(self, camera: str) -> np.ndarray:
+        """One camera's masks ``(B, H, W)`` flattened (a copy, made once)."""
         f = self._flat.get(camera)
         if f is None:
-            f = self.masks[camera].reshape(-1)
+            f = np.ascontiguousarray(self.masks[camera]).reshape(-1)
             self._flat[camera] = f
         return f
 
@@ -209,12 +244,15 @@ def prepare_frame(
     geom.calib.check_image(right, "right image")
     gates = gates or HueGates()
     lr, rr = geom.rectify(left, right)
-    masks = {
-        "left": hue_masks(lr, model, "left", gates),
-        "right": hue_masks(rr, model, "right", gates),
-    }
+    h, w = lr.shape[:2]
+    stack = np.empty((2, len(model.spheres), h + 2 * PAD, w + 2 * PAD), dtype=np.uint8)
+    stack[:, :, :PAD], stack[:, :, -PAD:] = OUT, OUT
+    stack[:, :, :, :PAD], stack[:, :, :, -PAD:] = OUT, OUT
+    masks = {}
+    for i, (cam, img) in enumerate((("left", lr), ("right", rr))):
+        masks[cam] = hue_masks(img, model, cam, gates, out=stack[i, :, PAD:-PAD, PAD:-PAD])
     ms = (time.perf_counter() - t0) * 1000.0
-    return MarkerFrame(stamp, {"left": lr, "right": rr}, masks, ms)
+    return MarkerFrame(stamp, {"left": lr, "right": rr}, masks, ms, stack)
 
 
 # -- projection of candidate models ----
@@ -290,21 +328,24 @@ def project_model(
     pts = transform_points(
         np.atleast_2d(positions_m), np.atleast_2d(quats), model.positions_m
     )  # (N, B, 3)
-    radii = model.radii_m[None, :]
     xr_left = geom.to_rect(pts)
-    centres, rad = {}, {}
-    for cam in CAMERAS:
-        P = geom.P[cam]
-        # this camera's frame: rectified frames share orientation, the right one sits at +B x
-        xr = xr_left.copy()
-        xr[..., 0] += P[0, 3] / P[0, 0]
-        off, r_img = silhouette(xr, radii, geom.focal_px)
-        centres[cam] = off + np.array([P[0, 2], P[1, 2]])
-        rad[cam] = r_img
-    return Projection(centres, rad, xr_left[..., 2])
+    # each camera's frame: rectified frames share orientation, the right one sits at +B x
+    xr = np.stack([xr_left, xr_left])
+    pl, pr = geom.P["left"], geom.P["right"]
+    xr[1, ..., 0] += pr[0, 3] / pr[0, 0]
+    off, r_img = silhouette(xr, model.radii_m, geom.focal_px)
+    centres = {
+        "left": off[0] + np.array([pl[0, 2], pl[1, 2]]),
+        "right": off[1] + np.array([pr[0, 2], pr[1, 2]]),
+    }
+    return Projection(centres, {"left": r_img[0], "right": r_img[1]}, xr_left[..., 2])
 
 
 # -- the fitness of eq 1 ----
+#: an inner point's score by mask value: none -1, glare 0, hue +1, outside the image 0
+_INNER_SCORE = np.array([-1, 0, 1, 0], dtype=np.int8)
+
+
 class Fitness:
     """Eq 1 for a whole population at once, on one :class:`MarkerFrame`."""
 
@@ -323,6 +364,7 @@ class Fitness:
         self.n_in = len(self.u_in)
         self.n_out = len(self.u_out)
         self.pattern = np.concatenate([self.u_in, self.u_out])  # (K, 2)
+        self._px, self._py = self.pattern[:, 0], self.pattern[:, 1]
         self.evaluations = 0
 
     def sample_points(self, proj: Projection, cam: str) -> np.ndarray:
@@ -332,33 +374,41 @@ class Fitness:
         return c + r * self.pattern[None, None, :, :]
 
     def per_ball(self, frame: MarkerFrame, proj: Projection) -> dict[str, np.ndarray]:
-        """Score of each ball in each camera, ``(N, B)``, in [-2, 1]."""
+        """Score of each ball in each camera, ``(N, B)``, in [-2, 1].
+
+        Both cameras at once: sample points are clipped into the :data:`OUT` border of
+        ``frame.stack`` and rounded to the nearest pixel, so one gather reads every mask value.
+        """
         w, h = frame.size
-        nb = len(self.model.spheres)
-        out = {}
-        for cam in CAMERAS:
-            pts = self.sample_points(proj, cam)
-            x = np.rint(pts[..., 0]).astype(np.int64)
-            y = np.rint(pts[..., 1]).astype(np.int64)
-            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            b = np.arange(nb)[None, :, None]
-            idx = (b * h + np.clip(y, 0, h - 1)) * w + np.clip(x, 0, w - 1)
-            m = frame.flat(cam)[idx]  # (N, B, K) NONE / GLARE / HUE
-            # inner point: +1 hue, 0 glare, -1 otherwise; envelope point: 1 against when hue.
-            # Points beyond the image edge are not evidence either way: each region is averaged
-            # over its points inside the image; a ball with under a third of its disc in view
-            # scores 0 (unobserved), and a model with fewer than two balls in view scores -1
-            p_in = (m[..., : self.n_in].astype(np.int16) - 1) * inside[..., : self.n_in]
-            hit_out = (m[..., self.n_in :] == HUE) & inside[..., self.n_in :]
-            n_in = inside[..., : self.n_in].sum(axis=-1)
-            n_out = inside[..., self.n_in :].sum(axis=-1)
-            s_in = p_in.sum(axis=-1) / np.maximum(n_in, 1)
-            s_out = hit_out.sum(axis=-1) / np.maximum(n_out, 1)
-            seen = n_in * 3 >= self.n_in
-            score = np.where(seen, s_in - s_out, 0.0)
-            # a model is only judged on what is in view, and needs two balls in view
-            out[cam] = np.where((seen.sum(axis=1) >= 2)[:, None], score, -1.0)
-        return out
+        stack = frame.stack
+        _, nb, hp, wp = stack.shape  # type: ignore[union-attr]
+        c = np.stack([proj.centres[cam] for cam in CAMERAS])  # (2, N, B, 2)
+        r = np.stack([proj.radius[cam] for cam in CAMERAS])[..., None]  # (2, N, B, 1)
+        # x + PAD + 0.5 >= 0.5 after the clip, so truncation is rounding to the nearest pixel
+        x = np.clip(c[..., 0:1] + r * self._px, -PAD, w - 1 + PAD)
+        y = np.clip(c[..., 1:2] + r * self._py, -PAD, h - 1 + PAD)
+        x += PAD + 0.5
+        y += PAD + 0.5
+        idx = y.astype(np.intp)
+        idx *= wp
+        idx += x.astype(np.intp)
+        idx += np.arange(2 * nb).reshape(2, 1, nb, 1) * (hp * wp)
+        m = frame.stack_flat[idx]  # (2, N, B, K) NONE / GLARE / HUE / OUT
+        # inner point: +1 hue, 0 glare, -1 otherwise; envelope point: 1 against when hue.
+        # Points beyond the image edge are not evidence either way: each region is averaged
+        # over its points inside the image; a ball with under a third of its disc in view
+        # scores 0 (unobserved), and a model with fewer than two balls in view scores -1
+        m_in, m_out = m[..., : self.n_in], m[..., self.n_in :]
+        s_in = _INNER_SCORE[m_in].sum(axis=-1, dtype=np.int32)
+        n_in = np.count_nonzero(m_in != OUT, axis=-1)
+        hit_out = np.count_nonzero(m_out == HUE, axis=-1)
+        n_out = np.count_nonzero(m_out != OUT, axis=-1)
+        score = s_in / np.maximum(n_in, 1) - hit_out / np.maximum(n_out, 1)
+        seen = n_in * 3 >= self.n_in
+        score = np.where(seen, score, 0.0)
+        # a model is only judged on what is in view, and needs two balls in view
+        score = np.where((seen.sum(axis=2) >= 2)[..., None], score, -1.0)
+        return {"left": score[0], "right": score[1]}
 
     def __call__(
         self, frame: MarkerFrame, positions_m: np.ndarray, quats: np.ndarray

@@ -11,38 +11,38 @@ from __future__ import annotations
 import numpy as np
 
 _EPS = 1e-12
+_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def normalize_quat(q: np.ndarray) -> np.ndarray:
     """Unit quaternions with ``w >= 0``; a zero quaternion becomes the identity."""
     q = np.asarray(q, dtype=np.float64)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    ident = np.zeros_like(q)
-    ident[..., 3] = 1.0
-    out = np.where(n > _EPS, q / np.maximum(n, _EPS), ident)
-    return np.where(out[..., 3:4] < 0, -out, out)
+    n = np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+    small = n <= _EPS
+    # one division carries the sign too: w >= 0 afterwards
+    out = q / (np.where(small, 1.0, n) * np.where(q[..., 3:4] < 0, -1.0, 1.0))
+    if small.any():  # a zero quaternion: the identity
+        out = np.where(small, _IDENTITY, out)
+    return out
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` (normalised first)."""
-    x, y, z, w = np.moveaxis(normalize_quat(q), -1, 0)
+    q = normalize_quat(q)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    r = np.stack(
-        [
-            1 - 2 * (yy + zz),
-            2 * (xy - wz),
-            2 * (xz + wy),
-            2 * (xy + wz),
-            1 - 2 * (xx + zz),
-            2 * (yz - wx),
-            2 * (xz - wy),
-            2 * (yz + wx),
-            1 - 2 * (xx + yy),
-        ],
-        axis=-1,
-    )
-    return r.reshape(r.shape[:-1] + (3, 3))
+    r = np.empty(q.shape[:-1] + (3, 3))
+    r[..., 0, 0] = 1 - 2 * (yy + zz)
+    r[..., 0, 1] = 2 * (xy - wz)
+    r[..., 0, 2] = 2 * (xz + wy)
+    r[..., 1, 0] = 2 * (xy + wz)
+    r[..., 1, 1] = 1 - 2 * (xx + zz)
+    r[..., 1, 2] = 2 * (yz - wx)
+    r[..., 2, 0] = 2 * (xz - wy)
+    r[..., 2, 1] = 2 * (yz + wx)
+    r[..., 2, 2] = 1 - 2 * (xx + yy)
+    return r
 
 
 def rot_to_quat(r: np.ndarray) -> np.ndarray:
@@ -66,17 +66,16 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` (apply ``b`` first, then ``a``), broadcasting."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
 
 
 def quat_from_rotvec(v: np.ndarray) -> np.ndarray:

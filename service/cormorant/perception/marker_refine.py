@@ -43,6 +43,7 @@ from cormorant.perception.marker_fitness import (
     CAMERAS,
     GLARE,
     HUE,
+    PAD,
     MarkerFrame,
     StereoGeometry,
     inner_pattern,
@@ -56,7 +57,6 @@ from cormorant.perception.marker_pose import (
     quat_from_rotvec,
     quat_multiply,
     quat_to_rot,
-    transform_points,
 )
 
 RAYS = 48
@@ -104,11 +104,17 @@ _GRID = np.stack(np.meshgrid(np.linspace(-1, 1, 13), np.linspace(-1, 1, 13)), -1
 _DISC = 0.8 * inner_pattern(24)
 _PATTERN = np.concatenate([_DISC, outer_pattern(16, 1.3)])
 _NEAR = np.arange(-1, 3)
-_PHI = 2 * np.pi * np.arange(96) / 96  # points on a face's circle of a sphere
+_DIRS3 = np.concatenate([_DIRS, np.zeros((RAYS, 1))], axis=1)  # ray directions, homogeneous
+_DIRS_PERP = np.stack([-_DIRS[:, 1], _DIRS[:, 0]], axis=1)  # for the sine against a direction
+_UNIT_CIRCLE = np.diag([1.0, 1.0, -1.0])
 
 
 def predict_views(
-    position_m: np.ndarray, quat: np.ndarray, model: MarkerModel, geom: StereoGeometry
+    position_m: np.ndarray,
+    quat: np.ndarray,
+    model: MarkerModel,
+    geom: StereoGeometry,
+    with_face: bool = True,
 ) -> BallViews:
     """The balls' silhouettes at one pose, and where the mounting face cuts them.
 
@@ -117,113 +123,123 @@ def predict_views(
     part along ``(J E)^-1 u`` (``J`` the projection's Jacobian at ``C``, ``E`` a basis across the
     line of sight), exact to first order in ``r / d``. Where that point lies behind the face the
     outline is the face's circle of the sphere (centre ``C - h N``, radius ``sqrt(r^2 - h^2)``,
-    ``h`` the centre's height behind the face along its normal ``N``), projected; the ray's
-    ``lift`` is the limb's distance (the silhouette ellipse) minus that outline's distance.
+    ``h`` the centre's height behind the face along its normal ``N``), whose image is the conic
+    ``H^-T diag(1, 1, -1) H^-1`` (``H = K [a u1, a u2, O]`` maps the unit circle onto it); a ray
+    from the silhouette centre meets it where a quadratic says. The ray's ``lift`` is the limb's
+    distance (the silhouette ellipse) minus that outline's distance. Both cameras at once.
+    ``with_face=False`` leaves the face out (a rough first look).
     """
     q = normalize_quat(quat)
-    pts = transform_points(position_m[None], q[None], model.positions_m)[0]  # (B, 3)
-    xl = geom.to_rect(pts)
+    rq = quat_to_rot(q)
+    rel = model.positions_m @ rq.T  # (B, 3) ball centres from the marker origin, camera axes
+    xl = geom.to_rect(rel + position_m)
     radii = model.radii_m
     nb = len(radii)
     f = geom.focal_px
-    face = model.face_z_m
+    P = [geom.P[cam] for cam in CAMERAS]
+    # each camera's frame: rectified frames share orientation, the right one sits at +B x
+    shift = np.array([p[0, 3] / p[0, 0] for p in P])
+    pp = np.array([[p[0, 2], p[1, 2]] for p in P])
+    xc = np.stack([xl, xl])
+    xc[..., 0] += shift[:, None]
+    off, radial, tangential = silhouette_axes(xc, radii, f)  # (2, B, 2), (2, B), (2, B)
+    centre = off + pp[:, None, :]
+    lat = np.linalg.norm(off, axis=-1, keepdims=True)
+    e_r = np.where(lat > 1e-6, off / np.maximum(lat, 1e-6), np.array([1.0, 0.0]))
+    rho = 0.5 * (radial + tangential)
+    lift = np.zeros((2, nb, RAYS))
+    use = np.ones((2, nb, RAYS), dtype=bool)
+    face = model.face_z_m if with_face else None
     if face is not None:
-        rq = quat_to_rot(q)
         normal = geom.to_rect(rq[:, 2])  # the face's normal, pointing into the marker body
         height = (xl - geom.to_rect(position_m + face * rq[:, 2])) @ normal  # (B,) behind it
+        # which rays' limb points lie behind the face
+        d = np.linalg.norm(xc, axis=-1, keepdims=True)
+        ch = xc / d
+        s = np.clip(radii / d[..., 0], 0.0, 0.999)  # (2, B)
+        e1 = np.cross(ch, np.array([0.0, 1.0, 0.0]))
+        e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+        basis = np.stack([e1, np.cross(ch, e1)], axis=-1)  # (2, B, 3, 2)
+        z = xc[..., 2]
+        jac = np.zeros((2, nb, 2, 3))
+        jac[..., 0, 0] = jac[..., 1, 1] = f / z
+        jac[..., 0, 2] = -f * xc[..., 0] / z**2
+        jac[..., 1, 2] = -f * xc[..., 1] / z**2
+        w = np.linalg.solve(jac @ basis, np.broadcast_to(_DIRS.T, (2, nb, 2, RAYS)))
+        w /= np.linalg.norm(w, axis=-2, keepdims=True)  # (2, B, 2, R)
+        n = -s[..., None, None] * ch[..., None] + np.sqrt(1 - s * s)[..., None, None] * (
+            basis @ w
+        )  # (2, B, 3, R) limb normals
+        hidden = height[None, :, None] + radii[None, :, None] * np.einsum("cbkr,k->cbr", n, normal)
+        hidden = hidden > 0
+        if model.face_half_m is not None:  # past the face's edge nothing hides the limb
+            n_cam = np.einsum("ik,cbkr->cbir", geom.R1.T, n)  # back to the left optical axes
+            limb_rel = rel[None, :, :, None] + radii[None, :, None, None] * n_cam
+            mx, my = np.einsum("ki,cbkr->icbr", rq[:, :2], limb_rel)
+            hx, hy = model.face_half_m
+            hidden &= (np.abs(mx) <= hx) & (np.abs(my) <= hy)
+        # the face's circle of each sphere, imaged as a conic in each camera
         cut_r = np.sqrt(np.maximum(radii**2 - height**2, 0.0))
         u1 = np.cross(normal, [0.0, 1.0, 0.0] if abs(normal[1]) < 0.9 else [1.0, 0.0, 0.0])
         u1 /= np.linalg.norm(u1)
         u2 = np.cross(normal, u1)
-        ring = np.cos(_PHI)[:, None] * u1 + np.sin(_PHI)[:, None] * u2  # (F, 3)
-        cut_pts = (xl - height[:, None] * normal)[:, None, :] + cut_r[:, None, None] * ring
-    v: dict[str, dict[str, np.ndarray]] = {k: {} for k in ("c", "r", "e", "s", "l", "u")}
-    for cam in CAMERAS:
-        P = geom.P[cam]
-        shift = P[0, 3] / P[0, 0]  # this camera's frame: rectified frames share orientation
-        xc = xl.copy()
-        xc[:, 0] += shift
-        off, radial, tangential = silhouette_axes(xc, radii, f)
-        centre = off + np.array([P[0, 2], P[1, 2]])
-        lat = np.linalg.norm(off, axis=1)
-        e_r = np.where(
-            lat[:, None] > 1e-6, off / np.maximum(lat, 1e-6)[:, None], np.array([1.0, 0.0])
-        )
-        v["c"][cam], v["r"][cam], v["e"][cam] = centre, 0.5 * (radial + tangential), e_r
-        v["s"][cam] = tangential / np.maximum(radial, 1e-9)
-        lift = np.zeros((nb, RAYS))
-        use = np.ones((nb, RAYS), dtype=bool)
-        if face is not None:
-            d = np.linalg.norm(xc, axis=1)
-            ch = xc / d[:, None]
-            s = np.clip(radii / d, 0.0, 0.999)
-            e1 = np.cross(ch, np.array([0.0, 1.0, 0.0]))
-            e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-            basis = np.stack([e1, np.cross(ch, e1)], axis=2)  # (B, 3, 2)
-            z = xc[:, 2]
-            jac = np.zeros((nb, 2, 3))
-            jac[:, 0, 0] = jac[:, 1, 1] = f / z
-            jac[:, 0, 2] = -f * xc[:, 0] / z**2
-            jac[:, 1, 2] = -f * xc[:, 1] / z**2
-            w = np.linalg.solve(jac @ basis, np.broadcast_to(_DIRS.T, (nb, 2, RAYS)))
-            w /= np.linalg.norm(w, axis=1, keepdims=True)  # (B, 2, R)
-            n = -s[:, None, None] * ch[:, :, None] + np.sqrt(1 - s * s)[:, None, None] * (basis @ w)
-            # limb points (B, 3, R) relative to the ball's centre: behind the face or not
-            behind = height[:, None] + radii[:, None] * np.einsum("bkr,k->br", n, normal)
-            hidden = behind > 0
-            if model.face_half_m is not None:  # past the face's edge nothing hides the limb
-                limb_m = (pts[:, :, None] + radii[:, None, None] * (geom.R1.T @ n)) - position_m[
-                    None, :, None
-                ]
-                mx, my = np.einsum("ki,bkr->ibr", rq[:, :2], limb_m)
-                hidden &= (np.abs(mx) <= model.face_half_m[0]) & (
-                    np.abs(my) <= model.face_half_m[1]
-                )
-            for b in np.flatnonzero(hidden.any(axis=1)):
-                if cut_r[b] <= 0:  # the whole ball behind the face: nothing to fit
-                    use[b] = False
-                    continue
-                qc = cut_pts[b].copy()
-                qc[:, 0] += shift
-                uv = f * qc[:, :2] / qc[:, 2:3] + np.array([P[0, 2], P[1, 2]]) - centre[b]
-                ang = np.unwrap(np.arctan2(uv[:, 1], uv[:, 0]))
-                step = np.diff(ang)
-                if not (np.all(step > 0) or np.all(step < 0)):
-                    use[b, hidden[b]] = False  # the centre is outside the cut: no polar outline
-                    continue
-                rho_cut = np.interp(_ANG, ang, np.linalg.norm(uv, axis=1), period=2 * np.pi)
-                cb = _DIRS @ e_r[b]
-                sb = _DIRS[:, 0] * e_r[b, 1] - _DIRS[:, 1] * e_r[b, 0]
-                rho_limb = 1.0 / np.sqrt((cb / radial[b]) ** 2 + (sb / tangential[b]) ** 2)
-                lift[b] = np.where(hidden[b], rho_limb - rho_cut, 0.0)
-            # a lift beyond a fifth of the radius is no small cut: do not trust the ray
-            use &= np.abs(lift) <= 0.2 * v["r"][cam][:, None]
-        v["l"][cam], v["u"][cam] = lift, use
-    return BallViews(v["c"], v["r"], v["e"], v["s"], v["l"], v["u"])
+        origin = np.stack([xl - height[:, None] * normal] * 2)  # (2, B, 3)
+        origin[..., 0] += shift[:, None]
+        a = np.maximum(cut_r, 1e-6)[None, :, None]
+        cols = np.stack(np.broadcast_arrays(a * u1, a * u2, origin), axis=-1)  # (2, B, 3, 3)
+        kmat = np.zeros((2, 1, 3, 3))
+        kmat[:, 0, 0, 0] = kmat[:, 0, 1, 1] = f
+        kmat[:, 0, :2, 2] = pp
+        kmat[:, 0, 2, 2] = 1.0
+        hinv = np.linalg.inv(kmat @ cols)
+        conic = np.swapaxes(hinv, -1, -2) @ (_UNIT_CIRCLE @ hinv)  # (2, B, 3, 3)
+        ct = np.concatenate([centre, np.ones((2, nb, 1))], axis=-1)  # (2, B, 3)
+        qa = np.einsum("ri,cbij,rj->cbr", _DIRS3, conic, _DIRS3)
+        qb = np.einsum("ri,cbij,cbj->cbr", _DIRS3, conic, ct)
+        qd = np.einsum("cbi,cbij,cbj->cb", ct, conic, ct)[..., None]
+        disc = qb * qb - qa * qd
+        # the silhouette centre inside the cut's image (qd < 0): one crossing ahead on each ray
+        ok = (qd < 0) & (qa > 0) & (disc >= 0) & (cut_r > 0)[None, :, None]
+        rho_cut = (-qb + np.sqrt(np.maximum(disc, 0.0))) / np.where(qa > 0, qa, 1.0)
+        cb = np.einsum("rk,cbk->cbr", _DIRS, e_r)
+        sb = np.einsum("rk,cbk->cbr", _DIRS_PERP, e_r)
+        rho_limb = 1.0 / np.sqrt((cb / radial[..., None]) ** 2 + (sb / tangential[..., None]) ** 2)
+        lift = np.where(hidden & ok, rho_limb - rho_cut, 0.0)
+        use &= ~hidden | ok
+        # a lift beyond a fifth of the radius is no small cut: do not trust the ray
+        use &= np.abs(lift) <= 0.2 * rho[..., None]
+        lift = np.where(use, lift, 0.0)
+    squash = tangential / np.maximum(radial, 1e-9)
+    per_cam = [
+        dict(zip(CAMERAS, arr, strict=True)) for arr in (centre, rho, e_r, squash, lift, use)
+    ]
+    return BallViews(*per_cam)
 
 
 def _bilinear(
     flat: np.ndarray, shape: tuple[int, int, int], b: np.ndarray, x: np.ndarray, y: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Bilinear hue and glare fractions of mask ``b`` of a flattened (B, H, W) stack.
+    """Bilinear hue and glare fractions of mask ``b`` at image points ``x``, ``y``.
 
-    Outside the image both are 0.
+    ``flat`` is one camera's masks with their :data:`PAD` border of :data:`OUT` (a slice of
+    ``MarkerFrame.stack``, flattened), ``shape`` the image masks' ``(B, H, W)``. Points are
+    clipped into the border, so outside the image both fractions are 0 with no bounds test.
     """
     _, h, w = shape
-    x0 = np.floor(x).astype(np.int64)
-    y0 = np.floor(y).astype(np.int64)
+    hp, wp = h + 2 * PAD, w + 2 * PAD
+    x = np.clip(x + PAD, 0.0, wp - 2.0)
+    y = np.clip(y + PAD, 0.0, hp - 2.0)
+    x0 = x.astype(np.intp)  # non-negative: truncation is floor
+    y0 = y.astype(np.intp)
     fx, fy = x - x0, y - y0
+    i00 = (b * hp + y0) * wp + x0
     hue = np.zeros(x.shape, dtype=np.float64)
     glare = np.zeros(x.shape, dtype=np.float64)
-    base = b * (h * w)
-    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)),
-                        (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):  # fmt: skip
-        xi, yi = x0 + dx, y0 + dy
-        inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-        # off-image samples read some other pixel (clamped to the array), then count as 0
-        v = np.take(flat, base + yi * w + xi, mode="clip")
-        hue += wgt * ((v == HUE) & inside)
-        glare += wgt * ((v == GLARE) & inside)
+    for off, wgt in ((0, (1 - fx) * (1 - fy)), (1, fx * (1 - fy)),
+                     (wp, (1 - fx) * fy), (wp + 1, fx * fy)):  # fmt: skip
+        v = flat[i00 + off]
+        hue += wgt * (v == HUE)
+        glare += wgt * (v == GLARE)
     return hue, glare
 
 
@@ -323,11 +339,11 @@ def _recentre(
     cand = c[None, :] + 2.0 * rho * _GRID  # (G, 2)
     pts = cand[:, None, :] + rho * _PATTERN[None, :, :]  # (G, P, 2)
     _, h, w = shape
-    x = np.rint(pts[..., 0]).astype(np.int64)
-    y = np.rint(pts[..., 1]).astype(np.int64)
-    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    v = flat[b * h * w + np.clip(y, 0, h - 1) * w + np.clip(x, 0, w - 1)]
-    hue = (v == HUE) & inside
+    hp, wp = h + 2 * PAD, w + 2 * PAD
+    x = np.clip(pts[..., 0], -PAD, w - 1 + PAD) + (PAD + 0.5)
+    y = np.clip(pts[..., 1], -PAD, h - 1 + PAD) + (PAD + 0.5)
+    v = flat[(b * hp + y.astype(np.intp)) * wp + x.astype(np.intp)]
+    hue = v == HUE  # the border reads OUT: no hue
     n_in = len(_DISC)
     score = hue[:, :n_in].mean(axis=1) - hue[:, n_in:].mean(axis=1)
     best = int(np.argmax(score))
@@ -352,42 +368,59 @@ def measure_balls(
     (from :func:`predict_views`) adds the mounting face's cut and the ellipse's shape; without
     it every ray is used and the outline is taken for a circle.
     """
-    out_c, out_r, out_ok = {}, {}, {}
-    for cam in CAMERAS:
-        shape = frame.masks[cam].shape
-        flat = frame.flat(cam)
-        nb = shape[0]
-        c = np.asarray(centres[cam], dtype=np.float64).reshape(nb, 2)
-        rho = np.asarray(radius[cam], dtype=np.float64).reshape(nb)
-        if views is None:
-            lift, use = np.zeros((nb, RAYS)), np.ones((nb, RAYS), dtype=bool)
-            radial, squash = np.tile([1.0, 0.0], (nb, 1)), np.ones(nb)
-        else:
-            lift, use = views.lift[cam], views.use[cam]
-            radial, squash = views.radial[cam], views.squash[cam]
-        cs, rs, oks = np.zeros((nb, 2)), np.zeros(nb), np.zeros(nb, bool)
-        valid = np.all(np.isfinite(c), axis=1) & np.isfinite(rho) & (rho >= 1.5)
-        idx = np.flatnonzero(valid)
-        if len(idx):
-            fc, fr, ok = _ray_fits(flat, shape, idx, c[idx], rho[idx], lift[idx], use[idx],
-                                   radial[idx], squash[idx], gate, wide=gate > 0.2)  # fmt: skip
-            reach = np.full(len(idx), 0.5)
-            for j in np.flatnonzero(~ok):
-                # the prediction is off the ball: start again from its hue centroid
-                b = int(idx[j])
-                start = _recentre(flat, shape, b, c[b], float(rho[b]))
-                if start is None:
-                    continue
-                one = np.array([b])
-                g = _ray_fits(flat, shape, one, start[None], rho[one], lift[one], use[one],
-                              radial[one], squash[one], 0.35, wide=True)  # fmt: skip
-                fc[j], fr[j], ok[j] = g[0][0], g[1][0], g[2][0]
-                reach[j] = 1.5
-            far = np.linalg.norm(fc - c[idx], axis=1) > reach * rho[idx] + 3
-            ok &= ~far & (0.6 * rho[idx] <= fr) & (fr <= 1.6 * rho[idx])
-            cs[idx[ok]], rs[idx[ok]], oks[idx[ok]] = fc[ok], fr[ok], True
-        out_c[cam], out_r[cam], out_ok[cam] = cs, rs, oks
-    return BallMeasurement(out_c, out_r, out_ok)
+    # both cameras in one batch: row k = camera k // B, ball k % B (as in ``frame.stack``)
+    shape = frame.masks["left"].shape
+    nb = shape[0]
+    flat = frame.stack_flat
+
+    def both(d: dict[str, np.ndarray], tail: tuple[int, ...]) -> np.ndarray:
+        return np.concatenate([np.asarray(d[cam], dtype=np.float64).reshape((nb,) + tail)
+                               for cam in CAMERAS])  # fmt: skip
+
+    c, rho = both(centres, (2,)), both(radius, ())
+    if views is None:
+        lift, use = np.zeros((2 * nb, RAYS)), np.ones((2 * nb, RAYS), dtype=bool)
+        radial, squash = np.tile([1.0, 0.0], (2 * nb, 1)), np.ones(2 * nb)
+    else:
+        lift, radial, squash = (
+            both(views.lift, (RAYS,)),
+            both(views.radial, (2,)),
+            both(views.squash, ()),
+        )
+        use = np.concatenate([views.use[cam] for cam in CAMERAS])
+    cs, rs, oks = np.zeros((2 * nb, 2)), np.zeros(2 * nb), np.zeros(2 * nb, bool)
+    valid = np.all(np.isfinite(c), axis=1) & np.isfinite(rho) & (rho >= 1.5)
+    idx = np.flatnonzero(valid)
+    if len(idx):
+        fc, fr, ok = _ray_fits(flat, shape, idx, c[idx], rho[idx], lift[idx], use[idx],
+                               radial[idx], squash[idx], gate, wide=gate > 0.2)  # fmt: skip
+        reach = np.full(len(idx), 0.5)
+        for j in np.flatnonzero(~ok):
+            # the prediction is off the ball: start again from its hue centroid
+            b = int(idx[j])
+            start = _recentre(flat, shape, b, c[b], float(rho[b]))
+            if start is None:
+                continue
+            one = np.array([b])
+            g = _ray_fits(flat, shape, one, start[None], rho[one], lift[one], use[one],
+                          radial[one], squash[one], 0.35, wide=True)  # fmt: skip
+            fc[j], fr[j], ok[j] = g[0][0], g[1][0], g[2][0]
+            reach[j] = 1.5
+        far = np.linalg.norm(fc - c[idx], axis=1) > reach * rho[idx] + 3
+        ok &= ~far & (0.6 * rho[idx] <= fr) & (fr <= 1.6 * rho[idx])
+        cs[idx[ok]], rs[idx[ok]], oks[idx[ok]] = fc[ok], fr[ok], True
+    split = {cam: slice(i * nb, (i + 1) * nb) for i, cam in enumerate(CAMERAS)}
+    return BallMeasurement(
+        {cam: cs[k] for cam, k in split.items()},
+        {cam: rs[k] for cam, k in split.items()},
+        {cam: oks[k] for cam, k in split.items()},
+    )
+
+
+#: numerical Jacobian of the GN: the pose and six small steps (m, rad)
+_EPS = 1e-4
+_DELTAS = np.vstack([np.zeros(6), np.eye(6) * _EPS])  # (7, 6)
+_DELTA_Q = quat_from_rotvec(_DELTAS[:, 3:])
 
 
 def _centres(
@@ -414,7 +447,7 @@ def refine_pose(
     model: MarkerModel,
     geom: StereoGeometry,
     rounds: int = 2,
-    gn_iterations: int = 3,
+    gn_iterations: int = 2,
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """A refined pose and the RMS pixel residual of the measured ball centres after it.
 
@@ -428,7 +461,9 @@ def refine_pose(
     sigma = np.array([PRIOR_POS_M] * 3 + [PRIOR_ROT_RAD] * 3) * max(pos0[2], 0.1) / 0.6
     sigma[3:] = PRIOR_ROT_RAD
     for i in range(rounds):
-        views = predict_views(pos, q, model, geom)
+        # the first round only has to bring the GA's pose within the tight gate: the face's cut
+        # (tenths of a pixel) matters from the second
+        views = predict_views(pos, q, model, geom, with_face=i == rounds - 1)
         meas = measure_balls(
             frame, views.centres, views.radius, gate=0.35 if i == 0 else 0.12, views=views
         )
@@ -438,13 +473,11 @@ def refine_pose(
             return None
         target = np.stack([meas.centres[c] for c in CAMERAS])  # (2, B, 2)
         for _ in range(gn_iterations):
-            eps = np.array([1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4])
-            deltas = np.vstack([np.zeros(6), np.diag(eps)])  # (7, 6)
-            cand_p = pos[None] + deltas[:, :3]
-            cand_q = normalize_quat(quat_multiply(quat_from_rotvec(deltas[:, 3:]), q[None]))
+            cand_p = pos[None] + _DELTAS[:, :3]
+            cand_q = quat_multiply(_DELTA_Q, q[None])  # unit times unit: still unit
             pred = _centres(cand_p, cand_q, model, geom)  # (7, 2, B, 2)
             r_meas = (pred[0] - target)[ok].ravel()  # (M,)
-            j_meas = ((pred[1:] - pred[0][None])[:, ok].reshape(6, -1) / eps[:, None]).T
+            j_meas = ((pred[1:] - pred[0][None])[:, ok].reshape(6, -1) / _EPS).T
             r_prior = np.concatenate([pos - pos0, _rotvec(quat_multiply(q, q0_conj))]) / sigma
             r0 = np.concatenate([r_meas, r_prior])
             jac = np.vstack([j_meas, np.diag(1.0 / sigma)])
@@ -455,7 +488,8 @@ def refine_pose(
             step[3:] = np.clip(step[3:], -0.1, 0.1)
             pos = pos + step[:3]
             q = normalize_quat(quat_multiply(quat_from_rotvec(step[3:]), q))
-            if np.abs(step[:3]).max() < 1e-6 and np.abs(step[3:]).max() < 1e-5:
+            # converged: steps of 5 um and 10 urad change no figure this finish is judged by
+            if np.abs(step[:3]).max() < 5e-6 and np.abs(step[3:]).max() < 1e-5:
                 break
     pred = _centres(pos[None], q[None], model, geom)[0]
     rms = float(np.sqrt(np.mean(np.sum((pred - target)[ok] ** 2, axis=-1))))

@@ -27,7 +27,6 @@ import numpy as np
 from cormorant.clock import Clock
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
-    HUE,
     Fitness,
     HueGates,
     MarkerFrame,
@@ -43,6 +42,9 @@ from cormorant.perception.marker_pose import (
     random_quat_near_identity,
 )
 from cormorant.perception.marker_refine import refine_pose
+
+#: immigrants drawn at a time (about 10 generations' worth while tracking)
+_POOL = 64
 
 
 class _PerfClock:
@@ -117,6 +119,7 @@ class RMGA:
         self.fit = np.full(n, -1.0)
         self.lost = self.cfg.lost_frames  # start as lost: the first frame searches everywhere
         self.frames = 0
+        self._pool: tuple[np.ndarray, np.ndarray, MarkerFrame] | None = None
 
     # -- population ---------------------------------------------------------------------------
     def seed(self, n: int, frame: MarkerFrame | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -139,19 +142,29 @@ class RMGA:
         if frame is not None:
             nb = len(self.model.spheres)
             fb = f * self.geom.baseline_m
-            for i in range(n // 2, n):
-                b = int(self.rng.integers(nb))
+            first = n // 2
+            which = self.rng.integers(nb, size=n - first)
+            pick = self.rng.random((n - first, 5))
+            for b in range(nb):  # vectorised over the individuals drawn onto ball b
+                sel = np.flatnonzero(which == b)
                 pix = frame.hue_pixels("left", b)
-                if len(pix) == 0:
+                if len(sel) == 0 or len(pix) == 0:
                     continue
-                k = int(pix[self.rng.integers(len(pix))])
-                row, col = divmod(k, w)
-                u[i], v[i] = col + self.rng.random(), row + self.rng.random()
-                right = np.flatnonzero(frame.masks["right"][b, row, :col] == HUE)
-                if len(right):
-                    d = u[i] - (right[self.rng.integers(len(right))] + self.rng.random())
-                    z[i] = np.clip(fb / max(d, 0.5), self.lo[2], self.hi[2])
+                r = pick[sel]
+                k = pix[(r[:, 0] * len(pix)).astype(np.intp)]
+                row, col = np.divmod(k, w)
+                i = first + sel
+                u[i], v[i] = col + r[:, 1], row + r[:, 2]
                 ball[i] = b
+                # a pixel of the same hue on the same row of the right image, left of it (the
+                # epipolar line of a rectified pair): ``hue_pixels`` are sorted row-major
+                right = frame.hue_pixels("right", b)
+                lo = np.searchsorted(right, row * w)
+                hi = np.searchsorted(right, row * w + col)
+                has = hi > lo
+                j = np.minimum(lo + (r[:, 3] * (hi - lo)).astype(np.intp), len(right) - 1)
+                d = u[i] - (right[j] - row * w + r[:, 4]) if len(right) else np.zeros(len(i))
+                z[i] = np.where(has, np.clip(fb / np.maximum(d, 0.5), self.lo[2], self.hi[2]), z[i])
         xr = np.stack([(u - cx) / f * z, (v - cy) / f * z, z], axis=1)
         centre = xr @ self.geom.R1  # rectified -> left optical frame
         # where the drawn point is a ball's centre, the marker origin sits back from it
@@ -161,6 +174,16 @@ class RMGA:
             r = quat_to_rot(quat[sel])
             offs[sel] = np.einsum("nij,nj->ni", r, self.model.positions_m[ball[sel]])
         return np.clip(centre - offs, self.lo, self.hi), quat
+
+    def _immigrants(self, k: int, frame: MarkerFrame) -> tuple[np.ndarray, np.ndarray]:
+        """``k`` fresh individuals for this frame: :meth:`seed` draws them in batches per frame
+        (one call instead of one a generation; each is still used once)."""
+        pool = self._pool
+        if pool is None or pool[2] is not frame or len(pool[0]) < k:
+            pos, quat = self.seed(max(k, _POOL), frame)
+            pool = (pos, quat, frame)
+        self._pool = (pool[0][k:], pool[1][k:], frame)
+        return pool[0][:k], pool[1][:k]
 
     def _clip(self, pos: np.ndarray) -> np.ndarray:
         return np.clip(pos, self.lo, self.hi)
@@ -193,7 +216,7 @@ class RMGA:
         sig_p = cfg.mutation_position_m * scale * depth
         c_pos = c_pos + rng.normal(size=(n_child, 3)) * sig_p[:, None] * np.array([1, 1, 2.5])
         c_quat = perturb_quat(c_quat, np.radians(cfg.mutation_rotation_deg) * scale, rng)
-        i_pos, i_quat = self.seed(n_imm, frame)
+        i_pos, i_quat = self._immigrants(n_imm, frame)
         new_pos = np.vstack([self._clip(c_pos), i_pos])
         new_quat = np.vstack([c_quat, i_quat])
         new_fit = self.fitness(frame, new_pos, new_quat)
