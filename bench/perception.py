@@ -32,6 +32,7 @@ CONDITIONS: dict[str, tuple[str, dict, bool]] = {
     "turbid": ("uaav-turbid", {}, True),
     "bubbles": ("uaav-bubbles", {}, True),
     "gear under net": ("uaav-nominal", {"net__enabled": True}, True),
+    "held by the jaws": ("uaav-nominal", {}, True),
     "fishing net only": ("uaav-net", {}, False),
     "debris only": ("uaav-debris", {}, False),
 }
@@ -111,7 +112,19 @@ def settle(w, gear: bool) -> None:
             w.step(0.005)
 
 
-def frame_of(scenario: str, overrides: dict, seed: int, gear: bool, rng=None):
+HELD = "held by the jaws"  # the clamp closes onto the landed gear and holds it
+
+
+def hold(w) -> None:
+    """Close the jaws onto the landed gear (as the service does) and let them hold it."""
+    from cormorant.msgs.types import ClampCmd
+
+    w.clamp_command(ClampCmd(stamp=w.t, action="close", target_gap_m=0.05, max_load_n=20.0))
+    for _ in range(1200):  # 6 s
+        w.step(0.005)
+
+
+def frame_of(scenario: str, overrides: dict, seed: int, gear: bool, rng=None, held=False):
     """A rendered pair of one seeded world; with ``rng``, a random valid landing."""
     from cormorant.sim import make_world
 
@@ -123,6 +136,8 @@ def frame_of(scenario: str, overrides: dict, seed: int, gear: bool, rng=None):
         settle(w, gear)
         if not gear or rng is None or gear_placement_ok(w):
             break
+    if held:
+        hold(w)
     left, right = w.render_stereo()
     return w, left, right
 
@@ -137,11 +152,12 @@ def run(frames: int, seed: int) -> dict[str, Row]:
         row = rows.setdefault(name, Row())
         rng = np.random.default_rng(seed * 1000 + zlib.crc32(name.encode()) % 1000)
         for k in range(frames):
-            w, left, right = frame_of(scenario, over, seed + k, gear, rng)
+            w, left, right = frame_of(scenario, over, seed + k, gear, rng, held=name == HELD)
             key = id(type(w))
             if key not in pipes:
                 pipes[key] = GearPipeline(w.calibration)
             pipe = pipes[key]
+            pipe.set_jaw_gap(w.clamp_status().gap_m)  # what the node hears on the bus
             pipe.process(left, right)  # warm (first-call allocations)
             fr = pipe.process(left, right)
             lr, rr = pipe.stereo.rectify(left, right)

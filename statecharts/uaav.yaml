@@ -115,8 +115,6 @@ statechart:
             transitions:
               - event: gear
                 action: start_timer('vision_timeout', 'vision_lost_s')
-              - event: gear_occluded
-                action: start_timer('vision_timeout', 'vision_lost_s')
               - event: vision_timeout
                 target: emergency
                 action: declare_emergency('vision lost while locked')

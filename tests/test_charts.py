@@ -390,24 +390,26 @@ def test_bad_chart_files_give_one_line_errors(tmp_path: Path) -> None:
         load_chart("uaav", tmp_path)
 
 
-def test_locked_gear_occluded_by_the_jaws_still_counts_as_seen(uaav) -> None:  # type: ignore[no-untyped-def]
+def test_locked_gear_must_stay_seen_a_rejected_view_is_not_the_gear(uaav) -> None:  # type: ignore[no-untyped-def]
+    """While locked, T_v is restarted only by a detected gear: a big structure that breaks the
+    priors (what the jaws and skids looked like before the pipeline left the jaws out) is not
+    the held gear."""
     svc, clk, out = uaav
     land_and_lock(svc, clk)
     t_v = Settings().charts.vision_lost_s
-    occluded = GearResult(stamp=0.0, detected=False, points=5000, rejected="breaks the priors")
     for _ in range(3):
         clk.advance(t_v * 0.6)
-        svc.handle(occluded)
+        svc.handle(gear())
         svc.tick()
     assert svc.leaf == "locked"
-    empty_view = GearResult(stamp=0.0, detected=False, points=40, rejected="nothing there")
+    rejected = GearResult(stamp=0.0, detected=False, points=5000, rejected="breaks the priors")
     for _ in range(2):
         clk.advance(t_v * 0.6)
-        svc.handle(empty_view)
+        svc.handle(rejected)
         svc.tick()
     assert svc.leaf == "emergency"
-    # and an occluded view never confirms a close
+    # and a rejected view never confirms a close
     assert svc.command(op("reset")).accepted
-    svc.handle(occluded)
+    svc.handle(rejected)
     svc.handle(tactile("contact", state="contact"))
     assert svc.leaf == "approach"

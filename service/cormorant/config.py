@@ -111,6 +111,10 @@ class ClampConfig(BaseModel):
     max_load_n: float = Field(40.0, gt=0, description="jaw load never to exceed, newtons")
     stall_load_n: float = Field(60.0, gt=0, description="load at which the stepper stalls, N")
     squeeze_m: float = Field(0.002, ge=0, description="closure beyond the measured gear width")
+    jaw_thickness_m: float = Field(
+        0.03, gt=0, description="jaw thickness across the gap (x), metres; jaws span y = +-l_m"
+    )
+    jaw_height_m: float = Field(0.045, gt=0, description="jaw height above the deck, metres")
 
 
 class GearConfig(BaseModel):
@@ -171,6 +175,12 @@ class GearConfig(BaseModel):
     radius_tol_m: float = Field(0.004, gt=0, description="prior: skid radii equal within, m")
     symmetry_tol_m: float = Field(
         0.04, gt=0, description="prior: skid mid-points level along the skids within, metres"
+    )
+    jaw_margin_m: float = Field(
+        0.001,
+        ge=0,
+        description="points this close to a jaw (known from the clamp status gap and the "
+        "platform pose) are left out of the gear fit, metres",
     )
     skid_ends: Literal["round", "flat"] = Field(
         "round",
@@ -304,12 +314,6 @@ class ChartsConfig(BaseModel):
     charts_dir: Path | None = Field(None, description="folder of chart files; None = shipped")
     vision_lost_s: float = Field(
         3.0, gt=0, description="T_v: no gear seen this long while locked = emergency, seconds"
-    )
-    locked_min_points: int = Field(
-        1000,
-        ge=1,
-        description="while locked, a rejected gear result with this many points counts as the "
-        "held gear seen (the jaws occlude the skids), points",
     )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"

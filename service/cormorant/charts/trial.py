@@ -332,6 +332,7 @@ class TrialRunner:
     def _gear_result(self, now: float) -> GearResult:
         if self.gear is not None:
             left, right = self.world.render_stereo()
+            self.gear.set_jaw_gap(self.world.clamp_status().gap_m)  # as the node hears it
             res = self.gear.process(left, right, now).result
             res.stamp = now
             return res

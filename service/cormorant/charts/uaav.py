@@ -68,10 +68,6 @@ class UaavLogic(ChartLogic):
     # -- inputs: messages to filtered chart events ------------------------------------------------
     def on_gear(self, msg: GearResult) -> list[str]:
         if not msg.detected:
-            # the jaws occlude the skids once they hold them: a structure of gear size in the
-            # view still counts as the held gear (not as a new confirmation to close)
-            if self.active("locked") and msg.points >= self.settings.charts.locked_min_points:
-                return ["gear_occluded"]
             return []
         self.gear, self.gear_t = msg, self.now()
         return ["gear"]

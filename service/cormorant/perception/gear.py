@@ -779,6 +779,42 @@ def _cap_reach(end_m: np.ndarray, outward: np.ndarray) -> float:
     return 1.0 if c <= 0.0 else float(np.sqrt(max(0.0, 1.0 - c * c)))
 
 
+def _along_extent(
+    P: np.ndarray,
+    side: np.ndarray,
+    c: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    spacing: float,
+    rad: float,
+    cfg: GearConfig,
+) -> tuple[float, float | None]:
+    """(offset of the gear's centre along u from c, skid length): from each skid's seen ends.
+
+    The middle of each skid's seen extent, averaged over the two (the gear is symmetric).
+    Pixels sample the near part of a skid far more densely than the far part, so quantiles or
+    means along the axis are pulled towards the camera; the extreme points (the mean of the few
+    outermost, after the outlier removal) are not. Round ends: see :func:`_cap_reach`.
+    """
+    t = (P - c) @ u
+    mids, lengths = [], []
+    for sel, sv in ((~side, -0.5), (side, 0.5)):
+        ts = np.sort(t[sel])
+        if ts.size <= 20:
+            continue
+        k = max(3, ts.size // 400)
+        lo, hi = float(ts[:k].mean()), float(ts[-k:].mean())
+        if cfg.skid_ends == "round":
+            axis_pt = c + sv * spacing * v
+            lo -= rad * (1.0 - _cap_reach(axis_pt + lo * u, -u))
+            hi += rad * (1.0 - _cap_reach(axis_pt + hi * u, u))
+        mids.append(0.5 * (lo + hi))
+        lengths.append(hi - lo)
+    if not mids:
+        return 0.0, None
+    return float(np.mean(mids)), float(np.mean(lengths))
+
+
 def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     a, b = sk
     u0 = a.u if float(a.u @ b.u) > 0 else -a.u
@@ -830,26 +866,8 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     )
     inl = np.abs(r) < max(3.0 * scale, 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2)))
-    # centre along the skids: the middle of each skid's seen extent, averaged over the two (the
-    # gear is symmetric). Pixels sample the near part of a skid far more densely than the far
-    # part, so quantiles or means along the axis are pulled towards the camera; the extreme
-    # points (after the outlier removal, the mean of the few outermost) are not.
-    Pi, si = P[inl], side[inl]
-    t = (Pi - c) @ u
-    mids, lengths = [], []
-    for sel, sv in ((~si, -0.5), (si, 0.5)):
-        ts = np.sort(t[sel])
-        if ts.size <= 20:
-            continue
-        k = max(3, ts.size // 400)
-        lo, hi = float(ts[:k].mean()), float(ts[-k:].mean())
-        if cfg.skid_ends == "round":
-            axis_pt = c + sv * s * v
-            lo -= rad * (1.0 - _cap_reach(axis_pt + lo * u, -u))
-            hi += rad * (1.0 - _cap_reach(axis_pt + hi * u, u))
-        mids.append(0.5 * (lo + hi))
-        lengths.append(hi - lo)
-    c = c + u * float(np.mean(mids)) if mids else c
+    along, length = _along_extent(P[inl], side[inl], c, u, v, float(s), rad, cfg)
+    c = c + u * along
     return GearFit(
         True,
         center_m=c,
@@ -858,7 +876,7 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
         radius_m=rad,
         fit_rmse_m=rmse,
         points=int(inl.sum()),
-        length_m=float(np.mean(lengths)) if lengths else None,
+        length_m=length,
         inliers=P[inl],
         across=v,
     )

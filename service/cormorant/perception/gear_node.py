@@ -4,7 +4,9 @@ Only the newest stereo pair is processed: a pair that arrives while the worker i
 the waiting one (counted in ``dropped``), so the output never lags behind the camera by more
 than one frame, whatever the load. Every processed pair gives one ``GearResult`` (with the pair's
 stamp in ``frame_stamp`` and the processing time in ``ms``); the fitted points go out decimated
-on ``perception/gear/cloud`` at most ``GearConfig.cloud_rate_hz`` times a second.
+on ``perception/gear/cloud`` at most ``GearConfig.cloud_rate_hz`` times a second. The node
+also follows ``actuator/clamp/status``: the measured jaw gap lets the pipeline leave the jaws'
+own points out of the fit (otherwise a held gear merges with the jaws holding it).
 
 Calibration: the one given, else ``drivers.calibration``, else (simulated camera) the
 simulator's camera of the configured scenario, else an ideal 640x480 rig.
@@ -17,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cormorant.bus.keys import GEAR, GEAR_CLOUD
+from cormorant.bus.keys import CLAMP_STATUS, GEAR, GEAR_CLOUD
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
-from cormorant.msgs.types import GearResult, PointCloud
+from cormorant.msgs.types import ClampStatus, GearResult, PointCloud
 from cormorant.perception.calibration import CalibrationError, StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline
 from cormorant.perception.newest_frame import NewestFrameWorker
@@ -94,8 +96,15 @@ class GearNode:
 
     def start(self) -> None:
         self._worker.start(
-            lambda: [self.bus.subscribe_stereo(self._on_pair), self.bus.declare_alive(LIVELINESS)]
+            lambda: [
+                self.bus.subscribe(CLAMP_STATUS, ClampStatus, self._on_clamp),
+                self.bus.subscribe_stereo(self._on_pair),
+                self.bus.declare_alive(LIVELINESS),
+            ]
         )
+
+    def _on_clamp(self, st: ClampStatus) -> None:
+        self.pipeline.set_jaw_gap(st.gap_m)
 
     def close(self) -> None:
         self._worker.close(timeout_s=5.0)

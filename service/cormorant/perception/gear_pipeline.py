@@ -64,6 +64,8 @@ class GearPipeline:
         self._cam_R_rect = calibration.rectification.R1.T.copy()
         self.geometry = ClampGeometry.from_config(self.clamp)
         self._rng = np.random.default_rng(0)
+        #: the jaw gap from ``actuator/clamp/status`` (metres), None = not known
+        self.jaw_gap_m: float | None = None
         self._calib_deck = _calibrated_deck(calibration, self.stereo.K, self.stereo.fb)
         self._calib_deck_failed = False
 
@@ -102,7 +104,7 @@ class GearPipeline:
         depth = self.stereo.compute(left, right)
         t1 = time.perf_counter()
         ms["depth"] = (t1 - t0) * 1000.0
-        m3 = self.source_3d(depth)
+        m3 = self.source_3d(depth, exclude=lambda raw: self._in_jaws(depth, raw))
         self._next_band(depth)
         t2 = time.perf_counter()
         ms["mask_3d"] = (t2 - t1) * 1000.0
@@ -111,6 +113,9 @@ class GearPipeline:
         ms["mask_2d"] = (t3 - t2) * 1000.0
         fused = fuse(m2, m3, cfg.tau)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
+        jaws = self._in_jaws(depth, mask)
+        if jaws is not None:
+            mask &= ~jaws
         xyz = _xyz_image(depth, mask)
         keep = grid_sor(
             xyz,
@@ -142,6 +147,38 @@ class GearPipeline:
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0
         return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms)
+
+    def set_jaw_gap(self, gap_m: float | None) -> None:
+        """The measured jaw gap (metres), so the jaws' own points are left out of the fit."""
+        self.jaw_gap_m = gap_m
+
+    def _in_jaws(self, depth: DepthFrame, pixels: np.ndarray) -> np.ndarray | None:
+        """Which of ``pixels`` (H, W bool) show a point inside a jaw (``jaw_margin_m`` around
+        its box); None when the jaws are not known.
+
+        The jaws stand on the deck beside the skids and hold them once locked: left in, the two
+        merge into one structure that breaks the gear priors. Their boxes come from the
+        calibration's platform pose, the measured gap and the jaw size in ``ClampConfig``.
+        """
+        T = self.calibration.platform_T_camera
+        if T is None or self.jaw_gap_m is None:
+            return None
+        c, m = self.clamp, self.cfg.jaw_margin_m
+        out = np.zeros(pixels.shape, bool)
+        sel = pixels & np.isfinite(depth.depth_m)
+        if not sel.any():
+            return out
+        R = T[:3, :3] @ self._cam_R_rect  # rectified camera -> platform
+        P = back_project(depth.depth_m, sel, depth.K) @ R.T + T[:3, 3]
+        ax = np.abs(P[:, 0])
+        inside = (
+            (ax >= 0.5 * self.jaw_gap_m - m)
+            & (ax <= 0.5 * self.jaw_gap_m + c.jaw_thickness_m + m)
+            & (np.abs(P[:, 1]) <= c.l_m + m)
+            & (P[:, 2] <= c.jaw_height_m + m)
+        )
+        out[sel] = inside  # back_project keeps the row-major order of sel
+        return out
 
     def _result(self, fit: GearFit, stamp: float) -> GearResult:
         if not fit.detected:

@@ -35,8 +35,6 @@ from cormorant.sim.effects import Bubbles, DriftingNet, MarineSnow
 from cormorant.sim.render import Box, Capsule, Plane, Scene, StereoRenderer, WaterOptics
 from cormorant.sim.scenarios import CameraConfig, Scenario
 
-JAW_THICK_M = 0.03
-JAW_HEIGHT_M = 0.045
 GONE_HEIGHT_M = 0.5
 MAX_DT_S = 0.005  # the physics step never exceeds 5 ms
 
@@ -428,12 +426,13 @@ class UaavWorld:
     def scene(self) -> Scene:
         sc = Scene(planes=self.planes)
         half_gap = self.clamp.gap_m / 2
-        jaw_half = (JAW_THICK_M / 2, self.cfg.l_m, JAW_HEIGHT_M / 2)
+        thick, height = self.cfg.jaw_thickness_m, self.cfg.jaw_height_m
+        jaw_half = (thick / 2, self.cfg.l_m, height / 2)
         for side in (-1.0, 1.0):
-            cx = side * (half_gap + JAW_THICK_M / 2)
+            cx = side * (half_gap + thick / 2)
             sc.background.append(
                 Box(
-                    g.pose(t=(cx, 0.0, JAW_HEIGHT_M / 2)),
+                    g.pose(t=(cx, 0.0, height / 2)),
                     jaw_half,
                     (40.0, 125.0, 225.0),
                     self.jaw_detail,

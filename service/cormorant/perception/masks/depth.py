@@ -11,6 +11,7 @@ is then refined by least squares on its inliers. Its 3D form follows from ``Z d 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -130,7 +131,14 @@ class DepthMaskSource:
         self.plane: Plane | None = None
         self.height: np.ndarray | None = None
 
-    def __call__(self, frame: DepthFrame) -> list[InstanceMask]:
+    def __call__(
+        self,
+        frame: DepthFrame,
+        exclude: Callable[[np.ndarray], np.ndarray | None] | None = None,
+    ) -> list[InstanceMask]:
+        """Instances above the plane. ``exclude`` maps the candidate pixels (H, W bool) to
+        those known to be something else (the jaws): kept out of the instances, not out of the
+        plane fit."""
         self.plane = fit_platform_plane(frame, self.plane_tol_px, prior=self.plane)
         if self.plane is None:
             self.height = None
@@ -139,6 +147,10 @@ class DepthMaskSource:
         self.height = hm
         with np.errstate(invalid="ignore"):
             raw = (hm > self.height_min_m) & (hm < self.height_max_m)
+        if exclude is not None:
+            known = exclude(raw)
+            if known is not None:
+                raw &= ~known
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         binary = cv2.morphologyEx(raw.astype(np.uint8), cv2.MORPH_OPEN, k)
         valid = frame.valid
