@@ -149,9 +149,9 @@ def run_cell(model, cal, geom, condition, dist, frames, warm, gens, seed):
         p, q = sway(t, base_p, base_q)
         ms.step_bubbles(FRAME_S * 3, dist)
         left, right = renderer.render(np.eye(4), ms.scene(p, q))
-        frame = prepare_frame(left, right, geom, model, gates, stamp=t)
-        eg = ga.track(frame)
-        eb = blob.track(frame)
+        # RM-GA prepares only around the marker it holds; the baseline needs the whole image
+        eg = ga.track(ga.prepare(left, right, gates, stamp=t))
+        eb = blob.track(prepare_frame(left, right, geom, model, gates, stamp=t))
         if k < warm:
             continue
         for key, e in (("ga", eg), ("bl", eb)):
@@ -195,36 +195,45 @@ def timing(model, cal, geom, n=60):
     gates = HueGates.of(cfg)
     ga = RMGA(model, geom, cfg)
     blob = BlobBaseline(model, geom, cfg)
-    prep, gen, fin, base = [], [], [], []
+    prep, full, gen, fin, base = [], [], [], [], []
     for left, right in pairs:
         c0 = time.thread_time()
-        frame = prepare_frame(left, right, geom, model, gates)
+        frame = ga.prepare(left, right, gates)  # around the held marker (whole image at first)
         c1 = time.thread_time()
         ga.fit = ga.fitness(frame, ga.pos, ga.quat)
         for _ in range(12):
             ga._generation(frame)
         c2 = time.thread_time()
         best = int(np.argmax(ga.fit))
-        refine_pose(frame, ga.pos[best], ga.quat[best], model, geom)
+        r = refine_pose(frame, ga.pos[best], ga.quat[best], model, geom)
         c3 = time.thread_time()
-        blob.track(frame)
+        whole = prepare_frame(left, right, geom, model, gates)
         c4 = time.thread_time()
+        blob.track(whole)
+        c5 = time.thread_time()
+        # hold the pose as track() would, so the next frame is prepared around it
+        held = (r[0], r[1]) if r is not None else (ga.pos[best], ga.quat[best])
+        ga._held, ga.lost = held, 0
         prep.append(c1 - c0)
         gen.append((c2 - c1) / 12)
         fin.append(c3 - c2)
-        base.append(c4 - c3 + (c1 - c0))
+        full.append(c4 - c3)
+        base.append(c5 - c3)
     # the node's way: wall-clock time box, on this (shared) machine
     node_cfg = MarkerConfig()
     node_ga = RMGA(model, geom, node_cfg)
     gens, wall = [], []
     for left, right in pairs:
         t0 = time.perf_counter()
-        frame = prepare_frame(left, right, geom, model, gates)
+        frame = node_ga.prepare(left, right, gates)
         budget = max(0.002, FRAME_S - (time.perf_counter() - t0) - FINISH_RESERVE_S)
         e = node_ga.track(frame, budget_s=min(budget, node_cfg.time_box_s))
         wall.append(time.perf_counter() - t0)
         gens.append(e.generations)
-    ms_ = {k: 1000 * np.median(v) for k, v in (("prep", prep), ("gen", gen), ("fin", fin))}
+    ms_ = {
+        k: 1000 * np.median(v[1:])  # the first frame prepares the whole image: left out
+        for k, v in (("prep", prep), ("full", full), ("gen", gen), ("fin", fin))
+    }
     return ms_, 1000 * np.median(base), np.array(gens), 1000 * np.array(wall)
 
 
@@ -258,7 +267,7 @@ def docking_run(model, gens: int, seconds: float, seed: int = 1):
             world.step(FRAME_S / steps)
         now = world.t
         left, right = world.render_stereo()
-        est = ga.track(prepare_frame(left, right, geom, model, gates, stamp=now))
+        est = ga.track(ga.prepare(left, right, gates, stamp=now))
         tr = world.truth()
         p, q = np.array(tr.marker_position_m), np.array(tr.marker_quaternion_xyzw)
         pe, re = errors(est, p, q)
@@ -304,7 +313,10 @@ def main() -> None:
     frame_ms = cpu["prep"] + gens * cpu["gen"] + cpu["fin"]
     fit_gens = int((33.3 - cpu["prep"] - cpu["fin"]) / cpu["gen"])
     print("\n## time per frame on one core (CPU time of the tracking thread, medians)")
-    print(f"image preparation (rectify, HSV, masks)  {cpu['prep']:.1f} ms")
+    print(
+        f"image preparation (rectify, HSV, masks) around the held marker {cpu['prep']:.1f} ms, "
+        f"whole image {cpu['full']:.1f} ms"
+    )
     print(f"one generation (population {MarkerConfig().population})          {cpu['gen']:.2f} ms")
     print(f"sub-pixel finish                         {cpu['fin']:.1f} ms")
     print(

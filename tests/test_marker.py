@@ -14,6 +14,7 @@ from cormorant.perception.marker_fitness import (
     inner_pattern,
     outer_pattern,
     prepare_frame,
+    project_model,
 )
 from cormorant.perception.marker_model import (
     MarkerModelError,
@@ -202,6 +203,39 @@ def test_rmga_converges_from_scratch_and_tracks_a_moving_marker() -> None:
     assert first_detected is not None and first_detected <= 3
     assert max(pos_err) < 2.0 and max(rot_err) < 0.5
     assert est.generations == 12
+
+
+def test_tracker_prepares_only_around_the_marker_it_holds() -> None:
+    """While the marker is held, the next frame's masks are made only in a window around it
+    (the same masks as the whole-image preparation there, none elsewhere) and tracking is as
+    good; nothing held (the start, a reset) means the whole image."""
+    from cormorant.perception.marker_fitness import NONE
+
+    ga = RMGA(MODEL, GEOM, MarkerConfig(generations_per_frame=12, seed=3))
+    assert ga.roi() is None
+    left, right = render_marker_pair(CAL, MODEL, TRUE_P, TRUE_Q, noise_sigma=2, seed=1)
+    for _ in range(5):
+        est = ga.track(ga.prepare(left, right))
+    assert est.detected
+    roi = ga.roi()
+    assert roi is not None
+    whole = prepare_frame(left, right, GEOM, MODEL)
+    frame = ga.prepare(left, right)
+    truth = project_model(TRUE_P[None], TRUE_Q[None], MODEL, GEOM)
+    for cam in ("left", "right"):
+        x0, y0, x1, y1 = roi[cam]
+        assert (x1 - x0) * (y1 - y0) < 0.3 * 640 * 480
+        for (u, v), r in zip(truth.centres[cam][0], truth.radius[cam][0], strict=True):
+            assert x0 < u - 2 * r and u + 2 * r < x1 and y0 < v - 2 * r and v + 2 * r < y1
+        inside = frame.masks[cam][:, y0:y1, x0:x1]
+        assert np.array_equal(inside, whole.masks[cam][:, y0:y1, x0:x1])
+        outside = frame.masks[cam].copy()
+        outside[:, y0:y1, x0:x1] = NONE
+        assert not outside.any()
+    est = ga.track(frame)
+    assert est.detected and errors(est, TRUE_P, TRUE_Q)[0] < 2.0
+    ga.reset()
+    assert ga.roi() is None
 
 
 def test_rmga_recovers_after_the_marker_is_lost() -> None:

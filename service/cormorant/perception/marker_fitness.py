@@ -159,14 +159,17 @@ def hue_masks(
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3:
         raise ValueError("marker matching needs colour (BGR) images")
-    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    hue, sat, val = cv2.split(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV))
     s_min = int(round(gates.min_saturation * 255))
-    gate = cv2.inRange(hsv, (0, s_min, int(round(gates.min_value * 255))), (255, 255, 255))
+    v_min = int(round(gates.min_value * 255))
     v_glare = int(round(gates.glare_value * 255))
-    glare = cv2.inRange(hsv, (0, 0, v_glare), (255, max(s_min - 1, 0), 255))
-    # a glare pixel never passes the saturation gate, so it is 255 before the subtraction
-    code = cv2.bitwise_or(cv2.extractChannel(hsv, 0), cv2.bitwise_not(gate))
-    code = cv2.subtract(code, cv2.bitwise_and(glare, 255 - _GLARE_CODE))
+    # thresholds on single channels (SIMD) rather than inRange on three
+    _, grey = cv2.threshold(sat, s_min - 1, 255, cv2.THRESH_BINARY_INV)  # s < s_min
+    _, dark = cv2.threshold(val, v_min - 1, 255, cv2.THRESH_BINARY_INV)  # v < v_min
+    _, bright = cv2.threshold(val, v_glare - 1, 255 - _GLARE_CODE, cv2.THRESH_BINARY)
+    code = cv2.bitwise_or(hue, cv2.bitwise_or(grey, dark))  # 255 where there is no hue
+    # glare: bright and grey, so 255 before the subtraction
+    code = cv2.subtract(code, cv2.bitwise_and(bright, grey))
     if out is None:
         out = np.empty((len(model.spheres),) + code.shape, dtype=np.uint8)
     for b, sph in enumerate(model.spheres):
@@ -230,6 +233,10 @@ class MarkerFrame:
         return f
 
 
+#: a region of interest per camera: (x0, y0, x1, y1) pixels, x1 and y1 exclusive
+Roi = dict[str, tuple[int, int, int, int]]
+
+
 def prepare_frame(
     left: np.ndarray,
     right: np.ndarray,
@@ -237,22 +244,39 @@ def prepare_frame(
     model: MarkerModel,
     gates: HueGates | None = None,
     stamp: float = 0.0,
+    roi: Roi | None = None,
 ) -> MarkerFrame:
-    """Rectify a raw pair (once) and build the hue masks every candidate will be scored on."""
+    """Rectify a raw pair (once) and build the hue masks every candidate will be scored on.
+
+    With ``roi`` (a tracker's window around the marker it holds, :meth:`RMGA.roi`) the masks are
+    made only inside each camera's window and are :data:`NONE` elsewhere: a tracked marker
+    needs a fifth of the image, and the colour conversion is most of a frame's preparation.
+    """
     t0 = time.perf_counter()
     geom.calib.check_image(left, "left image")
     geom.calib.check_image(right, "right image")
     gates = gates or HueGates()
     lr, rr = geom.rectify(left, right)
     h, w = lr.shape[:2]
-    stack = np.empty((2, len(model.spheres), h + 2 * PAD, w + 2 * PAD), dtype=np.uint8)
+    nb = len(model.spheres)
+    if roi is None:
+        stack = np.empty((2, nb, h + 2 * PAD, w + 2 * PAD), dtype=np.uint8)
+    else:
+        stack = np.zeros((2, nb, h + 2 * PAD, w + 2 * PAD), dtype=np.uint8)
     stack[:, :, :PAD], stack[:, :, -PAD:] = OUT, OUT
     stack[:, :, :, :PAD], stack[:, :, :, -PAD:] = OUT, OUT
     masks = {}
     for i, (cam, img) in enumerate((("left", lr), ("right", rr))):
-        masks[cam] = hue_masks(img, model, cam, gates, out=stack[i, :, PAD:-PAD, PAD:-PAD])
+        masks[cam] = stack[i, :, PAD:-PAD, PAD:-PAD]
+        x0, y0, x1, y1 = (0, 0, w, h) if roi is None else _clip_roi(roi[cam], w, h)
+        if x1 > x0 and y1 > y0:
+            hue_masks(img[y0:y1, x0:x1], model, cam, gates, out=masks[cam][:, y0:y1, x0:x1])
     ms = (time.perf_counter() - t0) * 1000.0
     return MarkerFrame(stamp, {"left": lr, "right": rr}, masks, ms, stack)
+
+
+def _clip_roi(r: tuple[int, int, int, int], w: int, h: int) -> tuple[int, int, int, int]:
+    return max(0, int(r[0])), max(0, int(r[1])), min(w, int(r[2])), min(h, int(r[3]))
 
 
 # -- projection of candidate models ----

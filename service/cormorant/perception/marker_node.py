@@ -24,7 +24,7 @@ from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import Event, MarkerResult
 from cormorant.perception.calibration import StereoCalibration
-from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
+from cormorant.perception.marker_fitness import HueGates, StereoGeometry
 from cormorant.perception.marker_model import MarkerModel, load_marker_model
 from cormorant.perception.newest_frame import NewestFrameWorker
 from cormorant.perception.rmga import RMGA, MarkerEstimate
@@ -138,7 +138,8 @@ class MarkerNode:
     def process(self, pair: StereoPair) -> MarkerResult:
         """Track one pair and publish the result (also used directly by tests and tools)."""
         t0 = time.perf_counter()
-        frame = prepare_frame(pair.left, pair.right, self.geom, self.model, self.gates, pair.stamp)
+        # the masks only around the marker while it is held (the whole image otherwise)
+        frame = self.tracker.prepare(pair.left, pair.right, self.gates, pair.stamp)
         budget = max(0.002, FRAME_PERIOD_S - (time.perf_counter() - t0) - FINISH_RESERVE_S)
         est = self.tracker.track(frame, budget_s=min(budget, self.settings.marker.time_box_s))
         msg = estimate_to_result(est, self.clock.now(), pair.stamp)

@@ -30,7 +30,9 @@ from cormorant.perception.marker_fitness import (
     Fitness,
     HueGates,
     MarkerFrame,
+    Roi,
     StereoGeometry,
+    prepare_frame,
     project_model,
 )
 from cormorant.perception.marker_model import MarkerModel
@@ -43,6 +45,9 @@ from cormorant.perception.marker_pose import (
 )
 from cormorant.perception.marker_refine import refine_pose
 
+#: the window of :meth:`RMGA.roi`: ball image radii around each ball, and pixels for the motion
+ROI_RADII = 2.5
+ROI_MARGIN_PX = 24.0
 #: immigrants drawn at a time (about 10 generations' worth while tracking)
 _POOL = 64
 
@@ -120,6 +125,7 @@ class RMGA:
         self.lost = self.cfg.lost_frames  # start as lost: the first frame searches everywhere
         self.frames = 0
         self._pool: tuple[np.ndarray, np.ndarray, MarkerFrame] | None = None
+        self._held: tuple[np.ndarray, np.ndarray] | None = None  # last recognised pose
 
     # -- population ---------------------------------------------------------------------------
     def seed(self, n: int, frame: MarkerFrame | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -272,6 +278,7 @@ class RMGA:
                     self.pos[worst], self.quat[worst], self.fit[worst] = rp, rq, rf
         detected = fit >= cfg.threshold
         self.lost = 0 if detected else self.lost + 1
+        self._held = (pos.copy(), quat.copy()) if detected else None
         self.frames += 1
         projected = project_model(pos[None], quat[None], self.model, self.geom).pixels(0)
         ms = (time.perf_counter() - wall0) * 1000.0 + frame.prepare_ms
@@ -286,6 +293,40 @@ class RMGA:
             refined=refined,
             reseeded=reseeded,
             projected_px=projected,
+        )
+
+    def roi(self, margin_px: float = ROI_MARGIN_PX) -> Roi | None:
+        """Where the next frame's masks are needed: around the marker while it is held.
+
+        Each camera's window covers every ball of the last recognised pose out to
+        :data:`ROI_RADII` of its image radius (the envelope ring and the finish's rays reach 1.8)
+        plus ``margin_px`` for the motion of a frame. None (the whole image) while nothing is
+        held: at the start, once lost, after :meth:`reset` or :meth:`start_near`.
+        """
+        if self._held is None or self.lost > 0:
+            return None
+        proj = project_model(self._held[0][None], self._held[1][None], self.model, self.geom)
+        out: Roi = {}
+        for cam in ("left", "right"):
+            c, r = proj.centres[cam][0], proj.radius[cam][0]
+            reach = ROI_RADII * r[:, None] + margin_px
+            lo, hi = np.min(c - reach, axis=0), np.max(c + reach, axis=0)
+            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+                return None
+            out[cam] = (int(np.floor(lo[0])), int(np.floor(lo[1])),
+                        int(np.ceil(hi[0])) + 1, int(np.ceil(hi[1])) + 1)  # fmt: skip
+        return out
+
+    def prepare(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        gates: HueGates | None = None,
+        stamp: float = 0.0,
+    ) -> MarkerFrame:
+        """:func:`prepare_frame` for this tracker: only around the marker while it is held."""
+        return prepare_frame(
+            left, right, self.geom, self.model, gates or self.gates, stamp, roi=self.roi()
         )
 
     def start_near(
@@ -303,9 +344,11 @@ class RMGA:
         self.pos, self.quat = self._clip(pos), quat
         self.fit = np.full(n, -1.0)
         self.lost = 0
+        self._held = None
 
     def reset(self) -> None:
         """Forget the population (a new trial, a new vehicle)."""
         self.pos, self.quat = self.seed(self.cfg.population)
         self.fit = np.full(self.cfg.population, -1.0)
         self.lost = self.cfg.lost_frames
+        self._held = None
