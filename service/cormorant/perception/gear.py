@@ -50,9 +50,10 @@ class GearFit:
 
 
 FIT_POINTS = 300  # per candidate skid, for the iterative fits (extents and the joint fit use all)
-JOINT_POINTS = 1500  # per skid, for the joint two-skid fit
-CORE_ITERS = 6  # iterations of a strip's first (core) cylinder fit
+JOINT_POINTS = 400  # per skid, for the joint two-skid fit
+CORE_ITERS = 4  # iterations of a strip's first (core) cylinder fit
 MAX_STRUCTURES = 10  # the largest fused instances considered as candidate structures
+PINNED_M = 1e-5  # a fitted radius this close to a bound of the prior is held by the bound
 
 
 # -- 1. statistical outlier removal -------------------------------------------------------------
@@ -142,7 +143,12 @@ def axis_distance(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def _robust_gn(
-    fun, x0: np.ndarray, iters: int = 12, eps: float = 1e-6, tukey_after: int = 3
+    fun,
+    x0: np.ndarray,
+    iters: int = 12,
+    eps: float = 1e-6,
+    tukey_after: int = 3,
+    tol: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Levenberg-Marquardt with robust weights (scale from the MAD) and a numeric Jacobian.
 
@@ -154,7 +160,7 @@ def _robust_gn(
     lam = 1e-3
     r = fun(x)
     for it in range(iters):
-        s = max(1.4826 * float(np.median(np.abs(r))), 3e-4)
+        s = max(1.4826 * _median(np.abs(r)), 3e-4)
         a = np.abs(r)
         if it < tukey_after:
             c = 1.345 * s
@@ -181,7 +187,7 @@ def _robust_gn(
             lam *= 4.0
         else:
             break
-        if np.linalg.norm(step) < 1e-7:
+        if np.linalg.norm(step) < max(1e-7, tol if it >= tukey_after else 0.0):
             break
     return x, r
 
@@ -217,9 +223,23 @@ def _median(x: np.ndarray) -> float:
     return 0.5 * float(p[k - 1] + p[k])
 
 
+def _quantiles(x: np.ndarray, qs: tuple[float, ...]) -> list[float]:
+    """np.quantile's default (linear) quantiles of a 1-D array, by one partial sort."""
+    n = x.size
+    pos = [q * (n - 1) for q in qs]
+    idx = sorted({int(np.floor(p)) for p in pos} | {min(n - 1, int(np.floor(p)) + 1) for p in pos})
+    part = np.partition(x, idx)
+    out = []
+    for p in pos:
+        i = int(np.floor(p))
+        j = min(n - 1, i + 1)
+        out.append(float(part[i] + (part[j] - part[i]) * (p - i)))
+    return out
+
+
 def _extent(t: np.ndarray) -> tuple[float, float]:
-    lo, hi = np.quantile(t, [0.005, 0.995])
-    return float(lo), float(hi)
+    lo, hi = _quantiles(t, (0.005, 0.995))
+    return lo, hi
 
 
 def fit_cylinder(
@@ -229,7 +249,7 @@ def fit_cylinder(
     r0: float,
     rmin: float,
     rmax: float,
-    iters: int = 12,
+    iters: int = 8,
     tol: float = 1e-5,
 ) -> Skid:
     """One skid: axis through ~a0 along ~u0, radius ~r0 (kept in the prior's range).
@@ -295,7 +315,7 @@ def fit_cylinder(
         if it >= 3 and np.linalg.norm(step[:4]) < tol:
             break
     lo, hi = _extent(t)
-    inl = np.abs(r) < max(3.0 * 1.4826 * float(np.median(np.abs(r))), 1e-3)
+    inl = np.abs(r) < max(3.0 * 1.4826 * _median(np.abs(r)), 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else float("inf")
     return Skid(a, u, rad, rmse, lo, hi, P)
 
@@ -446,11 +466,11 @@ def reconstruct(
             continue
         theta = float(np.arctan2(d2[1], d2[0]))
         rho = qi @ np.array([-d2[1], d2[0]])
-        q25, q50, q75 = np.quantile(rho, [0.25, 0.5, 0.75])
+        q02, q25, q50, q75, q98 = _quantiles(rho, (0.02, 0.25, 0.5, 0.75, 0.98))
         whole = Strip(
             float(q50),
-            float(np.quantile(rho, 0.02)),
-            float(np.quantile(rho, 0.98)),
+            q02,
+            q98,
             float(sel.sum()),
             float(q75 - q25),
         )
@@ -526,9 +546,10 @@ def _best_pair(
 
 
 def _subsample(P: np.ndarray, n: int) -> np.ndarray:
+    """``n`` evenly spaced points (P is in image order: evenly spread over the structure)."""
     if P.shape[0] <= n:
         return P
-    return P[np.random.default_rng(P.shape[0]).choice(P.shape[0], n, replace=False)]
+    return P[np.linspace(0, P.shape[0] - 1, n).astype(np.int64)]
 
 
 def _fit_strip(
@@ -567,9 +588,9 @@ def _fit_strip(
     # axis point: strip centre in the plane, a radius below the visible top. q are coordinates
     # along e1, e2 through the camera centre, so the plane point with coordinates q is the
     # camera's foot on the plane (-offset n) plus q1 e1 + q2 e2
-    t0 = float(np.median(t_along[core]))
-    rc = float(np.median(rho[core]))
-    hz = max(float(np.quantile(h[core], 0.9)) - r0, 0.5 * r0)
+    t0 = _median(t_along[core])
+    rc = _median(rho[core])
+    hz = max(_quantiles(h[core], (0.9,))[0] - r0, 0.5 * r0)
     foot = -plane.offset_m * plane.normal
     a0 = foot + e1 * (t0 * d2[0] + rc * m2[0]) + e2 * (t0 * d2[1] + rc * m2[1])
     a0 = a0 + plane.normal * hz
@@ -579,6 +600,9 @@ def _fit_strip(
     if sk.rmse > 2.0 * cfg.max_fit_rmse_m:
         sk.all_pts = P[core]
         return sk  # not a cylinder at all: no second look
+    if not (rmin + PINNED_M < sk.radius < rmax - PINNED_M):
+        sk.all_pts = P[core]
+        return sk  # its core is pinned at a bound of the radius prior: not a skid either
     # re-select: every point of the band on this cylinder, in one run along it
     res = np.abs(axis_distance(P, sk.point, sk.u) - sk.radius)
     on = band & (res < max(3.0 * sk.rmse, 0.0015))
@@ -761,7 +785,7 @@ def lateral_radius(s: Skid) -> float:
     across = _cross(s.u, mid / np.linalg.norm(mid))
     across /= np.linalg.norm(across)
     lat = (P - s.point) @ across
-    lo, hi = np.quantile(lat, [0.003, 0.997])
+    lo, hi = _quantiles(lat, (0.003, 0.997))
     return 0.5 * float(hi - lo)
 
 
@@ -852,9 +876,9 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
         db = axis_distance(P, c + 0.5 * s * v, u)
         return np.where(side, db, da) - r
 
-    x, r = _robust_gn(res, np.array([0.0, 0.0, 0.0, 0.0, 0.0, s0, r0]), iters=15)
+    x, r = _robust_gn(res, np.array([0.0, 0.0, 0.0, 0.0, 0.0, s0, r0]), iters=15, tol=1e-5)
     c, u, v, s, rad = model(x)
-    scale = 1.4826 * float(np.median(np.abs(r)))
+    scale = 1.4826 * _median(np.abs(r))
     # final residuals on every strip point with the fitted model
     pa = a.all_pts if a.all_pts is not None else a.pts
     pb = b.all_pts if b.all_pts is not None else b.pts

@@ -50,7 +50,7 @@ class AppearanceMaskSource:
         cov = np.cov(keep.T) + np.eye(3) * 1.0
         for _ in range(2):
             diff = sample - mean
-            m2 = np.einsum("ij,jk,ik->i", diff, np.linalg.inv(cov), diff)
+            m2 = ((diff @ np.linalg.inv(cov)) * diff).sum(axis=1)
             keep = sample[m2 <= np.quantile(m2, 1.0 - self.trim)]
             mean = keep.mean(axis=0)
             # a trimmed sample underestimates the spread; rescale so that the kept share is
@@ -72,8 +72,9 @@ class AppearanceMaskSource:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, k)
 
-        def confidence(m: np.ndarray) -> float:
-            med = float(np.median(c[m]))
+        def confidence(m: np.ndarray, box: tuple[int, int, int, int]) -> float:
+            y0, y1, x0, x1 = box
+            med = float(np.median(c[y0:y1, x0:x1][m[y0:y1, x0:x1]]))
             return (med - self.chi2) / (2.0 * self.chi2)
 
         out = components(binary, self.name, confidence, self.min_area_px)

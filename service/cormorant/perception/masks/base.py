@@ -27,11 +27,15 @@ class InstanceMask:
 def components(
     binary: np.ndarray,
     source: str,
-    confidence: Callable[[np.ndarray], float],
+    confidence: Callable[[np.ndarray, tuple[int, int, int, int]], float],
     min_area_px: int = 80,
     max_instances: int = 16,
 ) -> list[InstanceMask]:
-    """Connected components of ``binary`` (8-connected) as instances, largest first."""
+    """Connected components of ``binary`` (8-connected) as instances, largest first.
+
+    ``confidence(mask, bbox)`` scores one instance; ``bbox`` = (y0, y1, x0, x1), end exclusive,
+    so that it need not scan the whole image.
+    """
     n, labels, stats, _ = cv2.connectedComponentsWithStats(binary.astype(np.uint8), connectivity=8)
     order = sorted(range(1, n), key=lambda i: -stats[i, cv2.CC_STAT_AREA])
     out: list[InstanceMask] = []
@@ -48,6 +52,6 @@ def components(
         m = np.zeros(labels.shape, bool)
         m[box[0] : box[1], box[2] : box[3]] = labels[box[0] : box[1], box[2] : box[3]] == i
         inst = InstanceMask(m, 0.0, source, bbox=box)
-        inst.confidence = float(np.clip(confidence(m), 0.0, 1.0))
+        inst.confidence = float(np.clip(confidence(m, box), 0.0, 1.0))
         out.append(inst)
     return out

@@ -60,13 +60,22 @@ def fit_platform_plane(
     """
     rng = rng or np.random.default_rng(0)
     d = frame.disparity_px
-    v, u = np.nonzero(np.isfinite(d))
+    h, w = d.shape
+    # an even grid of about ``samples`` pixels (cheaper than drawing from every valid one, and
+    # as good for a plane that fills the view); the valid ones among them
+    step = max(1, int(np.sqrt(h * w / (2.0 * samples))))
+    sub = d[::step, ::step]
+    v, u = np.nonzero(np.isfinite(sub))
     if u.size < 200:
-        return None
+        v, u = np.nonzero(np.isfinite(d))  # a sparse disparity: all its valid pixels
+        step = 1
+        if u.size < 200:
+            return None
+    dd = (sub if step > 1 else d)[v, u].astype(np.float64)
+    u, v = u * step, v * step
     if u.size > samples:
-        pick = rng.choice(u.size, samples, replace=False)
-        u, v = u[pick], v[pick]
-    dd = d[v, u].astype(np.float64)
+        pick = np.linspace(0, u.size - 1, samples).astype(np.int64)
+        u, v, dd = u[pick], v[pick], dd[pick]
     A = np.stack([u, v, np.ones_like(u)], axis=1).astype(np.float64)
     if prior is not None:
         inl = np.abs(A @ prior.abc - dd) < tol_px
@@ -156,10 +165,9 @@ class DepthMaskSource:
         valid = frame.valid
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 
-        def confidence(m: np.ndarray) -> float:
-            rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-            y0, y1 = max(0, rows[0] - 5), rows[-1] + 6
-            x0, x1 = max(0, cols[0] - 5), cols[-1] + 6
+        def confidence(m: np.ndarray, box: tuple[int, int, int, int]) -> float:
+            y0, y1 = max(0, box[0] - 5), box[1] + 5
+            x0, x1 = max(0, box[2] - 5), box[3] + 5
             sub = m[y0:y1, x0:x1]
             filled = cv2.morphologyEx(sub.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
             cover = float(np.count_nonzero(sub & valid[y0:y1, x0:x1]))
