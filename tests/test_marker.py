@@ -304,6 +304,26 @@ def test_baseline_on_a_clean_frame_and_its_failure_on_a_same_hue_distractor() ->
 
 
 # -- the finish and the mounting face ----
+def ray_cast_pair(p: np.ndarray, q: np.ndarray, with_box: bool = True, renderer=None):
+    """The simulator's renderer (no noise): the marker box and its three glowing balls."""
+    from cormorant.sim import geometry as sg
+    from cormorant.sim.render import Box, Scene, Sphere, StereoRenderer, WaterOptics
+
+    if renderer is None:
+        optics = WaterOptics((0.1, 0.08, 0.2), (40.0, 30.0, 10.0), 0.0)
+        renderer = StereoRenderer(CAL, optics, np.random.default_rng(0))
+    emission = {"red": (40.0, 40.0, 340.0), "green": (60.0, 320.0, 50.0), "blue": (330, 110, 20)}
+    r = quat_to_rot(q)
+    solids = [
+        Sphere(p + r @ np.asarray(s.position_m), s.radius_m, emission[s.color])
+        for s in MODEL.spheres
+    ]
+    if with_box:
+        solids.append(Box(sg.pose(r, p + r @ np.array([0.0, 0.0, 0.05])), (0.05, 0.05, 0.05),
+                          (55.0, 58.0, 60.0), np.ones((8, 8), np.float32)))  # fmt: skip
+    return renderer.render(np.eye(4), Scene(solids=solids))
+
+
 def test_the_finish_fits_the_limb_of_balls_sunk_into_the_face() -> None:
     """Seed 001's red and green balls sit in the box face to their centres: seen at an angle,
     the face hides a sliver of their limb, and that side's edge is the face's cut, tenths of a
@@ -313,26 +333,13 @@ def test_the_finish_fits_the_limb_of_balls_sunk_into_the_face() -> None:
     from dataclasses import replace
 
     from cormorant.perception.marker_refine import measure_balls, predict_views
-    from cormorant.sim import geometry as sg
-    from cormorant.sim.render import Box, Scene, Sphere, StereoRenderer, WaterOptics
 
-    optics = WaterOptics((0.1, 0.08, 0.2), (40.0, 30.0, 10.0), 0.0)
-    renderer = StereoRenderer(CAL, optics, np.random.default_rng(0))
-    emission = {"red": (40.0, 40.0, 340.0), "green": (60.0, 320.0, 50.0), "blue": (330, 110, 20)}
     q = quat_from_rotvec(np.radians([4.0, -9.0, 2.0]))
-    r = quat_to_rot(q)
     free = replace(MODEL, face_z_m=None, face_half_m=None)
     err_face, err_free = [], []
     for k in range(12):  # sub-pixel phases: 0.28 px and 0.19 px a step
         p = np.array([0.04 + 0.00037 * k, -0.02 + 0.00025 * k, 0.8])
-        solids = [Box(sg.pose(r, p + r @ np.array([0.0, 0.0, 0.05])), (0.05, 0.05, 0.05),
-                      (55.0, 58.0, 60.0), np.ones((8, 8), np.float32))]  # fmt: skip
-        solids += [
-            Sphere(p + r @ np.asarray(s.position_m), s.radius_m, emission[s.color])
-            for s in MODEL.spheres
-        ]
-        left, right = renderer.render(np.eye(4), Scene(solids=solids))
-        frame = prepare_frame(left, right, GEOM, MODEL)
+        frame = prepare_frame(*ray_cast_pair(p, q), GEOM, MODEL)
         views = predict_views(p, q, MODEL, GEOM)
         assert max(np.abs(views.lift[c]).max() for c in ("left", "right")) > 0.1  # a real cut
         plain = predict_views(p, q, free, GEOM)
@@ -344,3 +351,27 @@ def test_the_finish_fits_the_limb_of_balls_sunk_into_the_face() -> None:
     bias_face = np.abs(np.mean(err_face, axis=0)).max()  # worst ball/camera/axis, mean over phases
     bias_free = np.abs(np.mean(err_free, axis=0)).max()
     assert bias_face < 0.05 and bias_free > 0.1, (bias_face, bias_free)
+
+
+@pytest.mark.parametrize("with_box", [True, False])
+def test_the_tracker_learns_whether_the_face_hides_the_balls(with_box: bool) -> None:
+    """The model says the balls are sunk into the face; a marker built (or drawn) with them
+    standing free shows no cut. Over a tracked sequence the tracker's share of the cut goes
+    to what the images show (near 1 with the box, near 0 without) and the range stays
+    unbiased either way."""
+    from cormorant.sim.render import StereoRenderer, WaterOptics
+
+    optics = WaterOptics((0.1, 0.08, 0.2), (40.0, 30.0, 10.0), 0.0)
+    renderer = StereoRenderer(CAL, optics, np.random.default_rng(0))
+    ga = RMGA(MODEL, GEOM, MarkerConfig(generations_per_frame=12, seed=1))
+    q = quat_from_rotvec(np.radians([4.0, -9.0, 2.0]))
+    dz = []
+    for k in range(16):
+        p = np.array([0.04 + 0.0011 * k, -0.02 + 0.0007 * k, 0.8 - 0.002 * k])
+        est = ga.track(ga.prepare(*ray_cast_pair(p, q, with_box, renderer)))
+        if k >= 6:
+            assert est.detected
+            dz.append((est.position_m[2] - p[2]) * 1000)
+    share = ga.face.value
+    assert (share > 0.7) if with_box else (share < 0.3), share
+    assert abs(np.median(dz)) < 0.6, dz  # a share held at 1 gives 1.1 mm without the box

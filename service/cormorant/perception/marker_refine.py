@@ -95,6 +95,33 @@ class BallViews:
     use: dict[str, np.ndarray]
 
 
+class FaceShare:
+    """How much of the mounting face's predicted cut the images show, learned over frames.
+
+    The cut is a property of the marker as built (and of how a renderer draws it), not of a
+    frame, so a tracker keeps one of these: each frame's least-squares estimate is averaged with
+    its information weight into an exponentially fading mean (``memory`` frames), which keeps
+    one frame's noise out of the pose. Starts from the model's word (1: the face hides what the
+    model says), worth ``prior_frames`` frames of evidence.
+    """
+
+    def __init__(self, memory: float = 20.0, prior_frames: float = 2.0) -> None:
+        self.decay = 1.0 - 1.0 / memory
+        self.prior_frames = prior_frames
+        self.value = 1.0
+        self.weight = 0.0
+
+    def update(self, share: float, info: float) -> float:
+        """Fold in one frame's ``share`` of weight ``info``; the share to use, in [0, 1]."""
+        if info > 0:
+            if self.weight == 0.0:
+                self.weight = self.prior_frames * info
+            self.weight *= self.decay
+            self.value = (self.value * self.weight + share * info) / (self.weight + info)
+            self.weight += info
+        return float(np.clip(self.value, 0.0, 1.0))
+
+
 _ANG = 2 * np.pi * np.arange(RAYS) / RAYS
 _DIRS = np.stack([np.cos(_ANG), np.sin(_ANG)], axis=1)  # (R, 2)
 #: samples along a ray, in predicted radii: wide while the prediction is the GA's, then narrow
@@ -275,12 +302,14 @@ def _ray_fits(
     squash: np.ndarray,
     gate: float,
     wide: bool,
+    face: FaceShare | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Circles fitted to the edges of balls ``balls`` (M,) along rays from centres ``c`` (M, 2).
 
     ``rho`` (M,) predicted radii, ``lift`` and ``use`` (M, RAYS) the :class:`BallViews`
     rays, ``radial`` (M, 2) and ``squash`` (M,) the predicted ellipse. Returns centres (M, 2),
-    radii (M,), ok (M,).
+    radii (M,), ok (M,). ``face`` carries the share of the predicted cut the edges have shown
+    over the frames (:class:`FaceShare`); without it each call judges on its own edges.
     """
     s = _S_WIDE if wide else _S_NARROW
     t = s[None, :] * rho[:, None]  # (M, T)
@@ -306,11 +335,16 @@ def _ray_fits(
     has &= (ex > 1.5) & (ex < w - 2.5) & (ey > 1.5) & (ey < h - 2.5)
     # first inliers: near the predicted circle (an occluder's edge lies well inside it)
     has &= np.abs(te - rho[:, None]) <= np.maximum(2.0, gate * rho)[:, None]
-    # where the face cuts the ball, the edge is the cut: lift it out to where the limb is
-    d = d + _DIRS[None] * lift[..., None]
     # squash the predicted ellipse to a circle (its tangential half-axis) for the fit
-    along = d @ radial[..., None]  # (M, R, 1)
-    d = d + (squash[:, None, None] - 1.0) * along * radial[:, None, :]
+
+    def squashed(v: np.ndarray) -> np.ndarray:
+        return v + (squash[:, None, None] - 1.0) * (v @ radial[..., None]) * radial[:, None, :]
+
+    d_edge = squashed(d)
+    # where the face cuts the ball, the edge is the cut: lift it out to where the limb is (all
+    # of the predicted lift while rejecting outliers; then as much as the edges show, below)
+    d_lift = squashed(_DIRS[None] * lift[..., None])
+    d = d_edge + d_lift
     ok = has.sum(axis=1) >= MIN_EDGE_POINTS
     centre, radius, good = _fit_circles(d, has)
     ok &= good
@@ -323,9 +357,43 @@ def _ray_fits(
         has = keep
         centre, radius, good = _fit_circles(d, has)
         ok &= good
+    cut = has & (lift > 0)
+    if cut.any():
+        k, info = _face_share(d_edge, np.linalg.norm(d_lift, axis=-1), has & ok[:, None])
+        share = face.update(k, info) if face is not None else float(np.clip(k, 0.0, 1.0))
+        d = d_edge + share * d_lift
+        centre, radius, good = _fit_circles(d, has)
+        ok &= good
     along_c = np.sum(centre * radial, axis=1, keepdims=True)
     centre = centre + (1.0 / squash[:, None] - 1.0) * along_c * radial
     return c + centre, radius, ok
+
+
+def _face_share(d: np.ndarray, lift: np.ndarray, use: np.ndarray) -> tuple[float, float]:
+    """How much of the predicted cut the edges show, 0-1, pooled over every ball image.
+
+    Along each ray the edge's distance ``r`` from the predicted centre (the outline squashed to a
+    circle) is ``R + a cos t + b sin t - k lift`` to first order in the centre's offset
+    ``(a, b)``: ``k`` is 1 where the face hides the limb as the model says, 0 where the balls
+    stand free of it (a marker built or drawn that way). ``R, a, b`` are projected out ball by
+    ball and ``k`` is the least-squares slope of what is left, clipped to [0, 1]: the model's
+    face is trusted only as far as the images bear it out. Returns ``k`` (not clipped beyond
+    [-0.5, 1.5], so that averaging frames is unbiased) and its information (the weight of a
+    least-squares slope: the sum of squared projected lifts, px^2).
+    """
+    w = use.astype(np.float64)
+    r = np.linalg.norm(d, axis=-1)
+    t = np.arctan2(d[..., 1], d[..., 0])
+    a = np.stack([np.ones_like(r), np.cos(t), np.sin(t)], axis=-1)  # (M, R, 3)
+    ata = np.einsum("mr,mri,mrj->mij", w, a, a) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(ata, np.stack([np.einsum("mr,mri,mr->mi", w, a, v)
+                                          for v in (r, lift)], axis=-1))  # fmt: skip
+    res_r = r - np.einsum("mri,mi->mr", a, coef[..., 0])
+    res_l = lift - np.einsum("mri,mi->mr", a, coef[..., 1])
+    den = float(np.sum(w * res_l * res_l))
+    if den <= 1e-12:
+        return 1.0, 0.0  # the cut does not change the fit's shape: nothing to tell or at stake
+    return float(np.clip(-np.sum(w * res_r * res_l) / den, -0.5, 1.5)), den
 
 
 def _recentre(
@@ -358,6 +426,7 @@ def measure_balls(
     radius: dict[str, np.ndarray],
     gate: float = 0.35,
     views: BallViews | None = None,
+    face: FaceShare | None = None,
 ) -> BallMeasurement:
     """Fit each ball's silhouette near its predicted centre ``(B, 2)`` and radius ``(B,)``.
 
@@ -366,7 +435,8 @@ def measure_balls(
     most rays from the predicted centre start outside the ball (the GA is a radius off), the
     search starts again from the centroid of the ball's hue around the prediction. ``views``
     (from :func:`predict_views`) adds the mounting face's cut and the ellipse's shape; without
-    it every ray is used and the outline is taken for a circle.
+    it every ray is used and the outline is taken for a circle. ``face``: see
+    :func:`_ray_fits`.
     """
     # both cameras in one batch: row k = camera k // B, ball k % B (as in ``frame.stack``)
     shape = frame.masks["left"].shape
@@ -393,7 +463,7 @@ def measure_balls(
     idx = np.flatnonzero(valid)
     if len(idx):
         fc, fr, ok = _ray_fits(flat, shape, idx, c[idx], rho[idx], lift[idx], use[idx],
-                               radial[idx], squash[idx], gate, wide=gate > 0.2)  # fmt: skip
+                               radial[idx], squash[idx], gate, gate > 0.2, face)  # fmt: skip
         reach = np.full(len(idx), 0.5)
         for j in np.flatnonzero(~ok):
             # the prediction is off the ball: start again from its hue centroid
@@ -403,7 +473,7 @@ def measure_balls(
                 continue
             one = np.array([b])
             g = _ray_fits(flat, shape, one, start[None], rho[one], lift[one], use[one],
-                          radial[one], squash[one], 0.35, wide=True)  # fmt: skip
+                          radial[one], squash[one], 0.35, True, face)  # fmt: skip
             fc[j], fr[j], ok[j] = g[0][0], g[1][0], g[2][0]
             reach[j] = 1.5
         far = np.linalg.norm(fc - c[idx], axis=1) > reach * rho[idx] + 3
@@ -448,10 +518,12 @@ def refine_pose(
     geom: StereoGeometry,
     rounds: int = 2,
     gn_iterations: int = 2,
+    face: FaceShare | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """A refined pose and the RMS pixel residual of the measured ball centres after it.
 
-    None when fewer than three ball images (one ball in both) were measured.
+    None when fewer than three ball images (one ball in both) were measured. A tracker passes
+    its :class:`FaceShare` so the face's cut is judged over frames, not one at a time.
     """
     pos = np.asarray(position_m, dtype=np.float64).copy()
     q = normalize_quat(quat).copy()
@@ -465,7 +537,7 @@ def refine_pose(
         # (tenths of a pixel) matters from the second
         views = predict_views(pos, q, model, geom, with_face=i == rounds - 1)
         meas = measure_balls(
-            frame, views.centres, views.radius, gate=0.35 if i == 0 else 0.12, views=views
+            frame, views.centres, views.radius, 0.35 if i == 0 else 0.12, views, face
         )
         ok = np.stack([meas.ok[c] for c in CAMERAS])  # (2, B)
         both = ok.all(axis=0)

@@ -43,7 +43,7 @@ from cormorant.perception.marker_pose import (
     quat_to_rot,
     random_quat_near_identity,
 )
-from cormorant.perception.marker_refine import refine_pose
+from cormorant.perception.marker_refine import FaceShare, refine_pose
 
 #: the window of :meth:`RMGA.roi`: ball image radii around each ball, and pixels for the motion
 ROI_RADII = 2.5
@@ -126,6 +126,8 @@ class RMGA:
         self.frames = 0
         self._pool: tuple[np.ndarray, np.ndarray, MarkerFrame] | None = None
         self._held: tuple[np.ndarray, np.ndarray] | None = None  # last recognised pose
+        #: how much of the mounting face's cut the images show (a property of the marker)
+        self.face = FaceShare()
 
     # -- population ---------------------------------------------------------------------------
     def seed(self, n: int, frame: MarkerFrame | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +264,7 @@ class RMGA:
         pos, quat, fit = self.pos[best].copy(), self.quat[best].copy(), float(self.fit[best])
         refined = False
         if cfg.refine and fit >= 0.5 * cfg.threshold:
-            r = refine_pose(frame, pos, quat, self.model, self.geom)
+            r = refine_pose(frame, pos, quat, self.model, self.geom, face=self.face)
             if r is not None:
                 rp, rq, rms_px = r
                 rf = float(self.fitness(frame, rp[None], rq[None])[0])
