@@ -73,3 +73,29 @@ def test_node_follows_the_clamp_status(bus_pair, held) -> None:
         assert node.pipeline.jaw_gap_m == pytest.approx(gap)
     finally:
         node.close()
+
+
+def test_a_gear_seen_in_pieces_through_a_net_is_not_reported() -> None:
+    """Under a drifting net the skids show between its strands; a pair of pieces whose joint
+    fit holds the radius at the prior's bound is not trusted (a regression: it once was)."""
+    from cormorant.sim import make_world
+
+    w = make_world(
+        "uaav-nominal",
+        seed=9,
+        net__enabled=True,
+        offset_x_m=0.03777310571787537,
+        offset_y_m=0.0875651785983941,
+        angle_deg=32.01935202012638,
+    )
+    while w.truth().phase != "landed" and w.t < 8.0:
+        w.step(0.005)
+    for _ in range(40):
+        w.step(0.005)
+    left, right = w.render_stereo()
+    pipe = GearPipeline(w.calibration)
+    pipe.set_jaw_gap(w.clamp_status().gap_m)
+    pipe.process(left, right)
+    r = pipe.process(left, right).result
+    assert not r.detected
+    assert r.rejected

@@ -530,6 +530,11 @@ def _best_pair(
                 reasons.append(why)
     for _score, i, j in sorted(pairs, reverse=True):
         fit = _joint_fit([skids[i], skids[j]], cfg)
+        rad = fit.radius_m or 0.0
+        if not (cfg.skid_radius_min_m + PINNED_M < rad < cfg.skid_radius_max_m - PINNED_M):
+            # the joint model holds the radius inside the prior; held at a bound, it is not a gear
+            reasons.append(f"joint fit radius {rad * 1000:.1f} mm at the bound of the skid prior")
+            continue
         if fit.fit_rmse_m is not None and fit.fit_rmse_m > cfg.max_fit_rmse_m:
             reasons.append(f"joint fit rmse {fit.fit_rmse_m * 1000:.1f} mm")
             continue
