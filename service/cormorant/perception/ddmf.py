@@ -38,6 +38,7 @@ class FusedInstance:
     confidence_2d: float | None
     confidence_3d: float | None
     parts: list[str] = field(default_factory=list)
+    bbox: tuple[int, int, int, int] | None = None  # (y0, y1, x0, x1) holding the mask, if known
 
     @property
     def area(self) -> int:
@@ -77,15 +78,25 @@ def fuse(
                 m |= fuse_pair(v2[i].mask, b.mask)
             c2 = max(v2[i].confidence for i in mine)
             parts = [f"{v2[i].source}#{i}" for i in mine] + [f"{b.source}#{j}"]
-            out.append(FusedInstance(m, "intersection", c2, b.confidence, parts))
+            box = _union_box([box3[j], *(box2[i] for i in mine)])
+            out.append(FusedInstance(m, "intersection", c2, b.confidence, parts, box))
         else:
             parts = [f"{b.source}#{j}"]
-            out.append(FusedInstance(b.mask.copy(), "union", None, b.confidence, parts))
+            out.append(FusedInstance(b.mask.copy(), "union", None, b.confidence, parts, box3[j]))
     for i, a in enumerate(v2):
         if not overlap[i].any():
             parts = [f"{a.source}#{i}"]
-            out.append(FusedInstance(a.mask.copy(), "union", a.confidence, None, parts))
+            out.append(FusedInstance(a.mask.copy(), "union", a.confidence, None, parts, box2[i]))
     return out
+
+
+def _union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    return (
+        min(b[0] for b in boxes),
+        max(b[1] for b in boxes),
+        min(b[2] for b in boxes),
+        max(b[3] for b in boxes),
+    )
 
 
 def _bbox(m: np.ndarray) -> tuple[int, int, int, int]:
@@ -100,5 +111,9 @@ def fused_mask(instances: list[FusedInstance], shape: tuple[int, int]) -> np.nda
     """M_fused: the union of all fused instances (what eq 8 back-projects)."""
     m = np.zeros(shape, dtype=bool)
     for f in instances:
-        m |= f.mask
+        if f.bbox is None:
+            m |= f.mask
+        else:
+            y0, y1, x0, x1 = f.bbox
+            m[y0:y1, x0:x1] |= f.mask[y0:y1, x0:x1]
     return m

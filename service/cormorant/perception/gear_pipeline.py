@@ -113,10 +113,11 @@ class GearPipeline:
         ms["mask_2d"] = (t3 - t2) * 1000.0
         fused = fuse(m2, m3, cfg.tau)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
-        jaws = self._in_jaws(depth, mask)
+        xyz = _xyz_image(depth, mask)
+        jaws = self._jaws_in_xyz(xyz, mask)
         if jaws is not None:
             mask &= ~jaws
-        xyz = _xyz_image(depth, mask)
+            xyz[jaws] = np.nan
         keep = grid_sor(
             xyz,
             mask,
@@ -129,9 +130,11 @@ class GearPipeline:
         label_img = np.zeros(mask.shape, np.int32)
         both = np.zeros(mask.shape, bool)  # pixels whose mask both domains confirmed
         for k, f in enumerate(fused):
-            label_img[f.mask] = k + 1
+            y0, y1, x0, x1 = f.bbox or (0, mask.shape[0], 0, mask.shape[1])
+            sub = f.mask[y0:y1, x0:x1]
+            label_img[y0:y1, x0:x1][sub] = k + 1
             if f.branch == "intersection":
-                both |= f.mask
+                both[y0:y1, x0:x1] |= sub
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
         fit = reconstruct(
@@ -152,9 +155,9 @@ class GearPipeline:
         """The measured jaw gap (metres), so the jaws' own points are left out of the fit."""
         self.jaw_gap_m = gap_m
 
-    def _in_jaws(self, depth: DepthFrame, pixels: np.ndarray) -> np.ndarray | None:
-        """Which of ``pixels`` (H, W bool) show a point inside a jaw (``jaw_margin_m`` around
-        its box); None when the jaws are not known.
+    def _jaw_test(self, P_rect: np.ndarray) -> np.ndarray | None:
+        """Which rectified-camera points (N, 3) lie inside a jaw (``jaw_margin_m`` around its
+        box); None when the jaws are not known.
 
         The jaws stand on the deck beside the skids and hold them once locked: left in, the two
         merge into one structure that breaks the gear priors. Their boxes come from the
@@ -164,20 +167,35 @@ class GearPipeline:
         if T is None or self.jaw_gap_m is None:
             return None
         c, m = self.clamp, self.cfg.jaw_margin_m
-        out = np.zeros(pixels.shape, bool)
-        sel = pixels & np.isfinite(depth.depth_m)
-        if not sel.any():
-            return out
         R = T[:3, :3] @ self._cam_R_rect  # rectified camera -> platform
-        P = back_project(depth.depth_m, sel, depth.K) @ R.T + T[:3, 3]
+        P = P_rect @ R.T + T[:3, 3]
         ax = np.abs(P[:, 0])
-        inside = (
+        return (
             (ax >= 0.5 * self.jaw_gap_m - m)
             & (ax <= 0.5 * self.jaw_gap_m + c.jaw_thickness_m + m)
             & (np.abs(P[:, 1]) <= c.l_m + m)
             & (P[:, 2] <= c.jaw_height_m + m)
         )
-        out[sel] = inside  # back_project keeps the row-major order of sel
+
+    def _in_jaws(self, depth: DepthFrame, pixels: np.ndarray) -> np.ndarray | None:
+        """Which of ``pixels`` (H, W bool) show a point inside a jaw; None = jaws unknown."""
+        if self.calibration.platform_T_camera is None or self.jaw_gap_m is None:
+            return None
+        out = np.zeros(pixels.shape, bool)
+        sel = pixels & np.isfinite(depth.depth_m)
+        if sel.any():
+            inside = self._jaw_test(back_project(depth.depth_m, sel, depth.K))
+            out[sel] = inside  # back_project keeps the row-major order of sel
+        return out
+
+    def _jaws_in_xyz(self, xyz: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+        """The same for the points of an (H, W, 3) image already back-projected."""
+        if self.calibration.platform_T_camera is None or self.jaw_gap_m is None:
+            return None
+        out = np.zeros(mask.shape, bool)
+        sel = mask & np.isfinite(xyz[..., 2])
+        if sel.any():
+            out[sel] = self._jaw_test(xyz[sel].astype(np.float64))
         return out
 
     def _result(self, fit: GearFit, stamp: float) -> GearResult:
