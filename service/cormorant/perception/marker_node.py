@@ -2,7 +2,8 @@
 
 ``MarkerNode(bus, settings, clock)`` subscribes to ``sensor/stereo``, keeps only the newest pair
 (a pair that arrives while one is being processed replaces the waiting one: stale frames are
-dropped and counted, never queued), and on its own thread prepares the frame, evolves the RM-GA
+dropped and counted, never queued), and on its own thread prepares the frame (the hue masks only
+around the marker while the tracker holds it, :meth:`RMGA.prepare`), evolves the RM-GA
 within the frame period on the wall clock (33 ms minus the image preparation and a reserve for
 the finish, unless ``marker.generations_per_frame`` fixes the budget) and publishes a
 :class:`~cormorant.msgs.types.MarkerResult` with the pose, the fitness and the projected model

@@ -187,12 +187,15 @@ def predict_views(
         e1 = np.cross(ch, np.array([0.0, 1.0, 0.0]))
         e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
         basis = np.stack([e1, np.cross(ch, e1)], axis=-1)  # (2, B, 3, 2)
-        z = xc[..., 2]
+        z = np.maximum(xc[..., 2], 1e-3)  # a ball behind the camera is never measured anyway
         jac = np.zeros((2, nb, 2, 3))
         jac[..., 0, 0] = jac[..., 1, 1] = f / z
         jac[..., 0, 2] = -f * xc[..., 0] / z**2
         jac[..., 1, 2] = -f * xc[..., 1] / z**2
-        w = np.linalg.solve(jac @ basis, np.broadcast_to(_DIRS.T, (2, nb, 2, RAYS)))
+        jb = jac @ basis
+        sane = np.abs(np.linalg.det(jb)) > 1e-12  # (2, B): a limb that images as a curve
+        jb[~sane] = np.eye(2)
+        w = np.linalg.solve(jb, np.broadcast_to(_DIRS.T, (2, nb, 2, RAYS)))
         w /= np.linalg.norm(w, axis=-2, keepdims=True)  # (2, B, 2, R)
         n = -s[..., None, None] * ch[..., None] + np.sqrt(1 - s * s)[..., None, None] * (
             basis @ w
@@ -218,7 +221,10 @@ def predict_views(
         kmat[:, 0, 0, 0] = kmat[:, 0, 1, 1] = f
         kmat[:, 0, :2, 2] = pp
         kmat[:, 0, 2, 2] = 1.0
-        hinv = np.linalg.inv(kmat @ cols)
+        hmat = kmat @ cols
+        seen = np.abs(np.linalg.det(hmat)) > 1e-12  # (2, B): the face not seen edge-on
+        hmat[~seen] = np.eye(3)
+        hinv = np.linalg.inv(hmat)
         conic = np.swapaxes(hinv, -1, -2) @ (_UNIT_CIRCLE @ hinv)  # (2, B, 3, 3)
         ct = np.concatenate([centre, np.ones((2, nb, 1))], axis=-1)  # (2, B, 3)
         qa = np.einsum("ri,cbij,rj->cbr", _DIRS3, conic, _DIRS3)
@@ -227,6 +233,7 @@ def predict_views(
         disc = qb * qb - qa * qd
         # the silhouette centre inside the cut's image (qd < 0): one crossing ahead on each ray
         ok = (qd < 0) & (qa > 0) & (disc >= 0) & (cut_r > 0)[None, :, None]
+        ok &= (seen & sane)[..., None]
         rho_cut = (-qb + np.sqrt(np.maximum(disc, 0.0))) / np.where(qa > 0, qa, 1.0)
         cb = np.einsum("rk,cbk->cbr", _DIRS, e_r)
         sb = np.einsum("rk,cbk->cbr", _DIRS_PERP, e_r)

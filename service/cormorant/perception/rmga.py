@@ -14,7 +14,13 @@ re-seeded from the whole volume.
 
 Seeding draws a pixel uniformly over the left image and a range uniformly in the volume's depth,
 and back-projects: every seeded model is at least partly in view, which uniform sampling of a box
-does not give.
+does not give. Immigrants are drawn for the frame in one batch and each used once.
+
+While the marker is held (recognised in the last frame), :meth:`RMGA.prepare` makes the next
+frame's hue masks only in a window around it (:meth:`RMGA.roi`); the colour conversion is most of
+a frame's preparation and the tracked marker needs a fifth of the image. The tracker also keeps
+how much of the mounting face's cut the images show (:class:`~.marker_refine.FaceShare`), a
+property of the marker as built that the finish uses.
 """
 
 from __future__ import annotations
