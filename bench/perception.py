@@ -215,7 +215,8 @@ def timing(rows: dict[str, Row]) -> str:
     stages = [st for r in rows.values() for st in r.stages]
     names = list(stages[0]) if stages else []
     med = {n: float(np.median([st[n] for st in stages])) for n in names}
-    per = ", ".join(f"{n} {med[n]:.1f} ms ({med[n] / pm:.0%})" for n in names)
+    beside = {"mask_2d": " beside depth"}  # runs in a second thread while SGBM runs
+    per = ", ".join(f"{n}{beside.get(n, '')} {med[n]:.1f} ms ({med[n] / pm:.0%})" for n in names)
     return (
         f"median time (share of the pipeline) by stage: {per}\n"
         f"pipeline median {pm:.1f} ms/frame, bare SGBM median {sm:.1f} ms/frame (640x480, "

@@ -99,3 +99,26 @@ def test_a_gear_seen_in_pieces_through_a_net_is_not_reported() -> None:
     r = pipe.process(left, right).result
     assert not r.detected
     assert r.rejected
+
+
+def test_offline_tool_takes_the_jaw_gap(held, tmp_path) -> None:
+    import json
+
+    import cv2
+    from cormorant.cli import app
+    from typer.testing import CliRunner
+
+    w, left, right, gap = held
+    cv2.imwrite(str(tmp_path / "L.png"), left)
+    cv2.imwrite(str(tmp_path / "R.png"), right)
+    w.calibration.save(tmp_path / "c.yaml")
+    args = ["perceive", "gear", "--left", str(tmp_path / "L.png"), "--right"]
+    args += [str(tmp_path / "R.png"), "--calib", str(tmp_path / "c.yaml")]
+    runner = CliRunner()
+    blind = runner.invoke(app, args)
+    assert blind.exit_code == 1 and json.loads(blind.stdout)["detected"] is False
+    seen = runner.invoke(app, [*args, "--jaw-gap-m", f"{gap:.4f}"])
+    assert seen.exit_code == 0, seen.output
+    assert json.loads(seen.stdout)["detected"] is True
+    bad = runner.invoke(app, [*args, "--jaw-gap-m", "-1"])
+    assert bad.exit_code == 2 and "Traceback" not in bad.output

@@ -217,3 +217,18 @@ def test_round_skid_ends_put_the_centre_between_the_tips() -> None:
         along[ends] = float(e @ u_true)  # u_true points away from the camera here
     assert abs(along["round"]) < 0.8e-3, along
     assert along["flat"] < along["round"] - 1.0e-3, along
+
+
+def test_the_2d_source_beside_sgbm_changes_nothing(nominal) -> None:
+    sc, _ = nominal
+    left, right = sc.pair()
+    serial = GearPipeline(sc.calib, GearConfig(skid_ends="flat", parallel_2d=False))
+    beside = GearPipeline(sc.calib, GearConfig(skid_ends="flat", parallel_2d=True))
+    for _ in range(2):  # the second frame searches the deck band in both
+        a, b = serial.process(left, right), beside.process(left, right)
+        assert a.result.center_m == b.result.center_m and a.result.points == b.result.points
+        assert "mask_2d" in b.stage_ms and "mask_2d_wait" in b.stage_ms
+    beside.close()
+    beside.close()  # idempotent; it still works, in one thread
+    c = beside.process(left, right)
+    assert c.result.center_m == a.result.center_m

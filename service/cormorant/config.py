@@ -149,6 +149,11 @@ class GearConfig(BaseModel):
         description="search SGBM only in a band around the platform deck once its plane is known "
         "(from platform_T_camera or the previous frame); False = the whole depth range always",
     )
+    parallel_2d: bool = Field(
+        True,
+        description="run the 2D mask source in a second thread beside SGBM (which leaves part "
+        "of a second core idle); False = one thread",
+    )
     band_above_m: float = Field(
         0.08, gt=0, description="deck band: how far above the deck SGBM searches, metres"
     )

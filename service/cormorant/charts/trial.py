@@ -271,6 +271,9 @@ class TrialRunner:
                     break
         except Exception as exc:  # the summary reports it; a CLI never shows a traceback
             self.summary.errors.append(f"{type(exc).__name__}: {exc}")
+        finally:
+            if getattr(self, "gear", None) is not None:
+                self.gear.close()
         self.summary.wall_time_s = round(time.perf_counter() - wall0, 3)
         self.summary.sim_time_s = round(self.world.t, 3)
         return self._summarise()

@@ -35,6 +35,13 @@ def gear_command(
     debug_dir: Path | None = typer.Option(
         None, "--debug-dir", help="also write the rectified image, depth and masks here"
     ),
+    jaw_gap_m: float | None = typer.Option(
+        None,
+        "--jaw-gap-m",
+        min=0.0,
+        help="the clamp's jaw gap when the pair was taken, metres: leaves the jaws out of the "
+        "fit (needs platform_T_camera in the calibration)",
+    ),
 ) -> None:
     """Landing gear from one stereo pair: prints detected, center_m, direction, spacing_m, ..."""
     from cormorant.cli import fail
@@ -58,7 +65,11 @@ def gear_command(
     try:
         cal.check_image(li, "the left image")
         pipe = GearPipeline(cal, settings.gear, settings.clamp)
-        frame = pipe.process(li, ri)
+        pipe.set_jaw_gap(jaw_gap_m)
+        try:
+            frame = pipe.process(li, ri)
+        finally:
+            pipe.close()
     except (CalibrationError, OnnxModelError, ValueError) as exc:
         fail(str(exc).splitlines()[0])
     if debug_dir is not None:

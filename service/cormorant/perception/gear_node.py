@@ -108,6 +108,7 @@ class GearNode:
 
     def close(self) -> None:
         self._worker.close(timeout_s=5.0)
+        self.pipeline.close()
 
     def _on_frame(self, pair: StereoPair) -> None:
         try:

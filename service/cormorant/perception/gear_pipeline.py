@@ -12,6 +12,7 @@ optical frame (``R1^T``), which is the camera frame of the bus contract.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,8 @@ class GearPipeline:
         self._cam_R_rect = calibration.rectification.R1.T.copy()
         self.geometry = ClampGeometry.from_config(self.clamp)
         self._rng = np.random.default_rng(0)
+        self._pool: ThreadPoolExecutor | None = None
+        self._closed = False
         #: the jaw gap from ``actuator/clamp/status`` (metres), None = not known
         self.jaw_gap_m: float | None = None
         self._calib_deck = _calibrated_deck(calibration, self.stereo.K, self.stereo.fb)
@@ -101,16 +104,20 @@ class GearPipeline:
         cfg = self.cfg
         ms: dict[str, float] = {}
         self._first_band()
-        depth = self.stereo.compute(left, right)
+        lr, rr = self.stereo.rectified(left, right)
+        # the 2D source needs only the left image: it runs beside SGBM, which leaves part of a
+        # second core idle (its time is reported, but it overlaps the depth stage)
+        pending = self._beside(self._timed_2d, lr)
+        depth = self.stereo.measure(lr, rr)
         t1 = time.perf_counter()
         ms["depth"] = (t1 - t0) * 1000.0
         m3 = self.source_3d(depth, exclude=lambda raw: self._in_jaws(depth, raw))
         self._next_band(depth)
         t2 = time.perf_counter()
         ms["mask_3d"] = (t2 - t1) * 1000.0
-        m2 = self.source_2d(depth.left)
+        m2, ms["mask_2d"] = pending.result() if pending is not None else self._timed_2d(lr)
         t3 = time.perf_counter()
-        ms["mask_2d"] = (t3 - t2) * 1000.0
+        ms["mask_2d_wait"] = (t3 - t2) * 1000.0
         fused = fuse(m2, m3, cfg.tau)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
         xyz = _xyz_image(depth, mask)
@@ -150,6 +157,26 @@ class GearPipeline:
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0
         return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms)
+
+    def _timed_2d(self, lr: np.ndarray) -> tuple[list[InstanceMask], float]:
+        t = time.perf_counter()
+        masks = self.source_2d(lr)
+        return masks, (time.perf_counter() - t) * 1000.0
+
+    def _beside(self, fn, *args) -> Future | None:
+        """``fn(*args)`` on the pipeline's second thread (``gear.parallel_2d``), else None."""
+        if not self.cfg.parallel_2d or self._closed:
+            return None
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="gear-2d")
+        return self._pool.submit(fn, *args)
+
+    def close(self) -> None:
+        """Stop the second thread (idempotent; the pipeline still works afterwards, serially)."""
+        self._closed = True
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
 
     def set_jaw_gap(self, gap_m: float | None) -> None:
         """The measured jaw gap (metres), so the jaws' own points are left out of the fit."""

@@ -252,16 +252,23 @@ class StereoDepth:
         return d
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> DepthFrame:
+        return self.measure(*self.rectified(left, right))
+
+    def rectified(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rectified pair as :meth:`measure` wants it (the right one deck-shifted when a
+        band is in use); the left one is what the 2D mask source sees."""
+        if self._band is None:
+            return self.rectify(left, right)
+        self.calibration.check_image(left, "left image")
+        self.calibration.check_image(right, "right image")
+        lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
+        rr = cv2.remap(right, self._band_map_r[0], self._band_map_r[1], cv2.INTER_LINEAR)
+        return lr, rr
+
+    def measure(self, lr: np.ndarray, rr: np.ndarray) -> DepthFrame:
+        """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified`."""
         band = self._band
-        if band is None:
-            lr, rr = self.rectify(left, right)
-            d = self.disparity(lr, rr)
-        else:
-            self.calibration.check_image(left, "left image")
-            self.calibration.check_image(right, "right image")
-            lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
-            rr = cv2.remap(right, self._band_map_r[0], self._band_map_r[1], cv2.INTER_LINEAR)
-            d = self._band_disparity(lr, rr, band)
+        d = self.disparity(lr, rr) if band is None else self._band_disparity(lr, rr, band)
         return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb, band)
 
     def _band_disparity(self, lr: np.ndarray, rr: np.ndarray, band: DeckBand) -> np.ndarray:
