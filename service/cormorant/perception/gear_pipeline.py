@@ -69,6 +69,7 @@ class GearPipeline:
         self._closed = False
         #: the jaw gap from ``actuator/clamp/status`` (metres), None = not known
         self.jaw_gap_m: float | None = None
+        self._frame_gap: float | None = None
         self._calib_deck = _calibrated_deck(calibration, self.stereo.K, self.stereo.fb)
         self._calib_deck_failed = False
 
@@ -104,6 +105,7 @@ class GearPipeline:
         cfg = self.cfg
         ms: dict[str, float] = {}
         self._first_band()
+        self._frame_gap = self.jaw_gap_m  # one gap for the whole frame (set from another thread)
         lr, rr = self.stereo.rectified(left, right)
         # the 2D source needs only the left image: it runs beside SGBM, which leaves part of a
         # second core idle (its time is reported, but it overlaps the depth stage)
@@ -191,22 +193,22 @@ class GearPipeline:
         calibration's platform pose, the measured gap and the jaw size in ``ClampConfig``.
         """
         T = self.calibration.platform_T_camera
-        if T is None or self.jaw_gap_m is None:
+        if T is None or self._frame_gap is None:
             return None
         c, m = self.clamp, self.cfg.jaw_margin_m
         R = T[:3, :3] @ self._cam_R_rect  # rectified camera -> platform
         P = P_rect @ R.T + T[:3, 3]
         ax = np.abs(P[:, 0])
         return (
-            (ax >= 0.5 * self.jaw_gap_m - m)
-            & (ax <= 0.5 * self.jaw_gap_m + c.jaw_thickness_m + m)
+            (ax >= 0.5 * self._frame_gap - m)
+            & (ax <= 0.5 * self._frame_gap + c.jaw_thickness_m + m)
             & (np.abs(P[:, 1]) <= c.l_m + m)
             & (P[:, 2] <= c.jaw_height_m + m)
         )
 
     def _in_jaws(self, depth: DepthFrame, pixels: np.ndarray) -> np.ndarray | None:
         """Which of ``pixels`` (H, W bool) show a point inside a jaw; None = jaws unknown."""
-        if self.calibration.platform_T_camera is None or self.jaw_gap_m is None:
+        if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
         out = np.zeros(pixels.shape, bool)
         sel = pixels & np.isfinite(depth.depth_m)
@@ -217,7 +219,7 @@ class GearPipeline:
 
     def _jaws_in_xyz(self, xyz: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         """The same for the points of an (H, W, 3) image already back-projected."""
-        if self.calibration.platform_T_camera is None or self.jaw_gap_m is None:
+        if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
         out = np.zeros(mask.shape, bool)
         sel = mask & np.isfinite(xyz[..., 2])
