@@ -7,6 +7,11 @@ statistical outlier removal -> two-skid model fit with the gear priors -> clamp 
 
 The fit runs in the rectified left camera frame; results are rotated back into the left camera's
 optical frame (``R1^T``), which is the camera frame of the bus contract.
+
+State kept between frames: the platform plane, which steers the next frame's deck band (see
+``stereo``), and the jaw gap last heard (:meth:`GearPipeline.set_jaw_gap`), which leaves the
+jaws' own points out. The 2D source runs on a second thread beside SGBM (``gear.parallel_2d``);
+:meth:`GearPipeline.close` stops it.
 """
 
 from __future__ import annotations
@@ -82,7 +87,8 @@ class GearPipeline:
         plane = self.source_3d.plane
         if plane is not None and plane.inlier_ratio >= MIN_DECK_SHARE:
             current = self.stereo.band
-            if current is not None and _deck_moved_px(current.deck_abc, plane.abc, self) < 0.5:
+            size = self.calibration.size
+            if current is not None and _deck_moved_px(current.deck_abc, plane.abc, size) < 0.5:
                 return  # the same band: keep its maps
             self.stereo.use_band(self.stereo.deck_band(plane.abc))
             return
@@ -91,6 +97,7 @@ class GearPipeline:
         self.stereo.use_band(None)
 
     def _first_band(self) -> None:
+        """Before any plane was measured: the calibrated deck's band, if there is one."""
         if (
             self.cfg.deck_band
             and self.stereo.band is None
@@ -287,8 +294,9 @@ def _calibrated_deck(calib: StereoCalibration, K: np.ndarray, fb: float) -> np.n
     return fb / k * (np.linalg.inv(K).T @ n_rect)
 
 
-def _deck_moved_px(abc_old, abc_new, pipe: GearPipeline) -> float:
-    w, h = pipe.calibration.size
+def _deck_moved_px(abc_old, abc_new, size: tuple[int, int]) -> float:
+    """Greatest change of the deck's disparity over the image's corners, pixels."""
+    w, h = size
     diff = np.asarray(abc_new, float) - np.asarray(abc_old, float)
     return max(abs(diff[0] * u + diff[1] * v + diff[2]) for u in (0, w - 1) for v in (0, h - 1))
 

@@ -19,11 +19,11 @@ in water: the lens distortion then already absorbs most of the refraction.
 Deck band. The station camera looks at a known platform deck, and the gear stands at most a few
 centimetres on it, so most of SGBM's disparity range is spent on depths where nothing of interest
 can be. For a rectified pair a plane is a plane in disparity, ``d = a u + b v + c``; given the
-deck's plane (:meth:`StereoDepth.deck_band`), each right-image row ``v`` is fetched shifted by the
-whole-pixel deck disparity of that row, ``s(v)``, so that the matcher only searches a narrow
-residual band ``[d - s(v)]`` from ``band_below_m`` below the deck to ``band_above_m`` above it.
-The shift is folded into the right rectification map (whole pixels: no resampling), and
-``d = residual + s(v)`` afterwards. Nothing outside the band is measured (it is invalid, NaN).
+deck's plane (:meth:`StereoDepth.deck_band`), each right-image pixel is fetched shifted by the
+deck's disparity there, ``d_deck(u, v)``, so that the matcher only searches a narrow residual band
+``d - d_deck`` from ``band_below_m`` below the deck to ``band_above_m`` above it. The shift is
+folded into the right rectification map (one bilinear remap, as rectification itself), and
+``d = residual + d_deck`` afterwards. Nothing outside the band is measured (it is invalid, NaN).
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def refraction_maps(K: np.ndarray, size: tuple[int, int], n: float):
 
 @dataclass(frozen=True)
 class DeckBand:
-    """A per-row disparity search band around a deck plane (see the module doc)."""
+    """A disparity search band around a deck plane (see the module doc)."""
 
     deck_abc: tuple[float, float, float]  # deck disparity plane d = a u + b v + c, pixels
     deck_px: np.ndarray  # (H, W) float32, the deck's disparity at each pixel
@@ -143,6 +143,7 @@ class StereoDepth:
         self._band: DeckBand | None = None
         self._band_map_r: tuple[np.ndarray, np.ndarray] | None = None
         self._band_sgbm: cv2.StereoSGBM | None = None
+        self._band_span: tuple[int, int] | None = None  # (min, num) disparities of that matcher
         self.min_disparity, self.num_disparities = sgbm_disparity_range(
             self.fb, cfg.depth_min_m, cfg.depth_max_m
         )
@@ -187,9 +188,9 @@ class StereoDepth:
         # residual disparity of a point h above the deck: d_deck h / (offset - h)
         above = d_hi * cfg.band_above_m / (offset_m - cfg.band_above_m)
         below = d_hi * cfg.band_below_m / (offset_m + cfg.band_below_m)
-        across = 0.5  # a margin for the plane's own error, pixels
-        lo = int(np.floor(-below - across))
-        hi = int(np.ceil(above + across))
+        margin = 0.5  # for the plane's own error, pixels
+        lo = int(np.floor(-below - margin))
+        hi = int(np.ceil(above + margin))
         num = max(16, int(np.ceil((hi - lo + 1) / 16.0)) * 16)
         if num >= self.num_disparities:
             return None  # no narrower than the whole range
@@ -213,15 +214,10 @@ class StereoDepth:
         bx = cv2.remap(mx, sx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
         by = cv2.remap(my, sx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
         self._band_map_r = cv2.convertMaps(bx, by, cv2.CV_16SC2)
-        if (
-            self._band_sgbm is None
-            or (old is None)
-            or (
-                (old.min_disparity, old.num_disparities)
-                != (band.min_disparity, band.num_disparities)
-            )
-        ):
-            self._band_sgbm = self._matcher(band.min_disparity, band.num_disparities)
+        span = (band.min_disparity, band.num_disparities)
+        if self._band_sgbm is None or self._band_span != span:
+            self._band_sgbm = self._matcher(*span)
+            self._band_span = span
         self._band = band
 
     @property
