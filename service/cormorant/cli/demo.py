@@ -18,29 +18,33 @@ import typer
 from cormorant.clock import ScaledClock, WallClock
 
 
-def _build_nodes(bus: Any, settings: Any, clock: Any, profile: str) -> list[Any]:
-    """The demo's nodes, in start order (stopped in reverse)."""
+def _node_factories(bus: Any, settings: Any, clock: Any, profile: str) -> list[Any]:
+    """The demo's nodes, as constructors in start order (stopped in reverse).
+
+    Each node is made only once the ones before it have started: the service announces its
+    first trial as soon as it is made, and the recorder must already be listening.
+    """
     from cormorant.charts.service import ServiceNode
     from cormorant.dashboard.node import DashboardNode
     from cormorant.drivers.station import SimStation
     from cormorant.record.recorder import RecorderNode
 
-    nodes: list[Any] = []
+    made: list[Any] = []
     if settings.record.enabled:
-        nodes.append(RecorderNode(bus, settings, clock))
-    nodes.append(ServiceNode(bus, settings, clock, profile=profile))
+        made.append(lambda: RecorderNode(bus, settings, clock))
+    made.append(lambda: ServiceNode(bus, settings, clock, profile=profile))
     if profile == "uaav":
         from cormorant.perception.gear_node import GearNode
         from cormorant.perception.tactile_node import TactileNode
 
-        nodes += [GearNode(bus, settings, clock), TactileNode(bus, settings, clock)]
+        made += [lambda: GearNode(bus, settings, clock), lambda: TactileNode(bus, settings, clock)]
     else:
         from cormorant.perception.marker_node import MarkerNode
 
-        nodes.append(MarkerNode(bus, settings, clock))
-    nodes.append(SimStation(bus, settings, clock))
-    nodes.append(DashboardNode(bus, settings, clock))
-    return nodes
+        made.append(lambda: MarkerNode(bus, settings, clock))
+    made.append(lambda: SimStation(bus, settings, clock))
+    made.append(lambda: DashboardNode(bus, settings, clock))
+    return made
 
 
 def register(app: typer.Typer) -> None:
@@ -93,9 +97,9 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         nodes: list[Any] = []
         try:
-            nodes = _build_nodes(bus, settings, clock, profile)
-            for n in nodes:
-                n.start()
+            for make in _node_factories(bus, settings, clock, profile):
+                nodes.append(make())
+                nodes[-1].start()
         except Exception as exc:  # a node that cannot start: say which and why, in one line
             for n in reversed(nodes):
                 n.close()
