@@ -434,15 +434,18 @@ class TactileDetector:
             masks[:] = self._judged
             return masks, src, np.empty((0, 4))
         nr = (ia_d[gp] - ia_r[gp]).astype(float)[:, None]
-        m = (sk[ia_d[gp]] - sk[ia_r[gp]]) / nr
-        v = (qk[ia_d[gp]] - qk[ia_r[gp]]) / nr - m * m
+        # a window without samples (the stream stalled) has no statistics: NaN, which no test
+        # below calls flat or zero, and which the floor skips
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = (sk[ia_d[gp]] - sk[ia_r[gp]]) / nr
+            v = (qk[ia_d[gp]] - qk[ia_r[gp]]) / nr - m * m
         sd = np.sqrt(np.maximum(v, 0.0))
         mu = m + self._kk
         tg = t[gp]
         ok_g = np.empty((gp.size, 4), bool)
         sd_others = _median_of_others(sd)
         # "the others are loaded": above the lowest level each has shown (its tare, or less)
-        floor = np.minimum.accumulate(np.vstack([self._floor[None, :], mu]), axis=0)[1:]
+        floor = np.fmin.accumulate(np.vstack([self._floor[None, :], mu]), axis=0)[1:]
         self._floor = floor[-1].copy()
         mu_others = _median_of_others(mu - floor)
         for k in range(4):
