@@ -53,18 +53,10 @@ from cormorant.record.index import TrialIndex
 from cormorant.record.mcap_writer import McapLog
 from cormorant.record.recorder import RecorderNode
 
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pct(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+try:
+    from bench._util import free_port, pct
+except ImportError:  # run as a script: python bench/<name>.py
+    from _util import free_port, pct
 
 
 def _scene(seed: int) -> np.ndarray:
@@ -106,8 +98,22 @@ class _Ping:
         return self.t1 - t0
 
 
+def _interleaved(n: int, sides, res: dict[str, list[float]]) -> int:  # type: ignore[no-untyped-def]
+    """``n`` round trips of each (name, ping, send) side, alternating which goes first; the
+    round-trip times go to ``res[name]``. Returns how many were lost."""
+    lost = 0
+    for i in range(n):
+        for name, ping, send in sides[:: 1 if i % 2 else -1]:
+            dt = ping.once(send)
+            if dt is None:
+                lost += 1
+            else:
+                res[name].append(dt)
+    return lost
+
+
 def bench_latency(n_small: int, n_stereo: int) -> dict[str, dict[str, float]]:
-    port = _free_port()
+    port = free_port()
     a = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     b = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     try:
@@ -140,29 +146,19 @@ def bench_latency(n_small: int, n_stereo: int) -> dict[str, dict[str, float]]:
             ours_p.once(ours_pressure), raw_p.once(lambda: pub_p.put(small))
         for _ in range(5):
             ours_s.once(ours_stereo), raw_s.once(lambda: pub_s.put(big))
-        for i in range(n_small):
-            for name, ping, send in (
-                ("ours_p", ours_p, ours_pressure),
-                ("raw_p", raw_p, lambda: pub_p.put(small)),
-            )[:: 1 if i % 2 else -1]:
-                dt = ping.once(send)
-                if dt is None:
-                    lost += 1
-                else:
-                    res[name].append(dt)
-        for i in range(n_stereo):
-            for name, ping, send in (
-                ("ours_s", ours_s, ours_stereo),
-                ("raw_s", raw_s, lambda: pub_s.put(big)),
-            )[:: 1 if i % 2 else -1]:
-                dt = ping.once(send)
-                if dt is None:
-                    lost += 1
-                else:
-                    res[name].append(dt)
+        lost += _interleaved(
+            n_small,
+            (("ours_p", ours_p, ours_pressure), ("raw_p", raw_p, lambda: pub_p.put(small))),
+            res,
+        )
+        lost += _interleaved(
+            n_stereo,
+            (("ours_s", ours_s, ours_stereo), ("raw_s", raw_s, lambda: pub_s.put(big))),
+            res,
+        )
         out = {}
         for k, v in res.items():
-            out[k] = {"p50": _pct(v, 0.5), "p99": _pct(v, 0.99), "n": len(v)}
+            out[k] = {"p50": pct(v, 0.5), "p99": pct(v, 0.99), "n": len(v)}
         out["meta"] = {"small_bytes": len(small), "stereo_bytes": len(big), "lost": lost}
         return out
     finally:
@@ -298,7 +294,7 @@ def bench_end_to_end(
 ) -> dict[str, float]:
     """Publisher peer -> Zenoh -> RecorderNode: ``seconds`` of demo traffic sent at ``speed``
     times the demo rate (None: back to back, as fast as the publisher goes)."""
-    port = _free_port()
+    port = free_port()
     a = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     b = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     traffic = [demo_second(k, 1000.0, pairs) for k in range(seconds)]

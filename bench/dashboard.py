@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -47,6 +46,12 @@ from cormorant.msgs.types import (
     TactileEvent,
     TactileResult,
 )
+
+try:
+    from bench._util import free_port, pct
+except ImportError:  # run as a script: python bench/<name>.py
+    from _util import free_port, pct
+
 
 CLIENTS = 10
 CLIENT_SCRIPT = textwrap.dedent(
@@ -80,17 +85,6 @@ CLIENT_SCRIPT = textwrap.dedent(
     asyncio.run(main(sys.argv[1], int(sys.argv[2])))
     """
 )
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pct(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
 
 
 class Load:
@@ -198,13 +192,28 @@ class Probe:
         return (self.arrived - t0) * 1000.0
 
 
+def _probe_block(probe: Probe, block: int, into: list[float], cpu: list[float]) -> int:
+    """``block`` probes into ``into``; adds (process CPU, wall) seconds to ``cpu``; lost count."""
+    lost = 0
+    c0, w0 = time.process_time(), time.perf_counter()
+    for _ in range(block):
+        v = probe.once()
+        if v is None:
+            lost += 1
+        else:
+            into.append(v)
+    cpu[0] += time.process_time() - c0
+    cpu[1] += time.perf_counter() - w0
+    return lost
+
+
 def run(samples: int, block: int) -> dict[str, Any]:
-    zport = _free_port()
+    zport = free_port()
     settings = Settings(
         dock="bench",
         dashboard=DashboardConfig(
-            port=_free_port(),
-            viser_port=_free_port(),
+            port=free_port(),
+            viser_port=free_port(),
             pressure_hz=200.0,
             live_tick_hz=30.0,
             result_hz=30.0,
@@ -231,15 +240,7 @@ def run(samples: int, block: int) -> dict[str, Any]:
     lost = 0
     cpu = {"without": [0.0, 0.0], "with": [0.0, 0.0]}  # process CPU seconds, wall seconds
     while len(without) < samples or len(with_) < samples:
-        c0, w0 = time.process_time(), time.perf_counter()
-        for _ in range(block):
-            v = probe.once()
-            if v is None:
-                lost += 1
-            else:
-                without.append(v)
-        cpu["without"][0] += time.process_time() - c0
-        cpu["without"][1] += time.perf_counter() - w0
+        lost += _probe_block(probe, block, without, cpu["without"])
         proc = subprocess.Popen(
             [sys.executable, "-c", CLIENT_SCRIPT, url, str(CLIENTS)],
             stdin=subprocess.PIPE,
@@ -249,15 +250,7 @@ def run(samples: int, block: int) -> dict[str, Any]:
         assert proc.stdout is not None
         proc.stdout.readline()  # "ready"
         time.sleep(0.5)  # all connected and streaming (late-joiner bursts are over)
-        c0, w0 = time.process_time(), time.perf_counter()
-        for _ in range(block):
-            v = probe.once()
-            if v is None:
-                lost += 1
-            else:
-                with_.append(v)
-        cpu["with"][0] += time.process_time() - c0
-        cpu["with"][1] += time.perf_counter() - w0
+        lost += _probe_block(probe, block, with_, cpu["with"])
         out, _ = proc.communicate(input="", timeout=30)
         client_runs.append(json.loads(out.strip().splitlines()[-1]))
     dropped = door.app.state.dropped_clients
@@ -280,8 +273,8 @@ def main() -> None:
     quick = "--quick" in sys.argv[1:]
     r = run(samples=40 if quick else 200, block=10 if quick else 20)
     wo, wi = r["without"], r["with"]
-    p50a, p99a = _pct(wo, 0.5), _pct(wo, 0.99)
-    p50b, p99b = _pct(wi, 0.5), _pct(wi, 0.99)
+    p50a, p99a = pct(wo, 0.5), pct(wo, 0.99)
+    p50b, p99b = pct(wi, 0.5), pct(wi, 0.99)
     frames = sum(s["frames"] for c in r["clients"] for s in c["stats"])
     nbytes = sum(s["bytes"] for c in r["clients"] for s in c["stats"])
     secs = sum(c["seconds"] for c in r["clients"])
@@ -289,7 +282,7 @@ def main() -> None:
     print(f"dashboard under load: {CLIENTS} WebSocket clients at full rate (separate process)")
     print(f"   machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"   tactile contact -> service -> clamp close, {len(wo)} / {len(wi)} samples")
-    p95a, p95b = _pct(wo, 0.95), _pct(wi, 0.95)
+    p95a, p95b = pct(wo, 0.95), pct(wi, 0.95)
     print(f"   without clients  p50 {p50a:7.3f} ms  p95 {p95a:7.3f} ms  p99 {p99a:7.3f} ms")
     print(f"   with {CLIENTS} clients  p50 {p50b:7.3f} ms  p95 {p95b:7.3f} ms  p99 {p99b:7.3f} ms")
     print(

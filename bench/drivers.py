@@ -37,13 +37,10 @@ from cormorant.drivers.esp32 import Esp32Link, PressureLine, decode_device, enco
 from cormorant.drivers.esp32_emulator import Esp32Emulator, open_pty
 from cormorant.drivers.lineproto import LineParser
 
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+try:
+    from bench._util import free_port
+except ImportError:  # run as a script: python bench/<name>.py
+    from _util import free_port
 
 
 def bench_parse(n: int) -> dict[str, float]:
@@ -116,7 +113,7 @@ def bench_liveliness(repeats: int) -> list[float]:
     cli = str(Path(sys.executable).with_name("cormorant"))
     out = []
     for _ in range(repeats):
-        port = _free_port()
+        port = free_port()
         emu, path = Esp32Emulator.on_pty()
         emu.start()
         bus = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="bench")
@@ -157,7 +154,7 @@ def bench_liveliness(repeats: int) -> list[float]:
 def bench_station(sim_s: float, devices: tuple[str, ...]) -> float:
     from cormorant.drivers.station import SimStation
 
-    port = _free_port()
+    port = free_port()
     bus = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     s = Settings()
     s.sim.scenario = "uaav-nominal"

@@ -42,18 +42,10 @@ from cormorant.msgs.types import (
     TactileResult,
 )
 
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pct(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+try:
+    from bench._util import free_port, pct
+except ImportError:  # run as a script: python bench/<name>.py
+    from _util import free_port, pct
 
 
 def _per_call_us(fn, n: int) -> float:  # type: ignore[no-untyped-def]
@@ -125,7 +117,7 @@ def step_cost(n: int) -> None:
 
 # -- 2. latency over the bus ---------------------------------------------------------------------
 def latency(n: int) -> None:
-    port = _free_port()
+    port = free_port()
     a = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     b = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]), dock="bench")
     clk = VirtualClock(1000.0)
@@ -187,8 +179,8 @@ def latency(n: int) -> None:
     if not ours or not raw:
         print("2. latency: no samples (bus not connected?)")
         return
-    r50, r99 = _pct(raw, 0.5), _pct(raw, 0.99)
-    o50, o99 = _pct(ours, 0.5), _pct(ours, 0.99)
+    r50, r99 = pct(raw, 0.5), pct(raw, 0.99)
+    o50, o99 = pct(ours, 0.5), pct(ours, 0.99)
     print(f"2. sensor message -> actuator command over the bus ({len(ours)} samples)")
     print(f"   raw zenoh round trip (put -> echo -> sub)   p50 {r50:6.3f} ms  p99 {r99:6.3f} ms")
     print(
