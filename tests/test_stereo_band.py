@@ -10,17 +10,10 @@ from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline, _calibrated_deck
 from cormorant.perception.stereo import StereoDepth
 
+from .test_stereo import _textured
+
 W, H = 640, 480
 DECK = (0.004, 0.12, 47.0)  # disparity plane d = a u + b v + c, pixels (a tilted deck)
-
-
-def _texture(seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    img = np.zeros((H, W + 200), np.float32)
-    for s in (2, 6, 20):
-        small = rng.random((H // s + 1, (W + 200) // s + 1)).astype(np.float32)
-        img += cv2.resize(small, (W + 200, H), interpolation=cv2.INTER_CUBIC)[:H, : W + 200]
-    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
 
 
 def _scene(raised_px: float) -> np.ndarray:
@@ -32,7 +25,7 @@ def _scene(raised_px: float) -> np.ndarray:
 
 def _stereo_pair(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Left = texture, right = the texture moved by d per left pixel (forward warp by remap)."""
-    tex = _texture(7)[:, :W]
+    tex = _textured(7)
     u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
     # right(u - d(u)) = left(u): for a smooth d, right(x) ~ left(x + d(x + d(x)))
     x = u.copy()

@@ -69,7 +69,6 @@ class GearPipeline:
         # rectified left frame -> left camera optical frame
         self._cam_R_rect = calibration.rectification.R1.T.copy()
         self.geometry = ClampGeometry.from_config(self.clamp)
-        self._rng = np.random.default_rng(0)
         self._pool: ThreadPoolExecutor | None = None
         self._closed = False
         #: the jaw gap from ``actuator/clamp/status`` (metres), None = not known
