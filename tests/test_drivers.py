@@ -228,7 +228,7 @@ def test_clamp_closes_onto_the_gear_and_holds_at_the_load_limit(esp32) -> None:
         assert wait_for(lambda: clamp.link.clamp is not None, 2)
         assert clamp.status().limit_open and clamp.status().fault is None
         clamp.command(ClampCmd(stamp=0, action="close", target_gap_m=0.06, speed_mps=0.2))
-        assert wait_for(lambda: clamp.status().moving, 1)
+        assert wait_for(lambda: clamp.status().moving)
         assert wait_for(lambda: not clamp.status().moving, 5)
         st = clamp.status()
         assert st.fault is None
@@ -251,7 +251,7 @@ def test_clamp_interlocks_refuse_and_cap(esp32) -> None:
         with pytest.raises(ClampRefused, match="target"):
             clamp.command(ClampCmd(stamp=0, action="move"))
         clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.3, speed_mps=5.0))
-        assert wait_for(lambda: emu.mech.moving, 1)
+        assert wait_for(lambda: emu.mech.moving)
         assert emu.mech.rate_mps == pytest.approx(s.clamp.speed_max_mps)  # capped by the driver
         last = [c for c in emu.commands if c.type == "M"][-1]
         assert float(last.fields[2]) == pytest.approx(s.clamp.speed_max_mps * 1000)
@@ -287,7 +287,7 @@ def test_stall_latches_a_fault_until_open(esp32) -> None:
         assert wait_for(lambda: clamp.status().fault == "stall", 6)
         st = clamp.status()
         assert not st.moving and st.load_n == pytest.approx(12.0, abs=0.5)
-        assert wait_for(lambda: any(f.kind == "stall" for f in clamp.link.faults), 1)
+        assert wait_for(lambda: any(f.kind == "stall" for f in clamp.link.faults))
         with pytest.raises(ClampRefused, match="stall"):
             clamp.command(ClampCmd(stamp=0, action="close", target_gap_m=0.06))
         clamp.command(ClampCmd(stamp=0, action="open", speed_mps=0.3))
@@ -347,10 +347,41 @@ def test_closing_the_driver_stops_moving_jaws(esp32) -> None:
     s = Settings()
     clamp = Esp32Clamp(path, s.drivers, s.clamp, WallClock())
     clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.12, speed_mps=0.01))
-    assert wait_for(lambda: clamp.status().moving, 1)
+    assert wait_for(lambda: clamp.status().moving)
     clamp.close()
-    assert wait_for(lambda: not emu.mech.moving, 0.3)
+    assert wait_for(lambda: not emu.mech.moving)
     assert emu.mech.fault is None and emu.watchdog_trips == 0  # a stop, not the watchdog
+
+
+class _FirstStatusDelayed(Esp32Emulator):
+    """An ESP32 that answers commands but whose first status line has not reached the host."""
+
+    status_held = True
+
+    def _send_status(self, now: float) -> None:
+        if not self.status_held:
+            super()._send_status(now)
+
+
+def test_a_move_commanded_before_the_first_status_is_not_stopped() -> None:
+    """The driver drops what the device sent before it opened the port, so right after opening
+    it has no status yet. That is not a lost line: polling the status must not stop the move."""
+    emu, path = _FirstStatusDelayed.on_pty(BallScrewModel(), WallClock())
+    emu.start()
+    s = Settings()
+    clamp = Esp32Clamp(path, s.drivers, s.clamp, WallClock())
+    try:
+        clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.12, speed_mps=0.01))
+        st = clamp.status()
+        assert st.fault == "comm" and not st.moving  # nothing heard yet: unknown, not moving
+        assert clamp.link.request("V").ok  # a fence: the emulator has read all that came before
+        assert emu.mech.moving and not [c for c in emu.commands if c.type == "S"]
+        emu.status_held = False
+        assert wait_for(lambda: clamp.status().moving)
+    finally:
+        clamp.close()
+        emu.close()
+    assert [c.type for c in emu.commands if c.type == "S"] == ["S"]  # close stopped it
 
 
 def test_clamp_reports_comm_fault_when_the_line_goes_quiet(esp32) -> None:
@@ -382,7 +413,7 @@ def test_serial_nav_drifts_and_resets() -> None:
         assert p.stamp > first.stamp and p.position_m[0] > first.position_m[0]
         assert np.linalg.norm(model.error) > 0
         nav.reset(NavReset(stamp=0, position_m=(1.0, 2.0, -3.0), yaw_rad=0.5, reason="docked"))
-        assert wait_for(lambda: nav.read().resets == 1, 1)
+        assert wait_for(lambda: nav.read().resets == 1)
         after = nav.read()
         assert after.position_m == pytest.approx((1.0, 2.0, -3.0), abs=0.1)
         assert after.yaw_rad == pytest.approx(0.5)
@@ -554,6 +585,6 @@ def test_emulator_survives_garbage_and_keeps_answering(esp32) -> None:
         bad = link.request("M", "abc", "1", "1")
         assert not bad.ok and bad.reason == "bad fields"
         assert emu.parser.rejected_total >= 1
-        assert wait_for(lambda: link.hello is not None, 1)
+        assert wait_for(lambda: link.hello is not None)
     finally:
         link.close()

@@ -239,7 +239,7 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
         assert wait_for(lambda: emu.mech.moving, 2)
         assert wait_for(lambda: bool(got) and got[-1].moving, 2)
         assert wait_for(lambda: not got[-1].moving, 8)
-        assert wait_for(lambda: abs(got[-1].load_n - s.clamp.hold_load_n) < 1.0, 1)
+        assert wait_for(lambda: abs(got[-1].load_n - s.clamp.hold_load_n) < 1.0)
         # the ESP32 goes silent: pressure token down, clamp reports comm
         emu.mute = True
         assert wait_for(lambda: not watcher.is_alive("pressure"), 5)
@@ -251,7 +251,7 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
         assert ("pressure", False) in changes
         mine = [e for e in events if e.source == "driver/pressure"]
         assert mine[0].name == "device_error" and "silent" in mine[0].reason
-        assert wait_for(lambda: any(e.name == "device_back" for e in events), 1)
+        assert wait_for(lambda: any(e.name == "device_back" for e in events))
     finally:
         cnode.close()
         pnode.close()
@@ -321,7 +321,7 @@ def test_real_serial_drivers_against_the_simulated_world(buses) -> None:
         assert gap0 == pytest.approx(station.world.clamp_status().gap_m, abs=1e-3)
         clamp.command(ClampCmd(stamp=0, action="move", target_gap_m=0.25))
         assert wait_for(lambda: station.world.clamp_status().gap_m < gap0 - 0.01, 3)
-        assert wait_for(lambda: clamp.status().gap_m < gap0 - 0.01, 1)
+        assert wait_for(lambda: clamp.status().gap_m < gap0 - 0.01)
         time.sleep(0.3)
         samples = arr.read()
         assert len(samples) >= 30

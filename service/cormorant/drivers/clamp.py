@@ -144,8 +144,12 @@ class Esp32Clamp:
 
     def status(self) -> ClampStatus:
         dev = self.link.clamp
-        if dev is None or self.link.comm_lost:
-            if not self._comm_stop_sent:
+        lost = self.link.comm_lost
+        if dev is None or lost:
+            # A device not heard from *yet* (the first status line is still on its way) is not a
+            # lost one: stopping it then would cancel the move just commanded. Only a line silent
+            # for ``comm_timeout_s`` (or failed) earns the stop.
+            if lost and not self._comm_stop_sent:
                 self._comm_stop_sent = True
                 try:  # best effort: the firmware's watchdog stops it anyway
                     self.link.send("S")
@@ -174,7 +178,8 @@ class Esp32Clamp:
             return
         self._closed = True
         dev = self.link.clamp
-        if dev is not None and dev.flags & FLAG_MOVING and not self.link.comm_lost:
+        moving = dev is None or bool(dev.flags & FLAG_MOVING)  # never heard: maybe our own move
+        if moving and not self.link.comm_lost:
             try:
                 self.link.send("S")
             except DeviceError:
