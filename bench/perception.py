@@ -12,7 +12,14 @@ then one stereo pair is rendered and run through ``GearPipeline``. Errors are ag
 ``world.truth()`` in the camera frame: centre (3D distance), direction (angle, sign-free),
 spacing. Timing is the median over the same frames of the whole pipeline and of bare SGBM
 (``cv2.StereoSGBM.compute`` with the same parameters on the same rectified pair), printed as
-ratios: pipeline / SGBM and pipeline / the 33 ms frame period.
+ratios: pipeline / SGBM and pipeline / the 33 ms frame period. These frames are independent, so
+each is measured whole (``GearPipeline.forget_track``): the time to find a gear.
+
+Tracking (``--sequences``, 0 = skip): landings of the same envelope as 30-frame sequences at 30 Hz,
+from the last 5 cm of the descent through touchdown, each through a fresh pipeline in order, as
+the gear node runs it: the first frame whole, then windows around the gear (``gear.track``).
+Errors are over every detected frame, and over those after touchdown; time is the median over
+all frames (whole ones included) beside bare full-range SGBM on the same frames.
 """
 
 from __future__ import annotations
@@ -158,7 +165,9 @@ def run(frames: int, seed: int) -> dict[str, Row]:
                 pipes[key] = GearPipeline(w.calibration)
             pipe = pipes[key]
             pipe.set_jaw_gap(w.clamp_status().gap_m)  # what the node hears on the bus
+            pipe.forget_track()  # independent frames: each one measured whole
             pipe.process(left, right)  # warm (first-call allocations)
+            pipe.forget_track()
             fr = pipe.process(left, right)
             lr, rr = pipe.stereo.rectify(left, right)
             gl, gr = cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY), cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
@@ -181,6 +190,110 @@ def run(frames: int, seed: int) -> dict[str, Row]:
                 row.dir_deg.append(float(np.degrees(np.arccos(min(1.0, cosang)))))
                 row.spacing_mm.append(abs(r.spacing_m - t.gear_spacing_m) * 1000)
     return rows
+
+
+# -- tracking: landing sequences ------------------------------------------------------------------
+TRACK_CONDITIONS = {"clean": "uaav-nominal", "turbid": "uaav-turbid", "bubbles": "uaav-bubbles"}
+SEQ_FRAMES = 30  # 1 s at 30 Hz
+SEQ_START_M = 0.05  # the sequence starts with the gear's centre this high above the deck
+
+
+@dataclass
+class TrackRow:
+    frames: int = 0
+    detected: int = 0
+    windowed: int = 0
+    center_mm: list[float] = field(default_factory=list)  # every detected frame
+    landed_mm: list[float] = field(default_factory=list)  # detected frames after touchdown
+    ms: list[float] = field(default_factory=list)
+    sgbm_ms: list[float] = field(default_factory=list)
+
+
+def landing_sequence(scenario: str, seed: int, rng: np.random.Generator):
+    """A valid random landing (as the table's), then ``SEQ_FRAMES`` pairs at 30 Hz from the
+    last ``SEQ_START_M`` of the descent on, through touchdown: (calibration, [(l, r, truth)])."""
+    from cormorant.sim import make_world
+
+    for k in range(50):
+        o = landing(rng)
+        w = make_world(scenario, seed=seed + 1000 * k, **o)
+        settle(w, True)
+        if gear_placement_ok(w):
+            break
+    w = make_world(scenario, seed=seed + 1000 * k, **o)  # the same landing, from the start
+    while (c := w.truth().gear_center_platform_m) is None or c[2] > SEQ_START_M:
+        w.step(0.005)
+    frames = []
+    for _ in range(SEQ_FRAMES):
+        left, right = w.render_stereo()
+        frames.append((left, right, w.truth(), w.clamp_status().gap_m))
+        for _ in range(round(FRAME_PERIOD_MS / 5.0)):
+            w.step(0.005)
+    return w.calibration, frames
+
+
+def run_tracking(sequences: int, seed: int) -> dict[str, TrackRow]:
+    """Each landing sequence through a fresh pipeline, in order (tracking on, the default)."""
+    import cv2
+    from cormorant.perception.gear_pipeline import GearPipeline
+
+    rows: dict[str, TrackRow] = {}
+    for name, scenario in TRACK_CONDITIONS.items():
+        row = rows.setdefault(name, TrackRow())
+        rng = np.random.default_rng(seed * 7000 + zlib.crc32(name.encode()) % 1000)
+        for k in range(sequences):
+            calib, frames = landing_sequence(scenario, seed + k, rng)
+            pipe = GearPipeline(calib)
+            pipe.set_jaw_gap(frames[0][3])
+            pipe.process(*frames[0][:2])  # warm (first-call allocations), then start over
+            pipe.forget_track()
+            for left, right, truth, gap in frames:
+                pipe.set_jaw_gap(gap)
+                fr = pipe.process(left, right)
+                lr, rr = pipe.stereo.rectify(left, right)
+                gl, gr = (cv2.cvtColor(x, cv2.COLOR_BGR2GRAY) for x in (lr, rr))
+                t0 = time.perf_counter()
+                pipe.stereo.sgbm.compute(gl, gr)
+                row.sgbm_ms.append((time.perf_counter() - t0) * 1000.0)
+                row.ms.append(fr.result.ms)
+                row.frames += 1
+                row.windowed += fr.window is not None
+                if fr.result.detected:
+                    row.detected += 1
+                    e = float(np.linalg.norm(np.subtract(fr.result.center_m, truth.gear_center_m)))
+                    row.center_mm.append(e * 1000.0)
+                    if truth.phase != "descending":
+                        row.landed_mm.append(e * 1000.0)
+            pipe.close()
+    return rows
+
+
+def tracking_table(rows: dict[str, TrackRow]) -> str:
+    out = [
+        "| condition | frames | detected | measured in a window | centre median / p95 (mm), "
+        "all / after touchdown | median ms / frame | pipeline / SGBM | pipeline / 33 ms |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, r in list(rows.items()) + [("all", _all_tracks(rows))]:
+        pm, sm = float(np.median(r.ms)), float(np.median(r.sgbm_ms))
+        out.append(
+            f"| {name} | {r.frames} | {r.detected} | {r.windowed} | "
+            f"{_q(r.center_mm, 0.5)} / {_q(r.center_mm, 0.95)}, "
+            f"{_q(r.landed_mm, 0.5)} / {_q(r.landed_mm, 0.95)} | {pm:.1f} | {pm / sm:.2f} | "
+            f"{pm / FRAME_PERIOD_MS:.2f} |"
+        )
+    return "\n".join(out)
+
+
+def _all_tracks(rows: dict[str, TrackRow]) -> TrackRow:
+    out = TrackRow()
+    for r in rows.values():
+        out.frames += r.frames
+        out.detected += r.detected
+        out.windowed += r.windowed
+        for k in ("center_mm", "landed_mm", "ms", "sgbm_ms"):
+            getattr(out, k).extend(getattr(r, k))
+    return out
 
 
 def _q(v: list[float], q: float) -> str:
@@ -228,15 +341,21 @@ def timing(rows: dict[str, Row]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12, help="frames per condition")
+    ap.add_argument("--sequences", type=int, default=6, help="landing sequences per condition")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
     rows = run(args.frames, args.seed)
+    print("Independent frames, each measured whole:")
     print(table(rows))
     print()
     print(timing(rows))
     for name, r in rows.items():
         for why in sorted(set(r.rejections))[:3]:
             print(f"  {name}: rejected: {why}")
+    if args.sequences > 0:
+        print()
+        print(f"Landing sequences ({SEQ_FRAMES} frames at 30 Hz each), tracked:")
+        print(tracking_table(run_tracking(args.sequences, args.seed)))
 
 
 if __name__ == "__main__":

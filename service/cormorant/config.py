@@ -154,6 +154,18 @@ class GearConfig(BaseModel):
         description="run the 2D mask source in a second thread beside SGBM (which leaves part "
         "of a second core idle); False = one thread",
     )
+    track: bool = Field(
+        True,
+        description="once the gear is found, measure only a window around it in the next "
+        "frames (a whole frame when it is lost, nears the window's edge, or every "
+        "track_full_every frames); False = every frame whole",
+    )
+    track_margin_px: int = Field(
+        24, ge=4, description="tracking: window margin around the gear last seen, pixels"
+    )
+    track_full_every: int = Field(
+        30, ge=1, description="tracking: a whole frame at least every this many frames"
+    )
     band_above_m: float = Field(
         0.08, gt=0, description="deck band: how far above the deck SGBM searches, metres"
     )

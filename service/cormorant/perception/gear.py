@@ -142,54 +142,84 @@ def axis_distance(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - t * t, 0.0))
 
 
-def _robust_gn(
-    fun,
-    x0: np.ndarray,
-    iters: int = 12,
-    eps: float = 1e-6,
-    tukey_after: int = 3,
-    tol: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt with robust weights (scale from the MAD) and a numeric Jacobian.
+def _joint_gn(
+    P: np.ndarray,
+    sign: np.ndarray,
+    pose: tuple[np.ndarray, np.ndarray, np.ndarray, float, float],
+    rlo: float,
+    rhi: float,
+    iters: int = 15,
+    tol: float = 1e-5,
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, float, float], np.ndarray]:
+    """The two-skid model fitted to P (N, 3): robust Levenberg-Marquardt, analytic Jacobian.
 
-    Huber weights for the first ``tukey_after`` iterations (a wide basin), then Tukey's
-    biweight, which gives points of a neighbouring structure (a jaw the skid touches) no weight.
-    The scale never drops below 0.3 mm, the depth noise floor.
+    ``pose`` = (c, u, v, s, r): centre, skid direction, unit vector across from skid a to b,
+    spacing and radius; ``sign`` (N,) is -1 for a point of skid a (axis through c - s v / 2) and
+    +1 for skid b. The residual is a point's distance to its skid's axis minus r. As in
+    :func:`fit_cylinder`, the model is re-linearised about the current pose at every step: with n
+    the unit vector from the axis to a point and t its coordinate along u, moving the axis point
+    by e changes the residual by -n.e and turning u by w x u by -t n.(w x u); a turn w moves the
+    axis point by sign s/2 (w x v), the spacing by sign v/2, the radius by -1.
+    Weights: Huber for three steps, then Tukey's biweight (scale from the MAD, >= 0.3 mm); stops
+    once a step is under ``tol`` (10 um, and radians) after the Huber steps.
     """
-    x = x0.astype(np.float64).copy()
+    c, u, v, s, rad = pose
+    c, u, v = (np.asarray(x, float).copy() for x in (c, u, v))
+    s, rad = float(s), float(np.clip(rad, rlo, rhi))
+    half = 0.5 * sign
+
+    def resid(c, u, v, s, rad):
+        d = P - c - (half * s)[:, None] * v
+        tt = d @ u
+        w = d - tt[:, None] * u
+        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
+        return dist - rad, w / np.maximum(dist, 1e-12)[:, None], tt
+
+    r, n, tt = resid(c, u, v, s, rad)
     lam = 1e-3
-    r = fun(x)
+    diag = np.arange(7)
     for it in range(iters):
-        s = max(1.4826 * _median(np.abs(r)), 3e-4)
-        a = np.abs(r)
-        if it < tukey_after:
-            c = 1.345 * s
-            w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
+        ab = np.abs(r)
+        sc = max(1.4826 * _median(ab), 3e-4)
+        if it < 3:
+            k = 1.345 * sc
+            wt = np.where(ab <= k, 1.0, k / np.maximum(ab, 1e-12))
         else:
-            c = 4.685 * s
-            w = np.where(a < c, (1.0 - (a / c) ** 2) ** 2, 0.0)
-        J = np.empty((r.size, x.size))
-        for j in range(x.size):
-            dx = np.zeros_like(x)
-            dx[j] = eps
-            J[:, j] = (fun(x + dx) - r) / eps
-        JW = J * w[:, None]
+            k = 4.685 * sc
+            wt = np.where(ab < k, (1.0 - (ab / k) ** 2) ** 2, 0.0)
+        w_ax = _cross(u, v)
+        nv, nw = n @ v, n @ w_ax
+        # d r / d w = -(sign s/2 (v x n) + t (u x n)), from the turn of the axis point and of u
+        rot = -((half * s)[:, None] * np.cross(v, n) + tt[:, None] * np.cross(u, n))
+        # a radius held at the top of its range (or fixed, rlo = rhi) cannot follow a step: its
+        # column would make the others compensate for a change that the clip then undoes
+        dr = np.zeros_like(r) if rad >= rhi - 1e-12 else -np.ones_like(r)
+        J = np.column_stack([-nv, -nw, rot, -half * nv, dr])
+        JW = J * wt[:, None]
         A = JW.T @ J
         g = JW.T @ r
-        cost = float((w * r * r).sum())
+        cost = float((wt * r * r).sum())
+        dA = A[diag, diag] + 1e-12
         for _ in range(6):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
-            xn = x + step
-            rn = fun(xn)
-            if float((w * rn * rn).sum()) < cost:
-                x, r, lam = xn, rn, max(lam / 3.0, 1e-7)
+            Al = A.copy()
+            Al[diag, diag] += lam * dA
+            step = np.linalg.solve(Al, -g)
+            R = _rodrigues(step[2:5])
+            cn = c + step[0] * v + step[1] * w_ax
+            un, vn = R @ u, R @ v
+            sn = s + float(step[5])
+            rn_rad = float(np.clip(rad + step[6], rlo, rhi))
+            rn, nn, tn = resid(cn, un, vn, sn, rn_rad)
+            if float((wt * rn * rn).sum()) < cost:
+                c, u, v, s, rad, r, n, tt = cn, un, vn, sn, rn_rad, rn, nn, tn
+                lam = max(lam / 3.0, 1e-7)
                 break
             lam *= 4.0
         else:
             break
-        if np.linalg.norm(step) < max(1e-7, tol if it >= tukey_after else 0.0):
+        if np.linalg.norm(step) < max(1e-7, tol if it >= 3 else 0.0):
             break
-    return x, r
+    return (c, u, v, s, rad), r
 
 
 @dataclass
@@ -854,7 +884,6 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     dv -= u0 * (dv @ u0)
     s0 = float(np.linalg.norm(dv))
     v0 = dv / s0
-    w0 = np.cross(u0, v0)
     r0 = 0.5 * (a.radius + b.radius)
     rlo, rhi = cfg.skid_radius_min_m, cfg.skid_radius_max_m
     if a.confirmed and b.confirmed:
@@ -869,20 +898,8 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     P = np.concatenate([pa0, pb0])
     side = np.concatenate([np.zeros(len(pa0), bool), np.ones(len(pb0), bool)])
 
-    def model(x: np.ndarray):
-        R = _rodrigues(x[2:5])
-        u, v = R @ u0, R @ v0
-        c = c0 + x[0] * v0 + x[1] * w0
-        return c, u, v, x[5], float(np.clip(x[6], rlo, rhi))
-
-    def res(x: np.ndarray) -> np.ndarray:
-        c, u, v, s, r = model(x)
-        da = axis_distance(P, c - 0.5 * s * v, u)
-        db = axis_distance(P, c + 0.5 * s * v, u)
-        return np.where(side, db, da) - r
-
-    x, r = _robust_gn(res, np.array([0.0, 0.0, 0.0, 0.0, 0.0, s0, r0]), iters=15, tol=1e-5)
-    c, u, v, s, rad = model(x)
+    sign = np.where(side, 1.0, -1.0)
+    (c, u, v, s, rad), r = _joint_gn(P, sign, (c0, u0, v0, s0, r0), rlo, rhi)
     scale = 1.4826 * _median(np.abs(r))
     # final residuals on every strip point with the fitted model
     pa = a.all_pts if a.all_pts is not None else a.pts

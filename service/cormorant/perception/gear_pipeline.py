@@ -30,7 +30,7 @@ from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
 from cormorant.perception.gear import GearFit, grid_sor, reconstruct
 from cormorant.perception.masks.appearance import AppearanceMaskSource
 from cormorant.perception.masks.base import InstanceMask
-from cormorant.perception.masks.depth import DepthMaskSource
+from cormorant.perception.masks.depth import PRIOR_KEEP, DepthMaskSource, Plane
 from cormorant.perception.stereo import DepthFrame, StereoDepth, back_project
 
 
@@ -46,6 +46,9 @@ class GearFrame:
     fit: GearFit
     cloud_m: np.ndarray  # (n, 3) fitted points, camera frame
     stage_ms: dict[str, float] = field(default_factory=dict)  # time per stage, milliseconds
+    #: (y0, y1, x0, x1) of the rectified image measured (tracking), None = the whole frame;
+    #: ``depth`` and the masks are of this window
+    window: tuple[int, int, int, int] | None = None
 
 
 class GearPipeline:
@@ -76,6 +79,9 @@ class GearPipeline:
         self._frame_gap: float | None = None
         self._calib_deck = _calibrated_deck(calibration, self.stereo.K, self.stereo.fb)
         self._calib_deck_failed = False
+        self._full_plane: Plane | None = None  # the platform plane of the last whole frame
+        self._track: tuple[int, int, int, int] | None = None  # the next frame's window
+        self._since_full = 0  # windowed frames since the last whole one
 
     def _next_band(self, depth: DepthFrame) -> None:
         """Choose the deck band of the next frame from what this one found (module doc of
@@ -107,20 +113,120 @@ class GearPipeline:
             self.stereo.use_band(self.stereo.deck_band(self._calib_deck))
 
     def process(self, left: np.ndarray, right: np.ndarray, stamp: float = 0.0) -> GearFrame:
+        """One stereo pair -> GearFrame; a window around the tracked gear when there is one (see
+        the module doc), the whole frame otherwise or when the window does not hold the gear."""
+        t0 = time.perf_counter()
+        window = self._next_window()
+        fr = None
+        if window is not None:
+            fr = self._frame(left, right, stamp, window)
+            if not (fr.result.detected and self._holds(fr)):
+                fr = None  # lost or at the window's edge: this frame again, whole, at once
+        if fr is None:
+            fr = self._frame(left, right, stamp, None)
+            self._since_full = 0
+        else:
+            self._since_full += 1
+        self._track = self._window_around(fr) if fr.result.detected else None
+        fr.result.ms = (time.perf_counter() - t0) * 1000.0  # a window tried first counts too
+        return fr
+
+    def forget_track(self) -> None:
+        """Start over: the next frame is measured whole (a new scene, or independent frames)."""
+        self._track = None
+
+    def _next_window(self) -> tuple[int, int, int, int] | None:
+        cfg = self.cfg
+        if not cfg.track or self._track is None or self._full_plane is None:
+            return None
+        if self._since_full + 1 >= cfg.track_full_every:
+            return None
+        return self._track
+
+    def _window_around(self, fr: GearFrame) -> tuple[int, int, int, int] | None:
+        """The window (y0, y1, x0, x1) of the next frame: the fitted points' box in the image,
+        with ``track_margin_px`` and a quarter of the box's size around it."""
+        uv = self._pixels_of(fr.fit.inliers)
+        if uv is None:
+            return None
+        w, h = self.calibration.size
+        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        m = self.cfg.track_margin_px
+        y0, y1 = max(0, int(v0 - m)), min(h, int(np.ceil(v1 + m)) + 1)
+        x0, x1 = max(0, int(u0 - m)), min(w, int(np.ceil(u1 + m)) + 1)
+        if (y1 - y0) * (x1 - x0) >= WINDOW_MAX_SHARE * w * h:
+            return None  # hardly smaller than the whole frame
+        return y0, y1, x0, x1
+
+    def _pixels_of(self, P_rect: np.ndarray | None) -> np.ndarray | None:
+        """(N, 2) pixels (u, v) of rectified-camera points in the whole rectified image."""
+        if P_rect is None or len(P_rect) == 0:
+            return None
+        P = P_rect[P_rect[:, 2] > 1e-6]
+        if len(P) == 0:
+            return None
+        K = self.stereo.K
+        return np.stack(
+            [K[0, 0] * P[:, 0] / P[:, 2] + K[0, 2], K[1, 1] * P[:, 1] / P[:, 2] + K[1, 2]], axis=1
+        )
+
+    def _holds(self, fr: GearFrame) -> bool:
+        """Whether the window held the whole gear: its fitted points keep ``TRACK_EDGE_PX`` from
+        every side of the window that is not also the image's side (else part of it may be cut
+        off, and the fit would be of what is left)."""
+        uv = self._pixels_of(fr.fit.inliers)
+        if uv is None or fr.window is None:
+            return False
+        y0, y1, x0, x1 = fr.window
+        w, h = self.calibration.size
+        e = TRACK_EDGE_PX
+        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        return (
+            (x0 == 0 or u0 >= x0 + e)
+            and (y0 == 0 or v0 >= y0 + e)
+            and (x1 == w or u1 <= x1 - 1 - e)
+            and (y1 == h or v1 <= y1 - 1 - e)
+        )
+
+    def _frame(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        stamp: float,
+        window: tuple[int, int, int, int] | None,
+    ) -> GearFrame:
         t0 = time.perf_counter()
         cfg = self.cfg
         ms: dict[str, float] = {}
-        self._first_band()
         self._frame_gap = self.jaw_gap_m  # one gap for the whole frame (set from another thread)
-        lr, rr = self.stereo.rectified(left, right)
+        if window is None:
+            self._first_band()
+            lr, rr = self.stereo.rectified(left, right)
+            pending = self._beside(self._timed_2d, lr)
+            depth = self.stereo.measure(lr, rr)
+        else:
+            wp = self.stereo.rectified_window(left, right, window)
+            lr = wp.left
+            pending = self._beside(self._timed_2d, lr)
+            depth = self.stereo.measure_window(wp)
         # the 2D source needs only the left image: it runs beside SGBM, which leaves part of a
         # second core idle (its time is reported, but it overlaps the depth stage)
-        pending = self._beside(self._timed_2d, lr)
-        depth = self.stereo.measure(lr, rr)
         t1 = time.perf_counter()
         ms["depth"] = (t1 - t0) * 1000.0
-        m3 = self.source_3d(depth, exclude=lambda raw: self._in_jaws(depth, raw))
-        self._next_band(depth)
+        if window is None:
+            m3 = self.source_3d(depth, exclude=lambda raw: self._in_jaws(depth, raw))
+            plane = self._full_plane = self.source_3d.plane
+            self._next_band(depth)
+        else:
+            # the window's deck is the whole frame's, refined; the whole frame's plane stays the
+            # prior of the next frame (and steers the band)
+            x0, y0 = depth.origin_px
+            prior = self._full_plane.moved(x0, y0)
+            prior.inlier_ratio = WINDOW_DECK_SHARE / PRIOR_KEEP
+            self.source_3d.plane = prior
+            m3 = self.source_3d(depth, exclude=lambda raw: self._in_jaws(depth, raw))
+            plane = self.source_3d.plane
+            self.source_3d.plane = self._full_plane
         t2 = time.perf_counter()
         ms["mask_3d"] = (t2 - t1) * 1000.0
         m2, ms["mask_2d"] = pending.result() if pending is not None else self._timed_2d(lr)
@@ -152,19 +258,13 @@ class GearPipeline:
                 both[y0:y1, x0:x1] |= sub
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
-        fit = reconstruct(
-            P,
-            self.source_3d.plane,
-            cfg,
-            labels=label_img[keep],
-            confirmed=both[keep],
-        )
+        fit = reconstruct(P, plane, cfg, labels=label_img[keep], confirmed=both[keep])
         t5 = time.perf_counter()
         ms["fit"] = (t5 - t4) * 1000.0
         res = self._result(fit, stamp)
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0
-        return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms)
+        return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms, window)
 
     def _timed_2d(self, lr: np.ndarray) -> tuple[list[InstanceMask], float]:
         t = time.perf_counter()
@@ -278,6 +378,9 @@ class GearPipeline:
 
 
 MIN_DECK_SHARE = 0.5  # the platform plane steers the next band while it holds this share
+WINDOW_DECK_SHARE = 0.3  # a window's deck refines the whole frame's plane while it holds this
+WINDOW_MAX_SHARE = 0.6  # a window this large a share of the image: measure the whole frame
+TRACK_EDGE_PX = 4  # the gear's points keep this far from a window's side, pixels
 
 
 def _calibrated_deck(calib: StereoCalibration, K: np.ndarray, fb: float) -> np.ndarray | None:

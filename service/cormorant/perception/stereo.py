@@ -24,6 +24,13 @@ deck's disparity there, ``d_deck(u, v)``, so that the matcher only searches a na
 ``d - d_deck`` from ``band_below_m`` below the deck to ``band_above_m`` above it. The shift is
 folded into the right rectification map (one bilinear remap, as rectification itself), and
 ``d = residual + d_deck`` afterwards. Nothing outside the band is measured (it is invalid, NaN).
+
+Windows. :meth:`StereoDepth.window_depth` measures only a window of the rectified left image (the
+gear pipeline's tracking mode). Both images are rectified only where the window needs them: the
+window, a few rows above and below for SGBM's block and paths, and on the left the columns its
+disparities reach into the right image. The result is a :class:`DepthFrame` of the window's size
+whose ``K`` is the whole image's with the principal point moved by the window's origin, so that
+back-projection (eq 8) gives the same camera-frame points as for the whole frame.
 """
 
 from __future__ import annotations
@@ -48,6 +55,9 @@ class DepthFrame:
     K: np.ndarray  # 3x3 intrinsics of the rectified (compensated) left image
     fb: float  # focal length (px) times baseline (m)
     band: DeckBand | None = None  # the deck band searched, None = the whole configured range
+    #: (x0, y0) of this frame's top-left pixel in the whole rectified image: a window of it
+    #: (tracking) has ``K`` with its principal point moved by the same amount
+    origin_px: tuple[int, int] = (0, 0)
 
     @property
     def valid(self) -> np.ndarray:
@@ -104,6 +114,14 @@ def refraction_maps(K: np.ndarray, size: tuple[int, int], n: float):
     return mx, my, K_out
 
 
+WINDOW_ROWS = 16  # context rows above and below a window, pixels (SGBM block and paths)
+WINDOW_COLS = 8  # context columns right of a window, pixels
+
+
+INTER = cv2.INTER_LINEAR
+GREY = cv2.COLOR_BGR2GRAY
+
+
 @dataclass(frozen=True)
 class DeckBand:
     """A disparity search band around a deck plane (see the module doc)."""
@@ -112,6 +130,25 @@ class DeckBand:
     deck_px: np.ndarray  # (H, W) float32, the deck's disparity at each pixel
     min_disparity: int  # residual band searched, pixels
     num_disparities: int
+
+
+@dataclass
+class WindowPair:
+    """A rectified pair around a window, with the context SGBM needs (see the module doc)."""
+
+    window: tuple[int, int, int, int]  # (y0, y1, x0, x1) in the whole rectified image
+    left_ext: np.ndarray  # rectified left image over the window and its context
+    right_ext: np.ndarray  # the right one (deck-shifted with a band), same extent
+    origin_ext: tuple[int, int]  # (x, y) of the context's top-left pixel in the whole image
+    black_cols: int  # black columns SGBM needs left of the context (the image ends there)
+    band: DeckBand | None
+
+    @property
+    def left(self) -> np.ndarray:
+        """The window of the rectified left image."""
+        y0, y1, x0, x1 = self.window
+        ox, oy = self.origin_ext
+        return self.left_ext[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
 
 
 class StereoDepth:
@@ -147,6 +184,7 @@ class StereoDepth:
         self.min_disparity, self.num_disparities = sgbm_disparity_range(
             self.fb, cfg.depth_min_m, cfg.depth_max_m
         )
+        self._full_span = (self.min_disparity, self.num_disparities)
         #: the matcher over the whole configured depth range (no deck band)
         self.sgbm = self._matcher(self.min_disparity, self.num_disparities)
 
@@ -266,6 +304,65 @@ class StereoDepth:
         band = self._band
         d = self.disparity(lr, rr) if band is None else self._band_disparity(lr, rr, band)
         return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb, band)
+
+    def window_depth(
+        self, left: np.ndarray, right: np.ndarray, window: tuple[int, int, int, int]
+    ) -> DepthFrame:
+        """Depth of the window ``(y0, y1, x0, x1)`` of the rectified left image only (module
+        doc): a DepthFrame of the window's size, ``origin_px = (x0, y0)``."""
+        return self.measure_window(self.rectified_window(left, right, window))
+
+    def rectified_window(
+        self, left: np.ndarray, right: np.ndarray, window: tuple[int, int, int, int]
+    ) -> WindowPair:
+        """The rectified pair around ``window`` as :meth:`measure_window` wants it; its
+        ``left`` is the window of the rectified left image (what the 2D mask source sees)."""
+        self.calibration.check_image(left, "left image")
+        self.calibration.check_image(right, "right image")
+        w, h = self.calibration.size
+        y0, y1, x0, x1 = (int(v) for v in window)
+        if not (0 <= y0 < y1 <= h and 0 <= x0 < x1 <= w):
+            raise ValueError(f"window {window} outside the {w}x{h} image")
+        band = self._band
+        lo, num = (band.min_disparity, band.num_disparities) if band else self._full_span
+        map_r = self._band_map_r if band else self._map_r
+        # rows: SGBM's block and its vertical paths need context beyond the window's edges;
+        # columns: a left pixel at x matches right x - d for d in [lo, lo + num), and the matcher
+        # leaves its first lo + num columns empty, so that many real columns go left of x0
+        # (black ones where the image ends, as in :meth:`disparity`), and -lo more on the right
+        ya, yb = max(0, y0 - WINDOW_ROWS), min(h, y1 + WINDOW_ROWS)
+        reach = max(0, lo + num)
+        xa, xb = max(0, x0 - reach), min(w, x1 + max(0, -lo) + WINDOW_COLS)
+        lr = cv2.remap(left, self._map_l[0][ya:yb, xa:xb], self._map_l[1][ya:yb, xa:xb], INTER)
+        rr = cv2.remap(right, map_r[0][ya:yb, xa:xb], map_r[1][ya:yb, xa:xb], INTER)
+        return WindowPair((y0, y1, x0, x1), lr, rr, (xa, ya), reach - (x0 - xa), band)
+
+    def measure_window(self, wp: WindowPair) -> DepthFrame:
+        """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified_window`."""
+        y0, y1, x0, x1 = wp.window
+        band = wp.band
+        lo, num = (band.min_disparity, band.num_disparities) if band else self._full_span
+        sgbm = self._band_sgbm if band else self.sgbm
+        gl = wp.left_ext if wp.left_ext.ndim == 2 else cv2.cvtColor(wp.left_ext, GREY)
+        gr = wp.right_ext if wp.right_ext.ndim == 2 else cv2.cvtColor(wp.right_ext, GREY)
+        black = max(0, wp.black_cols)
+        if black:
+            gl = cv2.copyMakeBorder(gl, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
+            gr = cv2.copyMakeBorder(gr, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
+        cy, cx = y0 - wp.origin_ext[1], x0 - wp.origin_ext[0]
+        d16 = sgbm.compute(gl, gr)[cy : cy + (y1 - y0), black + cx : black + cx + (x1 - x0)]
+        d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
+        if band is not None:
+            d += band.deck_px[y0:y1, x0:x1]
+        d[d16 < lo * 16] = np.nan
+        d[d <= 0] = np.nan
+        K = self.K.copy()
+        K[0, 2] -= x0
+        K[1, 2] -= y0
+        rw = wp.right_ext[cy : cy + (y1 - y0), cx : cx + (x1 - x0)]
+        return DepthFrame(
+            wp.left, rw, d, depth_from_disparity(d, self.fb), K, self.fb, band, (x0, y0)
+        )
 
     def _band_disparity(self, lr: np.ndarray, rr: np.ndarray, band: DeckBand) -> np.ndarray:
         gl = lr if lr.ndim == 2 else cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY)

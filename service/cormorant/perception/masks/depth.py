@@ -30,6 +30,13 @@ class Plane:
     offset_m: float  # distance from the camera centre to the plane, metres
     inlier_ratio: float
 
+    def moved(self, dx_px: float, dy_px: float) -> Plane:
+        """The same plane for pixel coordinates whose origin is at ``(dx, dy)`` of these (a
+        window of the image, with ``K`` moved alike): only ``c`` changes, the 3D form not."""
+        a, b, c = (float(t) for t in self.abc)
+        abc = np.array([a, b, c + a * dx_px + b * dy_px])
+        return Plane(abc, self.normal, self.offset_m, self.inlier_ratio)
+
     def height_m(self, P: np.ndarray) -> np.ndarray:
         """Height of camera-frame points (N, 3) above the plane, metres (towards the camera)."""
         return self.offset_m - P @ (-self.normal)
