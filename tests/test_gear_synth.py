@@ -231,4 +231,4 @@ def test_the_2d_source_beside_sgbm_changes_nothing(nominal) -> None:
     beside.close()
     beside.close()  # idempotent; it still works, in one thread
     c = beside.process(left, right)
-    assert c.result.center_m == a.result.center_m
+    assert c.result.center_m == serial.process(left, right).result.center_m
