@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from cormorant.config import GearConfig
@@ -161,39 +159,3 @@ def test_whole_frames_come_back_every_track_full_every_frames(descent) -> None:
     assert kinds == [True, False, False, True, False, False, True]
     pipe.forget_track()
     assert pipe.process(*frames[7][:2]).window is None
-
-
-def test_a_window_fits_the_gear_from_where_it_was_and_checks_it_as_any_other(
-    descent, monkeypatch
-) -> None:
-    """With the previous frame's gear as a prior the fit starts from its skids; the result is the
-    one the search finds, and a prior that is wrong is no shortcut."""
-    from cormorant.perception import gear_pipeline as gp
-
-    calib, frames = descent
-    seen: list[tuple] = []
-    real = gp.reconstruct
-
-    def spy(P, plane, cfg, labels=None, confirmed=None, prior=None):
-        fit = real(P, plane, cfg, labels=labels, confirmed=confirmed, prior=prior)
-        if prior is not None:
-            seen.append((P, plane, cfg, labels, confirmed, prior, fit))
-        return fit
-
-    pipe = GearPipeline(calib)
-    monkeypatch.setattr(gp, "reconstruct", spy)
-    for left, right, _ in frames[:4]:
-        pipe.process(left, right)
-    assert len(seen) == 3  # the three windowed frames
-    for P, plane, cfg, labels, confirmed, _prior, fit in seen:
-        assert fit.detected and fit.details.get("tracked")
-        search = real(P, plane, cfg, labels=labels, confirmed=confirmed)
-        assert search.detected and not search.details.get("tracked")
-        assert np.linalg.norm(fit.center_m - search.center_m) < 0.5e-3
-        assert abs(fit.spacing_m - search.spacing_m) < 0.5e-3
-    # a prior 5 cm off: nothing near its skids, so the candidates are searched as without one
-    P, plane, cfg, labels, confirmed, prior, fit = seen[-1]
-    off = dataclasses.replace(prior, center_m=prior.center_m + 0.05 * prior.across)
-    moved = real(P, plane, cfg, labels=labels, confirmed=confirmed, prior=off)
-    assert moved.detected and not moved.details.get("tracked")
-    assert np.linalg.norm(moved.center_m - fit.center_m) < 0.5e-3

@@ -458,18 +458,12 @@ def reconstruct(
     cfg: GearConfig,
     labels: np.ndarray | None = None,
     confirmed: np.ndarray | None = None,
-    prior: GearFit | None = None,
 ) -> GearFit:
     """Fit the two-skid model to camera-frame points P (N, 3) of the fused mask, after SOR.
 
     ``labels`` (N,) says which fused instance each point came from; each instance is a candidate
     structure. One that is not a single skid is split into straight strips (two skids joined by
     struts, or a skid touching a jaw); one whose strips hold too little of it is mesh-like.
-
-    ``prior``: the gear found on the previous frame (tracking). Its skids then seed the search:
-    the points near each are fitted as that skid, and the pair goes through every check of
-    :func:`_best_pair`. Only when that does not give a gear of the same length are the candidate
-    structures searched as without a prior.
     """
     n_in = int(P.shape[0])
     if n_in < 30:
@@ -483,10 +477,6 @@ def reconstruct(
     P, h, labels, confirmed = P[up], h[up], labels[up], confirmed[up]
     if P.shape[0] < 30:
         return GearFit(False, points=int(P.shape[0]), details={"why": "nothing above the platform"})
-    if prior is not None and prior.detected:
-        tracked = _tracked_pair(P, plane, cfg, prior, labels, confirmed)
-        if tracked is not None:
-            return tracked
     e1, e2 = _basis(plane.normal)
     q_all = np.stack([P @ e1, P @ e2], axis=1)
     skids: list[Skid] = []
@@ -554,76 +544,6 @@ def reconstruct(
             + "; ".join(list(dict.fromkeys(reasons))[:3]),
         )
     return best
-
-
-TRACK_GATE_M = 0.006  # a point this near a skid's surface of the previous frame seeds that skid
-TRACK_LENGTH_TOL = 0.15  # the tracked skids' length may differ from the previous frame's by this
-
-
-def _tracked_pair(
-    P: np.ndarray,
-    plane: Plane,
-    cfg: GearConfig,
-    prior: GearFit,
-    labels: np.ndarray,
-    confirmed: np.ndarray,
-) -> GearFit | None:
-    """The gear near where it was on the previous frame, or None (search as without a prior).
-
-    Each skid of ``prior``: the points within ``TRACK_GATE_M`` of its surface (and nearer it than
-    the other) seed one cylinder fit from its axis; every point on that cylinder, in one run
-    along it, is then the skid, as in :func:`_fit_strip`. The gate only seeds the fit, so a skid
-    that moved or turned a little is followed whole. The pair is then judged as any other.
-    """
-    if prior.center_m is None or prior.direction is None or prior.across is None:
-        return None
-    c, u, v = prior.center_m, prior.direction, prior.across
-    s, r = float(prior.spacing_m or 0.0), float(prior.radius_m or 0.0)
-    rmin, rmax = cfg.skid_radius_min_m, cfg.skid_radius_max_m
-    axes = (c - 0.5 * s * v, c + 0.5 * s * v)
-    dist = [axis_distance(P, a, u) for a in axes]
-    skids: list[Skid] = []
-    for k, axis in enumerate(axes):
-        nearer = dist[k] < dist[1 - k]
-        seed = nearer & (np.abs(dist[k] - r) < TRACK_GATE_M)
-        seed &= _longest_run((P - axis) @ u, seed, gap_m=0.02)
-        if seed.sum() < 40:
-            return None
-        # the skid is the structures (fused instances) its seed lies in, as without a prior
-        labs, counts = np.unique(labels[seed], return_counts=True)
-        nearer &= np.isin(labels, labs[counts >= 0.1 * seed.sum()])
-        # as a strip's core: the seed's points seen within a radius of the axis across the line
-        # of sight (the silhouette's edges, where depth is least sure, left out); that core's
-        # fit selects the skid's points (the joint fit refines the axes: no second fit here)
-        mid = axis + u * float(np.median((P[seed] - axis) @ u))
-        across = _cross(u, mid / np.linalg.norm(mid))
-        across /= np.linalg.norm(across)
-        core = seed & (np.abs((P - axis) @ across) <= r)
-        if core.sum() < 20:
-            return None
-        sk = fit_cylinder(_subsample(P[core], FIT_POINTS), axis, u, r, rmin, rmax, iters=CORE_ITERS)
-        on = _on_cylinder(P, sk, nearer)
-        if on.sum() < 40:
-            return None
-        sk.all_pts = P[on]
-        sk.confirmed = bool(confirmed[on].mean() > 0.5)
-        sk.t_lo, sk.t_hi = _extent((P[on] - sk.point) @ sk.u)
-        if _skid_problem(sk, plane, cfg) is not None:
-            return None
-        skids.append(sk)
-    fit = _best_pair(P, skids, plane, cfg, [])
-    if fit is None or prior.length_m is None or fit.length_m is None:
-        return None
-    if abs(fit.length_m - prior.length_m) > TRACK_LENGTH_TOL * prior.length_m:
-        return None  # a skid partly lost (or grown by something beside it): search afresh
-    fit.details["tracked"] = True
-    return fit
-
-
-def _on_cylinder(P: np.ndarray, sk: Skid, sel: np.ndarray) -> np.ndarray:
-    """The points of ``sel`` on the fitted cylinder (3 rmse, >= 1.5 mm), in one run along it."""
-    on = sel & (np.abs(axis_distance(P, sk.point, sk.u) - sk.radius) < max(3 * sk.rmse, 0.0015))
-    return on & _longest_run((P - sk.point) @ sk.u, on, gap_m=0.02)
 
 
 def _best_pair(

@@ -10,12 +10,12 @@ optical frame (``R1^T``), which is the camera frame of the bus contract.
 
 State kept between frames: the platform plane, which steers the next frame's deck band (see
 ``stereo``); the jaw gap last heard (:meth:`GearPipeline.set_jaw_gap`), which leaves the jaws'
-own points out; and the gear last found, which makes the next frame a window around it
-(``gear.track``): only the window is rectified, matched, masked and fitted, the fit seeded by the
-gear's previous skids. The window's result stands only if it found the gear clear of the
-window's sides; otherwise the same frame is measured whole at once, as it is at least every
-``gear.track_full_every`` frames and whenever no gear is being tracked. The 2D source runs on a
-second thread beside SGBM (``gear.parallel_2d``); :meth:`GearPipeline.close` stops it.
+own points out; and where the gear was last found, which makes the next frame a window around
+it (``gear.track``): only the window is rectified, matched, masked and fitted. The window's result
+stands only if it found the gear clear of the window's sides; otherwise the same frame is
+measured whole at once, as it is at least every ``gear.track_full_every`` frames and whenever no
+gear is being tracked. The 2D source runs on a second thread beside SGBM
+(``gear.parallel_2d``); :meth:`GearPipeline.close` stops it.
 """
 
 from __future__ import annotations
@@ -86,7 +86,6 @@ class GearPipeline:
         self._full_plane: Plane | None = None  # the platform plane of the last whole frame
         self._track: tuple[int, int, int, int] | None = None  # the next frame's window
         self._since_full = 0  # windowed frames since the last whole one
-        self._last_fit: GearFit | None = None  # the gear found last (seeds a window's fit)
 
     def _next_band(self, depth: DepthFrame) -> None:
         """Choose the deck band of the next frame from what this one found (module doc of
@@ -133,7 +132,6 @@ class GearPipeline:
         else:
             self._since_full += 1
         self._track = self._window_around(fr) if fr.result.detected else None
-        self._last_fit = fr.fit if fr.result.detected else None
         fr.result.ms = (time.perf_counter() - t0) * 1000.0  # a window tried first counts too
         return fr
 
@@ -264,8 +262,7 @@ class GearPipeline:
                 both[y0:y1, x0:x1] |= sub
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
-        prior = self._last_fit if window is not None else None
-        fit = reconstruct(P, plane, cfg, labels=label_img[keep], confirmed=both[keep], prior=prior)
+        fit = reconstruct(P, plane, cfg, labels=label_img[keep], confirmed=both[keep])
         t5 = time.perf_counter()
         ms["fit"] = (t5 - t4) * 1000.0
         res = self._result(fit, stamp)
