@@ -271,15 +271,17 @@ def run_tracking(sequences: int, seed: int) -> dict[str, TrackRow]:
 def tracking_table(rows: dict[str, TrackRow]) -> str:
     out = [
         "| condition | frames | detected | measured in a window | centre median / p95 (mm), "
-        "all / after touchdown | median ms / frame | pipeline / SGBM | pipeline / 33 ms |",
+        "all / after touchdown | median ms / frame | pipeline / SGBM (median) | "
+        "pipeline / 33 ms |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in list(rows.items()) + [("all", _all_tracks(rows))]:
-        pm, sm = float(np.median(r.ms)), float(np.median(r.sgbm_ms))
+        pm = float(np.median(r.ms))
+        per_frame = float(np.median(np.divide(r.ms, r.sgbm_ms)))  # each beside its own SGBM
         out.append(
             f"| {name} | {r.frames} | {r.detected} | {r.windowed} | "
             f"{_q(r.center_mm, 0.5)} / {_q(r.center_mm, 0.95)}, "
-            f"{_q(r.landed_mm, 0.5)} / {_q(r.landed_mm, 0.95)} | {pm:.1f} | {pm / sm:.2f} | "
+            f"{_q(r.landed_mm, 0.5)} / {_q(r.landed_mm, 0.95)} | {pm:.1f} | {per_frame:.2f} | "
             f"{pm / FRAME_PERIOD_MS:.2f} |"
         )
     return "\n".join(out)
@@ -355,7 +357,10 @@ def main() -> None:
     if args.sequences > 0:
         print()
         print(f"Landing sequences ({SEQ_FRAMES} frames at 30 Hz each), tracked:")
-        print(tracking_table(run_tracking(args.sequences, args.seed)))
+        tracks = run_tracking(args.sequences, args.seed)
+        print(tracking_table(tracks))
+        sm = float(np.median(_all_tracks(tracks).sgbm_ms))
+        print(f"bare SGBM on these frames: median {sm:.1f} ms ({sm / FRAME_PERIOD_MS:.2f} periods)")
 
 
 if __name__ == "__main__":

@@ -159,3 +159,27 @@ def test_whole_frames_come_back_every_track_full_every_frames(descent) -> None:
     assert kinds == [True, False, False, True, False, False, True]
     pipe.forget_track()
     assert pipe.process(*frames[7][:2]).window is None
+
+
+def test_a_net_drifting_over_a_tracked_gear_ends_the_track() -> None:
+    """The same landing without and then with a drifting net: the window's candidates break
+    the priors, the whole frame is measured and rejects it too, and the track is given up."""
+    from cormorant.sim import make_world
+
+    landing = dict(offset_x_m=0.0378, offset_y_m=0.0876, angle_deg=32.0)
+    pairs = []
+    for net in (False, True):
+        w = make_world("uaav-nominal", seed=9, net__enabled=net, **landing)
+        while w.truth().phase != "landed" and w.t < 8.0:
+            w.step(0.005)
+        for _ in range(40):
+            w.step(0.005)
+        pairs.append(w.render_stereo())
+    pipe = GearPipeline(w.calibration)
+    pipe.set_jaw_gap(w.clamp_status().gap_m)
+    assert pipe.process(*pairs[0]).result.detected
+    assert pipe.process(*pairs[0]).window is not None  # tracked
+    fr = pipe.process(*pairs[1])
+    assert not fr.result.detected and fr.result.rejected
+    assert fr.window is None  # the window's answer was not taken: the whole frame's is this
+    assert pipe._track is None
