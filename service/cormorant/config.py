@@ -161,7 +161,7 @@ class GearConfig(BaseModel):
         "track_full_every frames); False = every frame whole",
     )
     track_margin_px: int = Field(
-        24, ge=4, description="tracking: window margin around the gear last seen, pixels"
+        16, ge=4, description="tracking: window margin around the gear last seen, pixels"
     )
     track_full_every: int = Field(
         30, ge=1, description="tracking: a whole frame at least every this many frames"

@@ -114,7 +114,7 @@ def refraction_maps(K: np.ndarray, size: tuple[int, int], n: float):
     return mx, my, K_out
 
 
-WINDOW_ROWS = 16  # context rows above and below a window, pixels (SGBM block and paths)
+WINDOW_ROWS = 8  # context rows above and below a window, pixels (SGBM block and paths)
 WINDOW_COLS = 8  # context columns right of a window, pixels
 
 
