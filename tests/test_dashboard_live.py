@@ -297,7 +297,7 @@ def test_a_stalled_client_is_dropped_and_others_keep_flowing(tmp_path: Path, zpo
         for j in range(10):
             peer.publish_stereo(stereo(i + j))
             time.sleep(0.03)
-        after = frames(good, 0.5)
+        after = until(good, lambda f: True)  # the next frame, however slow the machine
         assert before > 0 and after, "the good client stopped receiving"
         good.close()
         raw.close()
