@@ -116,9 +116,10 @@ def _refine(A: np.ndarray, dd: np.ndarray, inl: np.ndarray, tol_px: float, frame
 def height_map(frame: DepthFrame, plane: Plane) -> np.ndarray:
     """Per-pixel height above the plane, metres (NaN where depth is invalid)."""
     h, w = frame.disparity_px.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    u = np.arange(w, dtype=np.float32)[None, :]
+    v = np.arange(h, dtype=np.float32)[:, None]
     a, b, c = (np.float32(t) for t in plane.abc)
-    d_plane = a * u + b * v + c
+    d_plane = (a * u + b * v) + c  # broadcast: as a meshgrid would give, without its arrays
     n_len = np.float32(frame.fb / plane.offset_m)
     return frame.depth_m * (frame.disparity_px - d_plane) / n_len
 
