@@ -211,7 +211,10 @@ class TrackRow:
 
 def landing_sequence(scenario: str, seed: int, rng: np.random.Generator):
     """A valid random landing (as the table's), then ``SEQ_FRAMES`` pairs at 30 Hz from the
-    last ``SEQ_START_M`` of the descent on, through touchdown: (calibration, [(l, r, truth)])."""
+    last ``SEQ_START_M`` of the descent on, through touchdown.
+
+    Returns (calibration, [(left, right, truth, jaw gap in metres)]).
+    """
     from cormorant.sim import make_world
 
     for k in range(50):

@@ -149,7 +149,7 @@ class GearPipeline:
 
     def _window_around(self, fr: GearFrame) -> tuple[int, int, int, int] | None:
         """The window (y0, y1, x0, x1) of the next frame: the fitted points' box in the image,
-        with ``track_margin_px`` and a quarter of the box's size around it."""
+        with ``track_margin_px`` around it; None when that is hardly smaller than the image."""
         uv = self._pixels_of(fr.fit.inliers)
         if uv is None:
             return None
@@ -203,6 +203,8 @@ class GearPipeline:
         cfg = self.cfg
         ms: dict[str, float] = {}
         self._frame_gap = self.jaw_gap_m  # one gap for the whole frame (set from another thread)
+        # the 2D source needs only the left image: it runs beside SGBM, which leaves part of a
+        # second core idle (its time is reported, but it overlaps the depth stage)
         if window is None:
             self._first_band()
             lr, rr = self.stereo.rectified(left, right)
@@ -213,8 +215,6 @@ class GearPipeline:
             lr = wp.left
             pending = self._beside(self._timed_2d, lr)
             depth = self.stereo.measure_window(wp)
-        # the 2D source needs only the left image: it runs beside SGBM, which leaves part of a
-        # second core idle (its time is reported, but it overlaps the depth stage)
         t1 = time.perf_counter()
         ms["depth"] = (t1 - t0) * 1000.0
         if window is None:

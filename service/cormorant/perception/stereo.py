@@ -184,7 +184,6 @@ class StereoDepth:
         self.min_disparity, self.num_disparities = sgbm_disparity_range(
             self.fb, cfg.depth_min_m, cfg.depth_max_m
         )
-        self._full_span = (self.min_disparity, self.num_disparities)
         #: the matcher over the whole configured depth range (no deck band)
         self.sgbm = self._matcher(self.min_disparity, self.num_disparities)
 
@@ -305,6 +304,12 @@ class StereoDepth:
         d = self.disparity(lr, rr) if band is None else self._band_disparity(lr, rr, band)
         return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb, band)
 
+    def _span(self, band: DeckBand | None) -> tuple[int, int]:
+        """(minDisparity, numDisparities) searched: the band's, or the whole configured range."""
+        if band is None:
+            return self.min_disparity, self.num_disparities
+        return band.min_disparity, band.num_disparities
+
     def window_depth(
         self, left: np.ndarray, right: np.ndarray, window: tuple[int, int, int, int]
     ) -> DepthFrame:
@@ -324,7 +329,7 @@ class StereoDepth:
         if not (0 <= y0 < y1 <= h and 0 <= x0 < x1 <= w):
             raise ValueError(f"window {window} outside the {w}x{h} image")
         band = self._band
-        lo, num = (band.min_disparity, band.num_disparities) if band else self._full_span
+        lo, num = self._span(band)
         map_r = self._band_map_r if band else self._map_r
         # rows: SGBM's block and its vertical paths need context beyond the window's edges;
         # columns: a left pixel at x matches right x - d for d in [lo, lo + num), and the matcher
@@ -341,11 +346,11 @@ class StereoDepth:
         """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified_window`."""
         y0, y1, x0, x1 = wp.window
         band = wp.band
-        lo, num = (band.min_disparity, band.num_disparities) if band else self._full_span
+        lo, num = self._span(band)
         sgbm = self._band_sgbm if band else self.sgbm
         gl = wp.left_ext if wp.left_ext.ndim == 2 else cv2.cvtColor(wp.left_ext, GREY)
         gr = wp.right_ext if wp.right_ext.ndim == 2 else cv2.cvtColor(wp.right_ext, GREY)
-        black = max(0, wp.black_cols)
+        black = wp.black_cols
         if black:
             gl = cv2.copyMakeBorder(gl, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
             gr = cv2.copyMakeBorder(gr, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
