@@ -142,6 +142,7 @@ class TrialRunner:
         self.svc = ChartService(s, self.clock, self.out, profile, scenario=scenario)
         for d in self.svc.logic.watched:
             self.svc.driver_alive(d, True)
+        self.gear: Any = None  # the gear pipeline (uaav with vision "pipeline"), closed at the end
         if profile == "uaav":
             default_rate = 5.0
             self._setup_uaav()
@@ -161,7 +162,6 @@ class TrialRunner:
         s = self.settings
         self.tactile = TactileDetector(s.tactile)
         self._locked_told: bool | None = None
-        self.gear = None
         if self.vision == "pipeline":
             from cormorant.perception.gear_pipeline import GearPipeline
 
@@ -272,7 +272,7 @@ class TrialRunner:
         except Exception as exc:  # the summary reports it; a CLI never shows a traceback
             self.summary.errors.append(f"{type(exc).__name__}: {exc}")
         finally:
-            if getattr(self, "gear", None) is not None:
+            if self.gear is not None:
                 self.gear.close()
         self.summary.wall_time_s = round(time.perf_counter() - wall0, 3)
         self.summary.sim_time_s = round(self.world.t, 3)

@@ -27,7 +27,7 @@ from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import ClampStatus, GearResult, PointCloud
 from cormorant.perception.calibration import CalibrationError, StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline
-from cormorant.perception.newest_frame import NewestFrameWorker
+from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 
 log = logging.getLogger("cormorant.perception.gear")
 LIVELINESS = "perception-gear"
@@ -62,7 +62,7 @@ def decimate(points: np.ndarray, n: int) -> np.ndarray:
     return points[idx]
 
 
-class GearNode:
+class GearNode(NewestFrameNode):
     """Non-blocking ``start()``, idempotent ``close()``; one worker thread of its own."""
 
     def __init__(
@@ -82,17 +82,6 @@ class GearNode:
         self.frames = 0
         self.errors = 0
         self.last: GearResult | None = None
-
-    @property
-    def received(self) -> int:
-        return self._worker.received
-
-    @property
-    def dropped(self) -> int:
-        return self._worker.dropped
-
-    def _on_pair(self, pair: StereoPair) -> None:
-        self._worker.offer(pair)
 
     def start(self) -> None:
         self._worker.start(

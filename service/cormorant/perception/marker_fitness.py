@@ -391,12 +391,6 @@ class Fitness:
         self._px, self._py = self.pattern[:, 0], self.pattern[:, 1]
         self.evaluations = 0
 
-    def sample_points(self, proj: Projection, cam: str) -> np.ndarray:
-        """``(N, B, K, 2)`` pixel coordinates of every sample point."""
-        c = proj.centres[cam][:, :, None, :]
-        r = proj.radius[cam][:, :, None, None]
-        return c + r * self.pattern[None, None, :, :]
-
     def per_ball(self, frame: MarkerFrame, proj: Projection) -> dict[str, np.ndarray]:
         """Score of each ball in each camera, ``(N, B)``, in [-2, 1].
 

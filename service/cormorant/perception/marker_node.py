@@ -27,7 +27,7 @@ from cormorant.msgs.types import Event, MarkerResult
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_fitness import HueGates, StereoGeometry
 from cormorant.perception.marker_model import MarkerModel, load_marker_model
-from cormorant.perception.newest_frame import NewestFrameWorker
+from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 from cormorant.perception.rmga import RMGA, MarkerEstimate
 
 log = logging.getLogger("cormorant.perception.marker")
@@ -60,7 +60,7 @@ def estimate_to_result(est: MarkerEstimate, stamp: float, frame_stamp: float) ->
     )
 
 
-class MarkerNode:
+class MarkerNode(NewestFrameNode):
     """RM-GA marker tracking as a bus node (non-blocking start, idempotent close)."""
 
     def __init__(
@@ -88,19 +88,8 @@ class MarkerNode:
 
     # -- bus side ----------------------------------------------------------------------------
     @property
-    def received(self) -> int:
-        return self._worker.received
-
-    @property
-    def dropped(self) -> int:
-        return self._worker.dropped
-
-    @property
     def last_received_stamp(self) -> float | None:
         return self._worker.last_received_stamp
-
-    def _on_pair(self, pair: StereoPair) -> None:
-        self._worker.offer(pair)
 
     def _on_event(self, ev: Event) -> None:
         if ev.kind == "trial" and ev.name == "start":

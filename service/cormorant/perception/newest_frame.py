@@ -81,3 +81,21 @@ class NewestFrameWorker:
                     return
                 pair, self._pending = self._pending, None
             self._handle(pair)
+
+
+class NewestFrameNode:
+    """What a node built on a :class:`NewestFrameWorker` (``self._worker``) shows of it: the pairs
+    received and dropped, and the bus callback that offers each pair."""
+
+    _worker: NewestFrameWorker
+
+    @property
+    def received(self) -> int:
+        return self._worker.received
+
+    @property
+    def dropped(self) -> int:
+        return self._worker.dropped
+
+    def _on_pair(self, pair: StereoPair) -> None:
+        self._worker.offer(pair)

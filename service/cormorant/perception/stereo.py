@@ -119,7 +119,10 @@ WINDOW_COLS = 8  # context columns right of a window, pixels
 
 
 INTER = cv2.INTER_LINEAR
-GREY = cv2.COLOR_BGR2GRAY
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
 
 
 @dataclass(frozen=True)
@@ -270,19 +273,11 @@ class StereoDepth:
 
     def disparity(self, left_rect: np.ndarray, right_rect: np.ndarray) -> np.ndarray:
         """SGBM-3way disparity in pixels (float32), NaN where SGBM found none."""
-        gl = left_rect if left_rect.ndim == 2 else cv2.cvtColor(left_rect, cv2.COLOR_BGR2GRAY)
-        gr = right_rect if right_rect.ndim == 2 else cv2.cvtColor(right_rect, cv2.COLOR_BGR2GRAY)
         # SGBM leaves the first minDisparity + numDisparities columns empty, because it cannot
         # search the whole range there; a black band of numDisparities columns on the left of
         # both images lets it match every pixel whose partner is in the right image (a pixel
         # whose partner would be in the band finds only black: no unique match, invalid)
-        pad = self.num_disparities
-        gl = cv2.copyMakeBorder(gl, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-        gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-        d16 = self.sgbm.compute(gl, gr)[:, pad:]
-        d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
-        d[d16 < self.min_disparity * 16] = np.nan
-        return d
+        return self._match(left_rect, right_rect, None, self.num_disparities)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> DepthFrame:
         return self.measure(*self.rectified(left, right))
@@ -346,21 +341,10 @@ class StereoDepth:
         """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified_window`."""
         y0, y1, x0, x1 = wp.window
         band = wp.band
-        lo, num = self._span(band)
-        sgbm = self._band_sgbm if band else self.sgbm
-        gl = wp.left_ext if wp.left_ext.ndim == 2 else cv2.cvtColor(wp.left_ext, GREY)
-        gr = wp.right_ext if wp.right_ext.ndim == 2 else cv2.cvtColor(wp.right_ext, GREY)
-        black = wp.black_cols
-        if black:
-            gl = cv2.copyMakeBorder(gl, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
-            gr = cv2.copyMakeBorder(gr, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
         cy, cx = y0 - wp.origin_ext[1], x0 - wp.origin_ext[0]
-        d16 = sgbm.compute(gl, gr)[cy : cy + (y1 - y0), black + cx : black + cx + (x1 - x0)]
-        d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
-        if band is not None:
-            d += band.deck_px[y0:y1, x0:x1]
-        d[d16 < lo * 16] = np.nan
-        d[d <= 0] = np.nan
+        crop = (slice(cy, cy + (y1 - y0)), slice(cx, cx + (x1 - x0)))
+        deck = band.deck_px[y0:y1, x0:x1] if band is not None else None
+        d = self._match(wp.left_ext, wp.right_ext, band, wp.black_cols, crop, deck)
         K = self.K.copy()
         K[0, 2] -= x0
         K[1, 2] -= y0
@@ -370,15 +354,34 @@ class StereoDepth:
         )
 
     def _band_disparity(self, lr: np.ndarray, rr: np.ndarray, band: DeckBand) -> np.ndarray:
-        gl = lr if lr.ndim == 2 else cv2.cvtColor(lr, cv2.COLOR_BGR2GRAY)
-        gr = rr if rr.ndim == 2 else cv2.cvtColor(rr, cv2.COLOR_BGR2GRAY)
-        pad = max(0, band.min_disparity + band.num_disparities)
-        if pad:
-            gl = cv2.copyMakeBorder(gl, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-            gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-        d16 = self._band_sgbm.compute(gl, gr)[:, pad:]
+        return self._match(lr, rr, band, max(0, band.min_disparity + band.num_disparities))
+
+    def _match(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        band: DeckBand | None,
+        black: int,
+        crop: tuple[slice, slice] = (slice(None), slice(None)),
+        deck: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """SGBM disparity of a rectified pair, pixels (float32, NaN where none).
+
+        ``black`` black columns go left of both images first (SGBM leaves its first columns
+        empty); the result is cut to ``crop`` of the input. With a band: its matcher, and the
+        deck's disparity added back (``deck``, cut alike; else the band's whole map).
+        """
+        lo, _ = self._span(band)
+        sgbm = self.sgbm if band is None else self._band_sgbm
+        gl, gr = _grey(left), _grey(right)
+        if black:
+            gl = cv2.copyMakeBorder(gl, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
+            gr = cv2.copyMakeBorder(gr, 0, 0, black, 0, cv2.BORDER_CONSTANT, value=0)
+        d16 = sgbm.compute(gl, gr)[:, black:][crop]
         d = d16.astype(np.float32) * np.float32(1.0 / 16.0)
-        d += band.deck_px
-        d[d16 < band.min_disparity * 16] = np.nan
-        d[d <= 0] = np.nan
+        if band is not None:
+            d += band.deck_px if deck is None else deck
+        d[d16 < lo * 16] = np.nan
+        if band is not None:
+            d[d <= 0] = np.nan  # residual + deck at or below zero: nothing in front of the camera
         return d
