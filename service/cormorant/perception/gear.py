@@ -25,6 +25,7 @@ the skid-axis height, direction = unit vector along the skids, spacing = distanc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -112,36 +113,99 @@ def grid_sor(
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
+# The fits below run many small steps on a few hundred points, where numpy's cost is its per-call
+# overhead (about a microsecond a call), not arithmetic. 3-vector arithmetic is therefore done in
+# Python floats, which round exactly as numpy's elementwise operations do; dot products stay numpy
+# (BLAS) calls, whose rounding (fused multiply-adds) Python floats would not reproduce.
+
+
+def _cross_list(a: list[float], b: list[float]) -> list[float]:
+    """a x b of two 3-vectors given as lists."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    """Cross product of two 3-vectors (np.cross costs ~20 times more on one pair)."""
+    return np.array(_cross_list(a.tolist(), b.tolist()))
+
+
+def _unit_list(x: list[float]) -> list[float]:
+    """x / |x|, with |x| from a numpy dot (see above)."""
+    norm = math.sqrt(np.array(x).dot(x))
+    return [c / norm for c in x]
+
+
+def _moved(x: list[float], a: float, e: list[float], b: float, f: list[float]) -> list[float]:
+    """x + a e + b f, rounded as numpy's x + a * e + b * f."""
+    return [xi + a * ei + b * fi for xi, ei, fi in zip(x, e, f, strict=True)]
+
+
+def _basis_list(n: list[float]) -> tuple[list[float], list[float]]:
+    """Two unit vectors orthogonal to n and to each other."""
+    e1 = _unit_list(_cross_list(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    return e1, _unit_list(_cross_list(n, e1))
 
 
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors orthogonal to n and to each other."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = _cross(n, a)
-    e1 /= np.sqrt(e1 @ e1)
-    e2 = _cross(n, e1)
-    e2 /= np.sqrt(e2 @ e2)
-    return e1, e2
+    e1, e2 = _basis_list(n.tolist())
+    return np.array(e1), np.array(e2)
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
+    th = math.sqrt(w.dot(w))
     if th < 1e-12:
         return np.eye(3)
-    k = w / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    k0, k1, k2 = (x / th for x in w.tolist())
+    Kx = np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
     return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+
+def _axis_offsets(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance to the line through ``a`` along unit ``u``, coordinate along it) of points P."""
+    d = P - a
+    t = d @ u
+    return np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - t * t, 0.0)), t
 
 
 def axis_distance(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Distance of points (N, 3) to the line through ``a`` along unit ``u``."""
-    d = P - a
-    t = d @ u
-    return np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - t * t, 0.0))
+    return _axis_offsets(P, a, u)[0]
+
+
+def _robust_weights(ab: np.ndarray, huber: bool) -> np.ndarray:
+    """Weights of absolute residuals ``ab``: Huber's, or Tukey's biweight; scale from the MAD.
+
+    The scale is held at >= 0.3 mm. Both are computed without np.where (fewer passes, the same
+    values): Huber's 1 for ab <= k and k / ab beyond is k / max(ab, k); Tukey's (1 - (ab/k)^2)^2
+    for ab < k and 0 beyond is the square of max(1 - (ab/k)^2, 0), as ab >= k gives ab/k >= 1.
+    """
+    sc = max(1.4826 * _median(ab), 3e-4)
+    if huber:
+        k = 1.345 * sc
+        return k / np.maximum(ab, k)
+    x = ab / (4.685 * sc)
+    np.square(x, out=x)
+    np.subtract(1.0, x, out=x)
+    np.maximum(x, 0.0, out=x)
+    return np.square(x, out=x)
+
+
+# columns of n gathered for n x b = (n1, n2, n0) * (b2, b0, b1) - (n2, n0, n1) * (b1, b2, b0)
+_ROLLED = np.array([1, 2, 0, 2, 0, 1])
+
+
+def _outer(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """t u^T for (N,) t and a 3-vector u: a k = 1 matmul forms each element as the one exact
+    product t[:, None] * u rounds, without broadcasting's 3-element inner loops."""
+    return t[:, None] @ u[None, :]
+
+
+def _diagonal(A: np.ndarray) -> np.ndarray:
+    """A writable view of the diagonal of a C-contiguous square matrix."""
+    return A.reshape(-1)[:: A.shape[0] + 1]
 
 
 def _joint_gn(
@@ -171,55 +235,63 @@ def _joint_gn(
     half = 0.5 * sign
 
     def resid(c, u, v, s, rad):
-        d = P - c - (half * s)[:, None] * v
-        tt = d @ u
-        w = d - tt[:, None] * u
-        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
-        return dist - rad, w / np.maximum(dist, 1e-12)[:, None], tt
+        """(residual, offset from the axis, its length, t along u, sign s/2) of every point."""
+        hs = half * s
+        d = P - c - _outer(hs, v)
+        tt = d.dot(u)
+        d -= _outer(tt, u)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return dist - rad, d, dist, tt, hs
 
-    r, n, tt = resid(c, u, v, s, rad)
+    r, n, dist, tt, hs = resid(c, u, v, s, rad)
+    n /= np.maximum(dist, 1e-12)[:, None]
     lam = 1e-3
-    diag = np.arange(7)
+    J = np.empty((P.shape[0], 7))
     for it in range(iters):
-        ab = np.abs(r)
-        sc = max(1.4826 * _median(ab), 3e-4)
-        if it < 3:
-            k = 1.345 * sc
-            wt = np.where(ab <= k, 1.0, k / np.maximum(ab, 1e-12))
-        else:
-            k = 4.685 * sc
-            wt = np.where(ab < k, (1.0 - (ab / k) ** 2) ** 2, 0.0)
+        wt = _robust_weights(np.abs(r), huber=it < 3)
         w_ax = _cross(u, v)
-        nv, nw = n @ v, n @ w_ax
-        # d r / d w = -(sign s/2 (v x n) + t (u x n)), from the turn of the axis point and of u
-        rot = -((half * s)[:, None] * np.cross(v, n) + tt[:, None] * np.cross(u, n))
+        J[:, 0] = n.dot(-v)  # = -(n . v): each product and sum of the dot negated exactly
+        J[:, 1] = n.dot(-w_ax)
+        # d r / d w = -(sign s/2 (v x n) + t (u x n)), from the turn of the axis point and of u;
+        # written as sign s/2 (n x v) + t (n x u), with both cross products from one gather of
+        # n's components (the products and differences np.cross forms, negated exactly)
+        (u0, u1, u2), (v0, v1, v2) = u.tolist(), v.tolist()
+        n_rolled = n[:, _ROLLED]
+        n_cross = n_rolled[:, None, :3] * np.array([[v2, v0, v1], [u2, u0, u1]])
+        n_cross -= n_rolled[:, None, 3:] * np.array([[v1, v2, v0], [u1, u2, u0]])
+        np.multiply(n_cross[:, 0], hs[:, None], out=J[:, 2:5])
+        J[:, 2:5] += n_cross[:, 1] * tt[:, None]
+        np.multiply(J[:, 0], half, out=J[:, 5])
         # a radius held at the top of its range (or fixed, rlo = rhi) cannot follow a step: its
         # column would make the others compensate for a change that the clip then undoes
-        dr = np.zeros_like(r) if rad >= rhi - 1e-12 else -np.ones_like(r)
-        J = np.column_stack([-nv, -nw, rot, -half * nv, dr])
+        J[:, 6] = 0.0 if rad >= rhi - 1e-12 else -1.0
         JW = J * wt[:, None]
         A = JW.T @ J
         g = JW.T @ r
+        neg_g = -g
         cost = float((wt * r * r).sum())
-        dA = A[diag, diag] + 1e-12
+        dA = A.diagonal() + 1e-12
+        Al = A.copy()
         for _ in range(6):
-            Al = A.copy()
-            Al[diag, diag] += lam * dA
-            step = np.linalg.solve(Al, -g)
+            np.add(A.diagonal(), lam * dA, out=_diagonal(Al))
+            step = np.linalg.solve(Al, neg_g)
             R = _rodrigues(step[2:5])
-            cn = c + step[0] * v + step[1] * w_ax
+            s0, s1, _, _, _, s5, s6 = step.tolist()
+            cn = np.array(_moved(c.tolist(), s0, v.tolist(), s1, w_ax.tolist()))
             un, vn = R @ u, R @ v
-            sn = s + float(step[5])
-            rn_rad = float(np.clip(rad + step[6], rlo, rhi))
-            rn, nn, tn = resid(cn, un, vn, sn, rn_rad)
+            sn = s + s5
+            rn_rad = min(max(rad + s6, rlo), rhi)
+            rn, wn, dist_n, tn, hs_n = resid(cn, un, vn, sn, rn_rad)
             if float((wt * rn * rn).sum()) < cost:
-                c, u, v, s, rad, r, n, tt = cn, un, vn, sn, rn_rad, rn, nn, tn
+                c, u, v, s, rad, r, tt, hs = cn, un, vn, sn, rn_rad, rn, tn, hs_n
+                n = wn
+                n /= np.maximum(dist_n, 1e-12)[:, None]
                 lam = max(lam / 3.0, 1e-7)
                 break
             lam *= 4.0
         else:
             break
-        if np.linalg.norm(step) < max(1e-7, tol if it >= 3 else 0.0):
+        if math.sqrt(step.dot(step)) < max(1e-7, tol if it >= 3 else 0.0):
             break
     return (c, u, v, s, rad), r
 
@@ -249,9 +321,11 @@ def _median(x: np.ndarray) -> float:
     """Median of a 1-D array (np.median without its generic-axis overhead)."""
     n = x.size
     k = n // 2
+    p = x.copy()
     if n % 2:
-        return float(np.partition(x, k)[k])
-    p = np.partition(x, (k - 1, k))
+        p.partition(k)
+        return float(p[k])
+    p.partition((k - 1, k))
     return 0.5 * float(p[k - 1] + p[k])
 
 
@@ -259,14 +333,12 @@ def _quantiles(x: np.ndarray, qs: tuple[float, ...]) -> list[float]:
     """np.quantile's default (linear) quantiles of a 1-D array, by one partial sort."""
     n = x.size
     pos = [q * (n - 1) for q in qs]
-    idx = sorted({int(np.floor(p)) for p in pos} | {min(n - 1, int(np.floor(p)) + 1) for p in pos})
-    part = np.partition(x, idx)
-    out = []
-    for p in pos:
-        i = int(np.floor(p))
-        j = min(n - 1, i + 1)
-        out.append(float(part[i] + (part[j] - part[i]) * (p - i)))
-    return out
+    below = [math.floor(p) for p in pos]
+    above = [min(n - 1, i + 1) for i in below]
+    part = x.copy()
+    part.partition(sorted(set(below + above)))
+    lo, hi = part[below].tolist(), part[above].tolist()
+    return [a + (b - a) * (p - i) for a, b, p, i in zip(lo, hi, pos, below, strict=True)]
 
 
 def _extent(t: np.ndarray) -> tuple[float, float]:
@@ -302,52 +374,54 @@ def fit_cylinder(
 
     def resid(
         a: np.ndarray, u: np.ndarray, rad: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(residual, offset from the axis, its length, t along the axis) of every point."""
         d = P - a
-        t = d @ u
-        w = d - t[:, None] * u
-        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
-        return dist - rad, w / np.maximum(dist, 1e-12)[:, None], t
+        t = d.dot(u)
+        d -= _outer(t, u)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return dist - rad, d, dist, t
 
-    r, n, t = resid(a, u, rad)
-    diag = np.arange(5)
+    r, n, dist, t = resid(a, u, rad)
+    n /= np.maximum(dist, 1e-12)[:, None]
+    J = np.empty((P.shape[0], 5))
+    J[:, 4] = -1.0
     for it in range(iters):
-        ab = np.abs(r)
-        sc = max(1.4826 * _median(ab), 3e-4)
-        if it < 3:
-            c = 1.345 * sc
-            wt = np.where(ab <= c, 1.0, c / np.maximum(ab, 1e-12))
-        else:
-            c = 4.685 * sc
-            wt = np.where(ab < c, (1.0 - (ab / c) ** 2) ** 2, 0.0)
-        e1, e2 = _basis(u)
-        ne1, ne2 = n @ e1, n @ e2
-        J = np.stack([-ne1, -ne2, -t * ne1, -t * ne2, -np.ones_like(t)], axis=1)
+        wt = _robust_weights(np.abs(r), huber=it < 3)
+        e1, e2 = _basis_list(u.tolist())
+        J[:, 0] = n.dot(np.array([-x for x in e1]))  # = -(n . e1), see _joint_gn
+        J[:, 1] = n.dot(np.array([-x for x in e2]))
+        np.multiply(J[:, 0], t, out=J[:, 2])
+        np.multiply(J[:, 1], t, out=J[:, 3])
         JW = J * wt[:, None]
         A = JW.T @ J
         g = JW.T @ r
+        neg_g = -g
         cost = float((wt * r * r).sum())
-        dA = A[diag, diag] + 1e-12
+        dA = A.diagonal() + 1e-12
+        Al = A.copy()
         for _ in range(6):
-            Al = A.copy()
-            Al[diag, diag] += lam * dA
-            step = np.linalg.solve(Al, -g)
-            an = a + step[0] * e1 + step[1] * e2
-            un = u + step[2] * e1 + step[3] * e2
-            un /= np.linalg.norm(un)
-            rn_rad = float(np.clip(rad + step[4], rmin, rmax))
-            rn, nn, tn = resid(an, un, rn_rad)
+            np.add(A.diagonal(), lam * dA, out=_diagonal(Al))
+            step = np.linalg.solve(Al, neg_g)
+            s0, s1, s2, s3, s4 = step.tolist()
+            an = np.array(_moved(a.tolist(), s0, e1, s1, e2))
+            un = np.array(_unit_list(_moved(u.tolist(), s2, e1, s3, e2)))
+            rn_rad = min(max(rad + s4, rmin), rmax)
+            rn, wn, dist_n, tn = resid(an, un, rn_rad)
             if float((wt * rn * rn).sum()) < cost:
-                a, u, rad, r, n, t = an, un, rn_rad, rn, nn, tn
+                a, u, rad, r, t = an, un, rn_rad, rn, tn
+                n = wn
+                n /= np.maximum(dist_n, 1e-12)[:, None]
                 lam = max(lam / 3.0, 1e-7)
                 break
             lam *= 4.0
         else:
             break
-        if it >= 3 and np.linalg.norm(step[:4]) < tol:
+        if it >= 3 and math.sqrt(step[:4].dot(step[:4])) < tol:
             break
     lo, hi = _extent(t)
-    inl = np.abs(r) < max(3.0 * 1.4826 * _median(np.abs(r)), 1e-3)
+    ab = np.abs(r)
+    inl = ab < max(3.0 * 1.4826 * _median(ab), 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else float("inf")
     return Skid(a, u, rad, rmse, lo, hi, P)
 
@@ -484,8 +558,8 @@ def reconstruct(
     to_split: list[tuple] = []
     labs, counts = np.unique(labels, return_counts=True)
     for lab in labs[np.argsort(-counts)][:MAX_STRUCTURES]:
-        sel = labels == lab
-        if sel.sum() < 40:
+        sel = np.flatnonzero(labels == lab)  # one index array for the four selections
+        if sel.size < 40:
             continue
         Pi, hi, qi, ci = P[sel], h[sel], q_all[sel], confirmed[sel]
         # the whole structure as one skid, seeded by its principal in-plane direction
@@ -503,14 +577,14 @@ def reconstruct(
             float(q50),
             q02,
             q98,
-            float(sel.sum()),
+            float(sel.size),
             float(q75 - q25),
         )
         sk = _fit_strip(Pi, hi, qi, theta, whole, plane, cfg, ci)
         why = _skid_problem(sk, plane, cfg)
         if why is None:
             skids.append(sk)
-        elif span < cfg.skid_length_min_m or sel.sum() < 200:
+        elif span < cfg.skid_length_min_m or sel.size < 200:
             reasons.append(why)  # too small to hold a skid beside something else
         else:
             to_split.append((Pi, hi, qi, ci, why))
@@ -613,12 +687,13 @@ def _fit_strip(
     t_along = q @ d2
     r0 = float(np.clip(st.half_m, cfg.skid_radius_min_m, cfg.skid_radius_max_m))
     core_w = max(st.half_m, cfg.skid_radius_min_m)
-    band = np.abs(rho - st.rho) <= 2.0 * rmax_band(cfg)
+    off = np.abs(rho - st.rho)
+    band = off <= 2.0 * rmax_band(cfg)
     if _longest_span(t_along, band, gap_m=0.02) < SPAN_MARGIN * SEGMENT_MIN_M:
         # the final points are a subset of this band in one run (gaps <= 20 mm), so their seen
         # length cannot exceed the band's longest run: too short to be a skid, skip the fits
         return None
-    core = np.abs(rho - st.rho) <= core_w
+    core = off <= core_w
     core &= _longest_run(t_along, core, gap_m=0.02)
     if core.sum() < 20:
         return None
@@ -633,23 +708,25 @@ def _fit_strip(
     a0 = a0 + plane.normal * hz
     rmin, rmax = cfg.skid_radius_min_m, cfg.skid_radius_max_m
     # this first fit only selects the band's points for the second, which iterates fully
-    sk = fit_cylinder(_subsample(P[core], FIT_POINTS), a0, u0, r0, rmin, rmax, iters=CORE_ITERS)
+    P_core = P[core]
+    sk = fit_cylinder(_subsample(P_core, FIT_POINTS), a0, u0, r0, rmin, rmax, iters=CORE_ITERS)
     if sk.rmse > 2.0 * cfg.max_fit_rmse_m:
-        sk.all_pts = P[core]
+        sk.all_pts = P_core
         return sk  # not a cylinder at all: no second look
     if not (rmin + PINNED_M < sk.radius < rmax - PINNED_M):
-        sk.all_pts = P[core]
+        sk.all_pts = P_core
         return sk  # its core is pinned at a bound of the radius prior: not a skid either
     # re-select: every point of the band on this cylinder, in one run along it
-    res = np.abs(axis_distance(P, sk.point, sk.u) - sk.radius)
-    on = band & (res < max(3.0 * sk.rmse, 0.0015))
-    on &= _longest_run((P - sk.point) @ sk.u, on, gap_m=0.02)
+    dist, t_axis = _axis_offsets(P, sk.point, sk.u)
+    on = band & (np.abs(dist - sk.radius) < max(3.0 * sk.rmse, 0.0015))
+    on &= _longest_run(t_axis, on, gap_m=0.02)
     if on.sum() < 20:
         return None
-    sk = fit_cylinder(_subsample(P[on], FIT_POINTS), sk.point, sk.u, sk.radius, rmin, rmax)
-    sk.all_pts = P[on]
+    P_on = P[on]
+    sk = fit_cylinder(_subsample(P_on, FIT_POINTS), sk.point, sk.u, sk.radius, rmin, rmax)
+    sk.all_pts = P_on
     sk.confirmed = bool(confirmed is not None and confirmed[on].mean() > 0.5)
-    t = (P[on] - sk.point) @ sk.u
+    t = (P_on - sk.point) @ sk.u
     sk.t_lo, sk.t_hi = _extent(t)
     return sk
 
@@ -671,9 +748,9 @@ def _clutter_share(P: np.ndarray, fit: GearFit) -> float:
     c = fit.center_m
     d = P - c
     t = d @ u
-    v_dir = None
     # across-skid direction in the gear plane: from the inliers' spread perpendicular to u
-    perp = (fit.inliers - c) - np.outer((fit.inliers - c) @ u, u)
+    off = fit.inliers - c
+    perp = off - np.outer(off @ u, u)
     w, V = np.linalg.eigh(perp.T @ perp)
     v_dir = V[:, 2]
     s_ = d @ v_dir
@@ -860,11 +937,13 @@ def _along_extent(
     t = (P - c) @ u
     mids, lengths = [], []
     for sel, sv in ((~side, -0.5), (side, 0.5)):
-        ts = np.sort(t[sel])
+        ts = t[sel]
         if ts.size <= 20:
             continue
         k = max(3, ts.size // 400)
-        lo, hi = float(ts[:k].mean()), float(ts[-k:].mean())
+        # the k outermost at each end, in sorted order (their means as of a full sort)
+        ts.partition((k - 1, ts.size - k))
+        lo, hi = float(np.sort(ts[:k]).mean()), float(np.sort(ts[-k:]).mean())
         if cfg.skid_ends == "round":
             axis_pt = c + sv * spacing * v
             lo -= rad * (1.0 - _cap_reach(axis_pt + lo * u, -u))
