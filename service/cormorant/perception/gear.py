@@ -987,8 +987,11 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     pb = b.all_pts if b.all_pts is not None else b.pts
     P = np.concatenate([pa, pb])
     side = np.concatenate([np.zeros(len(pa), bool), np.ones(len(pb), bool)])
+    # each skid's points against its own axis
     r = (
-        np.where(side, axis_distance(P, c + 0.5 * s * v, u), axis_distance(P, c - 0.5 * s * v, u))
+        np.concatenate(
+            [axis_distance(pa, c - 0.5 * s * v, u), axis_distance(pb, c + 0.5 * s * v, u)]
+        )
         - rad
     )
     inl = np.abs(r) < max(3.0 * scale, 1e-3)

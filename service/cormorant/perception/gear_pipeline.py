@@ -21,6 +21,7 @@ gear is being tracked. The 2D source runs on a second thread beside SGBM
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -124,14 +125,16 @@ class GearPipeline:
         fr = None
         if window is not None:
             fr = self._frame(left, right, stamp, window)
-            if not (fr.result.detected and self._holds(fr)):
+            box = self._inliers_box(fr)
+            if not (fr.result.detected and self._holds(box, window)):
                 fr = None  # lost or at the window's edge: this frame again, whole, at once
         if fr is None:
             fr = self._frame(left, right, stamp, None)
+            box = self._inliers_box(fr)
             self._since_full = 0
         else:
             self._since_full += 1
-        self._track = self._window_around(fr) if fr.result.detected else None
+        self._track = self._window_around(box) if fr.result.detected else None
         fr.result.ms = (time.perf_counter() - t0) * 1000.0  # a window tried first counts too
         return fr
 
@@ -147,14 +150,25 @@ class GearPipeline:
             return None
         return self._track
 
-    def _window_around(self, fr: GearFrame) -> tuple[int, int, int, int] | None:
-        """The window (y0, y1, x0, x1) of the next frame: the fitted points' box in the image,
-        with ``track_margin_px`` around it; None when that is hardly smaller than the image."""
+    def _inliers_box(self, fr: GearFrame) -> tuple[float, float, float, float] | None:
+        """(u0, v0, u1, v1): the box of the fitted points' pixels in the whole rectified image;
+        None without fitted points."""
         uv = self._pixels_of(fr.fit.inliers)
         if uv is None:
             return None
-        w, h = self.calibration.size
         (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        return float(u0), float(v0), float(u1), float(v1)
+
+    def _window_around(
+        self, box: tuple[float, float, float, float] | None
+    ) -> tuple[int, int, int, int] | None:
+        """The window (y0, y1, x0, x1) of the next frame: the fitted points' ``box`` in the
+        image, with ``track_margin_px`` around it; None when that is hardly smaller than the
+        image."""
+        if box is None:
+            return None
+        w, h = self.calibration.size
+        u0, v0, u1, v1 = box
         m = self.cfg.track_margin_px
         y0, y1 = max(0, int(v0 - m)), min(h, int(np.ceil(v1 + m)) + 1)
         x0, x1 = max(0, int(u0 - m)), min(w, int(np.ceil(u1 + m)) + 1)
@@ -174,17 +188,18 @@ class GearPipeline:
             [K[0, 0] * P[:, 0] / P[:, 2] + K[0, 2], K[1, 1] * P[:, 1] / P[:, 2] + K[1, 2]], axis=1
         )
 
-    def _holds(self, fr: GearFrame) -> bool:
-        """Whether the window held the whole gear: its fitted points keep ``TRACK_EDGE_PX`` from
-        every side of the window that is not also the image's side (else part of it may be cut
-        off, and the fit would be of what is left)."""
-        uv = self._pixels_of(fr.fit.inliers)
-        if uv is None or fr.window is None:
+    def _holds(
+        self, box: tuple[float, float, float, float] | None, window: tuple[int, int, int, int]
+    ) -> bool:
+        """Whether the window held the whole gear: its fitted points' ``box`` keeps
+        ``TRACK_EDGE_PX`` from every side of the window that is not also the image's side (else
+        part of it may be cut off, and the fit would be of what is left)."""
+        if box is None:
             return False
-        y0, y1, x0, x1 = fr.window
+        y0, y1, x0, x1 = window
         w, h = self.calibration.size
         e = TRACK_EDGE_PX
-        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        u0, v0, u1, v1 = box
         return (
             (x0 == 0 or u0 >= x0 + e)
             and (y0 == 0 or v0 >= y0 + e)
@@ -320,21 +335,22 @@ class GearPipeline:
         """Which of ``pixels`` (H, W bool) show a point inside a jaw; None = jaws unknown."""
         if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
-        out = np.zeros(pixels.shape, bool)
         sel = pixels & np.isfinite(depth.depth_m)
-        if sel.any():
-            inside = self._jaw_test(back_project(depth.depth_m, sel, depth.K))
-            out[sel] = inside  # back_project keeps the row-major order of sel
-        return out
+        return self._jaws_at(sel, lambda: back_project(depth.depth_m, sel, depth.K))
 
     def _jaws_in_xyz(self, xyz: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         """The same for the points of an (H, W, 3) image already back-projected."""
         if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
-        out = np.zeros(mask.shape, bool)
         sel = mask & np.isfinite(xyz[..., 2])
+        return self._jaws_at(sel, lambda: xyz[sel].astype(np.float64))
+
+    def _jaws_at(self, sel: np.ndarray, points: Callable[[], np.ndarray]) -> np.ndarray:
+        """(H, W) bool: which of the ``sel`` pixels show a point inside a jaw; ``points()`` gives
+        their rectified-camera points (N, 3) in the row-major order of ``sel``."""
+        out = np.zeros(sel.shape, bool)
         if sel.any():
-            out[sel] = self._jaw_test(xyz[sel].astype(np.float64))
+            out[sel] = self._jaw_test(points())
         return out
 
     def _result(self, fit: GearFit, stamp: float) -> GearResult:

@@ -118,9 +118,6 @@ WINDOW_ROWS = 8  # context rows above and below a window, pixels (SGBM block and
 WINDOW_COLS = 8  # context columns right of a window, pixels
 
 
-INTER = cv2.INTER_LINEAR
-
-
 def _grey(img: np.ndarray) -> np.ndarray:
     return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
 
@@ -265,10 +262,16 @@ class StereoDepth:
         return self._band
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rectified pair (no deck shift, whatever the band)."""
+        return self._remap_pair(left, right, self._map_r)
+
+    def _remap_pair(
+        self, left: np.ndarray, right: np.ndarray, map_r: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
         self.calibration.check_image(left, "left image")
         self.calibration.check_image(right, "right image")
         lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
-        rr = cv2.remap(right, self._map_r[0], self._map_r[1], cv2.INTER_LINEAR)
+        rr = cv2.remap(right, map_r[0], map_r[1], cv2.INTER_LINEAR)
         return lr, rr
 
     def disparity(self, left_rect: np.ndarray, right_rect: np.ndarray) -> np.ndarray:
@@ -285,13 +288,8 @@ class StereoDepth:
     def rectified(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The rectified pair as :meth:`measure` wants it (the right one deck-shifted when a
         band is in use); the left one is what the 2D mask source sees."""
-        if self._band is None:
-            return self.rectify(left, right)
-        self.calibration.check_image(left, "left image")
-        self.calibration.check_image(right, "right image")
-        lr = cv2.remap(left, self._map_l[0], self._map_l[1], cv2.INTER_LINEAR)
-        rr = cv2.remap(right, self._band_map_r[0], self._band_map_r[1], cv2.INTER_LINEAR)
-        return lr, rr
+        map_r = self._map_r if self._band is None else self._band_map_r
+        return self._remap_pair(left, right, map_r)
 
     def measure(self, lr: np.ndarray, rr: np.ndarray) -> DepthFrame:
         """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified`."""
@@ -333,8 +331,9 @@ class StereoDepth:
         ya, yb = max(0, y0 - WINDOW_ROWS), min(h, y1 + WINDOW_ROWS)
         reach = max(0, lo + num)
         xa, xb = max(0, x0 - reach), min(w, x1 + max(0, -lo) + WINDOW_COLS)
-        lr = cv2.remap(left, self._map_l[0][ya:yb, xa:xb], self._map_l[1][ya:yb, xa:xb], INTER)
-        rr = cv2.remap(right, map_r[0][ya:yb, xa:xb], map_r[1][ya:yb, xa:xb], INTER)
+        ml = self._map_l
+        lr = cv2.remap(left, ml[0][ya:yb, xa:xb], ml[1][ya:yb, xa:xb], cv2.INTER_LINEAR)
+        rr = cv2.remap(right, map_r[0][ya:yb, xa:xb], map_r[1][ya:yb, xa:xb], cv2.INTER_LINEAR)
         return WindowPair((y0, y1, x0, x1), lr, rr, (xa, ya), reach - (x0 - xa), band)
 
     def measure_window(self, wp: WindowPair) -> DepthFrame:
