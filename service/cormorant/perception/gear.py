@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cormorant.config import GearConfig
+from cormorant.perception import gear_kernels as kernels
 from cormorant.perception.masks.depth import Plane
 
 
@@ -79,25 +80,9 @@ def grid_sor(
     if max_points is not None and v.size > max_points:
         pick = np.sort((rng or np.random.default_rng(0)).choice(v.size, max_points, False))
         v, u = v[pick], u[pick]
-    H, W = mask.shape
     P = xyz[v, u]
-    r = radius_px
-    offs = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dy, dx) != (0, 0)]
-    dy = np.array([o[0] for o in offs])
-    dx = np.array([o[1] for o in offs])
-    # every neighbour of every point at once: (n, k) pixels, clipped to the image, then masked
-    vv, uu = v[:, None] + dy, u[:, None] + dx
-    inside = (vv >= 0) & (vv < H) & (uu >= 0) & (uu < W)
-    flat = np.clip(vv, 0, H - 1) * W + np.clip(uu, 0, W - 1)
-    diff = xyz.reshape(-1, 3)[flat] - P[:, None, :]
-    D = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    D[~(inside & np.isfinite(D))] = np.inf
-    kk = min(k, len(offs))
-    nearest = D if kk == len(offs) else np.partition(D, kk - 1, axis=1)[:, :kk]
-    finite = np.isfinite(nearest)
-    cnt = finite.sum(axis=1)
-    total = np.where(finite, nearest, 0).sum(axis=1)
-    mean_d = np.where(cnt > 0, total / np.maximum(cnt, 1), np.inf)
+    kk = min(k, (2 * radius_px + 1) ** 2 - 1)
+    mean_d, cnt = kernels.grid_mean_distance(xyz, v, u, radius_px, kk)
     # neighbouring pixels are Z/f apart on a fronto-parallel surface: compare distances in
     # pixel-footprint units, or the far end of a skid (sparser in 3D) is trimmed more than the
     # near end and its centre moves towards the camera
@@ -113,54 +98,19 @@ def grid_sor(
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
-# The fits below run many small steps on a few hundred points, where numpy's cost is its per-call
-# overhead (about a microsecond a call), not arithmetic. 3-vector arithmetic is therefore done in
-# Python floats, which round exactly as numpy's elementwise operations do; dot products stay numpy
-# (BLAS) calls, whose rounding (fused multiply-adds) Python floats would not reproduce.
-
-
-def _cross_list(a: list[float], b: list[float]) -> list[float]:
-    """a x b of two 3-vectors given as lists."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of two 3-vectors (np.cross costs ~20 times more on one pair)."""
-    return np.array(_cross_list(a.tolist(), b.tolist()))
-
-
-def _unit_list(x: list[float]) -> list[float]:
-    """x / |x|, with |x| from a numpy dot (see above)."""
-    norm = math.sqrt(np.array(x).dot(x))
-    return [c / norm for c in x]
-
-
-def _moved(x: list[float], a: float, e: list[float], b: float, f: list[float]) -> list[float]:
-    """x + a e + b f, rounded as numpy's x + a * e + b * f."""
-    return [xi + a * ei + b * fi for xi, ei, fi in zip(x, e, f, strict=True)]
-
-
-def _basis_list(n: list[float]) -> tuple[list[float], list[float]]:
-    """Two unit vectors orthogonal to n and to each other."""
-    e1 = _unit_list(_cross_list(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0]))
-    return e1, _unit_list(_cross_list(n, e1))
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors orthogonal to n and to each other."""
-    e1, e2 = _basis_list(n.tolist())
-    return np.array(e1), np.array(e2)
-
-
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    th = math.sqrt(w.dot(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k0, k1, k2 = (x / th for x in w.tolist())
-    Kx = np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
-    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+    e1 = _cross(n, np.array([1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    e1 /= math.sqrt(e1.dot(e1))
+    e2 = _cross(n, e1)
+    return e1, e2 / math.sqrt(e2.dot(e2))
 
 
 def _axis_offsets(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -173,39 +123,6 @@ def _axis_offsets(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> tuple[np.ndarr
 def axis_distance(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Distance of points (N, 3) to the line through ``a`` along unit ``u``."""
     return _axis_offsets(P, a, u)[0]
-
-
-def _robust_weights(ab: np.ndarray, huber: bool) -> np.ndarray:
-    """Weights of absolute residuals ``ab``: Huber's, or Tukey's biweight; scale from the MAD.
-
-    The scale is held at >= 0.3 mm. Both are computed without np.where (fewer passes, the same
-    values): Huber's 1 for ab <= k and k / ab beyond is k / max(ab, k); Tukey's (1 - (ab/k)^2)^2
-    for ab < k and 0 beyond is the square of max(1 - (ab/k)^2, 0), as ab >= k gives ab/k >= 1.
-    """
-    sc = max(1.4826 * _median(ab), 3e-4)
-    if huber:
-        k = 1.345 * sc
-        return k / np.maximum(ab, k)
-    x = ab / (4.685 * sc)
-    np.square(x, out=x)
-    np.subtract(1.0, x, out=x)
-    np.maximum(x, 0.0, out=x)
-    return np.square(x, out=x)
-
-
-# columns of n gathered for n x b = (n1, n2, n0) * (b2, b0, b1) - (n2, n0, n1) * (b1, b2, b0)
-_ROLLED = np.array([1, 2, 0, 2, 0, 1])
-
-
-def _outer(t: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """t u^T for (N,) t and a 3-vector u: a k = 1 matmul forms each element as the one exact
-    product t[:, None] * u rounds, without broadcasting's 3-element inner loops."""
-    return t[:, None] @ u[None, :]
-
-
-def _diagonal(A: np.ndarray) -> np.ndarray:
-    """A writable view of the diagonal of a C-contiguous square matrix."""
-    return A.reshape(-1)[:: A.shape[0] + 1]
 
 
 def _joint_gn(
@@ -225,75 +142,28 @@ def _joint_gn(
     :func:`fit_cylinder`, the model is re-linearised about the current pose at every step: with n
     the unit vector from the axis to a point and t its coordinate along u, moving the axis point
     by e changes the residual by -n.e and turning u by w x u by -t n.(w x u); a turn w moves the
-    axis point by sign s/2 (w x v), the spacing by sign v/2, the radius by -1.
+    axis point by sign s/2 (w x v), the spacing by sign v/2, the radius by -1. A radius held at
+    the top of its range (or fixed, rlo = rhi) does not take part in a step: its column would
+    make the others compensate for a change that the clip then undoes.
     Weights: Huber for three steps, then Tukey's biweight (scale from the MAD, >= 0.3 mm); stops
-    once a step is under ``tol`` (10 um, and radians) after the Huber steps.
+    once a step is under ``tol`` (10 um, and radians) after the Huber steps. The loop itself is
+    compiled (:func:`gear_kernels.joint_gn`).
     """
     c, u, v, s, rad = pose
-    c, u, v = (np.asarray(x, float).copy() for x in (c, u, v))
-    s, rad = float(s), float(np.clip(rad, rlo, rhi))
-    half = 0.5 * sign
-
-    def resid(c, u, v, s, rad):
-        """(residual, offset from the axis, its length, t along u, sign s/2) of every point."""
-        hs = half * s
-        d = P - c - _outer(hs, v)
-        tt = d.dot(u)
-        d -= _outer(tt, u)
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        return dist - rad, d, dist, tt, hs
-
-    r, n, dist, tt, hs = resid(c, u, v, s, rad)
-    n /= np.maximum(dist, 1e-12)[:, None]
-    lam = 1e-3
-    J = np.empty((P.shape[0], 7))
-    for it in range(iters):
-        wt = _robust_weights(np.abs(r), huber=it < 3)
-        w_ax = _cross(u, v)
-        J[:, 0] = n.dot(-v)  # = -(n . v): each product and sum of the dot negated exactly
-        J[:, 1] = n.dot(-w_ax)
-        # d r / d w = -(sign s/2 (v x n) + t (u x n)), from the turn of the axis point and of u;
-        # written as sign s/2 (n x v) + t (n x u), with both cross products from one gather of
-        # n's components (the products and differences np.cross forms, negated exactly)
-        (u0, u1, u2), (v0, v1, v2) = u.tolist(), v.tolist()
-        n_rolled = n[:, _ROLLED]
-        n_cross = n_rolled[:, None, :3] * np.array([[v2, v0, v1], [u2, u0, u1]])
-        n_cross -= n_rolled[:, None, 3:] * np.array([[v1, v2, v0], [u1, u2, u0]])
-        np.multiply(n_cross[:, 0], hs[:, None], out=J[:, 2:5])
-        J[:, 2:5] += n_cross[:, 1] * tt[:, None]
-        np.multiply(J[:, 0], half, out=J[:, 5])
-        # a radius held at the top of its range (or fixed, rlo = rhi) cannot follow a step: its
-        # column would make the others compensate for a change that the clip then undoes
-        J[:, 6] = 0.0 if rad >= rhi - 1e-12 else -1.0
-        JW = J * wt[:, None]
-        A = JW.T @ J
-        g = JW.T @ r
-        neg_g = -g
-        cost = float((wt * r * r).sum())
-        dA = A.diagonal() + 1e-12
-        Al = A.copy()
-        for _ in range(6):
-            np.add(A.diagonal(), lam * dA, out=_diagonal(Al))
-            step = np.linalg.solve(Al, neg_g)
-            R = _rodrigues(step[2:5])
-            s0, s1, _, _, _, s5, s6 = step.tolist()
-            cn = np.array(_moved(c.tolist(), s0, v.tolist(), s1, w_ax.tolist()))
-            un, vn = R @ u, R @ v
-            sn = s + s5
-            rn_rad = min(max(rad + s6, rlo), rhi)
-            rn, wn, dist_n, tn, hs_n = resid(cn, un, vn, sn, rn_rad)
-            if float((wt * rn * rn).sum()) < cost:
-                c, u, v, s, rad, r, tt, hs = cn, un, vn, sn, rn_rad, rn, tn, hs_n
-                n = wn
-                n /= np.maximum(dist_n, 1e-12)[:, None]
-                lam = max(lam / 3.0, 1e-7)
-                break
-            lam *= 4.0
-        else:
-            break
-        if math.sqrt(step.dot(step)) < max(1e-7, tol if it >= 3 else 0.0):
-            break
-    return (c, u, v, s, rad), r
+    c, u, v, s, rad, r = kernels.joint_gn(
+        np.ascontiguousarray(P, np.float64),
+        np.asarray(sign, np.float64),
+        np.asarray(c, np.float64),
+        np.asarray(u, np.float64),
+        np.asarray(v, np.float64),
+        float(s),
+        float(rad),
+        float(rlo),
+        float(rhi),
+        int(iters),
+        float(tol),
+    )
+    return (c, u, v, float(s), float(rad)), r
 
 
 @dataclass
@@ -365,60 +235,19 @@ def fit_cylinder(
     Weights: Huber for three steps, then Tukey's biweight (scale from the MAD, >= 0.3 mm).
     Stops once a step moves the axis by less than ``tol`` (metres, and radians of tilt): 10 um
     by default, two orders below the depth noise, where the reweighting otherwise keeps taking
-    ever smaller steps until the iteration limit.
+    ever smaller steps until the iteration limit. The loop itself is compiled
+    (:func:`gear_kernels.cylinder_gn`).
     """
-    a = np.asarray(a0, float).copy()
-    u = np.asarray(u0, float) / np.linalg.norm(u0)
-    rad = float(np.clip(r0, rmin, rmax))
-    lam = 1e-3
-
-    def resid(
-        a: np.ndarray, u: np.ndarray, rad: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(residual, offset from the axis, its length, t along the axis) of every point."""
-        d = P - a
-        t = d.dot(u)
-        d -= _outer(t, u)
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        return dist - rad, d, dist, t
-
-    r, n, dist, t = resid(a, u, rad)
-    n /= np.maximum(dist, 1e-12)[:, None]
-    J = np.empty((P.shape[0], 5))
-    J[:, 4] = -1.0
-    for it in range(iters):
-        wt = _robust_weights(np.abs(r), huber=it < 3)
-        e1, e2 = _basis_list(u.tolist())
-        J[:, 0] = n.dot(np.array([-x for x in e1]))  # = -(n . e1), see _joint_gn
-        J[:, 1] = n.dot(np.array([-x for x in e2]))
-        np.multiply(J[:, 0], t, out=J[:, 2])
-        np.multiply(J[:, 1], t, out=J[:, 3])
-        JW = J * wt[:, None]
-        A = JW.T @ J
-        g = JW.T @ r
-        neg_g = -g
-        cost = float((wt * r * r).sum())
-        dA = A.diagonal() + 1e-12
-        Al = A.copy()
-        for _ in range(6):
-            np.add(A.diagonal(), lam * dA, out=_diagonal(Al))
-            step = np.linalg.solve(Al, neg_g)
-            s0, s1, s2, s3, s4 = step.tolist()
-            an = np.array(_moved(a.tolist(), s0, e1, s1, e2))
-            un = np.array(_unit_list(_moved(u.tolist(), s2, e1, s3, e2)))
-            rn_rad = min(max(rad + s4, rmin), rmax)
-            rn, wn, dist_n, tn = resid(an, un, rn_rad)
-            if float((wt * rn * rn).sum()) < cost:
-                a, u, rad, r, t = an, un, rn_rad, rn, tn
-                n = wn
-                n /= np.maximum(dist_n, 1e-12)[:, None]
-                lam = max(lam / 3.0, 1e-7)
-                break
-            lam *= 4.0
-        else:
-            break
-        if it >= 3 and math.sqrt(step[:4].dot(step[:4])) < tol:
-            break
+    a, u, rad, r, t = kernels.cylinder_gn(
+        np.ascontiguousarray(P, np.float64),
+        np.asarray(a0, np.float64),
+        np.asarray(u0, np.float64),
+        float(r0),
+        float(rmin),
+        float(rmax),
+        int(iters),
+        float(tol),
+    )
     lo, hi = _extent(t)
     ab = np.abs(r)
     inl = ab < max(3.0 * 1.4826 * _median(ab), 1e-3)

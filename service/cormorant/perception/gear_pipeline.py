@@ -29,6 +29,7 @@ import numpy as np
 
 from cormorant.config import ClampConfig, GearConfig
 from cormorant.msgs.types import GearResult
+from cormorant.perception import gear_kernels
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.clamp_geometry import ClampGeometry, feasibility, target_gap
 from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
@@ -66,6 +67,7 @@ class GearPipeline:
         self.cfg = cfg = cfg or GearConfig()
         self.clamp = clamp or ClampConfig()
         self.calibration = calibration
+        gear_kernels.warm_up()  # the compiled fits: ready before the first frame is timed
         self.stereo = StereoDepth(calibration, cfg)
         if cfg.onnx_model is not None:
             from cormorant.perception.masks.onnx_seg import OnnxMaskSource

@@ -1,0 +1,150 @@
+"""The compiled inner loops of the gear fit, against geometry and brute force written here."""
+
+from __future__ import annotations
+
+import numpy as np
+from cormorant.perception import gear_kernels as kernels
+from cormorant.perception.gear import fit_cylinder, grid_sor
+
+
+def _cylinder_points(rng, axis_pt, u, radius, n, noise_m, half_len=0.06, arc=(-2.2, 2.2)):
+    """Points on the seen side (an arc of the circumference) of a cylinder, with noise."""
+    u = u / np.linalg.norm(u)
+    e1 = np.cross(u, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    t = rng.uniform(-half_len, half_len, n)
+    phi = rng.uniform(*arc, n)
+    r = radius + rng.normal(0.0, noise_m, n)
+    return axis_pt + np.outer(t, u) + np.outer(r * np.cos(phi), e1) + np.outer(r * np.sin(phi), e2)
+
+
+def test_cylinder_fit_recovers_axis_and_radius_despite_outliers() -> None:
+    rng = np.random.default_rng(3)
+    a_true = np.array([0.02, -0.01, 0.45])
+    u_true = np.array([0.3, 1.0, 0.1])
+    u_true /= np.linalg.norm(u_true)
+    P = _cylinder_points(rng, a_true, u_true, 0.008, 300, 0.0003)
+    P[:30] += rng.normal(0.0, 0.01, (30, 3))  # 10 % gross outliers
+    # started 3 mm off, 6 degrees off, radius 2 mm off
+    u0 = u_true + np.array([0.1, 0.0, 0.0])
+    sk = fit_cylinder(P, a_true + [0.003, 0.0, 0.001], u0, 0.010, 0.003, 0.015)
+    assert abs(sk.radius - 0.008) < 2e-4
+    assert np.degrees(np.arccos(min(1.0, abs(float(sk.u @ u_true))))) < 0.5
+    off = (sk.point - a_true) - ((sk.point - a_true) @ u_true) * u_true
+    assert np.linalg.norm(off) < 3e-4  # the axis line, not a point on it
+    assert sk.rmse < 6e-4
+
+
+def test_cylinder_fit_holds_the_radius_inside_the_prior() -> None:
+    rng = np.random.default_rng(4)
+    P = _cylinder_points(rng, np.array([0.0, 0.0, 0.5]), np.array([0.0, 1.0, 0.0]), 0.02, 200, 0)
+    sk = fit_cylinder(P, np.array([0.0, 0.0, 0.5]), np.array([0.0, 1.0, 0.0]), 0.01, 0.003, 0.015)
+    assert sk.radius == 0.015  # a 20 mm tube is pinned at the 15 mm bound, not fitted past it
+
+
+def test_joint_fit_recovers_spacing_radius_and_centre() -> None:
+    rng = np.random.default_rng(5)
+    c = np.array([0.01, 0.02, 0.44])
+    u = np.array([0.1, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(u, [0.0, 0.0, 1.0])
+    v /= np.linalg.norm(v)
+    s, r = 0.16, 0.008
+    pa = _cylinder_points(rng, c - 0.5 * s * v, u, r, 400, 0.0003)
+    pb = _cylinder_points(rng, c + 0.5 * s * v, u, r, 400, 0.0003)
+    P = np.concatenate([pa, pb])
+    sign = np.concatenate([-np.ones(400), np.ones(400)])
+    u0 = u + np.array([0.05, 0.0, 0.02])
+    u0 /= np.linalg.norm(u0)
+    v0 = np.cross(u0, [0.0, 0.0, 1.0])
+    v0 /= np.linalg.norm(v0)
+    cf, uf, vf, sf, rf, res = kernels.joint_gn(
+        P, sign, c + [0.004, 0.0, -0.002], u0, v0, 0.15, 0.01, 0.003, 0.015, 15, 1e-5
+    )
+    assert abs(sf - s) < 3e-4 and abs(rf - r) < 2e-4
+    assert np.degrees(np.arccos(min(1.0, abs(float(uf @ u))))) < 0.3
+    off = (cf - c) - ((cf - c) @ u) * u
+    assert np.linalg.norm(off) < 3e-4
+    assert abs(float(vf @ uf)) < 1e-9 and abs(np.linalg.norm(vf) - 1.0) < 1e-12  # turned rigidly
+    assert res.shape == (800,) and np.median(np.abs(res)) < 4e-4
+
+
+def test_joint_fit_with_a_fixed_radius_keeps_it() -> None:
+    rng = np.random.default_rng(6)
+    u, v = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    c = np.array([0.0, 0.0, 0.45])
+    P = np.concatenate(
+        [
+            _cylinder_points(rng, c - 0.08 * v, u, 0.008, 200, 0.0002),
+            _cylinder_points(rng, c + 0.08 * v, u, 0.008, 200, 0.0002),
+        ]
+    )
+    sign = np.repeat([-1.0, 1.0], 200)
+    *_, rf, _ = kernels.joint_gn(P, sign, c, u, v, 0.17, 0.009, 0.009, 0.009, 15, 1e-5)
+    assert rf == 0.009
+
+
+def test_small_solve_matches_lapack() -> None:
+    rng = np.random.default_rng(7)
+    for n in (5, 7):
+        for _ in range(20):
+            M = rng.normal(size=(n, n))
+            A = M @ M.T + n * np.eye(n)
+            b = rng.normal(size=n)
+            np.testing.assert_allclose(kernels._solve(A, b), np.linalg.solve(A, b), rtol=1e-10)
+    A = np.array([[0.0, 1.0], [1.0, 0.0]])  # needs a row swap
+    np.testing.assert_allclose(kernels._solve(A, np.array([2.0, 3.0])), [3.0, 2.0])
+
+
+def test_robust_weights_are_huber_and_tukey() -> None:
+    ab = np.array([0.0, 0.0001, 0.0002, 0.001, 0.002, 0.01])
+    sc = max(1.4826 * np.median(ab), 3e-4)
+    k = 1.345 * sc
+    np.testing.assert_allclose(
+        kernels.robust_weights(ab, True), np.minimum(1.0, k / np.maximum(ab, 1e-30))
+    )
+    x = ab / (4.685 * sc)
+    np.testing.assert_allclose(
+        kernels.robust_weights(ab, False), np.where(x < 1, (1 - x**2) ** 2, 0.0)
+    )
+
+
+def test_grid_mean_distance_matches_brute_force() -> None:
+    rng = np.random.default_rng(8)
+    H, W = 12, 15
+    xyz = rng.normal(size=(H, W, 3)).astype(np.float32)
+    xyz[rng.random((H, W)) < 0.3] = np.nan
+    v, u = np.nonzero(np.isfinite(xyz[..., 2]))
+    for k in (3, 8):
+        mean_d, cnt = kernels.grid_mean_distance(xyz, v, u, 1, k)
+        for i in range(v.size):
+            d = []
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    y, x = v[i] + dy, u[i] + dx
+                    if (dy or dx) and 0 <= y < H and 0 <= x < W and np.isfinite(xyz[y, x, 2]):
+                        d.append(
+                            float(np.linalg.norm(xyz[y, x].astype(np.float64) - xyz[v[i], u[i]]))
+                        )
+            d = sorted(d)[:k]
+            assert cnt[i] == len(d)
+            if d:
+                assert abs(mean_d[i] - np.mean(d)) < 1e-6
+            else:
+                assert mean_d[i] == np.inf
+
+
+def test_grid_sor_drops_a_flying_pixel_and_keeps_the_surface() -> None:
+    H, W = 20, 20
+    vv, uu = np.mgrid[0:H, 0:W]
+    z = 0.5 + 0.0005 * uu  # a gently sloped surface, ~0.8 mm pixels at 0.5 m
+    xyz = np.stack([(uu - 10) * z / 600.0, (vv - 10) * z / 600.0, z], axis=-1).astype(np.float32)
+    xyz[10, 10, 2] += 0.05  # one pixel 5 cm off the surface (a mixed pixel at an edge)
+    mask = np.ones((H, W), bool)
+    keep = grid_sor(xyz, mask, k=8, std=2.0)
+    gone = {tuple(p) for p in np.argwhere(~keep)}
+    # the flier, and its 8 neighbours, whose mean distance it raised
+    flier = {(10 + dy, 10 + dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)}
+    corners = {(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1)}  # 3 neighbours < k / 2: untested
+    assert gone == flier | corners
