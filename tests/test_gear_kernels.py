@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+
+import numba
 import numpy as np
 from cormorant.perception import gear_kernels as kernels
 from cormorant.perception.gear import fit_cylinder, grid_sor
@@ -148,3 +151,20 @@ def test_grid_sor_drops_a_flying_pixel_and_keeps_the_surface() -> None:
     flier = {(10 + dy, 10 + dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)}
     corners = {(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1)}  # 3 neighbours < k / 2: untested
     assert gone == flier | corners
+
+
+def test_without_a_writable_cache_directory_the_kernels_still_compile(monkeypatch) -> None:
+    """Under a read-only systemd unit without its cache directory numba finds nowhere to cache;
+    the module then compiles in each process instead of failing at import."""
+    real = numba.njit
+
+    def njit(*args, cache: bool = False, **kw):
+        if cache:
+            raise RuntimeError("cannot cache function: no locator available for file")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(numba, "njit", njit)
+    spec = importlib.util.spec_from_file_location("gear_kernels_uncached", kernels.__file__)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    np.testing.assert_allclose(mod._solve(np.diag([2.0, 4.0]), np.array([2.0, 4.0])), [1.0, 1.0])

@@ -4,7 +4,9 @@ Why compiled. A tracked frame runs a dozen small fits (a few hundred points, up 
 Gauss-Newton steps each) and an outlier test over ~6000 points; written with numpy, their cost
 was the per-call overhead of ~30 array operations a step, not arithmetic, and it held a tracked
 frame at about one 33 ms frame period. These loops run each point once per step, in machine
-code (numba, compiled on first use and cached on disk).
+code (numba, compiled on first use and cached on disk: in ``__pycache__`` beside this file, else
+the user's cache directory, else ``NUMBA_CACHE_DIR``; where none is writable, as under the
+station's read-only systemd units without their cache directory, each process compiles anew).
 
 The models, Jacobians, weights and stopping rules are those documented in :mod:`gear`
 (:func:`gear.fit_cylinder`, :func:`gear._joint_gn`, :func:`gear.grid_sor`), which call these.
@@ -15,19 +17,26 @@ formulas to rounding, not bit for bit.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
 
-_JIT = {"cache": True, "nogil": True, "fastmath": False}
+
+def _jit(fn: Callable) -> Callable:
+    """Compiled, cached on disk when some cache directory is writable (module doc)."""
+    try:
+        return njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba found no writable cache location
+        return njit(nogil=True)(fn)
 
 
-@njit(**_JIT)
+@_jit
 def _median(x: np.ndarray) -> float:
     return float(np.median(x))
 
 
-@njit(**_JIT)
+@_jit
 def robust_weights(ab: np.ndarray, huber: bool) -> np.ndarray:
     """Huber's weights of absolute residuals ``ab``, or Tukey's biweight; scale from the MAD,
     held at >= 0.3 mm."""
@@ -46,7 +55,7 @@ def robust_weights(ab: np.ndarray, huber: bool) -> np.ndarray:
     return out
 
 
-@njit(**_JIT)
+@_jit
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with A x = b for a small dense A (Gaussian elimination, partial pivoting)."""
     n = b.size
@@ -76,19 +85,19 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
-@njit(**_JIT)
+@_jit
 def _unit(x: np.ndarray) -> np.ndarray:
     return x / math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
 
 
-@njit(**_JIT)
+@_jit
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
 
 
-@njit(**_JIT)
+@_jit
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors orthogonal to n and to each other (as ``gear._basis``)."""
     ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -96,7 +105,7 @@ def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, _unit(_cross(n, e1))
 
 
-@njit(**_JIT)
+@_jit
 def _cylinder_resid(P, a, u, rad, r, t, n) -> None:
     """Residual (distance to the axis minus ``rad``), coordinate along the axis and unit offset
     from the axis of every point, into ``r``, ``t``, ``n``."""
@@ -111,7 +120,7 @@ def _cylinder_resid(P, a, u, rad, r, t, n) -> None:
         n[i, 0], n[i, 1], n[i, 2] = d0 * inv, d1 * inv, d2 * inv
 
 
-@njit(**_JIT)
+@_jit
 def cylinder_gn(P, a0, u0, r0, rmin, rmax, iters, tol):
     """The damped robust Gauss-Newton of :func:`gear.fit_cylinder`: (axis point, unit
     direction, radius, residuals, coordinates along the axis)."""
@@ -178,7 +187,7 @@ def cylinder_gn(P, a0, u0, r0, rmin, rmax, iters, tol):
     return a, u, rad, r, t
 
 
-@njit(**_JIT)
+@_jit
 def _joint_resid(P, half, c, u, v, s, rad, r, tt, hs, n) -> None:
     """Residual, coordinate along u, signed half spacing and unit offset from its own skid's
     axis (through c + sign s/2 v) of every point, into ``r``, ``tt``, ``hs``, ``n``."""
@@ -197,7 +206,7 @@ def _joint_resid(P, half, c, u, v, s, rad, r, tt, hs, n) -> None:
         n[i, 0], n[i, 1], n[i, 2] = d0 * inv, d1 * inv, d2 * inv
 
 
-@njit(**_JIT)
+@_jit
 def _rotated(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     """x turned by the rotation vector w (Rodrigues: x cos + (k x x) sin + k (k.x)(1 - cos))."""
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -210,7 +219,7 @@ def _rotated(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     return x * c + kx * s + k * kd
 
 
-@njit(**_JIT)
+@_jit
 def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
     """The damped robust Levenberg-Marquardt of :func:`gear._joint_gn`: (centre, skid
     direction, unit vector across, spacing, radius, residuals)."""
@@ -290,7 +299,7 @@ def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
     return c, u, v, s, rad, r
 
 
-@njit(**_JIT)
+@_jit
 def grid_mean_distance(xyz, v, u, radius_px, k):
     """For each pixel (v[i], u[i]) of the (H, W, 3) point image ``xyz``: the mean distance to
     its ``k`` nearest finite neighbours in the (2 radius + 1)^2 window around it (inf when it
