@@ -4,9 +4,10 @@ Why compiled. A tracked frame runs a dozen small fits (a few hundred points, up 
 Gauss-Newton steps each) and an outlier test over ~6000 points; written with numpy, their cost
 was the per-call overhead of ~30 array operations a step, not arithmetic, and it held a tracked
 frame at about one 33 ms frame period. These loops run each point once per step, in machine
-code (numba, compiled on first use and cached on disk: in ``__pycache__`` beside this file, else
-the user's cache directory, else ``NUMBA_CACHE_DIR``; where none is writable, as under the
-station's read-only systemd units without their cache directory, each process compiles anew).
+code (numba, compiled on first use and cached on disk: in ``NUMBA_CACHE_DIR`` when it is set,
+else in ``__pycache__`` beside this file, else in the user's cache directory; where none is
+writable, as under a read-only systemd unit without its cache directory, each process compiles
+anew).
 
 The models, Jacobians, weights and stopping rules are those documented in :mod:`gear`
 (:func:`gear.fit_cylinder`, :func:`gear._joint_gn`, :func:`gear.grid_sor`), which call these.
