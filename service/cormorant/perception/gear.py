@@ -113,6 +113,11 @@ def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, e2 / math.sqrt(e2.dot(e2))
 
 
+def _f64(x) -> np.ndarray:
+    """A C-contiguous float64 array of ``x``: the one type the compiled kernels take."""
+    return np.ascontiguousarray(x, np.float64)
+
+
 def _axis_offsets(P: np.ndarray, a: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distance to the line through ``a`` along unit ``u``, coordinate along it) of points P."""
     d = P - a
@@ -150,19 +155,9 @@ def _joint_gn(
     compiled (:func:`gear_kernels.joint_gn`).
     """
     c, u, v, s, rad = pose
-    c, u, v, s, rad, r = kernels.joint_gn(
-        np.ascontiguousarray(P, np.float64),
-        np.asarray(sign, np.float64),
-        np.asarray(c, np.float64),
-        np.asarray(u, np.float64),
-        np.asarray(v, np.float64),
-        float(s),
-        float(rad),
-        float(rlo),
-        float(rhi),
-        int(iters),
-        float(tol),
-    )
+    arrays = (_f64(x) for x in (P, sign, c, u, v))
+    bounds = (float(s), float(rad), float(rlo), float(rhi))
+    c, u, v, s, rad, r = kernels.joint_gn(*arrays, *bounds, int(iters), float(tol))
     return (c, u, v, float(s), float(rad)), r
 
 
@@ -239,14 +234,7 @@ def fit_cylinder(
     (:func:`gear_kernels.cylinder_gn`).
     """
     a, u, rad, r, t = kernels.cylinder_gn(
-        np.ascontiguousarray(P, np.float64),
-        np.asarray(a0, np.float64),
-        np.asarray(u0, np.float64),
-        float(r0),
-        float(rmin),
-        float(rmax),
-        int(iters),
-        float(tol),
+        _f64(P), _f64(a0), _f64(u0), float(r0), float(rmin), float(rmax), int(iters), float(tol)
     )
     lo, hi = _extent(t)
     ab = np.abs(r)

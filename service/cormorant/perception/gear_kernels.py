@@ -87,6 +87,40 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def _add_point(A: np.ndarray, g: np.ndarray, J: np.ndarray, w: float, r: float) -> None:
+    """One point's share of the weighted normal equations: A += w J J^T (upper triangle only,
+    see :func:`_damped_step`), g += w J r."""
+    m = J.size
+    for p in range(m):
+        wp = w * J[p]
+        g[p] += wp * r
+        for q in range(p, m):
+            A[p, q] += wp * J[q]
+
+
+@_jit
+def _damped_step(A: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray:
+    """The Levenberg-Marquardt step of normal equations whose upper triangle is ``A``:
+    (A + lam diag(A)) x = -g, the diagonal held at >= 1e-12."""
+    m = g.size
+    Al = A.copy()
+    for p in range(m):
+        for q in range(p):
+            Al[p, q] = A[q, p]
+        Al[p, p] = A[p, p] + lam * (A[p, p] + 1e-12)
+    return _solve(Al, -g)
+
+
+@_jit
+def _weighted_sq(w: np.ndarray, r: np.ndarray) -> float:
+    """sum w r^2."""
+    total = 0.0
+    for i in range(r.size):
+        total += w[i] * r[i] * r[i]
+    return total
+
+
+@_jit
 def _unit(x: np.ndarray) -> np.ndarray:
     return x / math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
 
@@ -141,37 +175,21 @@ def cylinder_gn(P, a0, u0, r0, rmin, rmax, iters, tol):
         e1, e2 = _basis(u)
         A[:] = 0.0
         g[:] = 0.0
-        cost = 0.0
         for i in range(N):
             j0 = -(n[i, 0] * e1[0] + n[i, 1] * e1[1] + n[i, 2] * e1[2])
             j1 = -(n[i, 0] * e2[0] + n[i, 1] * e2[1] + n[i, 2] * e2[2])
             Jr[0], Jr[1], Jr[2], Jr[3], Jr[4] = j0, j1, j0 * t[i], j1 * t[i], -1.0
-            w = wt[i]
-            for p in range(5):
-                wp = w * Jr[p]
-                g[p] += wp * r[i]
-                for q in range(p, 5):
-                    A[p, q] += wp * Jr[q]
-            cost += w * r[i] * r[i]
-        for p in range(5):
-            for q in range(p):
-                A[p, q] = A[q, p]
-        dA = np.diag(A) + 1e-12
+            _add_point(A, g, Jr, wt[i], r[i])
+        cost = _weighted_sq(wt, r)
         accepted = False
         step = np.zeros(5)
         for _ in range(6):
-            Al = A.copy()
-            for p in range(5):
-                Al[p, p] = A[p, p] + lam * dA[p]
-            step = _solve(Al, -g)
+            step = _damped_step(A, g, lam)
             an = a + step[0] * e1 + step[1] * e2
             un = _unit(u + step[2] * e1 + step[3] * e2)
             rad_n = min(max(rad + step[4], rmin), rmax)
             _cylinder_resid(P, an, un, rad_n, rn, tn, nn)
-            cost_n = 0.0
-            for i in range(N):
-                cost_n += wt[i] * rn[i] * rn[i]
-            if cost_n < cost:
+            if _weighted_sq(wt, rn) < cost:
                 a, u, rad = an, un, rad_n
                 r, rn = rn, r
                 t, tn = tn, t
@@ -243,7 +261,6 @@ def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
         j6 = 0.0 if rad >= rhi - 1e-12 else -1.0
         A[:] = 0.0
         g[:] = 0.0
-        cost = 0.0
         for i in range(N):
             n0, n1, n2 = n[i, 0], n[i, 1], n[i, 2]
             j0 = -(n0 * v[0] + n1 * v[1] + n2 * v[2])
@@ -256,34 +273,19 @@ def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
             Jr[4] = h * (n0 * v[1] - n1 * v[0]) + ti * (n0 * u[1] - n1 * u[0])
             Jr[5] = j0 * half[i]
             Jr[6] = j6
-            w = wt[i]
-            for p in range(7):
-                wp = w * Jr[p]
-                g[p] += wp * r[i]
-                for q in range(p, 7):
-                    A[p, q] += wp * Jr[q]
-            cost += w * r[i] * r[i]
-        for p in range(7):
-            for q in range(p):
-                A[p, q] = A[q, p]
-        dA = np.diag(A) + 1e-12
+            _add_point(A, g, Jr, wt[i], r[i])
+        cost = _weighted_sq(wt, r)
         accepted = False
         step = np.zeros(7)
         for _ in range(6):
-            Al = A.copy()
-            for p in range(7):
-                Al[p, p] = A[p, p] + lam * dA[p]
-            step = _solve(Al, -g)
+            step = _damped_step(A, g, lam)
             turn = step[2:5].copy()
             cn = c + step[0] * v + step[1] * w_ax
             un, vn = _rotated(turn, u), _rotated(turn, v)
             sn = s + step[5]
             rad_n = min(max(rad + step[6], rlo), rhi)
             _joint_resid(P, half, cn, un, vn, sn, rad_n, rn, tn, hn, nn)
-            cost_n = 0.0
-            for i in range(N):
-                cost_n += wt[i] * rn[i] * rn[i]
-            if cost_n < cost:
+            if _weighted_sq(wt, rn) < cost:
                 c, u, v, s, rad = cn, un, vn, sn, rad_n
                 r, rn = rn, r
                 tt, tn = tn, tt
