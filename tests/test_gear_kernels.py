@@ -7,7 +7,7 @@ import importlib.util
 import numba
 import numpy as np
 from cormorant.perception import gear_kernels as kernels
-from cormorant.perception.gear import fit_cylinder, grid_sor
+from cormorant.perception.gear import _joint_gn, fit_cylinder, grid_sor
 
 
 def _cylinder_points(rng, axis_pt, u, radius, n, noise_m, half_len=0.06, arc=(-2.2, 2.2)):
@@ -118,7 +118,7 @@ def test_grid_mean_distance_matches_brute_force() -> None:
     H, W = 12, 15
     xyz = rng.normal(size=(H, W, 3)).astype(np.float32)
     xyz[rng.random((H, W)) < 0.3] = np.nan
-    v, u = np.nonzero(np.isfinite(xyz[..., 2]))
+    v, u = (np.ascontiguousarray(a) for a in np.nonzero(np.isfinite(xyz[..., 2])))
     for k in (3, 8):
         mean_d, cnt = kernels.grid_mean_distance(xyz, v, u, 1, k)
         for i in range(v.size):
@@ -168,3 +168,35 @@ def test_without_a_writable_cache_directory_the_kernels_still_compile(monkeypatc
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     np.testing.assert_allclose(mod._solve(np.diag([2.0, 4.0]), np.array([2.0, 4.0])), [1.0, 1.0])
+
+
+def test_every_call_uses_the_one_signature_warmed_up() -> None:
+    """A kernel met with a new argument type (a strided view, another dtype) compiles again at
+    that moment, for seconds and holding the GIL, stalling every thread of the process (the gear
+    node shares it with the charts and the simulator). The wrappers give the kernels one type."""
+    kernels.warm_up()
+    rng = np.random.default_rng(9)
+    xyz = rng.normal(size=(30, 30, 3))  # float64, where the pipeline's image is float32
+    small = np.zeros((30, 30), bool)
+    small[5:9, 5:9] = True  # too few points to be subsampled: np.nonzero's strided arrays
+    grid_sor(xyz, small)
+    grid_sor(xyz.astype(np.float32), np.ones((30, 30), bool), max_points=50)
+    P = _cylinder_points(rng, np.array([0.0, 0.0, 0.5]), np.array([0.0, 1.0, 0.0]), 0.008, 400, 0)
+    fit_cylinder(P[::2], [0.0, 0.0, 0.5], (0.0, 1.0, 0.0), 0.01, 0.003, 0.015, iters=4)
+    fit_cylinder(
+        P.astype(np.float32), np.zeros(3, np.float32), np.array([0, 1, 0]), 0.01, 0.003, 0.015
+    )
+    sign = np.repeat([-1, 1], 100)  # integers
+    pose = (
+        np.array([0.0, 0.0, 0.5]),
+        np.array([0.0, 1.0, 0.0]),
+        np.array([1.0, 0.0, 0.0]),
+        0.1,
+        0.01,
+    )
+    _joint_gn(P[:200], sign, pose, 0.003, 0.015)
+    for name in ("cylinder_gn", "joint_gn", "grid_mean_distance"):
+        assert len(getattr(kernels, name).signatures) == 1, (
+            name,
+            getattr(kernels, name).signatures,
+        )

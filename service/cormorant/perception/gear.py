@@ -82,7 +82,11 @@ def grid_sor(
         v, u = v[pick], u[pick]
     P = xyz[v, u]
     kk = min(k, (2 * radius_px + 1) ** 2 - 1)
-    mean_d, cnt = kernels.grid_mean_distance(xyz, v, u, radius_px, kk)
+    # the one layout warmed up and cached: np.nonzero's arrays are strided views, which numba
+    # would compile for anew (seconds, holding the GIL) on the first frame that is not subsampled
+    v, u = np.ascontiguousarray(v, np.intp), np.ascontiguousarray(u, np.intp)
+    xyz = np.ascontiguousarray(xyz, np.float32)
+    mean_d, cnt = kernels.grid_mean_distance(xyz, v, u, int(radius_px), int(kk))
     # neighbouring pixels are Z/f apart on a fronto-parallel surface: compare distances in
     # pixel-footprint units, or the far end of a skid (sparser in 3D) is trimmed more than the
     # near end and its centre moves towards the camera
