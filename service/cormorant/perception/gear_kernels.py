@@ -101,7 +101,8 @@ def _add_point(A: np.ndarray, g: np.ndarray, J: np.ndarray, w: float, r: float) 
 @_jit
 def _damped_step(A: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray:
     """The Levenberg-Marquardt step of normal equations whose upper triangle is ``A``:
-    (A + lam diag(A)) x = -g, the diagonal held at >= 1e-12."""
+    (A + lam (diag(A) + 1e-12)) x = -g. The damping scales with each diagonal element; the
+    1e-12 keeps a column of zeros (a radius held fixed) solvable."""
     m = g.size
     Al = A.copy()
     for p in range(m):
