@@ -339,9 +339,17 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
         assert "accepted" in result, result
         assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
         assert b.wait_for(DETACHED, 90), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
-        # the trial ends: back to approach after the release (the station then starts the next)
-        back = "window.leafLog.lastIndexOf('approach') > window.leafLog.indexOf('opening')"
-        assert b.wait_for(back, 20), b.eval("window.leafLog")
+        # the trial ends after the release and the station starts the next: the page shows the end
+        # event and a leaf of the next trial. While the departing gear is still seen in the
+        # touchdown zone, the next trial's approach can last a single gear frame, too short to
+        # reach the page, and go on to touchdown (which times out without contact): either counts
+        back = (
+            "(() => { const log = window.leafLog;"
+            " const r = Math.max(log.lastIndexOf('opening'), log.lastIndexOf('detaching'));"
+            " return r >= 0 && log.slice(r + 1).some((l) => ['approach', 'touchdown'].includes(l))"
+            f" && {EVENT_NAMES}.includes('end'); }})()"
+        )
+        assert b.wait_for(back, 20), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
         b.screenshot(tmp_path / "dashboard-uaav-trial.png")
         log = b.eval("window.leafLog")
         first_release = min(log.index(x) for x in ("opening", "detaching") if x in log)
