@@ -1,6 +1,6 @@
 """Compiled inner loops of the gear reconstruction: the robust cylinder fits and the outlier test.
 
-Why compiled. A tracked frame runs a dozen small fits (a few hundred points, up to 15 damped
+Why compiled. A tracked frame runs about six small fits (a few hundred points, up to 15 damped
 Gauss-Newton steps each) and an outlier test over ~6000 points; written with numpy, their cost
 was the per-call overhead of ~30 array operations a step, not arithmetic, and it held a tracked
 frame at about one 33 ms frame period. These loops run each point once per step, in machine
@@ -33,15 +33,10 @@ def _jit(fn: Callable) -> Callable:
 
 
 @_jit
-def _median(x: np.ndarray) -> float:
-    return float(np.median(x))
-
-
-@_jit
 def robust_weights(ab: np.ndarray, huber: bool) -> np.ndarray:
     """Huber's weights of absolute residuals ``ab``, or Tukey's biweight; scale from the MAD,
     held at >= 0.3 mm."""
-    sc = max(1.4826 * _median(ab), 3e-4)
+    sc = max(1.4826 * np.median(ab), 3e-4)
     out = np.empty_like(ab)
     if huber:
         k = 1.345 * sc
@@ -280,9 +275,8 @@ def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
         step = np.zeros(7)
         for _ in range(6):
             step = _damped_step(A, g, lam)
-            turn = step[2:5].copy()
             cn = c + step[0] * v + step[1] * w_ax
-            un, vn = _rotated(turn, u), _rotated(turn, v)
+            un, vn = _rotated(step[2:5], u), _rotated(step[2:5], v)
             sn = s + step[5]
             rad_n = min(max(rad + step[6], rlo), rhi)
             _joint_resid(P, half, cn, un, vn, sn, rad_n, rn, tn, hn, nn)
