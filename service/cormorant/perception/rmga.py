@@ -64,6 +64,9 @@ class _PerfClock:
     def now(self) -> float:
         return time.perf_counter()
 
+    def monotonic(self) -> float:
+        return time.perf_counter()
+
     def sleep(self, seconds: float) -> None:  # pragma: no cover - protocol completeness
         time.sleep(max(0.0, seconds))
 
