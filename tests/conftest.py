@@ -37,3 +37,15 @@ def bus_pair(zport: int) -> Iterator[tuple[Bus, Bus]]:
     yield a, b
     b.close()
     a.close()
+
+
+def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
+    """Poll ``pred()`` until it is true or ``timeout`` seconds pass; the last answer."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():  # type: ignore[operator]
+            return True
+        time.sleep(every)
+    return bool(pred())  # type: ignore[operator]

@@ -1,4 +1,5 @@
-"""`cormorant demo` (what `make demo` runs): prints where to look, publishes every key, stops."""
+"""`cormorant demo` (what `make demo` runs): prints where to look, runs one process per node,
+publishes every key, stops and leaves no process behind."""
 
 from __future__ import annotations
 
@@ -13,14 +14,14 @@ from collections import Counter
 from pathlib import Path
 
 from cormorant.bus.session import Bus
+from cormorant.msgs.types import NodesStatus
 
-from .conftest import connect_config, free_port
+from .conftest import connect_config, free_port, wait_for
 
 #: keys a uaav demo must keep publishing (suffixes of cormorant/dock1/)
 UAAV_KEYS = {
     "sensor/stereo",
     "sensor/pressure",
-    "sensor/nav",
     "actuator/clamp/status",
     "perception/gear",
     "perception/tactile",
@@ -48,6 +49,7 @@ def test_demo_prints_where_to_look_publishes_every_key_and_stops(tmp_path: Path)
             cwd=tmp_path,
         )
     bus = None
+    pids: list[int] = []
     try:
         deadline = time.monotonic() + 60
         while "Ctrl-C" not in out.read_text() and time.monotonic() < deadline:
@@ -74,6 +76,32 @@ def test_demo_prints_where_to_look_publishes_every_key_and_stops(tmp_path: Path)
         for d in ("stereo", "pressure", "clamp"):
             assert health["drivers"][d]["token"], health["drivers"]
         assert bus.rejections.total == 0
+
+        # one OS process a node, each named on its command line, as ps shows it
+        status: list[NodesStatus] = []
+        bus.subscribe("nodes", NodesStatus, status.append)
+        assert wait_for(lambda: bool(status), 10)
+        nodes = {n.name: n for n in status[-1].nodes}
+        assert set(nodes) == {
+            "router",
+            "recorder",
+            "sim",
+            "stereo",
+            "esp32",
+            "tactile",
+            "gear",
+            "service",
+            "dashboard",
+        }
+        for name, n in nodes.items():
+            assert n.state == "running" and n.pid, n
+            argv = Path(f"/proc/{n.pid}/cmdline").read_bytes().decode().split("\0")
+            assert (["router"] if name == "router" else ["node", name]) == argv[
+                2 : 2 + (1 if name == "router" else 2)
+            ], argv
+            pids.append(n.pid)
+        esp32 = Path(f"/proc/{nodes['esp32'].pid}/cmdline").read_bytes().decode()
+        assert "--streams\0pressure,clamp" in esp32
     finally:
         if bus is not None:
             bus.close()
@@ -85,3 +113,6 @@ def test_demo_prints_where_to_look_publishes_every_key_and_stops(tmp_path: Path)
             raise AssertionError("demo did not stop on SIGINT\n" + out.read_text()) from None
     assert rc == 0, out.read_text()
     assert "Traceback" not in out.read_text(), out.read_text()
+    assert pids and not [p for p in pids if Path(f"/proc/{p}").exists()], "orphans left"
+    for name in ("gear", "service", "esp32"):  # every line carries its node's name
+        assert any(line.startswith(f"{name} ") for line in out.read_text().splitlines()), name

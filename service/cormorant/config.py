@@ -40,6 +40,16 @@ class BusConfig(BaseModel):
     liveliness_timeout_s: float = Field(
         1.0, description="a driver whose token is gone is reported lost within this time"
     )
+    shared_memory: bool = Field(
+        True,
+        description="stereo pairs to processes of the same machine through shared memory "
+        "(Zenoh SHM); peers elsewhere still get the bytes",
+    )
+    shared_memory_bytes: int = Field(
+        32 * 1024 * 1024,
+        ge=4 * 1024 * 1024,
+        description="size of a publisher's shared-memory pool, bytes (a 640x480 pair: 1.8 MB)",
+    )
 
 
 class DriversConfig(BaseModel):

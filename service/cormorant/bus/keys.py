@@ -28,6 +28,13 @@ EVENT = "event"
 OPERATOR_CMD = "operator/cmd"
 SERVICE_COMMAND = "service/command"
 SIM_TRUTH = "sim/truth"
+#: between the simulated world's process and the driver twins' (simulator only)
+WORLD_SAMPLE = "sim/world/sample"
+WORLD_SCENE = "sim/world/scene"
+WORLD_COMMAND = "sim/world/command"
+WORLD_FAULT = "sim/world/fault"
+WORLD_ASSET = "sim/world/asset"
+NODES = "nodes"
 ALIVE = "alive"
 
 
@@ -76,6 +83,11 @@ class Keys:
     operator_cmd = property(lambda self: self.key(OPERATOR_CMD))
     service_command = property(lambda self: self.key(SERVICE_COMMAND))
     sim_truth = property(lambda self: self.key(SIM_TRUTH))
+    nodes = property(lambda self: self.key(NODES))
+
+    def world_asset(self, asset_id: str = "*") -> str:
+        """Key of a simulated world's texture, by content hash (``*`` for the queryable)."""
+        return self.key(f"{WORLD_ASSET}/{asset_id}")
 
     def alive(self, driver: str = "*") -> str:
         """Liveliness token key of a driver (``*`` for all)."""

@@ -19,7 +19,13 @@ import zenoh
 from cormorant.bus.codec import CodecError, Rejections, decode, encode
 from cormorant.bus.keys import Keys
 from cormorant.config import BusConfig
-from cormorant.msgs.stereo import StereoDecodeError, StereoPair, decode_stereo, encode_stereo
+from cormorant.msgs.stereo import (
+    StereoDecodeError,
+    StereoPair,
+    decode_stereo,
+    encode_stereo,
+    stereo_parts,
+)
 from cormorant.msgs.types import Message
 
 M = TypeVar("M", bound=Message)
@@ -37,6 +43,9 @@ _DECISION_KEYS = (
     "actuator/clamp/cmd",
     "actuator/thrusters/cmd",
     "sensor/nav/reset",
+    "sim/world/command",
+    "sim/world/fault",
+    "nodes",
 )
 
 
@@ -60,6 +69,7 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     lease_ms = max(200, int(cfg.liveliness_timeout_s * 1000 * 0.8))
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     conf.insert_json5("transport/link/tx/keep_alive", "4")
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
     if cfg.mode == "client":
         conf.insert_json5("connect/timeout_ms", "3000")
     return conf
@@ -98,6 +108,7 @@ class Bus:
         self._handles: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
+        self._shm: Any = None
 
     # -- publishing -------------------------------------------------------------------------
     def _publisher(self, key: str, encoding: zenoh.Encoding) -> Any:
@@ -126,9 +137,41 @@ class Bus:
         self._publisher(key, encoding).put(payload)
 
     def publish_stereo(self, pair: StereoPair, encoding: str = "bgr8") -> None:
+        """One pair on ``sensor/stereo``; raw pairs go through shared memory (see below)."""
         from cormorant.bus.keys import STEREO
 
+        if encoding in ("bgr8", "mono8") and self.cfg.shared_memory:
+            key = self.keys.key(STEREO)
+            buf = self._shm_pair(pair, encoding)  # type: ignore[arg-type]
+            if buf is not None:
+                self._publisher(key, zenoh.Encoding.APPLICATION_OCTET_STREAM).put(buf)
+                return
         self.publish_bytes(STEREO, encode_stereo(pair, encoding))  # type: ignore[arg-type]
+
+    def _shm_pair(self, pair: StereoPair, encoding: str) -> Any:
+        """The encoded pair written straight into a shared-memory buffer, or None (no room).
+
+        A subscriber in another process of this machine then maps the buffer instead of
+        receiving 1.8 MB over the loopback socket; one on another machine gets the bytes as
+        usual (Zenoh copies them out). The pixels are copied once, into the buffer."""
+        import zenoh.shm as zshm
+
+        with self._lock:
+            if self._shm is None:
+                self._shm = zshm.ShmProvider.default_backend(self.cfg.shared_memory_bytes)
+            provider = self._shm
+        header, left, right = stereo_parts(pair, encoding)  # type: ignore[arg-type]
+        size = len(header) + len(left) + len(right)
+        try:  # wait for a buffer the subscribers have let go, rather than fail
+            buf = provider.alloc(size, policy=zshm.BlockOn(zshm.GarbageCollect()))
+        except Exception as exc:  # a pool too small for one pair: plain bytes instead
+            log.warning("stereo pair not sent through shared memory: %s", exc)
+            return None
+        a, b = len(header), len(header) + len(left)
+        buf[0:a] = header
+        buf[a:b] = bytes(left)  # a shared-memory buffer takes bytes only, not a view
+        buf[b:size] = bytes(right)
+        return buf
 
     # -- subscribing ------------------------------------------------------------------------
     def subscribe(self, suffix: str, msg_type: type[M], callback: Callable[[M], None]) -> Any:
@@ -184,6 +227,32 @@ class Bus:
             callback(*arg) if star else callback(arg)
         except Exception:  # a subscriber's bug must not kill Zenoh's callback thread silently
             log.exception("subscriber callback on %s failed", key)
+
+    # -- queries ------------------------------------------------------------------------------
+    def queryable(self, key_expr: str, answer: Callable[[str, bytes], bytes | None]) -> Any:
+        """Answer queries on ``key_expr``: ``answer(key, payload)`` returns the reply's bytes,
+        or None for no reply. A failing ``answer`` is logged, and the query gets no reply."""
+
+        def handler(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            key = str(query.key_expr)
+            try:
+                reply = answer(key, payload)
+            except Exception:
+                log.exception("queryable %s failed", key_expr)
+                return
+            if reply is not None:
+                query.reply(key, reply)
+
+        q = self.session.declare_queryable(key_expr, handler)
+        with self._lock:
+            self._handles.append(q)
+        return q
+
+    def query(self, key_expr: str, payload: bytes = b"", timeout_s: float = 3.0) -> list[bytes]:
+        """The payloads of every reply to one query (empty: nobody answered in time)."""
+        replies = self.session.get(key_expr, payload=payload, timeout=timeout_s)
+        return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 
     # -- liveliness ---------------------------------------------------------------------------
     def declare_alive(self, driver: str) -> Any:

@@ -27,7 +27,8 @@ app = typer.Typer(
 # one module a room; each defines register(app)
 _COMMAND_MODULES = [
     "cormorant.cli.bus_tools",  # echo, pub, config
-    "cormorant.cli.demo",  # demo
+    "cormorant.cli.demo",  # demo, up
+    "cormorant.cli.node",  # node
     "cormorant.cli.sim",  # sim
     "cormorant.cli.driver",  # driver
     "cormorant.cli.record",  # record, replay, trials

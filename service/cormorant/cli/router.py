@@ -44,7 +44,9 @@ def register(app: typer.Typer) -> None:
         from cormorant.bus.session import zenoh_config as make_config
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
+        from cormorant.supervisor.process import die_with_parent
 
+        die_with_parent()
         try:
             settings = load_settings()
         except (ConfigError, ValueError) as exc:

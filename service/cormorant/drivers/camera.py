@@ -18,7 +18,8 @@ from cormorant.clock import Clock, WallClock
 from cormorant.drivers.base import DeviceError
 from cormorant.msgs.stereo import StereoPair
 from cormorant.perception.calibration import StereoCalibration
-from cormorant.sim.interface import SimWorld
+from cormorant.sim.interface import WorldPort
+from cormorant.sim.link import WorldUnavailable
 
 
 def _source(spec: str) -> int | str:
@@ -134,21 +135,36 @@ class VideoStereoCamera:
 
 
 class SimStereoCamera:
-    """The simulated camera: ``world.render_stereo()`` stamped on the station clock."""
+    """The simulated camera: the world's next pair, stamped at the world's instant.
+
+    The world may step in this process (a ``LockedWorld``: stamped on the clock now) or in
+    another (a ``RemoteWorld``: stamped with the instant the world's process captured)."""
 
     def __init__(
-        self, world: SimWorld, clock: Clock | None = None, frame_id: str = "camera"
+        self,
+        world: WorldPort,
+        clock: Clock | None = None,
+        frame_id: str = "camera",
+        frame_timeout_s: float = 0.1,
     ) -> None:
         self.world = world
         self.clock = clock or WallClock()
         self.frame_id = frame_id
+        self.frame_timeout_s = frame_timeout_s
         self._seq = 0
 
     def read(self) -> StereoPair | None:
-        stamp = self.clock.now()
-        left, right = self.world.render_stereo()
+        now = self.clock.now()
+        try:
+            stamp, left, right = self.world.render_frame(self.frame_timeout_s)
+        except WorldUnavailable as exc:
+            raise DeviceError(str(exc)) from exc
         pair = StereoPair(
-            stamp=stamp, left=left, right=right, seq=self._seq, frame_id=self.frame_id
+            stamp=now if stamp is None else stamp,
+            left=left,
+            right=right,
+            seq=self._seq,
+            frame_id=self.frame_id,
         )
         self._seq += 1
         return pair

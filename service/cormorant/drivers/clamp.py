@@ -26,7 +26,7 @@ from cormorant.drivers.esp32 import (
     release_link,
 )
 from cormorant.msgs.types import ClampCmd, ClampStatus
-from cormorant.sim.interface import SimWorld
+from cormorant.sim.interface import WorldPort
 
 log = logging.getLogger("cormorant.drivers")
 LIMIT_TOLERANCE_M = 0.005
@@ -195,7 +195,7 @@ class SimClamp:
     """The simulated clamp: the same interlocks, then ``world.clamp_command``."""
 
     def __init__(
-        self, world: SimWorld, clamp_cfg: ClampConfig | None = None, clock: Clock | None = None
+        self, world: WorldPort, clamp_cfg: ClampConfig | None = None, clock: Clock | None = None
     ) -> None:
         self.world = world
         self.clock = clock or WallClock()

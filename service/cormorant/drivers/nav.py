@@ -28,7 +28,7 @@ from cormorant.drivers.esp32_emulator import LineEmulator
 from cormorant.drivers.lineproto import Sentence, encode_sentence, fnum
 from cormorant.drivers.serial_line import SerialLine
 from cormorant.msgs.types import NavPose, NavReset
-from cormorant.sim.interface import SimWorld
+from cormorant.sim.interface import SimWorld, WorldPort
 
 
 def encode_nav(t_ms: int, p: NavPose) -> bytes:
@@ -139,7 +139,7 @@ class SerialNav:
 class SimNav:
     """The simulated INS/DVL: the world's dead-reckoned pose, stamped on the station clock."""
 
-    def __init__(self, world: SimWorld, clock: Clock | None = None) -> None:
+    def __init__(self, world: WorldPort, clock: Clock | None = None) -> None:
         self.world = world
         self.clock = clock or WallClock()
 

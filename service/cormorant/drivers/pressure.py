@@ -12,9 +12,11 @@ import threading
 
 from cormorant.clock import Clock
 from cormorant.config import DriversConfig
+from cormorant.drivers.base import DeviceError
 from cormorant.drivers.esp32 import Esp32Link, acquire_link, release_link
 from cormorant.msgs.types import PressureSample
-from cormorant.sim.interface import SimWorld
+from cormorant.sim.interface import WorldPort
+from cormorant.sim.link import WorldUnavailable
 
 
 class Esp32PressureArray:
@@ -54,7 +56,7 @@ class SimPressureArray:
     """Samples the simulated platform sensors at ``rate_hz`` of the clock's time."""
 
     def __init__(
-        self, world: SimWorld, rate_hz: float, clock: Clock, external_pump: bool = False
+        self, world: WorldPort, rate_hz: float, clock: Clock, external_pump: bool = False
     ) -> None:
         self.world = world
         self.period = 1.0 / rate_hz
@@ -66,9 +68,10 @@ class SimPressureArray:
         self._lock = threading.Lock()
         self._buffer: list[PressureSample] = []
 
-    def pump(self, now: float) -> None:
-        """Take the samples due up to ``now``. The world is read outside this object's lock, so
-        a reader draining the buffer never waits for the world."""
+    def pump(self, now: float, forces_n: tuple[float, float, float, float] | None = None) -> None:
+        """Take the samples due up to ``now``: the world's forces, or ``forces_n`` when the
+        caller has the step's reading already (a world in another process). The world is read
+        outside this object's lock, so a reader draining the buffer never waits for it."""
         due: list[tuple[float, int]] = []
         with self._lock:
             if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
@@ -79,7 +82,10 @@ class SimPressureArray:
                 self._k += 1
         samples = []
         for stamp, seq in due:
-            f = self.world.pressure_forces_n()
+            try:
+                f = self.world.pressure_forces_n() if forces_n is None else forces_n
+            except WorldUnavailable as exc:
+                raise DeviceError(str(exc)) from exc
             forces = (float(f[0]), float(f[1]), float(f[2]), float(f[3]))
             samples.append(PressureSample(stamp=stamp, forces_n=forces, seq=seq))
         if samples:

@@ -4,22 +4,24 @@
 (``cormorant.sim.make_world``), steps its physics at ``drivers.station_dt_s`` (<= 5 ms) following
 the clock, runs the twin node of each device it is asked for (the others can be real drivers or
 external processes on the same bus), publishes ``sim/truth``, and applies the scenario's
-``faults`` at their simulated times:
+``faults`` at their simulated times (``cormorant.drivers.twins``: stop, freeze, noise, stall).
 
-- ``stop``: the twin stops publishing and drops its liveliness token (a dead device);
-- ``freeze``: the twin keeps publishing its last reading, restamped (a stuck device);
-- ``noise``: the readings get heavy noise (a failing sensor);
-- ``stall``: the clamp's stepper stalls (fault ``stall``).
+With ``serve_link`` it also serves the world to twins in other processes
+(:mod:`cormorant.sim.link`): every physics step's readings on ``sim/world/sample``, the scene at
+the camera's rate on ``sim/world/scene``, the twins' commands taken from ``sim/world/command``,
+and the faults of their devices forwarded on ``sim/world/fault``. That is the ``sim`` node of a
+station whose every device is a process of its own (``cormorant demo``).
 
 Two ways to run it. With a real-time or scaled clock, :meth:`start` runs the physics and each
 twin in their own threads. With a :class:`~cormorant.clock.VirtualClock`, nothing runs by itself:
 :meth:`run_for` / :meth:`step_until` step the world, advance the clock and tick the twins in the
 caller's thread, deterministically, so a test can count messages per simulated second.
 
-The world is shared between threads through :class:`LockedWorld` (one lock); the twins hold that
-proxy, so :meth:`restart` can swap in a new world for the next trial under their feet. In real
-time (``loop_trials``, the default there) a finished scenario is followed, 2 s later, by the next
-trial with ``seed + 1``; each end and restart is an ``Event(kind="sim")``.
+The world is shared between threads through :class:`LockedWorld` (one lock, never held across a
+render); the twins hold that proxy, so :meth:`restart` can swap in a new world for the next
+trial under their feet. In real time (``loop_trials``, the default there) a finished scenario is
+followed, 2 s later, by the next trial with ``seed + 1``; each end and restart is an
+``Event(kind="sim")``.
 """
 
 from __future__ import annotations
@@ -35,19 +37,33 @@ from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, VirtualClock
 from cormorant.config import Settings
-from cormorant.drivers.camera import SimStereoCamera
-from cormorant.drivers.clamp import SimClamp
-from cormorant.drivers.nav import SimNav
 from cormorant.drivers.node import NODE_TYPES, DeviceNode, Rate
 from cormorant.drivers.pressure import SimPressureArray
-from cormorant.drivers.thrusters import SimThrusters
-from cormorant.msgs.stereo import StereoPair
-from cormorant.msgs.types import ClampCmd, ClampStatus, Event, NavPose, NavReset, SimTruth
+from cormorant.drivers.twins import (
+    DEVICES,
+    FAULT_KINDS,
+    FaultyDevice,
+    apply_fault,
+    make_twin,
+    reset_twin,
+)
+from cormorant.msgs.types import (
+    ClampCmd,
+    ClampStatus,
+    Event,
+    NavPose,
+    NavReset,
+    SimTruth,
+    WorldCommand,
+    WorldSample,
+)
 from cormorant.sim.interface import SimWorld
+from cormorant.sim.link import WorldServer
+from cormorant.sim.render import RenderSetup, Scene
+
+__all__ = ["DEVICES", "FAULT_KINDS", "FaultyDevice", "LockedWorld", "SimStation"]
 
 log = logging.getLogger("cormorant.drivers")
-DEVICES = ("stereo", "pressure", "clamp", "nav", "thrusters")
-FAULT_KINDS = ("stop", "freeze", "noise", "stall", "resume")
 
 
 class LockedWorld:
@@ -88,16 +104,24 @@ class LockedWorld:
             self.world.step(dt)
 
     def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rendering takes tens of ms, stepping microseconds. A world that offers
-        ``render_snapshot()`` (a callable that renders a copy of the scene) is rendered outside
-        the lock so the physics and the other twins do not stall; others under the lock."""
-        snap = getattr(self.world, "render_snapshot", None)
-        if callable(snap):
-            with self.lock:
-                render = snap()
-            return render()
+        """Rendering takes tens of ms, stepping microseconds: only the instant (the scene and
+        the camera's pose) is taken under the lock, and it is drawn after the lock is let go.
+        Holding the lock across a render starved the physics thread (Python's locks are not
+        fair: a renderer that takes the lock again at once can hold it for seconds)."""
         with self.lock:
-            return self.world.render_stereo()
+            world = self.world
+            scene, pose = world.scene(), world.scene_T_camera()
+        return world.renderer.render(pose, scene)
+
+    def render_frame(self, timeout_s: float = 0.0) -> tuple[None, np.ndarray, np.ndarray]:
+        """The pair of the world now (stamped by the caller): :class:`WorldPort`'s camera."""
+        left, right = self.render_stereo()
+        return None, left, right
+
+    def scene_frame(self) -> tuple[Scene, np.ndarray, RenderSetup]:
+        """The instant a camera in another process draws (see ``cormorant.sim.scene_codec``)."""
+        with self.lock:
+            return self.world.scene(), self.world.scene_T_camera(), self.world.render_setup
 
     def pressure_forces_n(self) -> tuple[float, float, float, float]:
         return self._sample("pressure_forces_n", self.world.pressure_forces_n)
@@ -128,72 +152,6 @@ class LockedWorld:
             return self.world.finished()
 
 
-class FaultyDevice:
-    """Wraps a twin so a scenario fault can freeze or corrupt its readings."""
-
-    def __init__(self, inner: Any, clock: Clock, seed: int = 1) -> None:
-        self.inner = inner
-        self.clock = clock
-        self.mode: str | None = None
-        self._frozen: Any = None
-        self._rng = np.random.default_rng(seed)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
-
-    def set_mode(self, mode: str | None) -> None:
-        self.mode = mode
-        self._frozen = None
-
-    def _filter(self, value: Any) -> Any:
-        if self.mode == "freeze":
-            if self._frozen is None:
-                self._frozen = value
-            return _restamp(self._frozen, self.clock.now())
-        if self.mode == "noise":
-            return _noisy(value, self._rng)
-        return value
-
-    def read(self) -> Any:
-        value = self.inner.read()
-        if isinstance(value, list):  # pressure: a batch of samples
-            if self.mode == "freeze":
-                if self._frozen is None and value:
-                    self._frozen = value[0]
-                if self._frozen is None:
-                    return value
-                return [_restamp(self._frozen, s.stamp, seq=s.seq) for s in value]
-            return [self._filter(s) for s in value]
-        return self._filter(value)
-
-    def status(self) -> ClampStatus:
-        return self._filter(self.inner.status())
-
-
-def _restamp(value: Any, stamp: float, seq: int | None = None) -> Any:
-    if isinstance(value, StereoPair):
-        return StereoPair(stamp, value.left, value.right, value.seq, value.frame_id)
-    update: dict[str, Any] = {"stamp": stamp}
-    if seq is not None:
-        update["seq"] = seq
-    return value.model_copy(update=update)
-
-
-def _noisy(value: Any, rng: np.random.Generator) -> Any:
-    if isinstance(value, StereoPair):
-        noise = rng.normal(0.0, 40.0, value.left.shape)
-        left = np.clip(value.left + noise, 0, 255).astype(np.uint8)
-        right = np.clip(value.right + rng.normal(0.0, 40.0, value.right.shape), 0, 255)
-        return StereoPair(value.stamp, left, right.astype(np.uint8), value.seq, value.frame_id)
-    if hasattr(value, "forces_n"):
-        f = np.asarray(value.forces_n) + rng.normal(0.0, 2.0, 4)
-        return value.model_copy(update={"forces_n": tuple(float(v) for v in f)})
-    if isinstance(value, NavPose):
-        p = np.asarray(value.position_m) + rng.normal(0.0, 0.2, 3)
-        return value.model_copy(update={"position_m": tuple(float(v) for v in p)})
-    return value
-
-
 class SimStation:
     """The simulated world and the twins of ``devices`` on the bus (see the module docstring)."""
 
@@ -207,6 +165,7 @@ class SimStation:
         threaded: bool | None = None,
         loop_trials: bool | None = None,
         world_factory: Callable[[str, int], SimWorld] | None = None,
+        serve_link: bool = False,
     ) -> None:
         self.bus = bus
         self.settings = settings
@@ -228,11 +187,16 @@ class SimStation:
         self.loop_trials = self.threaded if loop_trials is None else loop_trials
         self.dt = settings.drivers.station_dt_s
         self._truth_rate = Rate(settings.drivers.truth_rate_hz)
+        self._scene_rate = Rate(settings.drivers.stereo_rate_hz)
         self._faults = self._load_faults()
         self._twins: dict[str, FaultyDevice] = {}
         self.nodes: dict[str, DeviceNode] = {}
         for name in self.devices:
             self.nodes[name] = NODE_TYPES[name](bus, settings, clock, self._factory(name))
+        self.link: WorldServer | None = WorldServer(bus, self._on_command) if serve_link else None
+        self._samples: list[WorldSample] = []
+        self._scene: tuple[float, Scene, np.ndarray, RenderSetup] | None = None
+        self.world_n = 0  # restarts so far: which world the samples are of
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._token: Any = None
@@ -248,25 +212,21 @@ class SimStation:
 
     # -- twins -----------------------------------------------------------------------------------
     def _factory(self, name: str) -> Callable[[], Any]:
-        s, w, c = self.settings, self.world, self.clock
-
         def make() -> Any:
-            inner: Any
-            if name == "stereo":
-                inner = SimStereoCamera(w, c)  # type: ignore[arg-type]
-            elif name == "pressure":
-                inner = SimPressureArray(w, s.drivers.pressure_rate_hz, c, external_pump=True)  # type: ignore[arg-type]
-            elif name == "clamp":
-                inner = SimClamp(w, s.clamp, c)  # type: ignore[arg-type]
-            elif name == "nav":
-                inner = SimNav(w, c)  # type: ignore[arg-type]
-            else:
-                inner = SimThrusters(w)  # type: ignore[arg-type]
-            twin = FaultyDevice(inner, c, seed=self.seed)
+            twin = make_twin(name, self.world, self.settings, self.clock, self.seed)  # type: ignore[arg-type]
             self._twins[name] = twin
             return twin
 
         return make
+
+    def _on_command(self, cmd: WorldCommand) -> None:
+        """A twin of another process acts on the world (``sim/world/command``)."""
+        if cmd.device == "clamp" and cmd.clamp is not None:
+            self.world.clamp_command(cmd.clamp)
+        elif cmd.device == "nav" and cmd.nav_reset is not None:
+            self.world.nav_reset(cmd.nav_reset)
+        elif cmd.device == "thrusters" and cmd.thrusters is not None:
+            self.world.thruster_command(cmd.thrusters)
 
     def _load_faults(self) -> list[dict[str, Any]]:
         try:
@@ -307,6 +267,8 @@ class SimStation:
             self._thread.join(timeout=3.0)
         for node in self.nodes.values():
             node.close()
+        if self.link is not None:
+            self.link.close()
         if self._token is not None:
             try:
                 self._token.undeclare()
@@ -319,7 +281,8 @@ class SimStation:
         """Real or scaled time: keep the world's time on the clock's, at most 1 s behind.
 
         The steps due are taken in one batch under the world's lock: one acquisition instead of
-        several a step, because on a loaded machine every contended lock costs a GIL hand-off."""
+        several a step, because on a loaded machine every contended lock costs a GIL hand-off.
+        What the batch produced (truth, the link's samples and scene) is published after."""
         while not self._stop.is_set():
             target = self.clock.now() - self._t_start
             with self.world.lock:
@@ -332,6 +295,7 @@ class SimStation:
                     n += 1
                     self._pump(self._t_start + done)
                     self._capture_truth(self._t_start + done)
+                    self._capture_link(self._t_start + done)
             # publishing and faults outside the lock: a bus callback may want the world
             self._after_step(self._t_start + done, tick_nodes=False)
             if target - done > 1.0:  # the machine cannot keep up: drop time rather than lag
@@ -353,6 +317,7 @@ class SimStation:
             self.steps += 1
             self.clock.advance(self.dt)
             self._pump(self.clock.now())
+            self._capture_link(self.clock.now())
             self._after_step(self.clock.now(), tick_nodes=True)
 
     def run_for(self, seconds: float) -> None:
@@ -371,6 +336,35 @@ class SimStation:
         if self._truth_rate.due(now):
             self._truths.append(self.world.truth().model_copy(update={"stamp": now}))
 
+    def _capture_link(self, now: float) -> None:
+        """The step's readings for the twins of other processes, and the scene at the camera's
+        rate (only the newest of a batch: a frame the camera would have missed is not drawn)."""
+        if self.link is None:
+            return
+        w = self.world.world
+        self._samples.append(
+            WorldSample(
+                stamp=now,
+                world=self.world_n,
+                t_s=w.t,
+                forces_n=w.pressure_forces_n(),
+                clamp=w.clamp_status().model_copy(update={"stamp": now}),
+                nav=w.nav_pose().model_copy(update={"stamp": now}),
+            )
+        )
+        if self._scene_rate.due(now):
+            self._scene = (now, w.scene(), w.scene_T_camera(), w.render_setup)
+
+    def _publish_link(self) -> None:
+        if self.link is None:
+            return
+        samples, self._samples = self._samples, []
+        for sample in samples:
+            self.link.publish_sample(sample)
+        scene, self._scene = self._scene, None
+        if scene is not None:
+            self.link.publish_scene(*scene)
+
     def _after_step(self, now: float, tick_nodes: bool) -> None:
         self._apply_faults()
         if not self.threaded:
@@ -379,6 +373,7 @@ class SimStation:
         for truth in truths:
             self.bus.publish(K.SIM_TRUTH, truth)
             self.truth_published += 1
+        self._publish_link()
         if tick_nodes:
             for node in self.nodes.values():
                 node.tick(now)
@@ -402,30 +397,23 @@ class SimStation:
             self.apply_fault(f["device"], f["kind"])
 
     def apply_fault(self, device: str, kind: str) -> None:
-        """Inject a fault now (also used by the scenario's ``faults`` list)."""
+        """Inject a fault now (also used by the scenario's ``faults`` list): on the twin of this
+        process, else on the twin of another (``sim/world/fault``) when serving the link."""
         node = self.nodes.get(device)
         self.faults_applied.append({"t": self.clock.now(), "device": device, "kind": kind})
-        if node is None:
+        if node is None and self.link is None:
             log.info("station: fault %s on %s, which is not simulated here: ignored", kind, device)
             return
-        twin = self._twins.get(device)
-        log.warning("station: injecting fault %s on %s", kind, device)
-        if kind == "stop":
-            node.suspend("fault stop")
-        elif kind == "resume":
-            node.resume()
-            if twin is not None:
-                twin.set_mode(None)
-        elif kind in ("freeze", "noise") and twin is not None:
-            twin.set_mode(kind)
-        elif kind == "stall" and twin is not None and isinstance(twin.inner, SimClamp):
-            twin.inner.guard.fault = "stall"
-            self.world.clamp_command(
-                ClampCmd(stamp=self.clock.now(), action="stop", source="driver", reason="stall")
-            )
-        else:
+        if kind not in FAULT_KINDS:
             log.warning("station: unknown fault %s on %s: ignored", kind, device)
             return
+        log.warning("station: injecting fault %s on %s", kind, device)
+        if node is not None:
+            if not apply_fault(node, self._twins.get(device), kind, self.world.clamp_command):
+                log.warning("station: fault %s does not apply to %s: ignored", kind, device)
+                return
+        elif self.link is not None:
+            self.link.publish_fault(self.clock.now(), device, kind)
         self._event("fault", f"{device} {kind}", {"device": device, "kind": kind})
 
     def _event(self, name: str, reason: str, values: dict[str, Any]) -> None:
@@ -457,13 +445,13 @@ class SimStation:
             self._world_t0 = new.t
             self._faults = self._load_faults()
             self._finished_reported = False
+            self.world_n += 1
+            self._samples, self._scene = [], None
         for name, node in self.nodes.items():
-            twin = self._twins.get(name)
-            if twin is not None:
-                twin.set_mode(None)
-                if isinstance(twin.inner, SimClamp):
-                    twin.inner.guard.acknowledge()
-            node.resume()
+            reset_twin(node, self._twins.get(name))
+        if self.link is not None:
+            self.link.new_world()
+            self.link.publish_fault(self.clock.now(), "all", "restart")
         self._event("restart", f"scenario {self.scenario} seed {self.seed}", {"seed": self.seed})
 
 

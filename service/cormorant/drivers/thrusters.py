@@ -20,7 +20,7 @@ from cormorant.drivers.esp32_emulator import LineEmulator
 from cormorant.drivers.lineproto import Sentence, encode_sentence, fnum
 from cormorant.drivers.serial_line import SerialLine
 from cormorant.msgs.types import ThrusterCmd
-from cormorant.sim.interface import SimWorld
+from cormorant.sim.interface import SimWorld, WorldPort
 
 
 def encode_thrust(seq: int, c: ThrusterCmd) -> bytes:
@@ -87,7 +87,7 @@ class SerialThrusters:
 class SimThrusters:
     """The simulated thrusters: commands go to the world's vehicle."""
 
-    def __init__(self, world: SimWorld) -> None:
+    def __init__(self, world: WorldPort) -> None:
         self.world = world
 
     def command(self, cmd: ThrusterCmd) -> None:

@@ -38,6 +38,14 @@ def bus_markdown() -> str:
     lines.append("| `cormorant/{dock}/sensor/stereo` | binary stereo pair (below) | 30 Hz |")
     for suffix, t in MESSAGE_TYPES.items():
         lines.append(f"| `cormorant/{{dock}}/{suffix}` | `{t.__name__}` | {t.rate} |")
+    lines.append(
+        "| `cormorant/{dock}/sim/world/scene` | binary scene frame, simulator only "
+        "(`cormorant.sim.scene_codec`) | 30 Hz |"
+    )
+    lines.append(
+        "| `cormorant/{dock}/sim/world/asset/{hash}` | queryable: a texture of the simulated "
+        "world as `.npy` bytes | on query |"
+    )
     lines.append("| `cormorant/{dock}/alive/{driver}` | liveliness token | — |")
     lines.append("")
     for suffix, t in MESSAGE_TYPES.items():

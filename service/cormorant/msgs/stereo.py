@@ -48,6 +48,14 @@ class StereoPair:
 
 
 def encode_stereo(pair: StereoPair, encoding: Encoding = "bgr8", jpeg_quality: int = 90) -> bytes:
+    return b"".join(stereo_parts(pair, encoding, jpeg_quality))
+
+
+def stereo_parts(
+    pair: StereoPair, encoding: Encoding = "bgr8", jpeg_quality: int = 90
+) -> tuple[bytes, bytes | memoryview, bytes | memoryview]:
+    """The payload in its three parts (magic + header, left, right), which a writer may copy
+    straight into a buffer of its own (shared memory) instead of joining them first."""
     if pair.left.shape != pair.right.shape:
         raise ValueError("left and right images must have the same shape")
     h, w = pair.left.shape[:2]
@@ -79,7 +87,7 @@ def encode_stereo(pair: StereoPair, encoding: Encoding = "bgr8", jpeg_quality: i
             "frame_id": pair.frame_id,
         }
     ).encode()
-    return b"".join([MAGIC, struct.pack("<I", len(header)), header, lb, rb])
+    return MAGIC + struct.pack("<I", len(header)) + header, lb, rb
 
 
 def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict, int]:

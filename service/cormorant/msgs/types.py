@@ -283,6 +283,72 @@ class SimTruth(Message):
         return v
 
 
+class WorldSample(Message):
+    """One physics step of the simulated world, for the driver twins in other processes.
+
+    Simulator only. The world's process publishes one per physics step; the pressure twin turns
+    it into ``sensor/pressure`` samples, the clamp and nav twins hold its readings. ``stamp`` is
+    the station clock at the end of the step."""
+
+    key: ClassVar[str] = "sim/world/sample"
+    rate: ClassVar[str] = "per physics step (200 Hz)"
+    world: int = Field(description="which world: the simulated station's restarts so far")
+    t_s: float = Field(description="simulated time since the world was made, seconds")
+    forces_n: tuple[float, float, float, float] = Field(
+        description="the four platform sensors after this step, newtons"
+    )
+    clamp: ClampStatus = Field(description="the clamp mechanism after this step")
+    nav: NavPose = Field(description="the dead-reckoned pose after this step")
+
+
+class WorldCommand(Message):
+    """What a driver twin in another process does to the simulated world.
+
+    Simulator only: the clamp twin's command after its interlocks, the nav twin's INS reset, the
+    thruster twin's command, as the real devices act on the real world."""
+
+    key: ClassVar[str] = "sim/world/command"
+    rate: ClassVar[str] = "on command"
+    device: Literal["clamp", "nav", "thrusters"]
+    clamp: ClampCmd | None = None
+    nav_reset: NavReset | None = None
+    thrusters: ThrusterCmd | None = None
+
+
+class WorldFault(Message):
+    """A scenario's fault for a driver twin in another process, at its simulated time.
+
+    Simulator only. ``restart`` says a new world began (the next trial): every twin resumes and
+    forgets its fault."""
+
+    key: ClassVar[str] = "sim/world/fault"
+    rate: ClassVar[str] = "on fault"
+    device: str = Field(description="stereo | pressure | clamp | nav | thrusters | all")
+    kind: Literal["stop", "freeze", "noise", "stall", "resume", "restart"]
+
+
+class NodeInfo(BaseModel):
+    """One supervised process of the station."""
+
+    name: str = Field(description="node name, e.g. gear, esp32, service")
+    pid: int | None = Field(None, description="process id while running")
+    state: Literal["starting", "running", "backoff", "stopping", "stopped", "failed"]
+    restarts: int = Field(0, description="times it was restarted after dying")
+    since: float = Field(description="when it entered this state, seconds (wall time)")
+    last_exit: str | None = Field(None, description="how it last ended: exit code or signal")
+    nice: int = Field(0, description="scheduling niceness the supervisor gave it")
+    command: str = Field("", description="its command line, as ps shows it")
+
+
+class NodesStatus(Message):
+    """The station's processes as the supervisor sees them (``cormorant demo`` / ``up``)."""
+
+    key: ClassVar[str] = "nodes"
+    rate: ClassVar[str] = "on change + 1 Hz"
+    supervisor_pid: int
+    nodes: list[NodeInfo] = Field(default_factory=list)
+
+
 #: every JSON message type, by the key suffix it travels on
 MESSAGE_TYPES: dict[str, type[Message]] = {
     t.key: t
@@ -302,5 +368,9 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         OperatorCommand,
         CommandReply,
         SimTruth,
+        WorldSample,
+        WorldCommand,
+        WorldFault,
+        NodesStatus,
     )
 }

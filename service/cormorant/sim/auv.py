@@ -36,7 +36,7 @@ from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, MarineSnow
-from cormorant.sim.render import Box, Capsule, Plane, Scene, Sphere, StereoRenderer, WaterOptics
+from cormorant.sim.render import Box, Capsule, Plane, RenderSetup, Scene, Sphere, WaterOptics
 from cormorant.sim.scenarios import Scenario
 from cormorant.sim.uaav import make_calibration, substep
 
@@ -90,7 +90,7 @@ class AuvWorld:
         a = scenario.auv
         self.a = a
         streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
-        r_phys, r_nav, r_render, _r_tex, r_fx, r_press = streams
+        r_phys, r_nav, _r_render, _r_tex, r_fx, r_press = streams
         self.rng_nav = r_nav
         self.rng_press = r_press
         self.marker = load_marker_model(a.marker)
@@ -147,7 +147,9 @@ class AuvWorld:
             key="face",
         )
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
-        self.renderer = StereoRenderer(self.calibration, optics, r_render)
+        # the render stream (_r_render), by name (spawn 2 of the seed), for renderers elsewhere
+        self.render_setup = RenderSetup(self.calibration, optics, seed, (2,))
+        self.renderer = self.render_setup.make()
 
     # -- SimWorld ---------------------------------------------------------------------------
     @property
@@ -184,8 +186,16 @@ class AuvWorld:
         self.snow.step(dt)
         self.bubbles.step(dt)
 
+    def scene_T_camera(self) -> np.ndarray:
+        """The left camera's pose in the scene (world) frame."""
+        return self.world_T_camera()
+
     def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
         return self.renderer.render(self.world_T_camera(), self.scene())
+
+    def render_frame(self, timeout_s: float = 0.0) -> tuple[None, np.ndarray, np.ndarray]:
+        """The pair now, for a twin holding this world directly (one thread)."""
+        return None, *self.render_stereo()
 
     def pressure_forces_n(self) -> tuple[float, float, float, float]:
         """No platform on the AUV station: the sensors read noise around zero."""

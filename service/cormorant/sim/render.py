@@ -131,6 +131,28 @@ class WaterOptics:
     blur_px: float = 0.0
 
 
+@dataclass(frozen=True)
+class RenderSetup:
+    """What a :class:`StereoRenderer` is built from, so that another process builds the same one.
+
+    The sensor noise comes from ``numpy.random.SeedSequence(seed, spawn_key=spawn_key)``: the
+    world's own render stream, named rather than handed over. ``static_camera`` allows the ray
+    caches of a camera that never moves in the scene (the UAAV station's mast).
+    """
+
+    calibration: StereoCalibration
+    optics: WaterOptics
+    seed: int
+    spawn_key: tuple[int, ...] = ()
+    static_camera: bool = False
+
+    def make(self) -> StereoRenderer:
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=self.spawn_key))
+        renderer = StereoRenderer(self.calibration, self.optics, rng)
+        renderer.static_camera = self.static_camera
+        return renderer
+
+
 # --------------------------------------------------------------------------------------------
 
 

@@ -32,7 +32,7 @@ from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, DriftingNet, MarineSnow
-from cormorant.sim.render import Box, Capsule, Plane, Scene, StereoRenderer, WaterOptics
+from cormorant.sim.render import Box, Capsule, Plane, RenderSetup, Scene, WaterOptics
 from cormorant.sim.scenarios import CameraConfig, Scenario
 
 GONE_HEIGHT_M = 0.5
@@ -132,7 +132,7 @@ class UaavWorld:
         self.u = u
         ss = np.random.SeedSequence(seed)
         streams = [np.random.default_rng(s) for s in ss.spawn(6)]
-        r_phys, r_press, r_render, _r_tex, r_fx, r_net = streams
+        r_phys, r_press, _r_render, _r_tex, r_fx, r_net = streams
         self.rng = r_phys
         self.rng_press = r_press
         cam = scenario.camera
@@ -186,8 +186,10 @@ class UaavWorld:
         ]
         self.skid_detail, self.jaw_detail, self.debris_detail = details
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
-        self.renderer = StereoRenderer(self.calibration, optics, r_render)
-        self.renderer.static_camera = True  # the mast camera never moves
+        # the render stream (_r_render), by name (spawn 2 of the seed), for renderers elsewhere;
+        # the mast camera never moves
+        self.render_setup = RenderSetup(self.calibration, optics, seed, (2,), static_camera=True)
+        self.renderer = self.render_setup.make()
 
     # -- SimWorld ---------------------------------------------------------------------------
     @property
@@ -215,8 +217,16 @@ class UaavWorld:
         if self.net is not None:
             self.net.step(dt)
 
+    def scene_T_camera(self) -> np.ndarray:
+        """The left camera's pose in the scene (platform) frame."""
+        return self.platform_T_camera
+
     def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
         return self.renderer.render(self.platform_T_camera, self.scene())
+
+    def render_frame(self, timeout_s: float = 0.0) -> tuple[None, np.ndarray, np.ndarray]:
+        """The pair now, for a twin holding this world directly (one thread)."""
+        return None, *self.render_stereo()
 
     def pressure_forces_n(self) -> tuple[float, float, float, float]:
         return self.forces

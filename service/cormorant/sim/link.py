@@ -1,0 +1,258 @@
+"""The simulated world across processes: the world's side (:class:`WorldServer`) and the driver
+twins' side (:class:`RemoteWorld`).
+
+On a station each device is a process of its own (``cormorant node esp32``, ``node stereo``...),
+and so is each device's simulated twin: the world steps in the ``sim`` node, the camera twin
+renders in the ``stereo`` node, the pressure and clamp twins run in the ``esp32`` node. What a
+real device gets from the real world — light, load, the jaws' position — the twin gets from the
+world's process over these simulator-only keys:
+
+- ``sim/world/sample`` (:class:`~cormorant.msgs.types.WorldSample`): each physics step's sensor
+  readings (the four forces, the clamp mechanism, the dead-reckoned pose);
+- ``sim/world/scene`` (:mod:`cormorant.sim.scene_codec`): the instant the camera draws, at the
+  camera's rate; ``sim/world/asset/{hash}`` answers for the textures it refers to;
+- ``sim/world/command`` (:class:`~cormorant.msgs.types.WorldCommand`): what a twin does to the
+  world (the clamp's move after its interlocks, an INS reset, thrust);
+- ``sim/world/fault`` (:class:`~cormorant.msgs.types.WorldFault`): a scenario's fault for a twin,
+  at its simulated time, and ``restart`` when a new world begins.
+
+:class:`RemoteWorld` offers the twins the same methods as the world they would hold in one
+process (:class:`~cormorant.sim.interface.SimWorld`'s device half), so the twins are the same
+classes in both arrangements.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from cormorant.bus import keys as K
+from cormorant.bus.session import Bus
+from cormorant.clock import Clock
+from cormorant.msgs.types import (
+    ClampCmd,
+    ClampStatus,
+    NavPose,
+    NavReset,
+    ThrusterCmd,
+    WorldCommand,
+    WorldFault,
+    WorldSample,
+)
+from cormorant.sim.render import RenderSetup, Scene, StereoRenderer
+from cormorant.sim.scene_codec import (
+    AssetTable,
+    SceneDecodeError,
+    SceneDecoder,
+    SceneFrame,
+    encode_asset,
+    encode_frame,
+)
+
+log = logging.getLogger("cormorant.sim")
+
+
+class WorldUnavailable(RuntimeError):
+    """The world's process has not been heard (yet, or for too long); the message says which."""
+
+
+class WorldServer:
+    """The world's process side: publishes samples and scene frames, takes the twins' commands.
+
+    ``apply(cmd)`` is called with each :class:`WorldCommand` (from a Zenoh thread); the owner
+    applies it to the world under the world's lock.
+    """
+
+    def __init__(self, bus: Bus, apply: Callable[[WorldCommand], None]) -> None:
+        self.bus = bus
+        self.assets = AssetTable()
+        self._seq = 0
+        self.samples = 0
+        self.frames = 0
+        self._handles = [
+            bus.subscribe(K.WORLD_COMMAND, WorldCommand, apply),
+            bus.queryable(bus.keys.world_asset("*"), self._answer_asset),
+        ]
+
+    def _answer_asset(self, key: str, _payload: bytes) -> bytes | None:
+        arr = self.assets.get(key.rsplit("/", 1)[-1])
+        return None if arr is None else encode_asset(arr)
+
+    def publish_sample(self, sample: WorldSample) -> None:
+        self.bus.publish(K.WORLD_SAMPLE, sample)
+        self.samples += 1
+
+    def publish_scene(
+        self, stamp: float, scene: Scene, scene_T_camera: np.ndarray, setup: RenderSetup
+    ) -> None:
+        frame = SceneFrame(stamp, scene_T_camera, scene, setup, self._seq)
+        self._seq += 1
+        self.bus.publish_bytes(K.WORLD_SCENE, encode_frame(frame, self.assets))
+        self.frames += 1
+
+    def publish_fault(self, stamp: float, device: str, kind: str) -> None:
+        self.bus.publish(K.WORLD_FAULT, WorldFault(stamp=stamp, device=device, kind=kind))  # type: ignore[arg-type]
+
+    def new_world(self) -> None:
+        """A new world's textures replace the old ones (kept only while frames refer to them)."""
+        self.assets.clear()
+
+    def close(self) -> None:
+        for h in self._handles:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        self._handles = []
+
+
+class RemoteWorld:
+    """The driver twins' view of a world stepping in another process.
+
+    It holds the newest :class:`WorldSample` and scene frame. ``on_sample`` callbacks run for
+    every sample as it arrives (the pressure twin samples there, so each pressure sample is the
+    world at its step however late this process runs); ``on_fault`` callbacks for every fault.
+    Readings older than ``stale_s`` (a stopped world) raise :class:`WorldUnavailable`, which the
+    twins turn into a device error: their liveliness tokens drop, as a sensor's would.
+    """
+
+    def __init__(self, bus: Bus, clock: Clock, stale_s: float = 1.0) -> None:
+        self.bus = bus
+        self.clock = clock
+        self.stale_s = stale_s
+        self._lock = threading.Condition()
+        self._sample: WorldSample | None = None
+        self._sample_at: float | None = None
+        self._frame_bytes: bytes | None = None
+        self._frame_at: float | None = None
+        self._frame_n = 0
+        self._drawn_n = 0
+        self._decoder = SceneDecoder(self._fetch_asset)
+        self._renderers: dict[int, tuple[RenderSetup, StereoRenderer]] = {}
+        self.on_sample: list[Callable[[WorldSample], None]] = []
+        self.on_fault: list[Callable[[WorldFault], None]] = []
+        self.samples = 0
+        self.frames = 0
+        self.rendered = 0
+        self._handles: list[Any] = []
+
+    def start(self) -> RemoteWorld:
+        if not self._handles:
+            self._handles = [
+                self.bus.subscribe(K.WORLD_SAMPLE, WorldSample, self._on_sample),
+                self.bus.subscribe(K.WORLD_FAULT, WorldFault, self._on_fault),
+            ]
+        return self
+
+    def watch_scenes(self) -> None:
+        """Subscribe to the scene frames too (the camera twin's process only: 30 frames/s)."""
+        self._handles.append(
+            self.bus.subscribe_raw(self.bus.keys.key(K.WORLD_SCENE), self._on_frame)
+        )
+
+    def close(self) -> None:
+        handles, self._handles = self._handles, []
+        for h in handles:
+            try:
+                h.undeclare()
+            except Exception:
+                pass
+        with self._lock:
+            self._lock.notify_all()
+
+    # -- from the bus ---------------------------------------------------------------------------
+    def _on_sample(self, s: WorldSample) -> None:
+        with self._lock:
+            self._sample, self._sample_at = s, self.clock.monotonic()
+            self.samples += 1
+        for cb in list(self.on_sample):
+            cb(s)
+
+    def _on_fault(self, f: WorldFault) -> None:
+        for cb in list(self.on_fault):
+            cb(f)
+
+    def _on_frame(self, _key: str, payload: bytes) -> None:
+        with self._lock:
+            self._frame_bytes, self._frame_at = payload, self.clock.monotonic()
+            self._frame_n += 1
+            self.frames += 1
+            self._lock.notify_all()
+
+    def _fetch_asset(self, aid: str) -> bytes | None:
+        got = self.bus.query(self.bus.keys.world_asset(aid), timeout_s=2.0)
+        return got[0] if got else None
+
+    # -- what the twins read --------------------------------------------------------------------
+    def latest(self) -> WorldSample:
+        """The newest sample, or :class:`WorldUnavailable` when there is none fresh."""
+        with self._lock:
+            s, at = self._sample, self._sample_at
+        if s is None or at is None:
+            raise WorldUnavailable("the simulated world has not been heard yet")
+        age = self.clock.monotonic() - at
+        if age > self.stale_s:
+            raise WorldUnavailable(f"the simulated world has been silent for {age:.1f} s")
+        return s
+
+    def pressure_forces_n(self) -> tuple[float, float, float, float]:
+        return self.latest().forces_n
+
+    def clamp_status(self) -> ClampStatus:
+        return self.latest().clamp
+
+    def nav_pose(self) -> NavPose:
+        return self.latest().nav
+
+    @property
+    def t(self) -> float:
+        return self.latest().t_s
+
+    def clamp_command(self, cmd: ClampCmd) -> None:
+        self._command(WorldCommand(stamp=cmd.stamp, device="clamp", clamp=cmd))
+
+    def nav_reset(self, reset: NavReset) -> None:
+        self._command(WorldCommand(stamp=reset.stamp, device="nav", nav_reset=reset))
+
+    def thruster_command(self, cmd: ThrusterCmd) -> None:
+        self._command(WorldCommand(stamp=cmd.stamp, device="thrusters", thrusters=cmd))
+
+    def _command(self, cmd: WorldCommand) -> None:
+        self.bus.publish(K.WORLD_COMMAND, cmd)
+
+    # -- the camera -----------------------------------------------------------------------------
+    def next_frame(self, timeout_s: float) -> SceneFrame:
+        """The newest scene frame not drawn yet, waiting up to ``timeout_s`` for one."""
+        with self._lock:
+            if self._frame_n == self._drawn_n:
+                self._lock.wait(timeout_s)
+            payload, at, n = self._frame_bytes, self._frame_at, self._frame_n
+            self._drawn_n = n
+        if payload is None or at is None:
+            raise WorldUnavailable("no scene from the simulated world yet")
+        age = self.clock.monotonic() - at
+        if age > self.stale_s:
+            raise WorldUnavailable(f"no scene from the simulated world for {age:.1f} s")
+        try:
+            return self._decoder.decode(payload)
+        except SceneDecodeError as exc:
+            raise WorldUnavailable(f"scene frame unusable: {exc}") from exc
+
+    def renderer(self, setup: RenderSetup) -> StereoRenderer:
+        """One renderer per setup (a new world of another seed or camera gets a new one)."""
+        hit = self._renderers.get(id(setup))
+        if hit is None or hit[0] is not setup:
+            self._renderers = {id(setup): (setup, setup.make())}  # the old world's goes
+            hit = self._renderers[id(setup)]
+        return hit[1]
+
+    def render_frame(self, timeout_s: float) -> tuple[float | None, np.ndarray, np.ndarray]:
+        """(stamp, left, right) of the next scene frame: the exposure is the world's instant."""
+        frame = self.next_frame(timeout_s)
+        left, right = self.renderer(frame.setup).render(frame.scene_T_camera, frame.scene)
+        self.rendered += 1
+        return frame.stamp, left, right

@@ -1,0 +1,118 @@
+"""Which processes a station runs, in which order and at which priority.
+
+One process a node, linked only by the bus (a Zenoh router the nodes meet at, then peer to peer
+over loopback, stereo pairs through shared memory). The order is the start order; they stop in
+reverse. Priorities are nice levels, as on a real station: what keeps the vehicle safe and the
+data flowing (router, world, drivers, tactile, service) runs at the default priority; what may
+fall behind without harm (the stereo perception, the recorder, the dashboard) runs nicer, so that
+a busy computer slows the gear results before it slows the pressure stream or a decision.
+
+========== ====== ===================================================================
+node       nice   why
+========== ====== ===================================================================
+router     0      every link of the station goes through its discovery
+recorder   5      must keep up on average, never ahead of a decision
+sim        0      the simulated world is the physics the twins sense
+stereo     0      a driver (the camera, or its twin rendering the world)
+esp32      0      a driver: pressure array and clamp
+nav        0      a driver (AUV profile)
+thrusters  0      a driver (AUV profile)
+tactile    0      on the clamp's decision path (contact, release intent), and cheap
+gear       5      stereo perception: the heaviest load, may drop frames
+marker     5      stereo perception (AUV profile)
+service    0      the statecharts: every decision
+dashboard  10     the operators' view; may lag
+========== ====== ===================================================================
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from cormorant.config import Settings
+from cormorant.supervisor.process import ProcessSpec
+
+READY = '"ready": true'
+NICE = {
+    "router": 0,
+    "recorder": 5,
+    "sim": 0,
+    "stereo": 0,
+    "esp32": 0,
+    "nav": 0,
+    "thrusters": 0,
+    "tactile": 0,
+    "gear": 5,
+    "marker": 5,
+    "service": 0,
+    "dashboard": 10,
+}
+#: the driver processes of each profile: what its charts and perception read
+DRIVERS = {
+    "uaav": (("stereo", "stereo"), ("esp32", "pressure,clamp")),
+    "auv": (("stereo", "stereo"), ("nav", "nav"), ("thrusters", "thrusters")),
+}
+PERCEPTION = {"uaav": ("tactile", "gear"), "auv": ("marker",)}
+
+
+def cormorant_exe() -> str:
+    """The ``cormorant`` script of this installation (beside the running interpreter)."""
+    exe = Path(sys.executable).with_name("cormorant")
+    return str(exe) if exe.exists() else "cormorant"
+
+
+def node_env(settings: Settings, router: str) -> dict[str, str]:
+    """What every node of the station gets in its environment beyond the supervisor's own: the
+    station's choices as configuration overrides (``CORMORANT_<SECTION>__<FIELD>``)."""
+    env = {
+        "CORMORANT_DOCK": settings.dock,
+        "CORMORANT_BUS__MODE": "peer",
+        "CORMORANT_BUS__CONNECT": json.dumps([router]),
+        # each node listens on an ephemeral loopback port that the router hands to the others,
+        # so nodes talk to each other directly and survive the router restarting
+        "CORMORANT_BUS__LISTEN": json.dumps(["tcp/127.0.0.1:0"]),
+        "CORMORANT_SIM__PROFILE": settings.sim.profile,
+        "CORMORANT_SIM__SCENARIO": settings.sim.scenario,
+        "CORMORANT_SIM__SEED": str(settings.sim.seed),
+        "CORMORANT_SIM__SPEED": repr(settings.sim.speed),
+        "CORMORANT_DASHBOARD__HOST": settings.dashboard.host,
+        "CORMORANT_DASHBOARD__PORT": str(settings.dashboard.port),
+        "CORMORANT_RECORD__DIRECTORY": str(settings.record.directory),
+    }
+    if settings.dashboard.operator_token is not None:
+        env["CORMORANT_DASHBOARD__OPERATOR_TOKEN"] = (
+            settings.dashboard.operator_token.get_secret_value()
+        )
+    return env
+
+
+def station_plan(settings: Settings, router: str, exe: str | None = None) -> list[ProcessSpec]:
+    """The processes of a station of profile ``settings.sim.profile`` (see the module doc).
+
+    ``router`` is the endpoint the station's router listens on (and outside clients reach).
+    The world (``sim``) runs when any device of the profile is simulated."""
+    exe = exe or cormorant_exe()
+    profile = settings.sim.profile
+    specs = [
+        ProcessSpec(
+            "router", [exe, "router", "--listen", router], NICE["router"], ready_line='"router"'
+        )
+    ]
+    if settings.record.enabled:
+        specs.append(_node(exe, "recorder", None))
+    drivers = DRIVERS[profile]
+    devices = [d for _, streams in drivers for d in streams.split(",")]
+    if any(getattr(settings.drivers, d) == "sim" for d in devices):
+        specs.append(_node(exe, "sim", None))
+    specs += [_node(exe, name, streams) for name, streams in drivers]
+    specs += [_node(exe, name, None) for name in PERCEPTION[profile]]
+    specs.append(_node(exe, "service", None))
+    specs.append(_node(exe, "dashboard", None))
+    return specs
+
+
+def _node(exe: str, name: str, streams: str | None) -> ProcessSpec:
+    argv = [exe, "node", name] + (["--streams", streams] if streams else [])
+    return ProcessSpec(name, argv, NICE[name], ready_line=READY)
