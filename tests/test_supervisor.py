@@ -104,7 +104,9 @@ def test_a_killed_process_is_restarted_with_growing_backoff(tmp_path: Path) -> N
             assert wait_for(lambda: sup.view("n").state == "backoff", 5)
             assert sup.view("n").last_exit == "signal 9 (SIGKILL)"
             t0 = time.monotonic()
-            assert wait_for(lambda: sup.view("n").state == "running" and sup.pid("n") != pid, 10)
+            assert wait_for(
+                lambda p=pid: sup.view("n").state == "running" and sup.pid("n") != p, 10
+            )
             waits.append(time.monotonic() - t0)
             assert sup.view("n").restarts == k
         # 0.2, 0.4, 0.8 s: each wait at least its backoff
@@ -132,7 +134,7 @@ def test_a_process_that_ran_long_enough_restarts_from_the_first_backoff(tmp_path
             assert wait_for(lambda: sup.view("n").state == "backoff", 5)
             assert sup.view("n").next_start_in_s is not None
             assert sup.view("n").next_start_in_s <= 0.2 + 1e-6
-            assert wait_for(lambda: sup.pid("n") not in (None, pid), 5)
+            assert wait_for(lambda p=pid: sup.pid("n") not in (None, p), 5)
     finally:
         sup.stop()
 
