@@ -1,0 +1,145 @@
+"""The simulated world across processes: scene frames, world samples, commands and faults.
+
+The world's side and the twins' side run here on two real Zenoh sessions on loopback, as the
+``sim`` node and a driver node do in their own processes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from cormorant.bus import keys as K
+from cormorant.bus.session import Bus
+from cormorant.clock import WallClock
+from cormorant.config import Settings
+from cormorant.drivers.station import SimStation
+from cormorant.drivers.twins import TwinDrivers
+from cormorant.msgs.stereo import StereoPair
+from cormorant.msgs.types import ClampCmd, ClampStatus, PressureSample, SimTruth
+from cormorant.sim import make_world
+from cormorant.sim.scene_codec import (
+    AssetTable,
+    SceneDecodeError,
+    SceneDecoder,
+    SceneFrame,
+    encode_asset,
+    encode_frame,
+)
+
+from .conftest import wait_for
+
+
+def _roundtrip(world, seconds: float = 1.0) -> tuple[SceneFrame, SceneFrame]:
+    for _ in range(int(seconds / 0.005)):
+        world.step(0.005)
+    frame = SceneFrame(1.5, world.scene_T_camera(), world.scene(), world.render_setup, seq=3)
+    assets = AssetTable()
+    payload = encode_frame(frame, assets)
+    fetched: list[str] = []
+
+    def fetch(aid: str) -> bytes | None:
+        fetched.append(aid)
+        arr = assets.get(aid)
+        return None if arr is None else encode_asset(arr)
+
+    dec = SceneDecoder(fetch)
+    back = dec.decode(payload)
+    again = dec.decode(payload)  # textures are fetched once and kept
+    assert len(fetched) == len(set(fetched)) and fetched
+    assert again.scene.planes[0] is back.scene.planes[0]
+    return frame, back
+
+
+@pytest.mark.parametrize("scenario", ["uaav-nominal", "uaav-net", "uaav-bubbles", "auv-iterative"])
+def test_a_decoded_frame_renders_the_same_pair(scenario: str) -> None:
+    """The camera twin of another process draws exactly what the world's own renderer draws."""
+    world = make_world(scenario, 4)
+    frame, back = _roundtrip(world, 2.0 if scenario != "uaav-bubbles" else 3.0)
+    assert back.stamp == 1.5 and back.seq == 3
+    assert np.array_equal(back.scene_T_camera, frame.scene_T_camera)
+    a = frame.setup.make().render(frame.scene_T_camera, frame.scene)
+    b = back.setup.make().render(back.scene_T_camera, back.scene)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert len(back.scene.solids) == len(frame.scene.solids)
+    assert len(back.scene.lines) == len(frame.scene.lines)
+    assert len(back.scene.particles) == len(frame.scene.particles)
+
+
+def test_malformed_frames_are_refused_with_a_reason() -> None:
+    world = make_world("uaav-nominal", 1)
+    frame = SceneFrame(0.0, world.scene_T_camera(), world.scene(), world.render_setup)
+    payload = encode_frame(frame, AssetTable())
+    dec = SceneDecoder(lambda aid: None)
+    for bad, why in (
+        (b"nope", "magic"),
+        (payload[:4] + b"\xff\xff\xff\x7f" + payload[8:], "length"),
+        (payload[:-10], "out of the payload"),
+        (payload, "not available"),  # a texture the world cannot give
+    ):
+        with pytest.raises(SceneDecodeError, match=why):
+            dec.decode(bad)
+
+
+def test_twins_in_another_session_sense_and_act_on_the_world(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    world_bus, twin_bus = bus_pair
+    settings = Settings()
+    settings.sim.scenario = "uaav-nominal"
+    clock = WallClock()
+    station = SimStation(world_bus, settings, clock, devices=(), serve_link=True, loop_trials=False)
+    twins = TwinDrivers(twin_bus, settings, clock, ["stereo", "pressure", "clamp"])
+    pressure: list[PressureSample] = []
+    pairs: list[StereoPair] = []
+    status: list[ClampStatus] = []
+    truths: list[SimTruth] = []
+    alive: dict[str, bool] = {}
+    world_bus.subscribe(K.PRESSURE, PressureSample, pressure.append)
+    world_bus.subscribe_stereo(pairs.append)
+    world_bus.subscribe(K.CLAMP_STATUS, ClampStatus, status.append)
+    world_bus.subscribe(K.SIM_TRUTH, SimTruth, truths.append)
+    world_bus.watch_alive(lambda d, a: alive.__setitem__(d, a))
+    station.start()
+    twins.start()
+    try:
+        assert wait_for(lambda: len(pressure) >= 100 and len(pairs) >= 5 and status, 30)
+        # the pressure twin's samples: consecutive, stamped at the world's steps
+        seqs = [s.seq for s in pressure[-50:]]
+        assert seqs == list(range(seqs[0], seqs[0] + 50))
+        assert np.diff([s.stamp for s in pressure[-50:]]) == pytest.approx(0.005, abs=1e-6)
+        # the camera twin renders the world's scene, at the calibration's size
+        cal = station.world.world.calibration
+        assert pairs[-1].size == cal.size and pairs[-1].left.std() > 5
+        assert wait_for(
+            lambda: alive.get("stereo") and alive.get("pressure") and alive.get("clamp")
+        )
+
+        # a clamp command through the twin's interlocks moves the world's jaws
+        gap0 = truths[-1].clamp_gap_m
+        world_bus.publish(
+            K.CLAMP_CMD,
+            ClampCmd(stamp=clock.now(), action="close", target_gap_m=0.30, speed_mps=0.08),
+        )
+        assert wait_for(lambda: truths[-1].clamp_gap_m < gap0 - 0.02, 10)
+        assert wait_for(lambda: status[-1].gap_m < gap0 - 0.02, 5)
+
+        # a scenario fault on a device of the other process reaches its twin
+        station.apply_fault("pressure", "stop")
+        assert wait_for(lambda: alive.get("pressure") is False, 5)
+        n = len(pressure)
+        assert wait_for(lambda: len(pressure) == n, 2) and len(status) > 0
+        station.restart()  # the next trial: every twin back
+        assert wait_for(lambda: alive.get("pressure") is True and len(pressure) > n + 20, 10)
+    finally:
+        twins.close()
+        station.close()
+
+
+def test_a_twin_without_a_world_keeps_its_token_down(bus_pair: tuple[Bus, Bus]) -> None:
+    _, twin_bus = bus_pair
+    twins = TwinDrivers(twin_bus, Settings(), WallClock(), ["pressure"])
+    twins.start()
+    try:
+        assert not wait_for(lambda: twins.nodes["pressure"].alive, 1.0)
+        assert "not been heard" in (twins.nodes["pressure"].stats["last_error"] or "")
+    finally:
+        twins.close()
