@@ -200,3 +200,25 @@ def test_every_call_uses_the_one_signature_warmed_up() -> None:
             name,
             getattr(kernels, name).signatures,
         )
+
+
+def test_every_kernel_releases_the_gil() -> None:
+    """A compiled fit runs beside the process's other threads (the node's bus callbacks)."""
+    for name, k in kernels.kernels().items():
+        assert k.targetoptions.get("nogil") is True, name  # type: ignore[attr-defined]
+
+
+def test_a_restarted_process_loads_the_kernels_from_the_cache() -> None:
+    """After the installation's `cormorant warmup`, a perception node that starts (or is
+    restarted by its supervisor) compiles nothing: every kernel comes from the disk cache."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = str(Path(sys.executable).parent / "cormorant")
+    first = subprocess.run([exe, "warmup"], capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    again = subprocess.run([exe, "warmup"], capture_output=True, text=True, timeout=120)
+    report = json.loads(again.stdout)
+    assert report["compiled"] == [] and sorted(report["loaded"]) == sorted(kernels.kernels())

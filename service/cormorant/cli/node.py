@@ -20,6 +20,12 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
+    app.command(
+        "warmup",
+        help="Compile the gear kernels into the on-disk cache (run once after installing), so "
+        "that a perception node starting or restarting loads them instead of compiling.",
+    )(_warmup)
+
     @app.command()
     def node(
         name: str = typer.Argument(..., help="sim | stereo | esp32 | nav | thrusters | gear | ..."),
@@ -84,6 +90,18 @@ def register(app: typer.Typer) -> None:
             session.close()
         except Exception:
             pass
+
+
+def _warmup() -> None:
+    """Compile the gear pipeline's kernels into the on-disk cache (once per installation)."""
+    import time
+
+    from cormorant.perception import gear_kernels
+
+    t0 = time.monotonic()
+    gear_kernels.warm_up()
+    report = {**gear_kernels.cache_report(), "seconds": round(time.monotonic() - t0, 2)}
+    typer.echo(json.dumps(report))
 
 
 def _close(node: object) -> None:

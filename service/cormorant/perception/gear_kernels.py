@@ -357,3 +357,24 @@ def warm_up() -> None:
     idx = np.array([1], np.intp)
     grid_mean_distance(xyz, idx, idx, 1, 8)
     _warm = True
+
+
+def kernels() -> dict[str, object]:
+    """The compiled entry points the pipeline calls (the others are compiled into them)."""
+    return {
+        "cylinder_gn": cylinder_gn,
+        "joint_gn": joint_gn,
+        "grid_mean_distance": grid_mean_distance,
+    }
+
+
+def cache_report() -> dict[str, object]:
+    """After :func:`warm_up`: which kernels were loaded from the on-disk cache and which were
+    compiled in this process (``cormorant warmup`` prints it; a station's restarted perception
+    node must show no compile)."""
+    loaded, compiled, where = [], [], None
+    for name, k in kernels().items():
+        stats = k.stats  # type: ignore[attr-defined]
+        where = where or stats.cache_path
+        (compiled if sum(stats.cache_misses.values()) else loaded).append(name)
+    return {"loaded": loaded, "compiled": compiled, "cache_dir": where}
