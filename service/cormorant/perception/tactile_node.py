@@ -1,7 +1,9 @@
 """The tactile pipeline on the bus: ``sensor/pressure`` in, ``perception/tactile`` out.
 
-Samples are queued by the Zenoh callback and fed in batches (whatever arrived) by the node's own
-thread, so a burst never blocks Zenoh. Results are decimated in *sample time* to
+Samples are queued by the Zenoh callback and fed by the node's own thread as soon as they come:
+each wake-up takes whatever has arrived, so on an idle computer a contact is decided on the
+sample that shows it (the clamp's latency), and on a busy one the batches grow and the cost per
+sample falls (the detector is vectorised). A burst never blocks Zenoh. Results are decimated in *sample time* to
 ``tactile.publish_rate_hz`` (>= 50 Hz), and every sample that completed an event is published with
 it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp
 is locked (``locked`` among the active states), so "settled" waits for the lock and a release
@@ -41,7 +43,6 @@ class TactileNode:
         clock: Clock,
         detector: TactileDetector | None = None,
         max_batch: int = 20000,
-        gather_s: float = 0.01,
     ) -> None:
         self.bus = bus
         self.settings = settings
@@ -50,7 +51,6 @@ class TactileNode:
         self.detector = detector or TactileDetector(self.cfg)
         self._period = 1.0 / self.cfg.publish_rate_hz
         self._max_batch = max_batch
-        self._gather_s = gather_s  # after a wake-up, let a few more samples arrive (CPU, not logic)
         self._queue: deque[tuple[float, tuple[float, float, float, float]]] = deque()
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
@@ -98,8 +98,7 @@ class TactileNode:
     def _on_sample(self, msg: PressureSample) -> None:
         with self._cv:
             self._queue.append((msg.stamp, msg.forces_n))
-            if len(self._queue) >= 4:
-                self._cv.notify()
+            self._cv.notify()
 
     def _on_state(self, msg: StateMsg) -> None:
         if msg.profile != "uaav":
@@ -111,12 +110,8 @@ class TactileNode:
     def _run(self) -> None:
         while True:
             with self._cv:
-                # woken by the 4th queued sample; a smaller batch waits at most one more period
-                while not self._closed and len(self._queue) < 4:
-                    had = bool(self._queue)
-                    self._cv.wait(timeout=self._gather_s)
-                    if had and self._queue:
-                        break
+                while not self._closed and not self._queue:
+                    self._cv.wait(timeout=0.5)
                 if self._closed and not self._queue:
                     return
                 n = min(len(self._queue), self._max_batch)
