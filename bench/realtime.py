@@ -1,0 +1,416 @@
+"""Does the station hold its rates and decisions on a busy machine? Measured from outside.
+
+A ``cormorant demo`` station (one process per node) runs; an outside Zenoh client of our own,
+subscribed to every key including the stereo pairs, notes when each message arrives. Printed,
+all from one run:
+
+1. **idle**, then **with two CPU-bound processes** (``sh -c 'while :; do :; done'`` at the
+   default nice level) beside the station: stereo pairs and gear results per second; pressure
+   samples per second and the longest silence; the trials that ended, their outcomes and any
+   emergency;
+2. the **contact-to-clamp-command latency** over the bus in both conditions: from the arrival of
+   the pressure sample on which the tactile node decided ``contact`` (the stamp of the tactile
+   result carrying the event) to the arrival of the clamp's close command the chart sent for it,
+   beside a **raw Zenoh round trip** between this client and an echo process of our own, in the
+   same run and condition (the latency crosses the same two inter-process hops more);
+3. a **stopped pressure driver** (SIGSTOP of the ``esp32`` node): how long until the service
+   reports ``sensor_stale`` for pressure; and a **killed gear process** (SIGKILL of ``gear``):
+   how long until it runs again with its liveliness token;
+4. the **stereo hop between processes** through shared memory: a pair published with
+   ``Bus.publish_stereo`` and decoded by ``subscribe_stereo`` in another process, beside a raw
+   Zenoh shared-memory put of the same payload to a raw subscriber there; and where the rest
+   goes (encoding into the buffer, decoding).
+
+Goals: idle stereo >= 27 Hz, gear >= 10/s, pressure 200 Hz with no silence over 50 ms; loaded
+pressure >= 190 Hz, no silence over 0.2 s, stereo >= 20 Hz, every trial released without an
+emergency; idle latency p50 within 1 ms of the raw round trip and p99 <= 2x raw; stale within
+1.5 s; gear back within 10 s; stereo hop <= 2x raw.
+
+Run: ``python bench/realtime.py [--idle-s 120] [--load-s 120]`` (``--quick``: 40 s each).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import textwrap
+import threading
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from cormorant.bus.session import Bus
+from cormorant.config import BusConfig
+
+try:
+    from bench._util import free_port, pct
+except ImportError:  # run as a script: python bench/<name>.py
+    from _util import free_port, pct
+
+DOCK = "cormorant/dock1/"
+BURN = ["sh", "-c", "while :; do :; done"]
+
+
+@dataclass
+class Seen:
+    """Arrival times (monotonic) of everything the outside client received."""
+
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    times: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    pressure: dict[float, float] = field(default_factory=dict)  # sample stamp -> arrival
+    contacts: list[float] = field(default_factory=list)  # tactile result stamp with a contact
+    closes: list[float] = field(default_factory=list)  # arrival of clamp close commands
+    events: list[tuple[float, dict]] = field(default_factory=list)
+    alive: list[tuple[float, str, bool]] = field(default_factory=list)
+    nodes: dict = field(default_factory=dict)
+
+    def on(self, key: str, payload: bytes) -> None:
+        now = time.monotonic()
+        suffix = key[len(DOCK) :] if key.startswith(DOCK) else key
+        with self.lock:
+            self.times[suffix].append(now)
+        if suffix in ("sensor/stereo", "sim/world/scene", "sim/world/sample"):
+            return  # counted only
+        try:
+            msg = json.loads(payload)
+        except ValueError:
+            return
+        with self.lock:
+            if suffix == "sensor/pressure":
+                self.pressure[msg["stamp"]] = now
+            elif suffix == "perception/tactile":
+                if any(e["type"] == "contact" for e in msg.get("events", [])):
+                    self.contacts.append(msg["stamp"])
+            elif suffix == "actuator/clamp/cmd" and msg.get("action") == "close":
+                self.closes.append(now)
+            elif suffix == "event":
+                self.events.append((now, msg))
+            elif suffix == "nodes":
+                self.nodes = {n["name"]: n for n in msg["nodes"]}
+
+    def window(self, t0: float, t1: float) -> dict[str, object]:
+        with self.lock:
+
+            def rate(k: str) -> float:
+                return sum(1 for t in self.times.get(k, []) if t0 <= t < t1) / (t1 - t0)
+
+            p = [t for t in self.times.get("sensor/pressure", []) if t0 <= t < t1]
+            gaps = np.diff(p) if len(p) > 1 else np.array([t1 - t0])
+            trials = [
+                e
+                for t, e in self.events
+                if t0 <= t < t1 and e["kind"] == "trial" and e["name"] == "end"
+            ]
+            emergencies = [e for t, e in self.events if t0 <= t < t1 and e["kind"] == "emergency"]
+            lat = []
+            for stamp in self.contacts:
+                arrived = self.pressure.get(stamp)
+                if arrived is None or not t0 <= arrived < t1:
+                    continue
+                after = [c for c in self.closes if c >= arrived]
+                if after and after[0] - arrived < 5.0:
+                    lat.append(after[0] - arrived)
+        return {
+            "stereo_hz": rate("sensor/stereo"),
+            "gear_per_s": rate("perception/gear"),
+            "pressure_hz": rate("sensor/pressure"),
+            "pressure_max_gap_ms": 1000 * float(gaps.max()),
+            "trials": [e["values"].get("outcome") for e in trials],
+            "emergencies": [e.get("reason") for e in emergencies],
+            "latency_ms": [1000 * x for x in lat],
+        }
+
+
+ECHO = """
+import json, sys, time, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"'); c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+c.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+s = zenoh.open(c)
+pub = s.declare_publisher("bench/pong")
+sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload.to_bytes()))
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def round_trips(bus: Bus, n: int, every_s: float = 0.02) -> list[float]:
+    """Raw Zenoh round trips, ms: this client -> echo process -> this client, one at a time."""
+    got = threading.Event()
+    back: list[float] = []
+    sub = bus.session.declare_subscriber(
+        "bench/pong", lambda s: (back.append(time.monotonic()), got.set())
+    )
+    pub = bus.session.declare_publisher("bench/ping")
+    out = []
+    try:
+        for i in range(n):
+            got.clear()
+            t0 = time.monotonic()
+            pub.put(json.dumps({"i": i, "stamp": t0}).encode())
+            if got.wait(1.0):
+                out.append(1000 * (back[-1] - t0))
+            time.sleep(every_s)
+    finally:
+        sub.undeclare()
+        pub.undeclare()
+    return out
+
+
+def start_station(tmp: Path, zport: int, hport: int) -> subprocess.Popen[bytes]:
+    env = dict(os.environ)
+    env.update(
+        CORMORANT_RECORD__DIRECTORY=str(tmp / "trials"),
+        CORMORANT_DASHBOARD__VISER_PORT=str(free_port()),
+    )
+    args = ["demo", "--port", str(hport), "--endpoint", f"tcp/127.0.0.1:{zport}"]
+    log = (tmp / "station.log").open("w")
+    return subprocess.Popen(
+        [sys.executable, "-c", "from cormorant.cli import main; main()", *args],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=env,
+        cwd=tmp,
+    )
+
+
+def wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return bool(pred())
+
+
+def _p(xs: list[float]) -> str:
+    return f"p50 {pct(xs, 0.5):.2f} ms, p99 {pct(xs, 0.99):.2f} ms"
+
+
+def report(name: str, w: dict, rtt: list[float]) -> None:
+    lat = w["latency_ms"]
+    print(f"\n{name}")
+    print(f"  stereo {w['stereo_hz']:.1f} Hz   gear results {w['gear_per_s']:.1f}/s")
+    print(
+        f"  pressure {w['pressure_hz']:.1f} Hz, longest silence {w['pressure_max_gap_ms']:.0f} ms"
+    )
+    print(f"  trials ended: {w['trials']}   emergencies: {w['emergencies'] or 'none'}")
+    if rtt:
+        print(f"  raw Zenoh round trip: {_p(rtt)} (n={len(rtt)})")
+    if lat and rtt:
+        r50, r99 = pct(rtt, 0.5), pct(rtt, 0.99)
+        l50, l99 = pct(lat, 0.5), pct(lat, 0.99)
+        print(
+            f"  contact -> clamp command: p50 {l50:.2f} ms ({l50 - r50:+.2f} ms vs raw),"
+            f" p99 {l99:.2f} ms ({l99 / r99:.2f}x raw) (n={len(lat)})"
+        )
+    else:
+        print("  contact -> clamp command: no contact in this window")
+
+
+def stale_and_restart(seen: Seen) -> None:
+    """SIGSTOP the esp32 node until pressure is reported stale; SIGKILL gear until it is back."""
+    esp32 = seen.nodes.get("esp32", {}).get("pid")
+    if esp32:
+        t0 = time.monotonic()
+        os.kill(esp32, signal.SIGSTOP)
+        try:
+            ok = wait(
+                lambda: any(
+                    t > t0 and e["name"] == "sensor_stale" and "pressure" in json.dumps(e)
+                    for t, e in list(seen.events)
+                ),
+                10,
+            )
+        finally:
+            os.kill(esp32, signal.SIGCONT)
+        if ok:
+            t = min(
+                t
+                for t, e in seen.events
+                if t > t0 and e["name"] == "sensor_stale" and "pressure" in json.dumps(e)
+            )
+            print(f"\nstopped pressure driver reported stale after {1000 * (t - t0):.0f} ms")
+        else:
+            print("\nstopped pressure driver: no sensor_stale event within 10 s")
+    gear = seen.nodes.get("gear", {}).get("pid")
+    if gear:
+        time.sleep(3.0)
+        t0 = time.monotonic()
+        os.kill(gear, signal.SIGKILL)
+        ok = wait(
+            lambda: (
+                any(t > t0 and d == "perception-gear" and a for t, d, a in list(seen.alive))
+                and seen.nodes.get("gear", {}).get("state") == "running"
+            ),
+            30,
+        )
+        if ok:
+            t = min(t for t, d, a in seen.alive if t > t0 and d == "perception-gear" and a)
+            print(f"killed gear process running again with its token after {t - t0:.2f} s")
+        else:
+            print("killed gear process: not back within 30 s")
+
+
+HOP = """
+import json, sys, time, zenoh
+from cormorant.bus.session import Bus
+from cormorant.config import BusConfig
+bus = Bus(BusConfig(connect=[sys.argv[1]]), dock="hop")
+lat = {"ours": [], "raw": []}
+def ours(pair):
+    lat["ours"].append(time.monotonic() - pair.stamp)
+def raw(sample):
+    b = sample.payload.to_bytes()
+    lat["raw"].append(time.monotonic() - float(b[:32].split(b" ")[0]))
+bus.subscribe_stereo(ours)
+bus.session.declare_subscriber("bench/hop/raw", raw)
+print("ready", flush=True)
+sys.stdin.readline()
+print(json.dumps(lat), flush=True)
+"""
+
+
+def stereo_hop(n: int = 150) -> None:
+    """Our stereo pair vs a raw SHM put of as many bytes, to a subscriber in another process."""
+    import zenoh.shm as zshm
+    from cormorant.msgs.stereo import StereoPair, decode_stereo, stereo_parts
+
+    port = free_port()
+    pub = Bus(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]), dock="hop")
+    sub = subprocess.Popen(
+        [sys.executable, "-c", HOP, f"tcp/127.0.0.1:{port}"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert sub.stdout is not None and sub.stdin is not None
+        assert sub.stdout.readline().strip() == "ready"
+        time.sleep(1.0)
+        rng = np.random.default_rng(1)
+        left = rng.integers(0, 255, (480, 640, 3), np.uint8)
+        right = rng.integers(0, 255, (480, 640, 3), np.uint8)
+        provider = zshm.ShmProvider.default_backend(32 * 1024 * 1024)
+        raw_pub = pub.session.declare_publisher("bench/hop/raw")
+        size = sum(len(x) for x in stereo_parts(StereoPair(0.0, left, right)))
+        encode_ms, decode_ms = [], []
+        for i in range(n):
+            for mode in ("ours", "raw") if i % 2 == 0 else ("raw", "ours"):
+                if mode == "ours":
+                    t = time.monotonic()
+                    pub.publish_stereo(StereoPair(t, left, right, seq=i))
+                    encode_ms.append(1000 * (time.monotonic() - t))
+                else:
+                    t = time.monotonic()  # the same bytes: a header as long, then the pixels
+                    head = f"{t!r} ".encode().ljust(size - left.nbytes - right.nbytes)
+                    buf = provider.alloc(size, policy=zshm.BlockOn(zshm.GarbageCollect()))
+                    buf[0 : len(head)] = head
+                    buf[len(head) : len(head) + left.nbytes] = left.tobytes()
+                    buf[len(head) + left.nbytes : size] = right.tobytes()
+                    raw_pub.put(buf)
+                time.sleep(0.03)
+        payload = b"".join(bytes(x) for x in stereo_parts(StereoPair(0.0, left, right)))
+        for _ in range(50):
+            t = time.perf_counter()
+            decode_stereo(payload)
+            decode_ms.append(1000 * (time.perf_counter() - t))
+        time.sleep(0.5)
+        sub.stdin.write("\n")
+        sub.stdin.flush()
+        lat = json.loads(sub.stdout.readline())
+        ours = [1000 * x for x in lat["ours"]]
+        raw = [1000 * x for x in lat["raw"]]
+        mb = size / 1e6
+        print(f"\nstereo hop between processes ({mb:.2f} MB, shared memory, n={len(ours)})")
+        print(f"  raw SHM put -> raw subscriber:      {_p(raw)}")
+        print(f"  publish_stereo -> subscribe_stereo: {_p(ours)}")
+        r50 = pct(ours, 0.5) / pct(raw, 0.5)
+        r99 = pct(ours, 0.99) / pct(raw, 0.99)
+        print(f"  ratio p50 {r50:.2f}, p99 {r99:.2f}")
+        print(
+            f"  where it goes: publish_stereo (encode into the buffer + put) p50"
+            f" {pct(encode_ms, 0.5):.2f} ms; decode_stereo p50 {pct(decode_ms, 0.5):.3f} ms"
+        )
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+        pub.close()
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    idle_s = 40.0 if quick else 120.0
+    load_s = 40.0 if quick else 120.0
+    for i, a in enumerate(sys.argv):
+        if a == "--idle-s":
+            idle_s = float(sys.argv[i + 1])
+        if a == "--load-s":
+            load_s = float(sys.argv[i + 1])
+    stereo_hop()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-realtime-"))
+    zport, hport = free_port(), free_port()
+    station = start_station(tmp, zport, hport)
+    seen = Seen()
+    echo = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(ECHO), f"tcp/127.0.0.1:{zport}"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    burners: list[subprocess.Popen[bytes]] = []
+    bus = None
+    try:
+        log = tmp / "station.log"
+        if not wait(lambda: "Ctrl-C" in log.read_text() or station.poll() is not None, 180):
+            raise SystemExit("the station did not start in 180 s")
+        bus = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{zport}"]), dock="dock1")
+        bus.subscribe_raw(f"{DOCK}**", seen.on)
+        bus.watch_alive(lambda d, a: seen.alive.append((time.monotonic(), d, a)))
+        assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+        wait(lambda: bool(seen.times.get("perception/gear")), 60)
+        time.sleep(5.0)  # settle
+        print(f"station up: {', '.join(seen.nodes) or '?'} ({tmp})")
+        t0 = time.monotonic()
+        rtt_idle = []
+        while time.monotonic() - t0 < idle_s:
+            rtt_idle += round_trips(bus, 50)
+            time.sleep(1.0)
+        t1 = time.monotonic()
+        report(f"idle, {idle_s:.0f} s", seen.window(t0, t1), rtt_idle)
+
+        burners = [subprocess.Popen(BURN) for _ in range(2)]
+        t2 = time.monotonic()
+        rtt_load = []
+        while time.monotonic() - t2 < load_s:
+            rtt_load += round_trips(bus, 50)
+            time.sleep(1.0)
+        t3 = time.monotonic()
+        report(f"two CPU-bound processes beside it, {load_s:.0f} s", seen.window(t2, t3), rtt_load)
+        for b in burners:
+            b.kill()
+        burners = []
+        time.sleep(3.0)
+        stale_and_restart(seen)
+    finally:
+        for b in burners:
+            b.kill()
+        if bus is not None:
+            bus.close()
+        echo.kill()
+        station.send_signal(signal.SIGINT)
+        try:
+            station.wait(60)
+        except subprocess.TimeoutExpired:
+            station.kill()
+
+
+if __name__ == "__main__":
+    main()
