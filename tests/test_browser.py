@@ -18,13 +18,12 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 import zenoh
 from cormorant.bus.codec import decode, encode
 from cormorant.bus.session import Bus
-from cormorant.clock import ScaledClock, WallClock
+from cormorant.clock import WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.dashboard import DashboardNode
 from cormorant.msgs.types import (
@@ -37,7 +36,7 @@ from cormorant.msgs.types import (
     TactileResult,
 )
 
-from tests.conftest import connect_config, free_port, listen_config
+from tests.conftest import Demo, connect_config, free_port, listen_config
 from tests.test_browser_cdp import Browser, needs_chromium
 
 pytestmark = [pytest.mark.browser, needs_chromium]
@@ -289,48 +288,26 @@ expect: {outcome: released}
 
 
 @pytest.mark.skipif(not FULL_STACK, reason="the gear perception node is not in the tree yet")
-def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
-    from cormorant.charts.service import ServiceNode
-    from cormorant.drivers.station import SimStation
-    from cormorant.perception.gear_node import GearNode  # type: ignore[import-not-found]
-    from cormorant.perception.tactile_node import TactileNode
-    from cormorant.record.recorder import RecorderNode
-
+def test_page_runs_a_uaav_trial(tmp_path: Path) -> None:
+    """The whole station as `make demo` runs it (one process per node), through the page."""
     scen = tmp_path / "scenarios"
     scen.mkdir()
     (scen / "uaav-browser.yaml").write_text(SCENARIO)
-    settings = Settings(
-        dock="test",
-        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_port=free_port()),
-        record=RecordConfig(directory=tmp_path / "trials"),
-        # the vehicle leaves when it wants to (hold_s after touchdown): let the chart wait for it
-        # and on a machine shared with other work, let the gear pipeline lag a little while
-        # locked before the chart calls it vision lost
-        charts={"detach_timeout_s": 90.0, "vision_lost_s": 6.0},
-        sim={
-            "profile": "uaav",
-            "scenario": str(scen / "uaav-browser.yaml"),
-            "speed": 1.0,
-            "scenarios_dir": scen,
+    demo = Demo(
+        tmp_path,
+        ["--scenario", "uaav-browser"],
+        {
+            "CORMORANT_SIM__SCENARIOS_DIR": str(scen),
+            "CORMORANT_DASHBOARD__OPERATOR_TOKEN": OP,
+            # the vehicle leaves when it wants to (hold_s after touchdown): let the chart wait
+            "CORMORANT_CHARTS__DETACH_TIMEOUT_S": "90",
         },
     )
-    bus = Bus(listen_config(zport), dock="test")
-    clock = ScaledClock(settings.sim.speed)
-    nodes: list[Any] = [
-        RecorderNode(bus, settings, clock),
-        ServiceNode(bus, settings, clock, profile="uaav"),
-        GearNode(bus, settings, clock),
-        TactileNode(bus, settings, clock),
-        SimStation(bus, settings, clock),
-        DashboardNode(bus, settings, clock),
-    ]
     b = None
     try:
-        for n in nodes:
-            n.start()
-        door = nodes[-1]
+        demo.wait_up()
         b = Browser()
-        open_page(b, door.url + "/")
+        open_page(b, demo.url + "/")
         sign_in(b, OP, "browser-test")
         assert b.wait_for("window.leafLog.includes('locked')", 150), b.eval("window.leafLog")
         assert pressure_moves(b)
@@ -359,6 +336,4 @@ def test_page_runs_a_uaav_trial(tmp_path: Path, zport: int) -> None:
     finally:
         if b is not None:
             b.close()
-        for n in reversed(nodes):
-            n.close()
-        bus.close()
+        assert demo.stop() == 0, demo.text()[-3000:]

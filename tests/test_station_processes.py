@@ -8,7 +8,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -26,7 +25,7 @@ from cormorant.msgs.types import (
     StateMsg,
 )
 
-from .conftest import connect_config, free_port, wait_for
+from .conftest import Demo, connect_config, wait_for
 
 # a landing whose vehicle stays on the platform long enough to be stopped under
 LONG_HOLD = """\
@@ -84,26 +83,13 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
     tmp = tmp_path_factory.mktemp("station")
     (tmp / "scenarios").mkdir()
     (tmp / "scenarios" / "test-long-hold.yaml").write_text(LONG_HOLD)
-    zport, hport = free_port(), free_port()
-    env = dict(os.environ)
-    env.update(
-        CORMORANT_RECORD__DIRECTORY=str(tmp / "trials"),
-        CORMORANT_DASHBOARD__VISER_PORT=str(free_port()),
-        CORMORANT_SIM__SCENARIOS_DIR=str(tmp / "scenarios"),
+    demo = Demo(
+        tmp,
+        ["--scenario", "test-long-hold"],
+        {"CORMORANT_SIM__SCENARIOS_DIR": str(tmp / "scenarios")},
     )
-    args = ["demo", "--port", str(hport), "--endpoint", f"tcp/127.0.0.1:{zport}"]
-    args += ["--scenario", "test-long-hold"]
-    out = tmp / "station.out"
-    with out.open("w") as fh:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", "from cormorant.cli import main; main()", *args],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            env=env,
-            cwd=tmp,
-        )
     w = Watch()
-    bus = Bus(connect_config(zport), dock="dock1")
+    bus = Bus(connect_config(demo.zport), dock="dock1")
 
     def keep(lst: list, wrap=lambda m: m):  # type: ignore[no-untyped-def]
         def add(m: object) -> None:
@@ -121,18 +107,12 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
     bus.subscribe("actuator/clamp/cmd", ClampCmd, keep(w.clamp_cmds, lambda m: (now(), m)))
     bus.watch_alive(lambda d, a: w.alive.append((now(), d, a)))
     try:
-        ok = wait_for(lambda: "Ctrl-C" in out.read_text() or proc.poll() is not None, 120)
-        assert ok and proc.poll() is None, out.read_text()
+        demo.wait_up()
         assert wait_for(lambda: bool(w.gear) and bool(w.pressure) and w.leaf() is not None, 60)
-        yield Station(proc, bus, w, out)
+        yield Station(demo.proc, bus, w, demo.out)
     finally:
         bus.close()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            raise
+        demo.stop()
 
 
 def test_a_killed_gear_process_runs_again_with_its_token(station: Station) -> None:

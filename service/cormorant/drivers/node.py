@@ -176,6 +176,12 @@ class DeviceNode:
     def alive(self) -> bool:
         return self._token is not None
 
+    def retry_now(self) -> None:
+        """What kept the device from opening has gone (a twin's world is heard): try again at
+        the next tick, not after the backoff grown while waiting."""
+        self._retry_at = None
+        self._backoff = self.settings.drivers.retry_backoff_s
+
     def _try_open(self, now: float) -> None:
         if self._retry_at is not None and now < self._retry_at:
             return

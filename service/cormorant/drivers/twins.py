@@ -219,6 +219,9 @@ class TwinDrivers:
             node.start()
 
     def _pump(self, s: WorldSample) -> None:
+        for node in self.nodes.values():  # the world is heard: a twin waiting for it opens now
+            if node.device is None:
+                node.retry_now()
         twin = self.twins.get("pressure")
         if twin is not None and isinstance(twin.inner, SimPressureArray):
             twin.inner.pump(s.stamp, s.forces_n)

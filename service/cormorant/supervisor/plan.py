@@ -2,7 +2,7 @@
 
 One process a node, linked only by the bus (a Zenoh router the nodes meet at, then peer to peer
 over loopback, stereo pairs through shared memory). The order is the start order; they stop in
-reverse. Priorities are nice levels, as on a real station: what keeps the vehicle safe and the
+reverse. The simulated world comes after the service: a scenario starts when the station is up. Priorities are nice levels, as on a real station: what keeps the vehicle safe and the
 data flowing (router, world, drivers, tactile, service) runs at the default priority; what may
 fall behind without harm (the stereo perception, the recorder, the dashboard) runs nicer, so that
 a busy computer slows the gear results before it slows the pressure stream or a decision.
@@ -12,7 +12,6 @@ node       nice   why
 ========== ====== ===================================================================
 router     0      every link of the station goes through its discovery
 recorder   5      must keep up on average, never ahead of a decision
-sim        0      the simulated world is the physics the twins sense
 stereo     0      a driver (the camera, or its twin rendering the world)
 esp32      0      a driver: pressure array and clamp
 nav        0      a driver (AUV profile)
@@ -21,6 +20,7 @@ tactile    0      on the clamp's decision path (contact, release intent), and ch
 gear       5      stereo perception: the heaviest load, may drop frames
 marker     5      stereo perception (AUV profile)
 service    0      the statecharts: every decision
+sim        0      the simulated world is the physics the twins sense
 dashboard  10     the operators' view; may lag
 ========== ====== ===================================================================
 """
@@ -103,12 +103,14 @@ def station_plan(settings: Settings, router: str, exe: str | None = None) -> lis
     if settings.record.enabled:
         specs.append(_node(exe, "recorder", None))
     drivers = DRIVERS[profile]
-    devices = [d for _, streams in drivers for d in streams.split(",")]
-    if any(getattr(settings.drivers, d) == "sim" for d in devices):
-        specs.append(_node(exe, "sim", None))
     specs += [_node(exe, name, streams) for name, streams in drivers]
     specs += [_node(exe, name, None) for name in PERCEPTION[profile]]
     specs.append(_node(exe, "service", None))
+    # the simulated world starts once the station watches: its scenario's vehicle arrives then,
+    # not while the perception is still starting (a twin waits for the world, token down)
+    devices = [d for _, streams in drivers for d in streams.split(",")]
+    if any(getattr(settings.drivers, d) == "sim" for d in devices):
+        specs.append(_node(exe, "sim", None))
     specs.append(_node(exe, "dashboard", None))
     return specs
 
