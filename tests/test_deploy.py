@@ -310,7 +310,16 @@ def test_deploy_files_call_existing_commands_and_options() -> None:
         for arg in argv[2:]:
             if arg.startswith("-"):
                 assert arg in options[command], (where, command, arg)
-    assert {"router", "driver", "serve", "recorder", "dashboard"} <= seen
+    assert {"router", "node", "recorder", "dashboard"} <= seen
+    # every node of a station has a unit: each one `cormorant node NAME`
+    from cormorant.supervisor.nodes import KINDS
+
+    units = {u.name for u in (ROOT / "deploy" / "systemd").glob("*.service")}
+    nodes = {argv[2] for w, argv in calls if argv[1] == "node" and not w.endswith("@.service")}
+    templates = {w for w, argv in calls if argv[1] == "node" and w.endswith("@.service")}
+    assert templates == {"cormorant-driver@.service", "cormorant-perception@.service"}, units
+    assert nodes == {"sim", "service", "recorder", "dashboard"}
+    assert {"stereo", "esp32", "nav", "thrusters", "gear", "tactile", "marker"} <= set(KINDS)
 
 
 def test_shore_container_copies_what_the_dashboard_needs() -> None:

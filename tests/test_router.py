@@ -155,11 +155,12 @@ def test_station_units_restart_and_order_after_the_router() -> None:
         assert svc["Restart"][0] in ("always", "on-failure"), u.name
         exec_args = svc["ExecStart"][0].split()
         assert exec_args[0].endswith("/cormorant")
-        # `serve` is the statechart service's command
-        assert exec_args[1] in commands | {"serve"}, (u.name, exec_args[1])
+        assert exec_args[1] in commands, (u.name, exec_args[1])
         if u.name != "cormorant-router.service":
             assert "cormorant-router.service" in " ".join(unit["Unit"]["After"]), u.name
         base = u.name.replace("@.service", "@")
+        if u.name == "cormorant-sim.service":  # a bench station's world, not a station's unit
+            continue
         assert any(w.startswith(base) for w in wanted), f"{u.name} not in cormorant.target"
 
 
