@@ -49,3 +49,121 @@ def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
             return True
         time.sleep(every)
     return bool(pred())  # type: ignore[operator]
+# -- Foxglove's published schemas (foxglove-schemas-protobuf), independent of the SDK that wrote
+
+
+def _fields(desc) -> dict:  # type: ignore[no-untyped-def]
+    """Every message reachable from ``desc``: full name -> [(field, number, type, label, type)]."""
+    out: dict = {}
+    todo = [desc]
+    while todo:
+        d = todo.pop()
+        if d.full_name in out:
+            continue
+        out[d.full_name] = sorted(
+            (
+                f.name,
+                f.number,
+                f.type,
+                f.is_repeated,
+                f.message_type.full_name if f.message_type else "",
+            )
+            for f in d.fields
+        )
+        todo += [f.message_type for f in d.fields if f.message_type is not None]
+    return out
+
+
+def _published(name: str):  # type: ignore[no-untyped-def]
+    import importlib
+
+    short = name.split(".", 1)[1]
+    return getattr(importlib.import_module(f"foxglove_schemas_protobuf.{short}_pb2"), short)
+
+
+def _no_unknown_fields(msg) -> None:  # type: ignore[no-untyped-def]
+    from google.protobuf.unknown_fields import UnknownFieldSet
+
+    assert len(UnknownFieldSet(msg)) == 0, f"unknown fields in {msg.DESCRIPTOR.full_name}"
+    for fd, value in msg.ListFields():
+        if fd.message_type is None:
+            continue
+        for v in value if fd.is_repeated else [value]:
+            _no_unknown_fields(v)
+
+
+def _color_ok(c) -> bool:  # type: ignore[no-untyped-def]
+    return all(0.0 <= v <= 1.0 for v in (c.r, c.g, c.b, c.a))
+
+
+def validate_foxglove(schema, data: bytes):  # type: ignore[no-untyped-def]
+    """Check one ``foxglove.*`` message of a file against Foxglove's published schema: the file's
+    schema has the published fields, the payload parses with the published class without unknown
+    fields, and it keeps the rules the schema documents. Returns the parsed message."""
+    import cv2
+    import numpy as np
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    assert schema.encoding == "protobuf", schema.name
+    cls = _published(schema.name)
+    pool = descriptor_pool.DescriptorPool()
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pending = {f.name: f for f in fds.file}
+
+    def add(fd) -> None:  # type: ignore[no-untyped-def]
+        for dep in fd.dependency:
+            if dep in pending:
+                add(pending.pop(dep))
+        pool.Add(fd)
+
+    while pending:
+        add(pending.popitem()[1])
+    theirs = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name)).DESCRIPTOR
+    assert _fields(theirs) == _fields(cls.DESCRIPTOR), f"{schema.name} differs from the published"
+    msg = cls.FromString(data)
+    _no_unknown_fields(msg)
+    for fd, value in msg.ListFields():
+        if fd.message_type is not None and fd.message_type.full_name == "google.protobuf.Timestamp":
+            assert 0 <= value.nanos < 1_000_000_000
+    name = schema.name
+    if name == "foxglove.CompressedImage":
+        assert msg.format in ("jpeg", "png", "webp", "avif") and msg.frame_id
+        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert img is not None and img.size > 0
+    elif name == "foxglove.CameraCalibration":
+        assert msg.frame_id and msg.width > 0 and msg.height > 0
+        assert (len(msg.K), len(msg.R), len(msg.P)) == (9, 9, 12)
+        assert msg.distortion_model in ("plumb_bob", "rational_polynomial", "kannala_brandt")
+        assert len(msg.D) >= (8 if msg.distortion_model == "rational_polynomial" else 4)
+    elif name == "foxglove.FrameTransforms":
+        assert msg.transforms
+        for t in msg.transforms:
+            assert t.parent_frame_id and t.child_frame_id and t.parent_frame_id != t.child_frame_id
+            q = t.rotation
+            assert abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1.0) < 1e-6
+    elif name == "foxglove.PointCloud":
+        assert msg.frame_id and msg.point_stride > 0 and len(msg.data) % msg.point_stride == 0
+        sizes = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 8: 8}
+        for f in msg.fields:
+            assert f.type in sizes and f.offset + sizes[f.type] <= msg.point_stride
+        assert {f.name for f in msg.fields} >= {"x", "y", "z"}
+    elif name == "foxglove.SceneUpdate":
+        assert msg.entities or msg.deletions
+        for e in msg.entities:
+            assert e.id and e.frame_id
+            prims = [*e.cubes, *e.cylinders, *e.spheres, *e.arrows, *e.lines, *e.texts]
+            assert prims, e.id
+            for p in prims:
+                assert _color_ok(p.color)
+            for p in [*e.cubes, *e.cylinders, *e.spheres]:
+                assert min(p.size.x, p.size.y, p.size.z) > 0
+    elif name == "foxglove.ImageAnnotations":
+        for c in msg.circles:
+            assert c.diameter > 0 and _color_ok(c.outline_color) and _color_ok(c.fill_color)
+        for p in msg.points:
+            assert p.type != 0 and len(p.points) >= 2 and _color_ok(p.outline_color)
+        for t in msg.texts:
+            assert t.text and _color_ok(t.text_color)
+    elif name == "foxglove.Log":
+        assert msg.level != 0 and msg.message and msg.name
+    return msg

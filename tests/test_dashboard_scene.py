@@ -71,8 +71,11 @@ def test_scene_draws_what_the_pipelines_report(scene: Scene, bus_pair: tuple[Bus
     scene.update()
     h = scene.handles
     assert len(h["/camera/gear_cloud"].points) == 50
-    assert np.allclose(h["/platform/jaw_left"].position, (-(0.1 + 0.0075), 0.0, 0.02))
-    assert np.allclose(h["/platform/jaw_right"].position, (0.1 + 0.0075, 0.0, 0.02))
+    # each jaw's inner face at +-gap/2 (gap 0.2 m), standing on the deck (ClampConfig's sizes)
+    c = scene.settings.clamp
+    half = 0.1 + c.jaw_thickness_m / 2
+    assert np.allclose(h["/platform/jaw_left"].position, (-half, 0.0, c.jaw_height_m / 2))
+    assert np.allclose(h["/platform/jaw_right"].position, (half, 0.0, c.jaw_height_m / 2))
     segs = np.asarray(h["/platform/skids"].points)
     assert segs.shape == (2, 2, 3)
     # the two skid axes are 0.12 m apart, centred on the gear, turned by theta

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import signal
@@ -23,6 +22,7 @@ from cormorant.bus.session import Bus
 from cormorant.cli import app
 from cormorant.clock import VirtualClock, WallClock
 from cormorant.config import RecordConfig, Settings
+from cormorant.foxglove.convert import split_time
 from cormorant.msgs.stereo import StereoPair, decode_stereo, encode_stereo
 from cormorant.msgs.types import (
     MESSAGE_TYPES,
@@ -32,7 +32,7 @@ from cormorant.msgs.types import (
     PressureSample,
     StateMsg,
 )
-from cormorant.record.images import Decimator, split_time
+from cormorant.record.images import Decimator
 from cormorant.record.index import TrialIndex
 from cormorant.record.mcap_writer import McapLog
 from cormorant.record.reader import LogReadError, count_messages, iter_messages
@@ -41,7 +41,7 @@ from cormorant.record.replay import Replayer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from .conftest import free_port, listen_config
+from .conftest import free_port, listen_config, validate_foxglove
 
 ROOT = Path(__file__).resolve().parents[1]
 PFX = "cormorant/test"
@@ -207,6 +207,8 @@ def test_recorded_trial_has_exact_counts_and_valid_json(
         alive: list[dict] = []
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             by_topic[channel.topic] += 1
+            if channel.message_encoding == "protobuf":
+                fox = validate_foxglove(schema, message.data)
             obj = json.loads(message.data) if channel.message_encoding == "json" else None
             if channel.topic.endswith("/alive"):
                 alive.append(obj)  # type: ignore[arg-type]
@@ -219,16 +221,17 @@ def test_recorded_trial_has_exact_counts_and_valid_json(
                 assert message.publish_time == round(obj["stamp"] * 1e9)  # type: ignore[index]
             elif suffix.startswith("sensor/stereo/"):
                 assert schema is not None and schema.name == "foxglove.CompressedImage"
-                _check_schema(json.loads(schema.data), obj)  # type: ignore[arg-type]
-                assert obj["format"] == "jpeg" and obj["frame_id"].endswith(suffix[-5:].strip("/"))  # type: ignore[index]
-                img = cv2.imdecode(np.frombuffer(base64.b64decode(obj["data"]), np.uint8), 1)  # type: ignore[index]
+                assert fox.format == "jpeg" and fox.frame_id.endswith(suffix[-5:].strip("/"))
+                img = cv2.imdecode(np.frombuffer(fox.data, np.uint8), 1)
                 assert img.shape == (48, 64, 3)
             elif suffix == "custom/thing":
                 assert schema is None and obj == {"stamp": 100.5, "x": 1}
             elif suffix == "custom/blob":
                 assert channel.message_encoding == "application/octet-stream"
                 assert message.data == b"\x00\x01binary"
-    counts_wo_alive = {k: v for k, v in by_topic.items() if not k.endswith("/alive")}
+    counts_wo_alive = {
+        k: v for k, v in by_topic.items() if not k.endswith("/alive") and "/foxglove/" not in k
+    }
     assert counts_wo_alive == dict(sent)
     assert {"driver": "pressure", "alive": True} in [
         {k: d[k] for k in ("driver", "alive")} for d in alive
@@ -261,7 +264,11 @@ def test_preroll_and_trial_replay_on_another_dock(
     rec.close()
     path = idx.path_of("t-001")
     assert path is not None
-    recorded = [m for m in iter_messages(path) if not m.topic.endswith("/alive")]
+    recorded = [
+        m
+        for m in iter_messages(path)
+        if not m.topic.endswith("/alive") and "/foxglove/" not in m.topic  # not replayed
+    ]
     assert sum(sent.values()) + 1 == len(recorded)
     assert json.loads(recorded[0].data)["seq"] == 99  # the preroll sample came first
 

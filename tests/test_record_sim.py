@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import base64
-import json
 import time
 from collections import Counter
 from pathlib import Path
@@ -18,7 +16,7 @@ from cormorant.record.index import TrialIndex
 from cormorant.record.reader import iter_messages
 from cormorant.record.recorder import RecorderNode
 
-from .conftest import connect_config, free_port, listen_config
+from .conftest import connect_config, free_port, listen_config, validate_foxglove
 
 
 def test_station_traffic_is_logged_valid(tmp_path: Path) -> None:
@@ -55,14 +53,17 @@ def test_station_traffic_is_logged_valid(tmp_path: Path) -> None:
     assert path is not None
     by_topic: Counter[str] = Counter()
     sizes = set()
+    kinds: set[str] = set()
     for m in iter_messages(path):
         by_topic[m.topic] += 1
         suffix = m.topic.split("/", 2)[2]
+        if m.encoding == "protobuf":
+            fox = validate_foxglove(m.schema, m.data)
+            kinds.add(m.schema_name)
         if suffix in MESSAGE_TYPES:
             MESSAGE_TYPES[suffix].model_validate_json(m.data)
         elif suffix.startswith("sensor/stereo/"):
-            obj = json.loads(m.data)
-            img = cv2.imdecode(np.frombuffer(base64.b64decode(obj["data"]), np.uint8), 1)
+            img = cv2.imdecode(np.frombuffer(fox.data, np.uint8), 1)
             sizes.add(img.shape)
     for key in ("sensor/pressure", "sensor/stereo/left", "actuator/clamp/status", "sim/truth"):
         assert by_topic[f"cormorant/test/{key}"] > 0, key
@@ -72,4 +73,11 @@ def test_station_traffic_is_logged_valid(tmp_path: Path) -> None:
     )
     assert left == right and left <= 2.5 * settings.record.image_rate_hz + 2  # decimated
     assert len(sizes) == 1
+    # the station's own traffic: images, both calibrations, the rig's frames, the jaws' scene
+    assert {
+        "foxglove.CompressedImage",
+        "foxglove.CameraCalibration",
+        "foxglove.FrameTransforms",
+        "foxglove.SceneUpdate",
+    } <= kinds, kinds
     assert idx.get("sim").counts == dict(by_topic)  # type: ignore[union-attr]

@@ -488,6 +488,34 @@ class RecordConfig(BaseModel):
     preroll_s: float = Field(
         2.0, ge=0, description="seconds of traffic before a trial start written into its file"
     )
+    foxglove: bool = Field(
+        True,
+        description="write the foxglove.* channels (calibration, frames, cloud, scene, overlay, "
+        "log) beside the bus's own",
+    )
+    max_age_days: float | None = Field(
+        None,
+        gt=0,
+        description="retention: finished trials older than this are removed (None = kept)",
+    )
+    max_total_bytes: int | None = Field(
+        None,
+        gt=0,
+        description="retention: the oldest finished trials are removed while the folder's trials "
+        "hold more than this (None = no limit); never the one recording or one marked keep",
+    )
+
+
+class FoxgloveConfig(BaseModel):
+    """The live Foxglove node (``cormorant foxglove``): the trial channels over the Foxglove
+    WebSocket protocol, on loopback, reached through the dashboard's ``/foxglove`` proxy."""
+
+    enabled: bool = Field(False, description="run it in `cormorant serve` and proxy it (off)")
+    port: int = Field(8765, description="its WebSocket port on 127.0.0.1")
+    image_rate_hz: float = Field(5.0, gt=0, description="stereo pairs sent per second")
+    calibration_period_s: float = Field(
+        1.0, gt=0, description="calibration and camera frames repeated this often for late viewers"
+    )
 
 
 class DashboardConfig(BaseModel):
@@ -553,6 +581,7 @@ class Settings(BaseSettings):
     marker: MarkerConfig = Field(default_factory=MarkerConfig)
     tactile: TactileConfig = Field(default_factory=TactileConfig)
     record: RecordConfig = Field(default_factory=RecordConfig)
+    foxglove: FoxgloveConfig = Field(default_factory=FoxgloveConfig)
     dashboard: DashboardConfig = Field(default_factory=DashboardConfig)
 
     @classmethod
@@ -584,6 +613,21 @@ class _YamlFileSource(PydanticBaseSettingsSource):
         if not isinstance(data, dict):
             raise ConfigError(f"config file {p} must hold a mapping")
         return data
+
+
+SECRET_WORDS = ("token", "secret", "password", "key")
+
+
+def redact(value: Any, key: str = "") -> Any:
+    """Settings as JSON with every secret-looking value replaced (the dashboard's /api/config,
+    the configuration attached to every trial file)."""
+    if isinstance(value, dict):
+        return {k: redact(v, k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [redact(v, key) for v in value]
+    if any(w in key.lower() for w in SECRET_WORDS) and value not in (None, ""):
+        return "**********"
+    return value
 
 
 class ConfigError(ValueError):

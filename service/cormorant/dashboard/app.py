@@ -25,7 +25,7 @@ from starlette.concurrency import run_in_threadpool
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
-from cormorant.config import Settings
+from cormorant.config import Settings, redact
 from cormorant.dashboard.auth import (
     COOKIE,
     AuthError,
@@ -57,7 +57,6 @@ NODES = (
 )
 #: which stream tells whether a driver is talking
 DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "nav": "nav"}
-SECRET_WORDS = ("token", "secret", "password", "key")
 
 _bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
 
@@ -85,17 +84,6 @@ class CommandAnswer(BaseModel):
     state: str = ""
     command: str
     operator: str
-
-
-def redact(value: Any, key: str = "") -> Any:
-    """Settings as JSON with every secret-looking value replaced."""
-    if isinstance(value, dict):
-        return {k: redact(v, k) for k, v in value.items()}
-    if isinstance(value, list):
-        return [redact(v, key) for v in value]
-    if any(w in key.lower() for w in SECRET_WORDS) and value not in (None, ""):
-        return "**********"
-    return value
 
 
 def stream_status(age: float | None, stale_s: float, offline_s: float) -> str:

@@ -143,7 +143,7 @@ class Hub:
     def _envelope(self, msg: Message) -> None:
         import json
 
-        from cormorant.dashboard.envelope import auv_envelope, uaav_envelope
+        from cormorant.control.envelope import auv_envelope, uaav_envelope
 
         try:
             if isinstance(msg, MarkerResult):

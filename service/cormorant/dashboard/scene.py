@@ -19,23 +19,18 @@ from typing import Any
 
 import numpy as np
 
+from cormorant import rig
 from cormorant.config import Settings
 from cormorant.dashboard.hub import Hub
+from cormorant.frames import (
+    default_camera_pose,
+    jaw_boxes,
+    skid_direction_on_platform,
+    skid_segments,
+)
+from cormorant.rig import rig_calibration
 
 log = logging.getLogger("cormorant.dashboard")
-
-
-def default_camera_pose(profile: str) -> np.ndarray:
-    """platform_T_camera when no calibration says otherwise (4x4)."""
-    t = np.eye(4)
-    if profile == "auv":
-        # optical z forward = +x, optical x right = -y, optical y down = -z
-        t[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    else:
-        # at the platform centre, looking up: optical z = +z, x = +x, y = -y
-        t[:3, :3] = np.diag([1.0, -1.0, 1.0])
-        t[:3, 3] = (0.0, 0.0, 0.02)
-    return t
 
 
 def wxyz_of(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -46,55 +41,9 @@ def wxyz_of(r: np.ndarray) -> tuple[float, float, float, float]:
     return float(q[0]), float(q[1]), float(q[2]), float(q[3])
 
 
-def skid_segments(
-    center: np.ndarray, direction: np.ndarray, spacing: float, up: np.ndarray, length: float = 0.3
-) -> np.ndarray:
-    """Two skid axes as line segments (2, 2, 3): centre +- spacing/2 across, +- length/2 along."""
-    d = direction / (np.linalg.norm(direction) or 1.0)
-    across = np.cross(d, up)
-    n = np.linalg.norm(across)
-    across = across / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
-    segs = []
-    for side in (-0.5, 0.5):
-        c = center + across * spacing * side
-        segs.append([c - d * length / 2, c + d * length / 2])
-    return np.asarray(segs, dtype=np.float32)
-
-
 def camera_model(settings: Settings) -> dict[str, Any]:
-    """The left camera the page projects with: K (rectified), size and pose, and where they came
-    from (the calibration file, or the simulator's ideal camera when none is configured)."""
-    from cormorant.perception.calibration import StereoCalibration
-
-    cal = None
-    # the same calibration the profile's pipeline uses (file, else the simulated camera's)
-    module = "gear_node" if settings.sim.profile == "uaav" else "marker_node"
-    source = f"as cormorant.perception.{module}"
-    try:
-        import importlib
-
-        cal = importlib.import_module(f"cormorant.perception.{module}").calibration_for(settings)
-    except Exception as exc:
-        log.warning("camera model of the %s pipeline unavailable (%s)", module, exc)
-    if cal is None:
-        source = "ideal camera (no calibration available)"
-        cal = StereoCalibration.ideal()
-    # results are in the rectified left frame; the page draws on the raw left image, so it rotates
-    # by R1^T back into the raw camera and projects with K_l (distortion ignored: a few pixels)
-    k = np.asarray(cal.K_l, dtype=float)
-    r1 = np.asarray(cal.rectification.R1, dtype=float)
-    ptc = getattr(cal, "platform_T_camera", None)
-    return {
-        "raw_R_rect": r1.T.tolist(),
-        "fx": float(k[0, 0]),
-        "fy": float(k[1, 1]),
-        "cx": float(k[0, 2]),
-        "cy": float(k[1, 2]),
-        "width": int(cal.size[0]),
-        "height": int(cal.size[1]),
-        "platform_T_camera": None if ptc is None else np.asarray(ptc, dtype=float).tolist(),
-        "source": source,
-    }
+    """The left camera the page projects with (:func:`cormorant.rig.camera_model`)."""
+    return rig.camera_model(*rig_calibration(settings))
 
 
 class Scene:
@@ -168,16 +117,17 @@ class Scene:
         sc = self.server.scene
         c = self.settings.clamp
         color = (220, 60, 40) if load_n > 0.5 else (120, 120, 130)
-        for side, name in ((-1.0, "left"), (1.0, "right")):
+        boxes = jaw_boxes(gap_m, c.jaw_thickness_m, 2 * c.l_m, c.jaw_height_m)
+        for (centre, size), name in zip(boxes, ("left", "right"), strict=True):
             key = f"/platform/jaw_{name}"
-            pos = (side * (gap_m / 2 + 0.0075), 0.0, 0.02)
+            pos = tuple(float(v) for v in centre)
             h = self.handles.get(key)
             if h is not None:  # move the jaw rather than re-creating it at 50 Hz
                 h.position = pos
                 h.color = color
                 continue
             self.handles[key] = sc.add_box(
-                key, color=color, dimensions=(0.015, c.d_eff_m, 0.04), position=pos
+                key, color=color, dimensions=tuple(float(v) for v in size), position=pos
             )
 
     def _new(self, name: str) -> Any:
@@ -226,7 +176,7 @@ class Scene:
         if gear.center_platform_m is not None and gear.yaw_platform_rad is not None:
             th = gear.yaw_platform_rad
             c = np.asarray(gear.center_platform_m, dtype=float)
-            d = np.array([-math.sin(th), math.cos(th), 0.0])
+            d = skid_direction_on_platform(th)
             segs = skid_segments(c, d, spacing, np.array([0.0, 0.0, 1.0]))
             self.handles["/platform/skids"] = sc.add_line_segments(
                 "/platform/skids", points=segs, colors=(250, 180, 0), thickness=0.006

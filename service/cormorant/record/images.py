@@ -1,16 +1,15 @@
-"""Stereo pairs in the log: two ``foxglove.CompressedImage`` JSON messages per kept pair.
+"""Stereo pairs in the log: two ``foxglove.CompressedImage`` messages per kept pair.
 
 The bus carries a stereo pair as one binary payload (``cormorant.msgs.stereo``, often raw
 ``bgr8``, 1.8 MB at 640x480). The log keeps ``RecordConfig.image_rate_hz`` pairs a second, each as
-two messages, on ``cormorant/{dock}/sensor/stereo/left`` and ``.../right``, JSON-encoded with the
-Foxglove ``CompressedImage`` JSON schema so Foxglove shows them without plugins::
-
-    {"timestamp": {"sec": s, "nsec": ns}, "frame_id": "camera_left", "format": "jpeg",
-     "data": "<base64 JPEG>"}
+two messages, on ``cormorant/{dock}/sensor/stereo/left`` and ``.../right``: protobuf-encoded
+``foxglove.CompressedImage`` with the schema foxglove-sdk ships (Foxglove's published one), so
+Foxglove shows them without plugins and the JPEG bytes are stored as they are (no base64).
 
 ``raw`` images are JPEG-compressed at ``jpeg_quality``; ``jpeg``/``png`` payloads are kept as they
 came. The MCAP ``sequence`` of both messages is the pair's ``seq``, and both have the same log
-time, which is how :mod:`cormorant.record.replay` puts the pair back together.
+time, which is how :mod:`cormorant.record.replay` puts the pair back together. Files written
+before the protobuf images (JSON ``CompressedImage`` with base64 data) are still read.
 """
 
 from __future__ import annotations
@@ -19,61 +18,19 @@ import base64
 import json
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+from foxglove.messages import CompressedImage
 
+from cormorant.foxglove import convert
 from cormorant.msgs.stereo import MAGIC, StereoDecodeError, decode_stereo_header
 
 SCHEMA_NAME = "foxglove.CompressedImage"
-
-#: the Foxglove CompressedImage JSON schema (github.com/foxglove/schemas, jsonschema flavour)
-COMPRESSED_IMAGE_SCHEMA: dict = {
-    "title": "foxglove.CompressedImage",
-    "description": "A compressed image",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-            "description": "Timestamp of image",
-        },
-        "frame_id": {
-            "type": "string",
-            "description": "Frame of reference for the image: the camera's optical frame "
-            "(x right, y down, z forward)",
-        },
-        "data": {
-            "type": "string",
-            "contentEncoding": "base64",
-            "description": "Compressed image data",
-        },
-        "format": {
-            "type": "string",
-            "description": "Image format: jpeg or png",
-        },
-    },
-}
-
 SIDES = ("left", "right")
-
-
-def schema_bytes() -> bytes:
-    return json.dumps(COMPRESSED_IMAGE_SCHEMA, sort_keys=True).encode()
-
-
-def split_time(stamp: float) -> tuple[int, int]:
-    """Seconds as (sec, nsec), nsec in [0, 1e9)."""
-    sec = math.floor(stamp)
-    nsec = int(round((stamp - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return int(sec), nsec
 
 
 @dataclass
@@ -120,22 +77,23 @@ def compress_pair(payload: bytes, jpeg_quality: int) -> LoggedPair:
     )
 
 
-def image_message(pair: LoggedPair, side: str) -> bytes:
-    """The CompressedImage JSON of one side of a pair."""
-    sec, nsec = split_time(pair.stamp)
+def image_message(pair: LoggedPair, side: str) -> CompressedImage:
+    """The ``foxglove.CompressedImage`` of one side of a pair."""
     data = pair.left if side == "left" else pair.right
-    return json.dumps(
-        {
-            "timestamp": {"sec": sec, "nsec": nsec},
-            "frame_id": f"{pair.frame_id}_{side}",
-            "format": pair.fmt,
-            "data": base64.b64encode(data).decode("ascii"),
-        }
-    ).encode()
+    return convert.compressed_image(pair.stamp, f"{pair.frame_id}_{side}", pair.fmt, data)
 
 
-def parse_image_message(data: bytes) -> tuple[float, str, str, bytes]:
-    """(stamp s, frame_id, format, image bytes) of a logged CompressedImage JSON."""
+def parse_image_message(
+    data: bytes, encoding: str = "json", decode: Callable[[bytes], Any] | None = None
+) -> tuple[float, str, str, bytes]:
+    """(stamp s, frame_id, format, image bytes) of a logged CompressedImage: protobuf, decoded
+    with ``decode`` (the file's own schema), or the JSON of older files."""
+    if encoding == "protobuf":
+        if decode is None:
+            raise ValueError("a protobuf image needs its schema's decoder")
+        msg = decode(data)
+        ts = msg.timestamp
+        return ts.seconds + ts.nanos * 1e-9, msg.frame_id, msg.format, bytes(msg.data)
     obj = json.loads(data)
     ts = obj["timestamp"]
     stamp = int(ts["sec"]) + int(ts["nsec"]) * 1e-9

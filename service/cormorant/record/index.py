@@ -29,10 +29,13 @@ CREATE TABLE IF NOT EXISTS trials (
     path      TEXT NOT NULL,
     bytes     INTEGER NOT NULL DEFAULT 0,
     counts    TEXT NOT NULL DEFAULT '{}',
-    dropped   INTEGER NOT NULL DEFAULT 0
+    dropped   INTEGER NOT NULL DEFAULT 0,
+    keep      INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS trials_start ON trials(start);
 """
+#: columns added since the first index version, added to an older index when it is opened
+_ADDED_COLUMNS = {"keep": "INTEGER NOT NULL DEFAULT 0"}
 
 TIMING_KEYS = ("clamp_time_s", "release_time_s", "docking_time_s")
 
@@ -57,6 +60,7 @@ class TrialInfo(BaseModel):
     bytes: int = Field(0, description="size of the MCAP file, bytes")
     counts: dict[str, int] = Field(default_factory=dict, description="messages per topic")
     dropped: int = Field(0, description="messages the recorder dropped (queue full)")
+    keep: bool = Field(False, description="marked by an operator: never removed by retention")
 
     @property
     def duration_s(self) -> float | None:
@@ -83,6 +87,10 @@ class TrialIndex:
         if create:
             con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
+            have = {r["name"] for r in con.execute("PRAGMA table_info(trials)")}
+            for name, decl in _ADDED_COLUMNS.items():
+                if name not in have:
+                    con.execute(f"ALTER TABLE trials ADD COLUMN {name} {decl}")
         return con
 
     def ensure(self) -> None:
@@ -152,6 +160,58 @@ class TrialIndex:
         finally:
             con.close()
 
+    def _update(self, sql: str, args: tuple) -> int:
+        con = self._connect(create=True)
+        try:
+            with con:
+                return con.execute(sql, args).rowcount
+        finally:
+            con.close()
+
+    def set_keep(self, trial_id: str, keep: bool = True) -> bool:
+        """Mark a trial to keep (or not); False when there is no such trial."""
+        return self._update("UPDATE trials SET keep=? WHERE id=?", (int(keep), trial_id)) > 0
+
+    def set_outcome(self, trial_id: str, outcome: str, nbytes: int, counts: dict[str, int]) -> None:
+        self._update(
+            "UPDATE trials SET outcome=?, bytes=?, counts=? WHERE id=?",
+            (outcome, nbytes, json.dumps(counts, sort_keys=True), trial_id),
+        )
+
+    def remove(self, trial_id: str) -> None:
+        self._update("DELETE FROM trials WHERE id=?", (trial_id,))
+
+    def put(self, info: TrialInfo) -> None:
+        """Insert or replace a whole row (a trial copied from another station)."""
+        con = self._connect(create=True)
+        try:
+            with con:
+                con.execute(
+                    "INSERT OR REPLACE INTO trials (id, start, end, profile, scenario, outcome, "
+                    "timings, path, bytes, counts, dropped, keep) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        info.id,
+                        info.start,
+                        info.end,
+                        info.profile,
+                        info.scenario,
+                        info.outcome,
+                        json.dumps(info.timings),
+                        info.path,
+                        info.bytes,
+                        json.dumps(info.counts, sort_keys=True),
+                        info.dropped,
+                        int(info.keep),
+                    ),
+                )
+        finally:
+            con.close()
+
+    def open_rows(self) -> list[TrialInfo]:
+        """Rows still marked 'recording' (only a recorder that died leaves them)."""
+        return [self._row(r) for r in self._query("SELECT * FROM trials WHERE outcome='recording'")]
+
     def mark_interrupted(self) -> list[str]:
         """Rows left 'recording' by a recorder that died: mark them 'interrupted' with the size
         and message counts of what their file holds (read up to its last complete chunk)."""
@@ -188,6 +248,7 @@ class TrialIndex:
         d = dict(row)
         d["timings"] = json.loads(d.get("timings") or "{}")
         d["counts"] = json.loads(d.get("counts") or "{}")
+        d["keep"] = bool(d.get("keep") or 0)
         return TrialInfo.model_validate(d)
 
     def list(self, limit: int | None = None) -> list[TrialInfo]:

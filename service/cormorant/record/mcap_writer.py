@@ -1,53 +1,41 @@
 """One MCAP file of bus traffic, written so that Foxglove opens it and a crash loses little.
 
-Layout of a Cormorant MCAP file:
+What goes on which channel is :mod:`cormorant.record.channels`'s job; this module writes it:
 
-- one channel per key; the topic is the full key (``cormorant/dock1/sensor/pressure``);
-- JSON messages: ``message_encoding="json"``, schema = the message type's JSON Schema
-  (``schema_encoding="jsonschema"``, name ``cormorant.<Type>``); keys without a known type get a
-  schemaless JSON channel (or ``application/octet-stream`` when the payload is not JSON);
-- stereo pairs: two ``foxglove.CompressedImage`` channels ``.../sensor/stereo/left|right``
-  (:mod:`cormorant.record.images`);
-- liveliness changes: ``cormorant/{dock}/alive`` with ``{"stamp", "driver", "alive"}``;
-- ``log_time`` = when the recorder received the message (ns), ``publish_time`` = the message's own
-  ``stamp`` (ns) when it has one, else the log time.
+- attachments (calibration, statecharts, configuration) and metadata records at the head of the
+  file, so a file cut short still carries its context (:mod:`cormorant.record.context`);
+- ``log_time`` = when the recorder received the message (ns), ``publish_time`` = the message's
+  own ``stamp`` (ns) when it has one, else the log time.
 
 Chunks are closed at ``chunk_size_bytes`` and at the latest ``chunk_max_s`` after they were opened,
 then flushed to the OS: a recorder killed with SIGKILL leaves a file without a summary whose
-complete chunks the streaming reader (:func:`cormorant.record.reader.iter_messages`) reads.
+complete chunks the streaming reader reads and :func:`cormorant.record.recover.recover` turns
+into a complete file. When the disk fills up, :meth:`McapLog.seal` cuts the file back to the end
+of its last flushed chunk and closes it there with a footer (no summary): a valid MCAP of
+everything up to that chunk, which every ``mcap`` reader reads in full.
 """
 
 from __future__ import annotations
 
-import json
 import logging
+import os
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer
 from mcap.writer import CompressionType, Writer
 
-from cormorant.bus.keys import ROOT, STEREO
-from cormorant.msgs.schema import json_schema_bytes
-from cormorant.msgs.types import MESSAGE_TYPES
-from cormorant.record import images
+from cormorant.foxglove.view import FoxgloveView
+from cormorant.record.channels import Record, SchemaDef, Translator, to_ns
 
 log = logging.getLogger("cormorant.record")
 
 PROFILE = "cormorant"
-ALIVE_SCHEMA: dict = {
-    "title": "cormorant.Alive",
-    "description": "A liveliness token appeared (alive=true) or went away (alive=false)",
-    "type": "object",
-    "properties": {
-        "stamp": {"type": "number", "description": "when the recorder saw it, seconds"},
-        "driver": {"type": "string"},
-        "alive": {"type": "boolean"},
-    },
-    "required": ["stamp", "driver", "alive"],
-}
-
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
@@ -55,16 +43,16 @@ _COMPRESSION = {
 }
 
 
-def split_key(key: str) -> tuple[str, str] | None:
-    """(dock, suffix) of a Cormorant key, or None."""
-    parts = key.split("/", 2)
-    if len(parts) == 3 and parts[0] == ROOT:
-        return parts[1], parts[2]
-    return None
+@dataclass(frozen=True)
+class Attachment:
+    name: str
+    media_type: str
+    data: bytes
 
 
-def _to_ns(seconds: float) -> int:
-    return max(0, int(round(seconds * 1e9)))
+class LogWriteError(OSError):
+    """The file could not be written (a full disk, an I/O error); the log is no longer usable
+    except through :meth:`McapLog.seal`."""
 
 
 class McapLog:
@@ -79,109 +67,105 @@ class McapLog:
         chunk_size_bytes: int = 768 * 1024,
         chunk_max_s: float = 1.0,
         metadata: dict[str, str] | None = None,
+        extra_metadata: dict[str, dict[str, str]] | None = None,
+        attachments: list[Attachment] | None = None,
+        view: FoxgloveView | None = None,
+        created_s: float | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.jpeg_quality = jpeg_quality
         self.chunk_max_s = chunk_max_s
+        self.translator = Translator(jpeg_quality, view)
         self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         self._writer = Writer(
             self._fh, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression]
         )
-        self._writer.start(profile=PROFILE, library="cormorant")
-        if metadata:
-            self._writer.add_metadata("cormorant", {k: str(v) for k, v in metadata.items()})
-        self._schemas: dict[str, int] = {}
+        self._schemas: dict[SchemaDef, int] = {}
         self._channels: dict[str, int] = {}
         self.counts: Counter[str] = Counter()
-        self.errors: Counter[str] = Counter()
         self._dirty_since: float | None = None
         self._closed = False
+        self.failed: OSError | None = None
+        #: end of the last chunk known to be on disk (a record boundary)
+        self.good_offset = 0
+        try:
+            self._writer.start(profile=PROFILE, library="cormorant")
+            if metadata:
+                self._writer.add_metadata("cormorant", {k: str(v) for k, v in metadata.items()})
+            for name, data in (extra_metadata or {}).items():
+                self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+            ns = to_ns(created_s if created_s is not None else time.time())
+            for a in attachments or ():
+                self._writer.add_attachment(ns, ns, a.name, a.media_type, a.data)
+            self.flush()
+        except OSError as exc:
+            self._fail(exc)
+
+    @property
+    def errors(self) -> Counter[str]:
+        return self.translator.errors
 
     # -- channels -----------------------------------------------------------------------------
-    def _schema(self, name: str, data: bytes) -> int:
-        sid = self._schemas.get(name)
+    def _schema_id(self, sd: SchemaDef | None) -> int:
+        if sd is None:
+            return 0
+        sid = self._schemas.get(sd)
         if sid is None:
-            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
-            self._schemas[name] = sid
+            sid = self._writer.register_schema(name=sd.name, encoding=sd.encoding, data=sd.data)
+            self._schemas[sd] = sid
         return sid
 
-    def _channel(self, topic: str, schema_id: int, encoding: str = "json") -> int:
-        cid = self._channels.get(topic)
+    def _channel_id(self, rec: Record) -> int:
+        cid = self._channels.get(rec.topic)
         if cid is None:
             cid = self._writer.register_channel(
-                topic=topic, message_encoding=encoding, schema_id=schema_id
+                topic=rec.topic,
+                message_encoding=rec.encoding,
+                schema_id=self._schema_id(rec.schema),
             )
-            self._channels[topic] = cid
+            self._channels[rec.topic] = cid
         return cid
 
-    def _json_channel(self, key: str) -> int:
-        cid = self._channels.get(key)
-        if cid is not None:
-            return cid
-        parsed = split_key(key)
-        mtype = MESSAGE_TYPES.get(parsed[1]) if parsed else None
-        sid = 0
-        if mtype is not None:
-            sid = self._schema(f"cormorant.{mtype.__name__}", json_schema_bytes(mtype))
-        return self._channel(key, sid)
-
     # -- writing ------------------------------------------------------------------------------
-    def _add(
-        self, cid: int, topic: str, log_ns: int, data: bytes, pub_ns: int, seq: int = 0
-    ) -> None:
-        self._writer.add_message(
-            channel_id=cid, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
-        )
-        self.counts[topic] += 1
-        if self._dirty_since is None:
+    def _fail(self, exc: OSError) -> None:
+        self.failed = exc
+        raise LogWriteError(exc.errno, f"cannot write {self.path}: {exc.strerror or exc}") from exc
+
+    def _add(self, records: list[Record]) -> None:
+        if self.failed is not None:
+            raise LogWriteError(self.failed.errno, f"{self.path} is no longer writable")
+        try:
+            for rec in records:
+                self._writer.add_message(
+                    channel_id=self._channel_id(rec),
+                    log_time=rec.log_ns,
+                    data=rec.data,
+                    publish_time=rec.pub_ns,
+                    sequence=rec.seq,
+                )
+                self.counts[rec.topic] += 1
+        except OSError as exc:
+            self._fail(exc)
+        if records and self._dirty_since is None:
             self._dirty_since = time.monotonic()
 
-    def write(self, key: str, payload: bytes, log_time_s: float) -> None:
-        """Write one bus sample received at ``log_time_s``; bad payloads are counted, not raised."""
-        log_ns = _to_ns(log_time_s)
-        parsed = split_key(key)
-        if parsed is not None and parsed[1] == STEREO and payload[:4] == images.MAGIC:
-            self.write_stereo(key, payload, log_ns)
-            return
-        pub_ns = log_ns
-        encoding = "json"
-        try:
-            obj = json.loads(payload)
-            if isinstance(obj, dict) and isinstance(obj.get("stamp"), int | float):
-                pub_ns = _to_ns(float(obj["stamp"]))
-        except (UnicodeDecodeError, json.JSONDecodeError, ValueError, OverflowError):
-            encoding = "application/octet-stream"
-        if encoding == "json":
-            cid = self._json_channel(key)
-        else:
-            topic_cid = self._channels.get(key)
-            cid = topic_cid if topic_cid is not None else self._channel(key, 0, encoding)
-        self._add(cid, key, log_ns, payload, pub_ns)
+    def begin(self, dock: str, log_time_s: float) -> None:
+        """Write what the log's Foxglove view starts with (calibration, frames, scene)."""
+        self._add(self.translator.begin(dock, log_time_s))
 
-    def write_stereo(self, key: str, payload: bytes, log_ns: int) -> None:
-        try:
-            pair = images.compress_pair(payload, self.jpeg_quality)
-        except images.StereoDecodeError as exc:
-            self.errors[key] += 1
-            log.debug("stereo pair on %s not logged: %s", key, exc)
-            return
-        sid = self._schema(images.SCHEMA_NAME, images.schema_bytes())
-        pub_ns = _to_ns(pair.stamp)
-        for side in images.SIDES:
-            topic = f"{key}/{side}"
-            cid = self._channel(topic, sid)
-            self._add(cid, topic, log_ns, images.image_message(pair, side), pub_ns, pair.seq)
+    def write(self, key: str, payload: bytes, log_time_s: float) -> None:
+        """Write one bus sample received at ``log_time_s``; bad payloads are counted, not raised.
+        Raises :class:`LogWriteError` when the file cannot be written."""
+        self._add(self.translator.sample(key, payload, log_time_s))
 
     def write_alive(self, dock: str, driver: str, alive: bool, log_time_s: float) -> None:
-        topic = f"{ROOT}/{dock}/alive"
-        cid = self._channels.get(topic)
-        if cid is None:
-            sid = self._schema("cormorant.Alive", json.dumps(ALIVE_SCHEMA).encode())
-            cid = self._channel(topic, sid)
-        data = json.dumps({"stamp": log_time_s, "driver": driver, "alive": alive}).encode()
-        ns = _to_ns(log_time_s)
-        self._add(cid, topic, ns, data, ns)
+        self._add([self.translator.alive(dock, driver, alive, log_time_s)])
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        try:
+            self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+        except OSError as exc:
+            self._fail(exc)
 
     def maybe_flush(self) -> None:
         """Close the open chunk when it has been open ``chunk_max_s`` (bounds loss on a crash)."""
@@ -191,12 +175,13 @@ class McapLog:
             self.flush()
 
     def flush(self) -> None:
-        flush: Any = getattr(self._writer, "flush", None)
-        if flush is not None:  # mcap >= 1.2: closes the chunk and flushes the stream
-            flush()
-        else:  # older mcap: the same two steps by hand
-            self._writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
-            self._fh.flush()
+        if self.failed is not None:
+            raise LogWriteError(self.failed.errno, f"{self.path} is no longer writable")
+        try:
+            self._writer.flush()
+            self.good_offset = self._fh.tell()
+        except OSError as exc:
+            self._fail(exc)
         self._dirty_since = None
 
     @property
@@ -210,8 +195,42 @@ class McapLog:
         """Write the summary (indexes, statistics) and close the file."""
         if self._closed:
             return
+        if self.failed is not None:
+            self.seal()
+            return
         self._closed = True
         try:
             self._writer.finish()
+        except OSError as exc:
+            self._closed = False
+            self.failed = exc
+            self.seal()
+            raise LogWriteError(exc.errno, f"cannot finish {self.path}: {exc}") from exc
         finally:
-            self._fh.close()
+            if self._closed:
+                self._fh.close()
+
+    def seal(self) -> int:
+        """After a failed write: cut the file at the end of its last flushed chunk and end it
+        there with a data-end record and a footer without summary, which makes it a valid MCAP
+        of everything up to that chunk. Returns the bytes kept."""
+        if self._closed:
+            return self.good_offset
+        self._closed = True
+        try:
+            self._fh.close()  # its buffer cannot be written; the raw file is closed regardless
+        except OSError:
+            pass
+        tail = RecordBuilder()
+        DataEnd(data_section_crc=0).write(tail)
+        Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(tail)
+        data = tail.end() + MCAP_MAGIC
+        fd = os.open(self.path, os.O_WRONLY)
+        try:
+            os.ftruncate(fd, self.good_offset)
+            os.pwrite(fd, data, self.good_offset)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        log.warning("%s sealed at %d bytes after a write failure", self.path, self.good_offset)
+        return self.good_offset + len(data)

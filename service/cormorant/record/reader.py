@@ -10,9 +10,10 @@ record from the start and only fails at the torn end. :func:`iter_messages` ther
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -31,6 +32,7 @@ class LoggedMessage:
     data: bytes
     encoding: str
     schema_name: str
+    schema: Schema | None = None
 
 
 @dataclass
@@ -87,7 +89,32 @@ def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterato
                     data=rec.data,
                     encoding=ch.message_encoding,
                     schema_name=sc.name if sc else "",
+                    schema=sc,
                 )
+
+
+class ProtobufDecoder:
+    """Decodes the protobuf messages of one file with the schemas the file carries (the
+    ``foxglove.*`` channels); one per file, since schema ids are a file's own."""
+
+    def __init__(self) -> None:
+        from mcap_protobuf.decoder import DecoderFactory
+
+        self._factory = DecoderFactory()
+        self._decoders: dict[int, Callable[[bytes], Any] | None] = {}
+
+    def decoder_for(self, m: LoggedMessage) -> Callable[[bytes], Any] | None:
+        if m.schema is None:
+            return None
+        if m.schema.id not in self._decoders:
+            self._decoders[m.schema.id] = self._factory.decoder_for(m.encoding, m.schema)
+        return self._decoders[m.schema.id]
+
+    def __call__(self, m: LoggedMessage) -> Any:
+        dec = self.decoder_for(m)
+        if dec is None:
+            raise LogReadError(f"no protobuf schema for {m.topic}")
+        return dec(m.data)
 
 
 def _why(exc: Exception) -> str:

@@ -10,32 +10,62 @@ kept in memory and written at the head of the next trial's file (so its file als
 up to the start), together with the liveliness state of every driver at that moment. This keeps
 the log dir to exactly one file per trial; use ``cormorant record --out FILE`` (:class:`Capture`)
 to record everything, trial or not.
+
+Faults it survives (``docs/reliability.md``): a recorder killed mid-trial leaves a file without
+summary, which the next recorder on the folder recovers into a complete file and lists as
+``interrupted``; a full disk ends the trial's file cleanly at its last written chunk (outcome
+``disk_full``), raises a ``recorder_disk_full`` fault event and leaves the recorder running for the
+next trial. A small reserve file (:data:`RESERVE_BYTES`) is kept in the folder and given up at that
+moment, so that the file's end and the index row can still be written.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
+import os
 import re
+import shutil
 import threading
 from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 
+from cormorant.bus.keys import EVENT
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import RecordConfig, Settings
+from cormorant.msgs.types import Event
+from cormorant.record import context
+from cormorant.record.channels import split_key
 from cormorant.record.index import TrialIndex
-from cormorant.record.mcap_writer import McapLog, split_key
+from cormorant.record.mcap_writer import Attachment, LogWriteError, McapLog
+from cormorant.record.reader import LogReadError, count_messages
+from cormorant.record.recover import recover_in_place
+from cormorant.record.retention import apply_policy
 from cormorant.record.tap import BusTap, Item
 
 log = logging.getLogger("cormorant.record")
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
 _PREROLL_MAX_ITEMS = 20000
+#: bytes held in ``<folder>/.reserve`` and freed when the disk fills, to end the file cleanly
+RESERVE_BYTES = 1024 * 1024
+RESERVE_NAME = ".reserve"
+INTERRUPTED = "interrupted"
+DISK_FULL = "disk_full"
 
 
-def _open_log(path: Path, cfg: RecordConfig, metadata: dict[str, str] | None = None) -> McapLog:
+def _open_log(
+    path: Path,
+    cfg: RecordConfig,
+    metadata: dict[str, str] | None = None,
+    *,
+    attachments: list[Attachment] | None = None,
+    view: Any = None,
+    created_s: float | None = None,
+) -> McapLog:
     return McapLog(
         path,
         jpeg_quality=cfg.jpeg_quality,
@@ -43,7 +73,19 @@ def _open_log(path: Path, cfg: RecordConfig, metadata: dict[str, str] | None = N
         chunk_size_bytes=cfg.chunk_size_bytes,
         chunk_max_s=cfg.chunk_max_s,
         metadata=metadata,
+        attachments=attachments,
+        view=view,
+        created_s=created_s,
     )
+
+
+def _operator_of(payload: bytes) -> str | None:
+    try:
+        obj = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    name = obj.get("operator") if isinstance(obj, dict) else None
+    return name if isinstance(name, str) and name else None
 
 
 def _text(value: Any) -> str:
@@ -68,6 +110,7 @@ class _Trial:
         self.source_id = trial_id  # the service's id (``id`` may have a "-2" suffix)
         self.profile: str | None = None
         self.scenario: str | None = None
+        self.operators: set[str] = set()
 
 
 class RecorderNode:
@@ -90,6 +133,12 @@ class RecorderNode:
         self.index = TrialIndex(self.directory)
         self._event_key = bus.keys.event
         self._state_key = bus.keys.state
+        self._operator_key = bus.keys.operator_cmd
+        self._lease_holder: str | None = None
+        self._rigs: dict[str, Any] = {}
+        #: trials whose file the disk could not take; messages of it are counted, not written
+        self.lost_to_disk = 0
+        self.alarms: list[Event] = []
         #: service trial ids already closed: a late state naming one never reopens it
         self._finished: deque[str] = deque(maxlen=64)
         self._alive: dict[str, bool] = {}
@@ -115,11 +164,56 @@ class RecorderNode:
     # -- lifetime -----------------------------------------------------------------------------
     def start(self) -> None:
         self.index.ensure()
-        stale = self.index.mark_interrupted()
+        stale = self.recover_open_trials()
         if stale:
             log.warning("trials left open by an earlier recorder: %s", ", ".join(stale))
+        self._reserve()
+        self._apply_retention()
         self.tap.start()
         self._token = self.bus.declare_alive("recorder")
+
+    def recover_open_trials(self) -> list[str]:
+        """Rows an earlier recorder left 'recording' (it was killed): recover each file into a
+        complete MCAP (as ``mcap recover`` does) and list the trial as interrupted."""
+        done = []
+        for row in self.index.open_rows():
+            f = self.directory / row.path
+            counts: dict[str, int] = {}
+            if f.is_file() and f.stat().st_size:
+                try:
+                    recover_in_place(f)
+                    counts = dict(count_messages(f)[0])
+                except (LogReadError, OSError) as exc:
+                    log.warning("trial %s: %s cannot be recovered: %s", row.id, f, exc)
+            size = f.stat().st_size if f.is_file() else 0
+            self.index.set_outcome(row.id, INTERRUPTED, size, counts)
+            done.append(row.id)
+        return done
+
+    def _reserve(self) -> None:
+        """Keep :data:`RESERVE_BYTES` aside in the folder (best effort)."""
+        p = self.directory / RESERVE_NAME
+        try:
+            if p.is_file() and p.stat().st_size >= RESERVE_BYTES:
+                return
+            with open(p, "wb") as f:
+                f.truncate(0)
+                os.posix_fallocate(f.fileno(), 0, RESERVE_BYTES)
+        except OSError as exc:
+            p.unlink(missing_ok=True)
+            log.warning("no room for the recorder's reserve in %s: %s", self.directory, exc)
+
+    def _release_reserve(self) -> None:
+        (self.directory / RESERVE_NAME).unlink(missing_ok=True)
+
+    def _apply_retention(self) -> None:
+        try:
+            removed = apply_policy(self.index, self.cfg, now=self.clock.now())
+        except Exception:  # retention must never stop a recording
+            log.exception("retention policy failed")
+            return
+        if removed:
+            log.info("retention removed %d trial(s): %s", len(removed), ", ".join(removed))
 
     def close(self) -> None:
         if self._closed:
@@ -128,7 +222,7 @@ class RecorderNode:
         self.tap.stop()
         with self._lock:
             if self._trial is not None:
-                self._finish(self._trial, self.clock.now(), "interrupted", {})
+                self._finish(self._trial, self.clock.now(), INTERRUPTED, {})
                 self._trial = None
         if self._token is not None:
             try:
@@ -168,14 +262,76 @@ class RecorderNode:
                 elif it.key == self._state_key:
                     self._check_state(it)
                 if self._trial is not None:
-                    _write(self._trial.log, it, self.dock)
+                    if it.key == self._operator_key:
+                        name = _operator_of(it.payload)
+                        if name:
+                            self._trial.operators.add(name)
+                    self._write(self._trial, it)
                 else:
                     self._remember(it)
+
+    def _write(self, trial: _Trial, it: Item) -> None:
+        try:
+            _write(trial.log, it, self.dock)
+        except LogWriteError as exc:
+            self._write_failed(trial, exc)
 
     def _tick(self) -> None:
         with self._lock:
             if self._trial is not None:
-                self._trial.log.maybe_flush()
+                try:
+                    self._trial.log.maybe_flush()
+                except LogWriteError as exc:
+                    self._write_failed(self._trial, exc)
+
+    def _write_failed(self, trial: _Trial, exc: OSError) -> None:
+        """The disk is full (or failing): end the file at its last chunk, finish the row, raise
+        the alarm, and go on listening for the next trial."""
+        self._release_reserve()
+        try:
+            trial.log.seal()
+        except OSError as seal_exc:
+            log.error("cannot end %s cleanly: %s", trial.file, seal_exc)
+        if self._trial is trial:
+            self._trial = None
+        dropped = self.tap.dropped_total - trial.dropped_at_start
+        try:
+            self.index.finish(
+                trial.id,
+                self.clock.now(),
+                DISK_FULL,
+                {},
+                trial.log.bytes_written,
+                dict(trial.log.counts),
+                dropped,
+            )
+        except Exception as idx_exc:  # the next recorder's start recovers a row left open
+            log.error("trial %s: index not updated: %s", trial.id, idx_exc)
+        self._finished.append(trial.source_id)
+        self.trials_recorded.append(trial.id)
+        self._alarm(trial.source_id, trial.file, exc)
+
+    def _alarm(self, trial_id: str | None, file: Path, exc: OSError) -> None:
+        try:
+            free = shutil.disk_usage(self.directory).free
+        except OSError:
+            free = -1
+        full = exc.errno == errno.ENOSPC
+        ev = Event(
+            stamp=self.clock.now(),
+            kind="fault",
+            name="recorder_disk_full" if full else "recorder_write_failed",
+            reason=f"{file.name}: {exc.strerror or exc}; recording stopped, the file ends at its "
+            "last written chunk",
+            values={"path": str(file), "free_bytes": free, "errno": exc.errno},
+            trial_id=trial_id,
+        )
+        self.alarms.append(ev)
+        log.error("%s", ev.reason)
+        try:
+            self.bus.publish(EVENT, ev)
+        except Exception as pub_exc:
+            log.error("alarm not published: %s", pub_exc)
 
     @staticmethod
     def _trial_event(payload: bytes) -> dict[str, Any] | None:
@@ -209,6 +365,9 @@ class RecorderNode:
             obj = json.loads(it.payload)
         except (UnicodeDecodeError, json.JSONDecodeError):
             return
+        if isinstance(obj, dict) and "lease_holder" in obj:
+            holder = obj.get("lease_holder")
+            self._lease_holder = holder if isinstance(holder, str) and holder else None
         tid = obj.get("trial_id") if isinstance(obj, dict) else None
         if not isinstance(tid, str) or not tid or tid in self._finished:
             return
@@ -234,7 +393,9 @@ class RecorderNode:
             if self._trial is not None and tid and self._trial.source_id == tid:
                 # already opened from the state: keep the file, complete the row's details
                 t = self._trial
-                _write(t.log, it, self.dock)
+                self._write(t, it)
+                if self._trial is None:
+                    return
                 t.profile = _text(values.get("profile")) or t.profile
                 t.scenario = _text(values.get("scenario")) or t.scenario
                 self.index.begin(t.id, t.start, t.file.name, profile=t.profile, scenario=t.scenario)
@@ -251,10 +412,13 @@ class RecorderNode:
             return
         if tid and tid != self._trial.source_id:
             log.warning("end of trial %s while recording %s; closing it", tid, self._trial.id)
-        _write(self._trial.log, it, self.dock)
+        trial = self._trial
+        self._write(trial, it)
+        if self._trial is None:
+            return  # the disk took no more: already ended as disk_full
         outcome = values.get("outcome")
         timings = {k: v for k, v in values.items() if k != "outcome"}
-        self._finish(self._trial, stamp, None if outcome is None else str(outcome), timings)
+        self._finish(trial, stamp, None if outcome is None else str(outcome), timings)
         self._trial = None
 
     def _begin(self, trial_id: str, stamp: float, values: dict[str, Any], it: Item | None) -> None:
@@ -265,29 +429,45 @@ class RecorderNode:
         while file.exists() or self.index.get(index_id) is not None:
             file, index_id = self.directory / f"{base}-{n}.mcap", f"{trial_id}-{n}"
             n += 1
-        meta = {
-            "trial_id": trial_id,
-            "dock": self.dock,
-            "profile": _text(values.get("profile")),
-            "scenario": _text(values.get("scenario")),
-        }
-        mlog = _open_log(file, self.cfg, meta)
+        profile = _text(values.get("profile")) or self.settings.sim.profile
+        scenario = _text(values.get("scenario"))
+        cal, source = self._rig(profile)
+        meta = context.trial_metadata(
+            self.settings,
+            trial_id,
+            self.dock,
+            _text(values.get("profile")),
+            scenario,
+            self._lease_holder or "",
+            source,
+        )
+        view = None
+        if self.cfg.foxglove:
+            from cormorant.foxglove.view import FoxgloveView
+
+            view = FoxgloveView(self.settings, cal, profile, self.cfg.image_rate_hz, source)
+        t0 = self._preroll[0].t if self._preroll else (it.t if it else self.clock.now())
+        self._reserve()
+        try:
+            mlog = _open_log(
+                file,
+                self.cfg,
+                meta,
+                attachments=context.attachments(self.settings, profile, cal),
+                view=view,
+                created_s=stamp,
+            )
+        except OSError as exc:  # no room for even the file's head: no trial file, an alarm
+            file.unlink(missing_ok=True)
+            self._finished.append(trial_id)
+            self._release_reserve()
+            self._alarm(trial_id, file, exc)
+            return
         trial = _Trial(index_id, file, mlog, stamp)
         trial.source_id = trial_id
         trial.profile = meta["profile"] or None
         trial.scenario = meta["scenario"] or None
         trial.dropped_at_start = self.tap.dropped_total
-        t0 = self._preroll[0].t if self._preroll else (it.t if it else self.clock.now())
-        for driver, alive in sorted(self._alive.items()):
-            mlog.write_alive(self.dock, driver, alive, t0)
-        for old in self._preroll:
-            if old.driver is None:  # liveliness is in the snapshot above
-                _write(mlog, old, self.dock)
-        self._preroll.clear()
-        self._preroll_bytes = 0
-        if it is not None:
-            _write(mlog, it, self.dock)
-        mlog.flush()
         self._trial = trial
         self.index.begin(
             index_id,
@@ -296,11 +476,45 @@ class RecorderNode:
             profile=trial.profile,
             scenario=trial.scenario,
         )
+        try:
+            for driver, alive in sorted(self._alive.items()):
+                mlog.write_alive(self.dock, driver, alive, t0)
+            mlog.begin(self.dock, t0)
+            for old in self._preroll:
+                if old.driver is None:  # liveliness is in the snapshot above
+                    _write(mlog, old, self.dock)
+            if it is not None:
+                _write(mlog, it, self.dock)
+            mlog.flush()
+        except LogWriteError as exc:
+            self._write_failed(trial, exc)
+        self._preroll.clear()
+        self._preroll_bytes = 0
         log.info("recording trial %s to %s", index_id, file)
+
+    def _rig(self, profile: str) -> Any:
+        """(calibration, source) of the profile's pipeline, looked up once per profile."""
+        got = self._rigs.get(profile)
+        if got is None:
+            from cormorant.rig import rig_calibration
+
+            got = self._rigs[profile] = rig_calibration(self.settings, profile)
+        return got
 
     def _finish(self, trial: _Trial, end: float, outcome: str | None, timings: dict) -> None:
         try:
+            trial.log.add_metadata(
+                "cormorant.end",
+                {
+                    "outcome": _text(outcome),
+                    "end": repr(end),
+                    "operators": ",".join(sorted(trial.operators)),
+                },
+            )
             trial.log.close()
+        except LogWriteError as exc:
+            self._write_failed(trial, exc)
+            return
         except Exception:
             log.exception("closing %s failed", trial.file)
         dropped = self.tap.dropped_total - trial.dropped_at_start
@@ -317,6 +531,7 @@ class RecorderNode:
         self._finished.append(trial.source_id)
         total = sum(trial.log.counts.values())
         log.info("trial %s recorded: %s, %d messages", trial.id, outcome, total)
+        self._apply_retention()
 
 
 class Capture:

@@ -5,7 +5,8 @@ channel's topic, paced by their log times divided by ``speed`` (``speed=0``: as 
 JSON payloads are republished byte for byte, stamps included. The two logged images of a stereo
 pair (``.../sensor/stereo/left`` and ``/right``, same log time and sequence) become one stereo
 payload again, ``jpeg`` (or ``png``) encoded, on ``.../sensor/stereo``. The ``alive`` channel is
-not replayed (liveliness tokens belong to living processes). ``dock`` moves every key to another
+not replayed (liveliness tokens belong to living processes), nor are the ``foxglove/*`` channels
+(drawn from the others when the file was written). ``dock`` moves every key to another
 dock id, e.g. to replay a station's trial beside the live one.
 """
 
@@ -24,9 +25,16 @@ import zenoh
 from cormorant.bus.keys import ALIVE, ROOT, STEREO, Keys
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
+from cormorant.foxglove.view import PREFIX as FOXGLOVE_PREFIX
 from cormorant.record import images
-from cormorant.record.mcap_writer import split_key
-from cormorant.record.reader import LoggedMessage, ReadStatus, iter_messages
+from cormorant.record.channels import split_key
+from cormorant.record.reader import (
+    LoggedMessage,
+    LogReadError,
+    ProtobufDecoder,
+    ReadStatus,
+    iter_messages,
+)
 
 log = logging.getLogger("cormorant.record")
 
@@ -74,6 +82,7 @@ class Replayer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._publishers: dict[str, Any] = {}
+        self._decode = ProtobufDecoder()
 
     # -- keys ---------------------------------------------------------------------------------
     def _target(self, topic: str) -> tuple[str, str] | None:
@@ -85,8 +94,8 @@ class Replayer:
         kind = "json"
         if suffix in (f"{STEREO}/left", f"{STEREO}/right"):
             kind, suffix = suffix.rsplit("/", 1)[1], STEREO
-        elif suffix == ALIVE:
-            return None
+        elif suffix == ALIVE or suffix.startswith(FOXGLOVE_PREFIX):
+            return None  # liveliness belongs to living processes; foxglove/* is derived
         if self.include and not _glob_match(suffix, self.include):
             return None
         if self.exclude and _glob_match(suffix, self.exclude):
@@ -159,8 +168,10 @@ class Replayer:
         pending: dict[str, tuple[LoggedMessage, float, str, str, bytes]],
     ) -> None:
         try:
-            stamp, frame_id, fmt, data = images.parse_image_message(m.data)
-        except (ValueError, KeyError, TypeError) as exc:
+            stamp, frame_id, fmt, data = images.parse_image_message(
+                m.data, m.encoding, self._decode.decoder_for(m)
+            )
+        except (ValueError, KeyError, TypeError, LogReadError) as exc:
             self.stats.errors += 1
             log.debug("logged image on %s unreadable: %s", m.topic, exc)
             return

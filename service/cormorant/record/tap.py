@@ -18,8 +18,8 @@ from typing import Any
 from cormorant.bus.keys import STEREO
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
+from cormorant.record.channels import split_key
 from cormorant.record.images import Decimator
-from cormorant.record.mcap_writer import split_key
 
 log = logging.getLogger("cormorant.record")
 
