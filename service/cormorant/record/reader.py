@@ -44,8 +44,13 @@ class ReadStatus:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
-def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterator[LoggedMessage]:
-    """Every message of ``path`` in file order (= the order the recorder received them)."""
+def iter_messages(
+    path: Path | str,
+    status: ReadStatus | None = None,
+    on_bytes: Callable[[int], None] | None = None,
+) -> Iterator[LoggedMessage]:
+    """Every message of ``path`` in file order (= the order the recorder received them);
+    ``on_bytes(offset)`` hears how far into the file the reader is (for a progress bar)."""
     st = status if status is not None else ReadStatus()
     try:
         fh = open(path, "rb")  # noqa: SIM115
@@ -77,6 +82,8 @@ def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterato
             elif isinstance(rec, Footer):
                 st.complete = True
             elif isinstance(rec, Message):
+                if on_bytes is not None:
+                    on_bytes(fh.tell())
                 ch = channels.get(rec.channel_id)
                 if ch is None:
                     continue
