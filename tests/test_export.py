@@ -1,4 +1,4 @@
-"""``cormorant export``: a recorded trial read back by rosbags (ROS 2) and by ``perceive tactile``."""
+"""``cormorant export``: a recorded trial read back by rosbags and by ``perceive tactile``."""
 
 from __future__ import annotations
 
