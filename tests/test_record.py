@@ -415,10 +415,26 @@ def test_sigkilled_recorder_leaves_a_readable_file(tmp_path: Path) -> None:
     assert seqs == list(range(len(seqs))), "what was read is an unbroken prefix"
     assert len(seqs) >= 0.8 * n, f"only {len(seqs)} of {n} samples readable"
     assert counts[f"{PFX}/sensor/stereo/left"] == counts[f"{PFX}/sensor/stereo/right"] >= 1
-    # the index row is completed as 'interrupted' by the next recorder
-    assert TrialIndex(tmp_path).mark_interrupted() == ["t-001"]
+    # the next recorder on the folder recovers the file (as `mcap recover` does) and lists the
+    # trial as interrupted; the mcap library then reads the whole file, summary and all
+    port2 = free_port()
+    bus = Bus(listen_config(port2), dock="test")
+    rec = RecorderNode(bus, _settings(tmp_path), WallClock())
+    try:
+        rec.start()
+    finally:
+        rec.close()
+        bus.close()
     info = TrialIndex(tmp_path).get("t-001")
-    assert info is not None and info.counts[f"{PFX}/sensor/pressure"] == len(seqs)
+    assert info is not None and info.outcome == "interrupted"
+    assert info.counts[f"{PFX}/sensor/pressure"] == len(seqs) and info.bytes == path.stat().st_size
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.chunk_indexes
+        full = Counter(ch.topic for _, ch, _ in reader.iter_messages(log_time_order=False))
+        assert {a.name for a in reader.iter_attachments()} >= {"config/resolved.json"}
+    assert full == counts and summary.statistics.message_count == sum(counts.values())
 
 
 # -- the command line --------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from cormorant.dashboard.commands import send_command
 from cormorant.dashboard.hub import Hub
 from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.scene import camera_model
+from cormorant.dashboard.trial_log import trial_log_response
 from cormorant.dashboard.trials import TRIAL_ID_RE, TrialSource, as_dict, open_trials
 
 log = logging.getLogger("cormorant.dashboard")
@@ -400,19 +401,18 @@ def create_app(
     @app.get(
         "/api/trials/{trial_id}/log",
         tags=["trials"],
-        summary="the trial's MCAP file (supports HTTP Range)",
+        summary="the trial's MCAP file (supports HTTP Range; a trial still recording gives a "
+        "complete copy of what is recorded so far)",
         response_class=FileResponse,
     )
     def get_trial_log(trial_id: str, _: Principal = Depends(viewer)) -> FileResponse:
         path = _index(trials.path_of, _trial_id(trial_id))
         if path is None or not Path(path).is_file():
             raise HTTPException(404, f"no log for trial {trial_id}")
-        return FileResponse(
-            path,
-            media_type="application/x-mcap",
-            filename=f"{trial_id}.mcap",
-            headers={"Cache-Control": "no-store"},
-        )
+        try:
+            return trial_log_response(Path(path), trial_id)
+        except Exception as exc:  # a file that is not MCAP at all: say so, no 500
+            raise HTTPException(503, f"the log of trial {trial_id} cannot be read: {exc}") from exc
 
     # -- configuration and description ----------------------------------------------------------
     @app.get("/api/config", tags=["status"], summary="the running configuration (secrets redacted)")

@@ -144,6 +144,9 @@ class McapLog:
                     sequence=rec.seq,
                 )
                 self.counts[rec.topic] += 1
+            if self._fh.tell() != self.good_offset:  # the writer closed a chunk: on disk now
+                self._fh.flush()
+                self.good_offset = self._fh.tell()
         except OSError as exc:
             self._fail(exc)
         if records and self._dirty_since is None:

@@ -1,0 +1,59 @@
+"""A trial's MCAP file as a download, complete even while the trial is still being recorded.
+
+A finished trial's file is served as it is (HTTP Range requests resume a download). A file
+without its end, the trial being recorded (or one a killed recorder left before the next
+recorder recovered it), is read up to its last complete chunk and served as a new, complete copy
+with a summary (:func:`cormorant.record.recover.recover`): every MCAP reader opens it, and it
+holds everything recorded up to about ``record.chunk_max_s`` before the request. The copy lives
+in a temporary file removed once it has been sent.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from fastapi.responses import FileResponse
+from starlette.background import BackgroundTask
+
+from cormorant.record.mcap_writer import MCAP_MAGIC
+from cormorant.record.recover import recover
+
+MEDIA_TYPE = "application/x-mcap"
+
+
+def is_complete(path: Path) -> bool:
+    """True when the file ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() < 2 * len(MCAP_MAGIC):
+                return False
+            f.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            return f.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def trial_log_response(path: Path, trial_id: str) -> FileResponse:
+    headers = {"Cache-Control": "no-store"}
+    if is_complete(path):
+        return FileResponse(
+            path, media_type=MEDIA_TYPE, filename=f"{trial_id}.mcap", headers=headers
+        )
+    fd, tmp = tempfile.mkstemp(prefix=f"{trial_id}-", suffix=".mcap")
+    os.close(fd)
+    try:
+        recover(path, tmp)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    headers["X-Cormorant-Partial"] = "recording"  # a copy of the file so far, not the file
+    return FileResponse(
+        tmp,
+        media_type=MEDIA_TYPE,
+        filename=f"{trial_id}-partial.mcap",
+        headers=headers,
+        background=BackgroundTask(os.unlink, tmp),
+    )
