@@ -1,6 +1,8 @@
 """``cormorant record``, ``cormorant replay``, ``cormorant trials``: logs on demand and back.
 
-``record`` writes everything under a key expression (default: the dock's ``cormorant/{dock}/**``)
+``trials`` lists the index, and its subcommands apply the retention policy (``prune``), mark a
+trial to keep (``keep``) and copy a station's trials over its REST API (``pull``). ``record``
+writes everything under a key expression (default: the dock's ``cormorant/{dock}/**``)
 into one MCAP file, for ``--duration`` seconds or until Ctrl-C / SIGTERM. ``replay`` republishes a
 file onto the bus at ``--speed``. Both connect to ``--connect`` (default: the demo endpoint) and
 stop with a one-line error when no Zenoh peer or router answers there.
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -18,6 +21,7 @@ import typer
 
 from cormorant.bus.session import Bus
 from cormorant.clock import WallClock
+from cormorant.record.index import TrialIndex
 
 
 def wait_for_peer(bus: Bus, timeout_s: float) -> bool:
@@ -206,21 +210,35 @@ def register(app: typer.Typer) -> None:
         bus.close()
         typer.echo(json.dumps({"trials_recorded": node.trials_recorded, **node.stats()}))
 
-    @app.command()
+    trials_app = typer.Typer(
+        help="The recorded trials: list (no subcommand), prune, keep, pull.",
+        invoke_without_command=True,
+        no_args_is_help=False,
+    )
+    app.add_typer(trials_app, name="trials")
+
+    def _index(directory: Path | None) -> TrialIndex:
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings
+
+        folder = directory or _settings(None, None).record.directory
+        if directory is not None and not directory.is_dir():
+            fail(f"{directory} is not a folder")
+        return TrialIndex(folder)
+
+    @trials_app.callback()
     def trials(
+        ctx: typer.Context,
         directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
         as_json: bool = typer.Option(False, "--json", help="one JSON object per line"),
         limit: int = typer.Option(50, "--limit", help="newest N trials (0 = all)"),
     ) -> None:
         """List the recorded trials (newest first) from the trial index."""
         from cormorant.cli import fail
-        from cormorant.cli.bus_tools import _settings
-        from cormorant.record.index import TrialIndex
 
-        folder = directory or _settings(None, None).record.directory
-        if directory is not None and not directory.is_dir():
-            fail(f"{directory} is not a folder")
-        index = TrialIndex(folder)
+        if ctx.invoked_subcommand is not None:
+            return
+        index = _index(directory)
         try:
             rows = index.list(limit or None)
         except Exception as exc:  # sqlite3.DatabaseError on a file that is not an index
@@ -238,8 +256,113 @@ def register(app: typer.Typer) -> None:
         )
         for r in rows:
             dur = f"{r.duration_s:.1f}" if r.duration_s is not None else "-"
+            keep = " keep" if r.keep else ""
             typer.echo(
                 f"{r.id:<28} {_fmt_time(r.start):<19} {dur:>7} {r.profile or '-':<7} "
                 f"{r.scenario or '-':<22} {r.outcome or '-':<12} {r.bytes / 1e6:>7.2f} "
-                f"{sum(r.counts.values()):>7}"
+                f"{sum(r.counts.values()):>7}{keep}"
             )
+
+    @trials_app.command("prune")
+    def trials_prune(
+        directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
+        dry_run: bool = typer.Option(False, "--dry-run", help="only show what would go"),
+        max_age_days: float = typer.Option(
+            None, "--max-age-days", help="instead of record.max_age_days"
+        ),
+        max_total_bytes: int = typer.Option(
+            None, "--max-total-bytes", help="instead of record.max_total_bytes"
+        ),
+    ) -> None:
+        """Apply the retention policy: the oldest finished trials beyond its limits go."""
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings
+        from cormorant.record.retention import apply_policy, plan
+
+        cfg = _settings(None, None).record.model_copy()
+        if max_age_days is not None:
+            cfg.max_age_days = max_age_days
+        if max_total_bytes is not None:
+            cfg.max_total_bytes = max_total_bytes
+        index = _index(directory)
+        try:
+            p = plan(index, cfg, time.time())
+        except Exception as exc:
+            fail(f"cannot read the trial index {index.path}: {exc}")
+        for t in p.remove:
+            typer.echo(
+                json.dumps({"remove": t.id, "why": p.why[t.id], "start": t.start, "bytes": t.bytes})
+            )
+        removed = [] if dry_run else apply_policy(index, cfg, time.time())
+        typer.echo(
+            json.dumps(
+                {
+                    "dry_run": dry_run,
+                    "remove": [t.id for t in p.remove],
+                    "removed": removed,
+                    "bytes_before": p.total_bytes,
+                    "bytes_after": p.bytes_after,
+                    "max_age_days": cfg.max_age_days,
+                    "max_total_bytes": cfg.max_total_bytes,
+                }
+            )
+        )
+
+    @trials_app.command("keep")
+    def trials_keep(
+        trial_id: str = typer.Argument(..., help="trial id"),
+        off: bool = typer.Option(False, "--off", help="no longer keep it"),
+        directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
+    ) -> None:
+        """Mark a trial to keep: the retention policy never removes it."""
+        from cormorant.cli import fail
+
+        if not _index(directory).set_keep(trial_id, not off):
+            fail(f"no trial {trial_id}")
+        typer.echo(json.dumps({"trial": trial_id, "keep": not off}))
+
+    @trials_app.command("pull")
+    def trials_pull(
+        source: str = typer.Option(..., "--from", help="the station's dashboard URL"),
+        directory: Path = typer.Option(None, "--dir", help="local trial folder (default config)"),
+        token: str = typer.Option(
+            None, "--token", envvar="CORMORANT_VIEWER_TOKEN", help="viewer or operator token"
+        ),
+    ) -> None:
+        """Copy a station's finished trials here over its REST API (resumes where it stopped)."""
+        from cormorant.cli import fail
+        from cormorant.cli.bus_tools import _settings
+        from cormorant.record.pull import PullError, pull
+
+        folder = directory or _settings(None, None).record.directory
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(f"cannot use {folder}: {exc.strerror or exc}")
+        shown: dict[str, int] = {}
+
+        def progress(trial_id: str, have: int, total: int) -> None:
+            pct = int(100 * have / total) if total else 100
+            if sys.stderr.isatty() and shown.get(trial_id) != pct:
+                shown[trial_id] = pct
+                sys.stderr.write(f"\r{trial_id}: {pct:3d} % of {total / 1e6:.1f} MB")
+                sys.stderr.flush()
+
+        try:
+            report = pull(source, folder, token, on_bytes=progress)
+        except PullError as exc:
+            fail(str(exc))
+        if shown:
+            sys.stderr.write("\n")
+        typer.echo(
+            json.dumps(
+                {
+                    "from": source,
+                    "dir": str(folder),
+                    "pulled": report.pulled,
+                    "resumed": report.resumed,
+                    "skipped": report.skipped,
+                    "bytes": report.bytes,
+                }
+            )
+        )

@@ -17,23 +17,10 @@ from pathlib import Path
 from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 
-from cormorant.record.mcap_writer import MCAP_MAGIC
+from cormorant.record.reader import is_complete
 from cormorant.record.recover import recover
 
 MEDIA_TYPE = "application/x-mcap"
-
-
-def is_complete(path: Path) -> bool:
-    """True when the file ends with MCAP's closing magic (its writer finished it)."""
-    try:
-        with open(path, "rb") as f:
-            f.seek(0, os.SEEK_END)
-            if f.tell() < 2 * len(MCAP_MAGIC):
-                return False
-            f.seek(-len(MCAP_MAGIC), os.SEEK_END)
-            return f.read() == MCAP_MAGIC
-    except OSError:
-        return False
 
 
 def trial_log_response(path: Path, trial_id: str) -> FileResponse:

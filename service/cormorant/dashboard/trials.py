@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import re
 from pathlib import Path
 from typing import Any, Protocol
 
+from cormorant.record.index import TRIAL_ID_RE
+
 log = logging.getLogger("cormorant.dashboard")
-TRIAL_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 
 
 class TrialSource(Protocol):

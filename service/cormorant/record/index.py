@@ -9,6 +9,7 @@ threads and other processes can use one index at the same time.
 from __future__ import annotations
 
 import json
+import re
 import sqlite3
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,8 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 INDEX_NAME = "index.sqlite"
+#: what a trial id may be (it names the file, and travels in URLs)
+TRIAL_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (

@@ -31,11 +31,11 @@ from mcap.writer import CompressionType, Writer
 
 from cormorant.foxglove.view import FoxgloveView
 from cormorant.record.channels import Record, SchemaDef, Translator, to_ns
+from cormorant.record.reader import MCAP_MAGIC
 
 log = logging.getLogger("cormorant.record")
 
 PROFILE = "cormorant"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,

@@ -124,6 +124,22 @@ class ProtobufDecoder:
         return dec(m.data)
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_complete(path: Path | str) -> bool:
+    """True when the file ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            if f.tell() < 2 * len(MCAP_MAGIC):
+                return False
+            f.seek(-len(MCAP_MAGIC), 2)
+            return f.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
 def _why(exc: Exception) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
