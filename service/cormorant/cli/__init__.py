@@ -33,6 +33,7 @@ _COMMAND_MODULES = [
     "cormorant.cli.driver",  # driver
     "cormorant.cli.record",  # record, replay, trials
     "cormorant.cli.export",  # export
+    "cormorant.cli.foxglove",  # foxglove (live WebSocket)
     "cormorant.cli.perceive",  # the `perceive` group and `marker` group
     "cormorant.cli.perceive_gear",  # perceive gear, clamp-map
     "cormorant.cli.perceive_marker",  # perceive marker, marker hue

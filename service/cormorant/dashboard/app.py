@@ -478,18 +478,22 @@ def create_app(
         finally:
             app.state.live_clients -= 1
 
-    # -- 3D scene (viser, proxied) ---------------------------------------------------------------
+    # -- 3D scene (viser) and live Foxglove channels: loopback servers, proxied -----------------
+    def ws_allowed(ws: WebSocket) -> bool:
+        try:
+            authorize(tokens, None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
+            return True
+        except AuthError:
+            return False
+
     if viser_port is not None:
         from cormorant.dashboard.proxy import add_viser_proxy
 
-        def ws_allowed(ws: WebSocket) -> bool:
-            try:
-                authorize(tokens, None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
-                return True
-            except AuthError:
-                return False
-
         add_viser_proxy(app, viser_port, viewer, ws_allowed)
+    if settings.foxglove.enabled:
+        from cormorant.dashboard.proxy import add_foxglove_proxy
+
+        add_foxglove_proxy(app, settings.foxglove.port, ws_allowed)
 
     # -- the page -----------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)

@@ -1,4 +1,8 @@
-"""The 3D scene through the door: viser listens on loopback only; the door proxies it.
+"""The 3D scene and the live Foxglove channels through the dashboard (the only one listening
+beyond loopback).
+
+viser and the Foxglove node listen on loopback only; the dashboard proxies them, so the
+viewer check applies and neither is reachable around the dashboard.
 
 viser serves one HTML file and a WebSocket on the same port; its page opens the WebSocket at its
 own URL without the trailing slash. So ``/viser/`` (HTTP) and ``/viser`` (WebSocket) are forwarded
@@ -47,57 +51,76 @@ def add_viser_proxy(
         return Response(r.content, status_code=r.status_code, headers=headers)
 
     async def viser_ws(ws: WebSocket) -> None:
-        if not ws_allowed(ws):
-            await ws.close(code=1008, reason="viewing needs a token")
-            return
-        asked = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")]
-        asked = [p for p in asked if p]
-        try:
-            up = await websockets.connect(
-                f"ws://127.0.0.1:{port}",
-                subprotocols=asked or None,  # type: ignore[arg-type]
-                max_size=50 * 1024 * 1024,
-                compression=None,
-                open_timeout=5,
-            )
-        except Exception as exc:
-            log.warning("3D scene unreachable on loopback port %d: %s", port, exc)
-            await ws.close(code=1011, reason="3D scene unavailable")
-            return
-        await ws.accept(subprotocol=up.subprotocol)
-
-        async def down() -> None:
-            async for msg in up:
-                if isinstance(msg, bytes):
-                    await ws.send_bytes(msg)
-                else:
-                    await ws.send_text(msg)
-
-        async def upward() -> None:
-            while True:
-                m = await ws.receive()
-                if m["type"] == "websocket.disconnect":
-                    return
-                if m.get("bytes") is not None:
-                    await up.send(m["bytes"])
-                elif m.get("text") is not None:
-                    await up.send(m["text"])
-
-        tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
-        try:
-            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-        except (WebSocketDisconnect, Exception):
-            pass
-        finally:
-            for t in tasks:
-                t.cancel()
-            for t in tasks:
-                with contextlib.suppress(BaseException):
-                    await t
-            with contextlib.suppress(Exception):
-                await up.close()
-            with contextlib.suppress(Exception):
-                await ws.close()
+        await bridge(ws, port, ws_allowed, "3D scene")
 
     app.add_api_websocket_route("/viser", viser_ws)
     app.add_api_websocket_route("/viser/", viser_ws)
+
+
+def add_foxglove_proxy(app: FastAPI, port: int, ws_allowed: Callable[[WebSocket], bool]) -> None:
+    """``/foxglove`` (WebSocket) to the live Foxglove node on ``127.0.0.1:<port>``: Foxglove's
+    "Foxglove WebSocket" connection opens ``ws(s)://<dashboard>/foxglove`` after the viewer has
+    logged in on the dashboard (the cookie is the session)."""
+
+    async def foxglove_ws(ws: WebSocket) -> None:
+        await bridge(ws, port, ws_allowed, "live Foxglove channels")
+
+    app.add_api_websocket_route("/foxglove", foxglove_ws)
+
+
+async def bridge(
+    ws: WebSocket, port: int, ws_allowed: Callable[[WebSocket], bool], what: str
+) -> None:
+    """Join a browser's WebSocket to ``ws://127.0.0.1:<port>`` both ways, with the subprotocol
+    the client asked for, once the viewer check has passed."""
+    if not ws_allowed(ws):
+        await ws.close(code=1008, reason="viewing needs a token")
+        return
+    asked = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")]
+    asked = [p for p in asked if p]
+    try:
+        up = await websockets.connect(
+            f"ws://127.0.0.1:{port}",
+            subprotocols=asked or None,  # type: ignore[arg-type]
+            max_size=50 * 1024 * 1024,
+            compression=None,
+            open_timeout=5,
+        )
+    except Exception as exc:
+        log.warning("%s unreachable on loopback port %d: %s", what, port, exc)
+        await ws.close(code=1011, reason=f"{what} unavailable")
+        return
+    await ws.accept(subprotocol=up.subprotocol)
+
+    async def down() -> None:
+        async for msg in up:
+            if isinstance(msg, bytes):
+                await ws.send_bytes(msg)
+            else:
+                await ws.send_text(msg)
+
+    async def upward() -> None:
+        while True:
+            m = await ws.receive()
+            if m["type"] == "websocket.disconnect":
+                return
+            if m.get("bytes") is not None:
+                await up.send(m["bytes"])
+            elif m.get("text") is not None:
+                await up.send(m["text"])
+
+    tasks = [asyncio.create_task(down()), asyncio.create_task(upward())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    except (WebSocketDisconnect, Exception):
+        pass
+    finally:
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(BaseException):
+                await t
+        with contextlib.suppress(Exception):
+            await up.close()
+        with contextlib.suppress(Exception):
+            await ws.close()

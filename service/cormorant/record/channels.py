@@ -111,7 +111,8 @@ class Translator:
         self.view = view
         self.errors: Counter[str] = Counter()
 
-    def _derived(self, dock: str, out: list[tuple[str, Any]], log_ns: int) -> list[Record]:
+    def derived(self, dock: str, out: list[tuple[str, Any]], log_ns: int) -> list[Record]:
+        """Records of the view's messages ``out`` (topic suffix, SDK message) of ``dock``."""
         recs = []
         for suffix, msg in out:
             stamp = getattr(getattr(msg, "timestamp", None), "sec", None)
@@ -134,7 +135,7 @@ class Translator:
         """What a log starts with (the view's calibration, frames and scene)."""
         if self.view is None:
             return []
-        return self._derived(dock, self.view.begin(t), to_ns(t))
+        return self.derived(dock, self.view.begin(t), to_ns(t))
 
     def sample(self, key: str, payload: bytes, t: float) -> list[Record]:
         """One bus sample received at ``t`` seconds; bad payloads are counted, never raised."""
@@ -161,7 +162,7 @@ class Translator:
                 self.errors["foxglove"] += 1
                 log.exception("foxglove view failed on %s", key)
                 due = []
-            out += self._derived(parsed[0], due, log_ns)
+            out += self.derived(parsed[0], due, log_ns)
         return out
 
     def _stereo(self, key: str, payload: bytes, log_ns: int) -> list[Record]:
