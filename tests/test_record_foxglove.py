@@ -156,8 +156,10 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     with open(path, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None
+        times: list[int] = []
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             by_topic[channel.topic.split("/", 2)[2]] += 1
+            times.append(message.log_time)
             if channel.message_encoding == "protobuf":
                 validate_foxglove(schema, message.data)
                 kinds[schema.name] += 1  # type: ignore[union-attr]
@@ -170,9 +172,10 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     assert by_topic["foxglove/camera_left/calibration"] == 1
     assert by_topic["foxglove/camera_right/calibration"] == 1
     assert by_topic["foxglove/tf"] == sent["nav"] + 1
+    most = 5 * (max(times) - min(times)) * 1e-9 + 2  # 5 Hz over the trial as received
     for topic in ("foxglove/gear/cloud", "foxglove/scene", "foxglove/camera_left/annotations"):
-        assert 5 <= by_topic[topic] <= 5 * 2.1 + 2, (topic, by_topic[topic])
-    assert by_topic["sensor/stereo/left"] == by_topic["sensor/stereo/right"] <= 5 * 2.1 + 2
+        assert 5 <= by_topic[topic] <= most, (topic, by_topic[topic], most)
+    assert by_topic["sensor/stereo/left"] == by_topic["sensor/stereo/right"] <= most
     assert by_topic["foxglove/log"] == by_topic["event"] == 3  # start, transition, end
 
     # attachments: the calibration the pipeline used, the profile's chart, the redacted config

@@ -174,9 +174,16 @@ _XYZ_FIELDS = [
 ]
 
 
+#: the packed cloud's coordinates are rounded to 2^-13 m (0.12 mm, far below the stereo noise of
+#: a millimetre or more): exact in float32 with the low mantissa bits zero, which the log's
+#: chunk compression then takes away (a third of the cloud's bytes)
+CLOUD_QUANTUM_M = 2.0**-13
+
+
 def point_cloud(stamp: float, points_m: Sequence[Sequence[float]]) -> PointCloud:
     """The gear cloud packed as float32 x, y, z (12 bytes a point) in the rectified left frame."""
-    pts = np.asarray(points_m, dtype="<f4").reshape(-1, 3)
+    pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    pts = (np.round(pts / CLOUD_QUANTUM_M) * CLOUD_QUANTUM_M).astype("<f4")
     return PointCloud(
         timestamp=timestamp(stamp),
         frame_id=frames.CAMERA_RECT,

@@ -5,7 +5,9 @@
 
 - ``foxglove/camera_left/calibration``, ``foxglove/camera_right/calibration``:
   ``CameraCalibration``, at :meth:`begin` and when the calibration changes;
-- ``foxglove/tf``: ``FrameTransforms``, at :meth:`begin`, then with every nav pose (nav rate);
+- ``foxglove/tf``: ``FrameTransforms``: the rig (platform <- camera_left <- camera_right,
+  camera_left_rect) at :meth:`begin` and when the calibration changes (Foxglove keeps a frame
+  until it is sent again), odom <- vehicle with every nav pose (the nav rate);
 - ``foxglove/gear/cloud``: ``PointCloud``, each gear cloud, at most ``rate_hz``;
 - ``foxglove/scene``: ``SceneUpdate`` (skids, jaws, marker, envelope), at most ``rate_hz``, when
   what it shows changed;
@@ -125,7 +127,7 @@ class FoxgloveView:
             return []
         out: Out = []
         if isinstance(msg, NavPose):
-            out.append((TF, convert.frame_transforms(msg.stamp, self._rig, msg)))
+            out.append((TF, convert.frame_transforms(msg.stamp, [], msg)))
         elif isinstance(msg, Event):
             out.append((LOG, convert.event_log(msg)))
         elif isinstance(msg, PointCloud):
