@@ -203,3 +203,40 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     assert head["calibration_source"] == source
     end = metadata["cormorant.end"]
     assert end["outcome"] == "locked" and end["operators"] == "bob"
+
+
+def test_the_foxglove_layout_names_channels_a_trial_has(
+    bus_pair: tuple[Bus, Bus], tmp_path: Path
+) -> None:
+    """docs/foxglove-layout.json opens a trial with its panels on topics the file holds."""
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    named: set[str] = set()
+    for panel in layout["configById"].values():
+        named |= set(panel.get("topics", {}))
+        mode = panel.get("imageMode", {})
+        named |= {mode[k] for k in ("imageTopic", "calibrationTopic") if mode.get(k)}
+        named |= set(mode.get("annotations", {}))
+        if panel.get("topicToRender"):
+            named.add(panel["topicToRender"])
+        named |= {p["value"].split(".", 1)[0] for p in panel.get("paths", [])}
+    a, b = bus_pair
+    rec = RecorderNode(b, _settings(tmp_path), WallClock())
+    rec.start()
+    try:
+        time.sleep(0.3)
+        _publish_uaav_trial(a, time.time())
+        idx = TrialIndex(tmp_path)
+        assert wait_for(lambda: getattr(idx.get("fx-1"), "outcome", None) == "locked")
+    finally:
+        rec.close()
+    path = idx.path_of("fx-1")
+    assert path is not None
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    topics = {
+        c.topic.replace("cormorant/test/", "cormorant/dock1/") for c in summary.channels.values()
+    }
+    # tactile and marker come from nodes this trial does not run (auv, tactile node)
+    optional = {"cormorant/dock1/perception/tactile", "cormorant/dock1/perception/marker"}
+    assert named - optional <= topics, sorted(named - optional - topics)

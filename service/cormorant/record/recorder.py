@@ -169,6 +169,9 @@ class RecorderNode:
             log.warning("trials left open by an earlier recorder: %s", ", ".join(stale))
         self._reserve()
         self._apply_retention()
+        # the rig's calibration (the pipeline's lookup imports it, ~1 s) before the first trial
+        # rather than in it, where the writer would fall behind the bus for that long
+        self._rig(self.settings.sim.profile)
         self.tap.start()
         self._token = self.bus.declare_alive("recorder")
 
