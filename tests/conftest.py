@@ -49,6 +49,8 @@ def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
             return True
         time.sleep(every)
     return bool(pred())  # type: ignore[operator]
+
+
 # -- Foxglove's published schemas (foxglove-schemas-protobuf), independent of the SDK that wrote
 
 

@@ -52,6 +52,7 @@ KINDS: dict[str, NodeKind] = {
         NodeKind("service", ("state", "event", "actuators"), "the statechart service"),
         NodeKind("recorder", ("trials",), "the trial recorder (MCAP)"),
         NodeKind("dashboard", ("http",), "the dashboard (REST, page, 3D scene)"),
+        NodeKind("foxglove", ("foxglove",), "live Foxglove channels on loopback (optional)"),
     )
 }
 
@@ -105,6 +106,10 @@ def build_node(
         from cormorant.dashboard.node import DashboardNode
 
         return [DashboardNode(bus, settings, clock)]
+    if name == "foxglove":
+        from cormorant.foxglove.node import FoxgloveNode
+
+        return [FoxgloveNode(bus, settings, clock)]
     raise ValueError(f"unknown node {name!r}")  # pragma: no cover - KINDS and this agree
 
 
