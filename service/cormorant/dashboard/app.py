@@ -25,7 +25,7 @@ from starlette.concurrency import run_in_threadpool
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
-from cormorant.config import Settings
+from cormorant.config import Settings, redact
 from cormorant.dashboard.auth import (
     COOKIE,
     AuthError,
@@ -41,6 +41,7 @@ from cormorant.dashboard.commands import send_command
 from cormorant.dashboard.hub import Hub
 from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.scene import camera_model
+from cormorant.dashboard.trial_log import trial_log_response
 from cormorant.dashboard.trials import TRIAL_ID_RE, TrialSource, as_dict, open_trials
 
 log = logging.getLogger("cormorant.dashboard")
@@ -57,7 +58,6 @@ NODES = (
 )
 #: which stream tells whether a driver is talking
 DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "nav": "nav"}
-SECRET_WORDS = ("token", "secret", "password", "key")
 
 _bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
 
@@ -85,17 +85,6 @@ class CommandAnswer(BaseModel):
     state: str = ""
     command: str
     operator: str
-
-
-def redact(value: Any, key: str = "") -> Any:
-    """Settings as JSON with every secret-looking value replaced."""
-    if isinstance(value, dict):
-        return {k: redact(v, k) for k, v in value.items()}
-    if isinstance(value, list):
-        return [redact(v, key) for v in value]
-    if any(w in key.lower() for w in SECRET_WORDS) and value not in (None, ""):
-        return "**********"
-    return value
 
 
 def stream_status(age: float | None, stale_s: float, offline_s: float) -> str:
@@ -412,19 +401,18 @@ def create_app(
     @app.get(
         "/api/trials/{trial_id}/log",
         tags=["trials"],
-        summary="the trial's MCAP file (supports HTTP Range)",
+        summary="the trial's MCAP file (supports HTTP Range; a trial still recording gives a "
+        "complete copy of what is recorded so far)",
         response_class=FileResponse,
     )
     def get_trial_log(trial_id: str, _: Principal = Depends(viewer)) -> FileResponse:
         path = _index(trials.path_of, _trial_id(trial_id))
         if path is None or not Path(path).is_file():
             raise HTTPException(404, f"no log for trial {trial_id}")
-        return FileResponse(
-            path,
-            media_type="application/x-mcap",
-            filename=f"{trial_id}.mcap",
-            headers={"Cache-Control": "no-store"},
-        )
+        try:
+            return trial_log_response(Path(path), trial_id)
+        except Exception as exc:  # a file that is not MCAP at all: say so, no 500
+            raise HTTPException(503, f"the log of trial {trial_id} cannot be read: {exc}") from exc
 
     # -- configuration and description ----------------------------------------------------------
     @app.get("/api/config", tags=["status"], summary="the running configuration (secrets redacted)")
@@ -490,18 +478,22 @@ def create_app(
         finally:
             app.state.live_clients -= 1
 
-    # -- 3D scene (viser, proxied) ---------------------------------------------------------------
+    # -- 3D scene (viser) and live Foxglove channels: loopback servers, proxied -----------------
+    def ws_allowed(ws: WebSocket) -> bool:
+        try:
+            authorize(tokens, None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
+            return True
+        except AuthError:
+            return False
+
     if viser_port is not None:
         from cormorant.dashboard.proxy import add_viser_proxy
 
-        def ws_allowed(ws: WebSocket) -> bool:
-            try:
-                authorize(tokens, None, sessions.role_of(ws.cookies.get(COOKIE)), "viewer")
-                return True
-            except AuthError:
-                return False
-
         add_viser_proxy(app, viser_port, viewer, ws_allowed)
+    if settings.foxglove.enabled:
+        from cormorant.dashboard.proxy import add_foxglove_proxy
+
+        add_foxglove_proxy(app, settings.foxglove.port, ws_allowed)
 
     # -- the page -----------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)

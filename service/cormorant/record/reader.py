@@ -10,9 +10,10 @@ record from the start and only fails at the torn end. :func:`iter_messages` ther
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -31,6 +32,7 @@ class LoggedMessage:
     data: bytes
     encoding: str
     schema_name: str
+    schema: Schema | None = None
 
 
 @dataclass
@@ -42,8 +44,13 @@ class ReadStatus:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
-def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterator[LoggedMessage]:
-    """Every message of ``path`` in file order (= the order the recorder received them)."""
+def iter_messages(
+    path: Path | str,
+    status: ReadStatus | None = None,
+    on_bytes: Callable[[int], None] | None = None,
+) -> Iterator[LoggedMessage]:
+    """Every message of ``path`` in file order (= the order the recorder received them);
+    ``on_bytes(offset)`` hears how far into the file the reader is (for a progress bar)."""
     st = status if status is not None else ReadStatus()
     try:
         fh = open(path, "rb")  # noqa: SIM115
@@ -75,6 +82,8 @@ def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterato
             elif isinstance(rec, Footer):
                 st.complete = True
             elif isinstance(rec, Message):
+                if on_bytes is not None:
+                    on_bytes(fh.tell())
                 ch = channels.get(rec.channel_id)
                 if ch is None:
                     continue
@@ -87,7 +96,48 @@ def iter_messages(path: Path | str, status: ReadStatus | None = None) -> Iterato
                     data=rec.data,
                     encoding=ch.message_encoding,
                     schema_name=sc.name if sc else "",
+                    schema=sc,
                 )
+
+
+class ProtobufDecoder:
+    """Decodes the protobuf messages of one file with the schemas the file carries (the
+    ``foxglove.*`` channels); one per file, since schema ids are a file's own."""
+
+    def __init__(self) -> None:
+        from mcap_protobuf.decoder import DecoderFactory
+
+        self._factory = DecoderFactory()
+        self._decoders: dict[int, Callable[[bytes], Any] | None] = {}
+
+    def decoder_for(self, m: LoggedMessage) -> Callable[[bytes], Any] | None:
+        if m.schema is None:
+            return None
+        if m.schema.id not in self._decoders:
+            self._decoders[m.schema.id] = self._factory.decoder_for(m.encoding, m.schema)
+        return self._decoders[m.schema.id]
+
+    def __call__(self, m: LoggedMessage) -> Any:
+        dec = self.decoder_for(m)
+        if dec is None:
+            raise LogReadError(f"no protobuf schema for {m.topic}")
+        return dec(m.data)
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_complete(path: Path | str) -> bool:
+    """True when the file ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            if f.tell() < 2 * len(MCAP_MAGIC):
+                return False
+            f.seek(-len(MCAP_MAGIC), 2)
+            return f.read() == MCAP_MAGIC
+    except OSError:
+        return False
 
 
 def _why(exc: Exception) -> str:
