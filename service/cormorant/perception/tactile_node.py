@@ -1,14 +1,14 @@
 """The tactile pipeline on the bus: ``sensor/pressure`` in, ``perception/tactile`` out.
 
-Samples are queued by the Zenoh callback and fed by the node's own thread as soon as they come:
-each wake-up takes whatever has arrived, so on an idle computer a contact is decided on the
-sample that shows it (the clamp's latency), and on a busy one the batches grow and the cost per
-sample falls (the detector is vectorised). A burst never blocks Zenoh. Results are decimated in *sample time* to
+Samples are queued by the Zenoh callback and fed by the node's own thread as soon as they come: each
+wake-up takes whatever has arrived, so on an idle computer a contact is decided on the sample that
+shows it (the clamp's latency), and on a busy one the batches grow and the cost per sample falls
+(the detector is vectorised). A burst never blocks Zenoh. Results are decimated in *sample time* to
 ``tactile.publish_rate_hz`` (>= 50 Hz), and every sample that completed an event is published with
-it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp
-is locked (``locked`` among the active states), so "settled" waits for the lock and a release
-intent is only recognised while locked; until a state message arrives the detector infers
-"settled" itself. Stamps that go backwards (a restarted source, a replay) reset the detector.
+it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp is
+locked (``locked`` among the active states), so "settled" waits for the lock and a release intent is
+only recognised while locked; until a state message arrives the detector infers "settled" itself.
+Stamps that go backwards (a restarted source, a replay) reset the detector.
 """
 
 from __future__ import annotations

@@ -1,11 +1,12 @@
 """Which processes a station runs, in which order and at which priority.
 
-One process a node, linked only by the bus (a Zenoh router the nodes meet at, then peer to peer
-over loopback, stereo pairs through shared memory). The order is the start order; they stop in
-reverse. The simulated world comes after the service: a scenario starts when the station is up. Priorities are nice levels, as on a real station: what keeps the vehicle safe and the
-data flowing (router, world, drivers, tactile, service) runs at the default priority; what may
-fall behind without harm (the stereo perception, the recorder, the dashboard) runs nicer, so that
-a busy computer slows the gear results before it slows the pressure stream or a decision.
+One process a node, linked only by the bus (a Zenoh router the nodes meet at, then peer to peer over
+loopback, stereo pairs through shared memory). The order is the start order; they stop in reverse.
+The simulated world comes after the service: a scenario starts when the station is up. Priorities
+are nice levels, as on a real station: what keeps the vehicle safe and the data flowing (router,
+world, drivers, tactile, service) runs at the default priority; what may fall behind without harm
+(the stereo perception, the recorder, the dashboard) runs nicer, so that a busy computer slows the
+gear results before it slows the pressure stream or a decision.
 
 ========== ====== ===================================================================
 node       nice   why
