@@ -12,6 +12,7 @@ Units are SI (metres, seconds, newtons, radians) unless a field name says otherw
 
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 from typing import Any, Literal
@@ -224,6 +225,12 @@ class GearConfig(BaseModel):
     touchdown_height_m: float = Field(
         0.06, gt=0, description="touchdown zone: skid axes at most this above the platform"
     )
+    result_rate_hz: float = Field(
+        10.0,
+        gt=0,
+        description="nominal gear results per second (one per processed frame); sets the "
+        "freshness deadline of perception/gear",
+    )
     cloud_rate_hz: float = Field(5.0, gt=0, description="point cloud published at most this often")
     cloud_max_points: int = Field(2000, ge=1, description="points per published cloud")
 
@@ -286,6 +293,12 @@ class MarkerConfig(BaseModel):
         "no evidence either way",
     )
     seed: int = Field(1, description="random seed of the GA (deterministic runs)")
+    result_rate_hz: float = Field(
+        30.0,
+        gt=0,
+        description="nominal marker results per second (one per 33 ms frame); sets the "
+        "freshness deadline of perception/marker",
+    )
 
 
 class ControlConfig(BaseModel):
@@ -340,7 +353,10 @@ class ChartsConfig(BaseModel):
 
     charts_dir: Path | None = Field(None, description="folder of chart files; None = shipped")
     vision_lost_s: float = Field(
-        3.0, gt=0, description="T_v: no gear seen this long while locked = emergency, seconds"
+        3.0,
+        gt=0,
+        description="T_v: gear results arriving without a gear this long while locked = "
+        "emergency release, seconds (no results at all is not a negative: the vehicle is held)",
     )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
@@ -368,6 +384,50 @@ class ChartsConfig(BaseModel):
     watched_auv: list[str] = Field(
         default_factory=lambda: ["stereo", "nav", "thrusters"],
         description="drivers whose liveliness loss is an emergency (auv)",
+    )
+
+
+class FreshnessConfig(BaseModel):
+    """Freshness deadlines: how long an input of the charts may be silent before it is stale.
+
+    Each stream's deadline is ``max(floor_s, periods / rate_hz)`` from its nominal rate:
+    ``drivers.pressure_rate_hz`` (pressure), ``tactile.publish_rate_hz`` (tactile),
+    ``drivers.clamp_status_rate_hz`` (clamp), ``drivers.nav_rate_hz`` (nav),
+    ``gear.result_rate_hz`` (gear), ``marker.result_rate_hz`` (marker) and
+    ``drivers.stereo_rate_hz`` (stereo, read by the dashboard only), unless ``deadline_s`` names
+    the stream. Silence is measured from the arrival of the last message, on a monotonic clock.
+
+    Why these defaults. The deadline must sit between two limits. Below: on a 2-core station
+    running two CPU-bound processes beside it, the 200 Hz pressure stream has silences of up to
+    about 0.2 s that are load, not faults; a 0.5 s floor is 2.5 times that. Above: a stopped
+    process must be reported stale well before its Zenoh link lease (0.8 s, from
+    ``bus.liveliness_timeout_s``) runs out and its liveliness token goes; 0.5 s is, and a stopped
+    pressure driver is reported within 0.5 s plus one service tick (`charts.tick_period_s`), a
+    third of the 1.5 s allowed. With the shipped rates every deadline is the floor (five periods
+    of a 10 Hz gear pipeline is also 0.5 s); ``periods`` decides only for slower streams (a 2 Hz
+    gear pipeline gets 2.5 s).
+    """
+
+    floor_s: float = Field(0.5, gt=0, description="no stream's deadline is shorter, seconds")
+    periods: float = Field(
+        5.0, gt=0, description="nominal periods a stream may miss before it is stale"
+    )
+    deadline_s: dict[str, float] = Field(
+        default_factory=dict,
+        description="per-stream deadlines that replace the derived ones, seconds, e.g. "
+        "{gear: 1.0} (streams: pressure, tactile, clamp, nav, gear, marker, stereo)",
+    )
+    startup_grace_s: float = Field(
+        10.0,
+        ge=0,
+        description="a stream never heard since the service started is stale after this, s "
+        "(time for every node to start and its first message to arrive)",
+    )
+    self_stall_s: float = Field(
+        0.25,
+        gt=0,
+        description="the service's own checks more than this apart (its process was not "
+        "running) restart the count of silence, so a stalled service does not blame its inputs, s",
     )
 
 
@@ -534,7 +594,12 @@ class DashboardConfig(BaseModel):
     command_timeout_s: float = Field(
         2.0, gt=0, description="wait this long for the statechart service's reply, seconds"
     )
-    stale_s: float = Field(2.0, gt=0, description="a stream silent this long is stale, seconds")
+    stale_s: float = Field(
+        2.0,
+        gt=0,
+        description="a stream without a freshness deadline (state, events) silent this long is "
+        "stale, seconds; the inputs are marked by their freshness deadlines",
+    )
     offline_s: float = Field(5.0, gt=0, description="a stream silent this long is offline, s")
     live_tick_hz: float = Field(20.0, gt=0, description="WebSocket frames per second per client")
     pressure_hz: float = Field(
@@ -576,6 +641,7 @@ class Settings(BaseSettings):
     clamp: ClampConfig = Field(default_factory=ClampConfig)
     control: ControlConfig = Field(default_factory=ControlConfig)
     charts: ChartsConfig = Field(default_factory=ChartsConfig)
+    freshness: FreshnessConfig = Field(default_factory=FreshnessConfig)
     gear: GearConfig = Field(default_factory=GearConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
     marker: MarkerConfig = Field(default_factory=MarkerConfig)
@@ -641,6 +707,23 @@ def load_settings(path: Path | None = None, **overrides: Any) -> Settings:
     return Settings(**overrides)
 
 
+def _deadline_table() -> list[str]:
+    """The deadlines the defaults give (computed where the service and the dashboard compute
+    them, so the documented table is the running one)."""
+    from cormorant.freshness import deadlines
+
+    lines = [
+        "The deadlines these defaults give:",
+        "",
+        "| stream | nominal rate | deadline |",
+        "| --- | --- | --- |",
+    ]
+    for d in deadlines(Settings()).values():
+        lines.append(f"| {d.stream} | {d.rate_hz:g} Hz | {d.deadline_s:g} s |")
+    lines.append("")
+    return lines
+
+
 def settings_markdown() -> str:
     """The configuration reference as Markdown (what docs/configuration.md holds)."""
     lines = [
@@ -668,11 +751,13 @@ def settings_markdown() -> str:
             rows.append(f"| `{'.'.join(prefix + [name])}` | `{default!r}` | `{env}` | {desc} |")
         if rows:
             title = ".".join(prefix) or "top level"
-            doc = (model.__doc__ or "").strip().splitlines()[0] if model.__doc__ else ""
+            doc = inspect.cleandoc(model.__doc__ or "")
             lines.extend([f"## {title}", "", doc, "", "| key | default | env | meaning |"])
             lines.append("| --- | --- | --- | --- |")
             lines.extend(rows)
             lines.append("")
+            if model is FreshnessConfig:
+                lines.extend(_deadline_table())
         for name, sub in subs:
             walk(sub, prefix + [name])
 
