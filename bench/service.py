@@ -35,9 +35,12 @@ from cormorant.clock import VirtualClock
 from cormorant.config import BusConfig, Settings
 from cormorant.msgs.types import (
     ClampCmd,
+    ClampStatus,
     GearResult,
     MarkerResult,
+    NavPose,
     OperatorCommand,
+    PressureSample,
     TactileEvent,
     TactileResult,
 )
@@ -53,6 +56,14 @@ def _per_call_us(fn, n: int) -> float:  # type: ignore[no-untyped-def]
     for _ in range(n):
         fn()
     return (time.perf_counter() - t0) / n * 1e6
+
+
+#: what the uaav chart needs fresh before a landing may begin, besides the gear
+INPUTS = (
+    PressureSample(stamp=0.0, forces_n=(0.0, 0.0, 0.0, 0.0)),
+    TactileResult(stamp=0.0, state="empty", total_n=0.0),
+    ClampStatus(stamp=0.0, gap_m=0.36, limit_open=True),
+)
 
 
 # -- 1. chart step cost ---------------------------------------------------------------------------
@@ -74,6 +85,8 @@ def step_cost(n: int) -> None:
     base = _per_call_us(sismic_step, n)
     clk = VirtualClock(0.0)
     uaav = ChartService(Settings(), clk, ListOutputs(), "uaav")
+    for msg in INPUTS:  # the streams a landing needs fresh (the clock stands still here)
+        uaav.handle(msg)
     away = GearResult(stamp=0.0, detected=True, in_touchdown_zone=False)
     ignored = _per_call_us(lambda: uaav.handle(away), n)
     inz = GearResult(
@@ -98,7 +111,11 @@ def step_cost(n: int) -> None:
 
     def tick() -> None:
         clk.advance(1 / 30)
+        for stream in ("marker", "nav"):  # kept fresh, as their arrivals would
+            auv.logic.freshness.note(stream, clk.monotonic())
         auv.tick()
+
+    auv.handle(NavPose(stamp=0.0, position_m=(-0.5, 0.0, 0.0), yaw_rad=0.0))
 
     control = _per_call_us(tick, n)
     print("1. chart step cost (us per message, one chart event each)")
@@ -158,6 +175,8 @@ def latency(n: int) -> None:
         send_command(b, OperatorCommand(stamp=clk.now(), command="reset"))
         clk.advance(0.01)
         for _ in range(100):
+            for msg in INPUTS:
+                b.publish(msg.key, msg)
             b.publish(K.GEAR, gear)
             time.sleep(0.002)
             if node.service.leaf == "touchdown":

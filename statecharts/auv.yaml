@@ -1,6 +1,8 @@
 # Cormorant statechart, profile `auv` (seeds 001/002): the station's stereo vision servos an AUV
 # into the dock. Loaded at run time by sismic (see docs/statecharts.md). Guards and actions are
 # calls into cormorant.charts.auv.AuvLogic; timeouts are named events of the service's clock.
+# sensor_stale / sensor_fresh (event.stream: marker or nav) come from the service's freshness
+# deadlines: the advance stops and backs off, servoing stops (zero thrust), a docked vehicle stays.
 statechart:
   name: auv
   description: |
@@ -43,10 +45,10 @@ statechart:
             on exit: cancel_timer('marker_lost')
             transitions:
               - event: marker
-                guard: marker_recognised() and not docking_conditions_held()
+                guard: marker_recognised() and not (docking_conditions_held() and inputs_fresh())
                 action: start_timer('marker_lost', 'marker_lost_s')
               - event: marker
-                guard: marker_recognised() and docking_conditions_held()
+                guard: marker_recognised() and docking_conditions_held() and inputs_fresh()
                 target: docking
               - event: marker_lost
                 target: approach
@@ -69,6 +71,9 @@ statechart:
               - event: marker_lost
                 target: visual_servo
                 action: note('marker lost during the advance')
+              - event: sensor_stale
+                target: visual_servo
+                action: back_off(event.stream)
               - event: op_abort
                 target: release
                 action: operator_release()
@@ -93,8 +98,18 @@ statechart:
             on exit: cancel_timer('launch')
             transitions:
               - event: launch
+                guard: inputs_fresh()
                 target: release
                 action: note('launching for the next docking')
+              - event: launch
+                guard: not inputs_fresh()
+                action: |
+                  hold_stale_inputs()
+                  start_timer('launch', 'docked_hold_s')
+              - event: sensor_stale
+                action: hold_stale(event.stream)
+              - event: driver_lost
+                action: hold_lost()
               - event: op_release
                 target: release
                 action: operator_release()

@@ -2,6 +2,10 @@
 # Loaded at run time by sismic (see docs/statecharts.md). Guards and actions are calls into
 # cormorant.charts.uaav.UaavLogic; guards are named after the paper's conditions. Timeouts are
 # named events that the service's clock emits (start_timer / cancel_timer), never the library's.
+# sensor_stale / sensor_fresh (event.stream names the stream) come from the service's freshness
+# deadlines. While locked, only an operator, the vehicle's release intent, a static load or
+# T_v of processed frames without the gear open the clamp: a stale input, a lost driver, a clamp
+# fault or a slow station hold the vehicle and raise the alarm.
 statechart:
   name: uaav
   description: |
@@ -33,7 +37,7 @@ statechart:
               ensure_open()
             transitions:
               - event: gear
-                guard: gear_in_touchdown_zone() and clamp_feasible()
+                guard: gear_in_touchdown_zone() and clamp_feasible() and inputs_fresh()
                 target: docking
               - event: gear
                 guard: gear_in_touchdown_zone() and not clamp_feasible()
@@ -59,26 +63,29 @@ statechart:
                 on exit: cancel_timer('touchdown_timeout')
                 transitions:
                   - event: contact
-                    guard: vision_and_tactile_confirm()
+                    guard: inputs_fresh() and vision_and_tactile_confirm()
                     target: clamping
                   - event: gear
-                    guard: vision_and_tactile_confirm()
+                    guard: inputs_fresh() and vision_and_tactile_confirm()
                     target: clamping
                   - event: gear
                     guard: not clamp_feasible()
                     target: approach
                     action: refuse_infeasible()
                   - event: op_close
-                    guard: vision_and_tactile_confirm()
+                    guard: inputs_fresh() and vision_and_tactile_confirm()
                     target: clamping
                   - event: op_close
-                    guard: not vision_and_tactile_confirm()
+                    guard: not (inputs_fresh() and vision_and_tactile_confirm())
                     action: refuse(why_not_confirmed())
                   - event: op_open
                     action: ensure_open()
                   - event: touchdown_timeout
                     target: approach
                     action: note('no contact in the touchdown zone')
+                  - event: sensor_stale
+                    target: approach
+                    action: note(event.stream + ' stale, back to approach (no clamp)')
               - name: clamping
                 on entry: |
                   close_fast()
@@ -96,8 +103,12 @@ statechart:
                     target: locked
                     action: stop_clamp('load rise, holding')
                   - event: clamp_timeout
+                    guard: stream_fresh('clamp')
                     target: emergency
                     action: declare_emergency('clamp did not close in time')
+                  - event: clamp_timeout
+                    guard: not stream_fresh('clamp')
+                    action: hold_closing()
                   - event: op_stop
                     target: touchdown
                     action: stop_clamp('operator stop')
@@ -111,13 +122,24 @@ statechart:
             on entry: |
               take_baseline()
               start_timer('vision_timeout', 'vision_lost_s')
+              hold_stale_inputs()
             on exit: cancel_timer('vision_timeout')
             transitions:
               - event: gear
                 action: start_timer('vision_timeout', 'vision_lost_s')
               - event: vision_timeout
+                guard: vision_negative()
                 target: emergency
-                action: declare_emergency('vision lost while locked')
+                action: declare_emergency('vision lost while locked (processed frames show no gear for T_v)')
+              - event: vision_timeout
+                guard: not vision_negative()
+                action: hold_vision()
+              - event: sensor_stale
+                action: hold_stale(event.stream)
+              - event: driver_lost
+                action: hold_lost()
+              - event: clamp_fault
+                action: hold_fault()
               - event: release_intent
                 target: release
                 action: note_release_intent()

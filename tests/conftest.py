@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import socket
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 from cormorant.bus.session import Bus
@@ -223,3 +224,63 @@ def validate_foxglove(schema, data: bytes):  # type: ignore[no-untyped-def]
     elif name == "foxglove.Log":
         assert msg.level != 0 and msg.message and msg.name
     return msg
+
+
+class Feed:
+    """A chart service's inputs, kept arriving while virtual time passes, as the bus brings them.
+
+    The last message of each stream the profile consumes is repeated at the stream's rate
+    (a tactile result without its events), with one service tick every ``dt``: the service sees
+    fresh streams, as on a station, unless a test stops one (a dead or stalled process). Time is
+    the clock's monotonic time (``arrivals`` too), so a test may step the wall clock.
+    """
+
+    RATES_HZ = {
+        "pressure": 100.0,
+        "tactile": 50.0,
+        "clamp": 50.0,
+        "nav": 20.0,
+        "gear": 10.0,
+        "marker": 30.0,
+    }
+
+    def __init__(self, svc: Any, clk: Any, dt: float = 0.01) -> None:
+        self.svc, self.clk, self.dt = svc, clk, dt
+        self.stream_of = {t: name for name, t in svc.logic.consumes.items()}
+        self.last: dict[str, Any] = {}
+        self.due: dict[str, float] = {}
+        self.stopped: set[str] = set()
+        self.arrivals: dict[str, list[float]] = {}  # when each stream's messages were handed over
+
+    def send(self, msg: Any) -> Any:
+        """Hand ``msg`` to the service now; it is repeated from then on."""
+        stream = self.stream_of[type(msg)]
+        events = getattr(msg, "events", None)
+        self.last[stream] = msg.model_copy(update={"events": []}) if events else msg
+        self.due[stream] = self.clk.monotonic() + 1.0 / self.RATES_HZ[stream]
+        self.stopped.discard(stream)
+        self.arrivals.setdefault(stream, []).append(self.clk.monotonic())
+        return self.svc.handle(msg)
+
+    def stop(self, *streams: str) -> None:
+        self.stopped.update(streams)
+
+    def start(self, *streams: str) -> None:
+        self.stopped.difference_update(streams)
+
+    def run(self, seconds: float, until: Callable[[], object] | None = None) -> bool:
+        """Let ``seconds`` pass (or until ``until()``); True when ``until`` was met."""
+        end = self.clk.monotonic() + seconds - 1e-9
+        while self.clk.monotonic() < end:
+            self.clk.advance(self.dt)
+            now = self.clk.monotonic()
+            for stream, msg in list(self.last.items()):
+                if stream in self.stopped or now < self.due[stream] - 1e-9:
+                    continue
+                self.due[stream] = now + 1.0 / self.RATES_HZ[stream]
+                self.arrivals[stream].append(now)
+                self.svc.handle(msg)
+            self.svc.tick()
+            if until is not None and until():
+                return True
+        return False

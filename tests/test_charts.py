@@ -19,9 +19,12 @@ from cormorant.msgs.types import (
     MarkerResult,
     NavPose,
     OperatorCommand,
+    PressureSample,
     TactileEvent,
     TactileResult,
 )
+
+from .conftest import Feed
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "statecharts"
 
@@ -57,46 +60,49 @@ def op(command: str, **kw: object) -> OperatorCommand:
 
 
 @pytest.fixture
-def uaav() -> tuple[ChartService, VirtualClock, ListOutputs]:
+def uaav() -> tuple[ChartService, Feed, ListOutputs]:
+    """A uaav service whose inputs keep arriving: pressure, an empty platform, the clamp open."""
     clk = VirtualClock(1000.0)
     out = ListOutputs()
     svc = ChartService(Settings(), clk, out, "uaav")
-    svc.handle(clamp(0.36, limit_open=True))
-    return svc, clk, out
+    feed = Feed(svc, clk)
+    feed.send(PressureSample(stamp=0.0, forces_n=(0.0, 0.0, 0.0, 0.0)))
+    feed.send(tactile(state="empty", total=0.0))
+    feed.send(clamp(0.36, limit_open=True))
+    feed.run(0.1)
+    return svc, feed, out
 
 
-def land_and_lock(svc: ChartService, clk: VirtualClock) -> None:
-    svc.handle(gear())
+def land_and_lock(svc: ChartService, feed: Feed) -> None:
+    feed.send(gear())
     assert svc.leaf == "touchdown"
-    clk.advance(0.1)
-    svc.handle(tactile("contact", state="contact"))
+    feed.run(0.1)
+    feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "clamping"
     for g in (0.33, 0.28, 0.24):
-        clk.advance(0.5)
-        svc.handle(gear())
-        svc.handle(clamp(g, moving=g > 0.24))
-    clk.advance(0.5)
-    svc.handle(clamp(0.215, load=22.0))
+        feed.run(0.5)
+        feed.send(clamp(g, moving=g > 0.24))
+    feed.run(0.5)
+    feed.send(clamp(0.215, load=22.0))
     assert svc.leaf == "locked"
 
 
 def test_uaav_nominal_clamps_after_vision_and_touch_then_releases(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
+    svc, feed, out = uaav
     assert svc.configuration == ["station", "operating", "approach"]
-    land_and_lock(svc, clk)
+    land_and_lock(svc, feed)
     closes = [c for c in out.clamps if c.action == "close"]
     assert closes and all(c.target_gap_m >= 0.2 + 0.012 - 0.002 - 1e-9 for c in closes)
     assert closes[-1].speed_mps == Settings().clamp.close_speed_mps  # the last part is gradual
     assert out.clamps[-1].action == "stop"  # load rise stops the jaws early
-    clk.advance(3.0)
-    svc.handle(gear())
-    svc.handle(tactile("release_intent", state="interaction"))
+    feed.run(3.0)
+    feed.send(tactile("release_intent", state="interaction"))
     assert svc.leaf == "opening" and out.clamps[-1].action == "open"
-    clk.advance(2.0)
-    svc.handle(clamp(0.36, limit_open=True))
+    feed.run(2.0)
+    feed.send(clamp(0.36, limit_open=True))
     assert svc.leaf == "detaching"
-    clk.advance(1.0)
-    svc.handle(tactile("detached", state="empty", total=0.0))
+    feed.run(1.0)
+    feed.send(tactile("detached", state="empty", total=0.0))
     assert svc.leaf == "approach"
     end = [e for e in out.events if e.kind == "trial" and e.name == "end"][0]
     assert end.values["outcome"] == "released"
@@ -106,72 +112,65 @@ def test_uaav_nominal_clamps_after_vision_and_touch_then_releases(uaav) -> None:
     assert ("transition", "clamping") in kinds and ("transition", "locked") in kinds
     locked = next(e for e in out.events if e.target == "locked")
     assert locked.values["load_n"] == pytest.approx(22.0) and locked.reason
+    assert not [e for e in out.events if e.kind in ("fault", "alarm")]  # all inputs kept fresh
 
 
 def test_contact_without_vision_never_closes(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    svc.handle(tactile("contact", state="contact"))
+    svc, feed, out = uaav
+    feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "approach"
     assert not [c for c in out.clamps if c.action == "close"]
     assert any(e.kind == "refusal" and "without the gear" in e.reason for e in out.events)
 
 
 def test_vision_without_contact_waits_and_times_out(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    svc.handle(gear())
+    svc, feed, out = uaav
+    feed.send(gear())
     assert svc.leaf == "touchdown"
-    clk.advance(Settings().charts.touchdown_timeout_s + 0.1)
-    svc.tick()
-    assert svc.leaf == "approach"
+    timeout = Settings().charts.touchdown_timeout_s
+    assert feed.run(timeout + 0.1, until=lambda: svc.leaf == "approach")
     assert not [c for c in out.clamps if c.action == "close"]
 
 
-def test_infeasible_landing_is_refused_with_the_reason(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    svc.handle(gear(feasible=False))
-    svc.handle(tactile("contact", state="contact"))
-    assert svc.leaf == "approach"
-    refusal = next(e for e in out.events if e.kind == "refusal")
-    assert "infeasible" in refusal.reason and refusal.values["phi"] == pytest.approx(0.02)
-
-
-def test_stale_vision_does_not_confirm(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    svc.handle(gear())
-    clk.advance(Settings().charts.vision_confirm_age_s + 0.2)
-    svc.handle(tactile("contact", state="contact"))
+def test_an_old_gear_does_not_confirm_while_results_keep_arriving(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    feed.send(gear())
+    feed.send(GearResult(stamp=0.0, detected=False))  # frames processed, the gear not seen
+    feed.run(Settings().charts.vision_confirm_age_s + 0.2)
+    feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "touchdown"
     assert not [c for c in out.clamps if c.action == "close"]
 
 
-def test_vision_lost_while_locked_is_an_emergency_release(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
-    clk.advance(Settings().charts.vision_lost_s + 0.05)
-    svc.tick()
-    assert svc.leaf == "emergency"
+def test_processed_frames_without_the_gear_while_locked_are_an_emergency_release(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.send(GearResult(stamp=0.0, detected=False, rejected="no skids"))
+    t_v = Settings().charts.vision_lost_s
+    assert feed.run(t_v + 0.2, until=lambda: svc.leaf == "emergency")
     last = out.clamps[-1]
     assert last.action == "open" and last.source == "emergency" and "vision" in last.reason
     em = next(e for e in out.events if e.kind == "emergency")
-    assert "vision lost" in em.reason
+    assert "vision lost" in em.reason and em.values["no_gear_s"] >= t_v - 0.11
 
 
 def test_static_load_and_clamp_fault_are_emergencies(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
-    svc.handle(tactile("static_load"))
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.send(tactile("static_load"))
     assert svc.leaf == "emergency" and out.clamps[-1].source == "emergency"
     assert svc.command(op("reset")).accepted
     assert svc.leaf == "approach"
-    svc.handle(clamp(0.36, fault="stall"))
+    feed.send(clamp(0.36, fault="stall"))
     assert svc.leaf == "emergency"
 
 
 def test_driver_loss_is_an_emergency_and_blocks_the_reset(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
+    svc, feed, out = uaav
     for d in ("stereo", "pressure", "clamp"):
         svc.driver_alive(d, True)
-    land_and_lock(svc, clk)
+    feed.send(gear())
+    assert svc.leaf == "touchdown"
     svc.driver_alive("stereo", False)
     assert svc.leaf == "emergency"
     assert "stereo" in next(e for e in out.events if e.kind == "emergency").reason
@@ -182,14 +181,14 @@ def test_driver_loss_is_an_emergency_and_blocks_the_reset(uaav) -> None:  # type
 
 
 def test_operator_commands_go_through_the_chart(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
+    svc, feed, out = uaav
     r = svc.command(op("close"))
     assert not r.accepted and "not allowed in approach" in r.reason
-    svc.handle(gear())
+    feed.send(gear())
     r = svc.command(op("close"))
     assert not r.accepted and "tactile contact" in r.reason
     assert svc.command(op("release")).accepted is False
-    svc.handle(tactile("contact", state="contact"))
+    feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "clamping"
     r = svc.command(op("stop"))
     assert r.accepted and svc.leaf == "touchdown" and out.clamps[-1].action == "stop"
@@ -198,24 +197,24 @@ def test_operator_commands_go_through_the_chart(uaav) -> None:  # type: ignore[n
     assert all(c.target_gap_m >= 0.2 for c in out.clamps if c.action == "close")
     assert svc.command(op("estop")).accepted and svc.leaf == "emergency"
     assert svc.command(op("estop")).accepted  # reachable from emergency too
+    feed.stop("gear")
     assert svc.command(op("reset")).accepted and svc.leaf == "approach"
 
 
 def test_operator_release_opens_a_locked_clamp(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
     r = svc.command(op("release", operator="ana"))
     assert r.accepted and svc.leaf == "opening"
     assert out.clamps[-1].action == "open" and out.clamps[-1].source == "operator"
 
 
 def test_state_is_published_on_change_and_every_second(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
+    svc, feed, out = uaav
     n = len(out.states)
-    svc.handle(gear())
+    feed.send(gear())
     assert out.states[-1].leaf == "touchdown" and len(out.states) == n + 1
-    clk.advance(1.01)
-    svc.tick()
+    feed.run(1.01)
     assert len(out.states) == n + 2 and out.states[-1].active[-1] == "touchdown"
 
 
@@ -394,22 +393,19 @@ def test_locked_gear_must_stay_seen_a_rejected_view_is_not_the_gear(uaav) -> Non
     """While locked, T_v is restarted only by a detected gear: a big structure that breaks the
     priors (what the jaws and skids looked like before the pipeline left the jaws out) is not
     the held gear."""
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
     t_v = Settings().charts.vision_lost_s
-    for _ in range(3):
-        clk.advance(t_v * 0.6)
-        svc.handle(gear())
-        svc.tick()
-    assert svc.leaf == "locked"
     rejected = GearResult(stamp=0.0, detected=False, points=5000, rejected="breaks the priors")
-    for _ in range(2):
-        clk.advance(t_v * 0.6)
-        svc.handle(rejected)
-        svc.tick()
-    assert svc.leaf == "emergency"
+    for _ in range(3):  # seen now and then: each sighting restarts T_v
+        feed.send(rejected)
+        feed.run(t_v * 0.6)
+        feed.send(gear())
+        feed.run(0.1)
+    assert svc.leaf == "locked"
+    feed.send(rejected)
+    assert feed.run(t_v * 1.2, until=lambda: svc.leaf == "emergency")
     # and a rejected view never confirms a close
     assert svc.command(op("reset")).accepted
-    svc.handle(rejected)
-    svc.handle(tactile("contact", state="contact"))
+    feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "approach"

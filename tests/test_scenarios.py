@@ -121,15 +121,25 @@ def test_uaav_debris_static_load_is_an_emergency_release(vision: str) -> None:
 
 
 @pytest.mark.parametrize("vision", ["pipeline", "truth"])
-def test_uaav_camera_loss_is_an_emergency_that_opens_the_clamp(vision: str) -> None:
+def test_uaav_camera_loss_while_locked_holds_the_vehicle_until_its_release_intent(
+    vision: str,
+) -> None:
     s = run_trial("uaav", "uaav-camera-loss", vision=vision)
     assert_clean(s)
-    assert s.outcome == "emergency"
-    assert "stereo" in s.emergencies[0]["reason"]
     assert s.faults and s.faults[0]["device"] == "stereo"
-    last = s.clamp_commands[-1]
-    assert last["action"] == "open" and last["source"] == "emergency"
-    assert s.emergencies[0]["t"] - s.faults[0]["t"] <= 1.5  # lease + one tick
+    t_fault = s.faults[0]["t"]
+    locked = next(t for t in s.transitions if t["target"] == "locked")
+    assert locked["t"] < t_fault
+    assert not s.emergencies and s.outcome == "released"
+    opened = [c for c in s.clamp_commands if c["action"] == "open" and c["t"] > locked["t"]]
+    assert opened and opened[0]["source"] == "service" and "release" in opened[0]["reason"]
+    released = next(t for t in s.transitions if t["source"] == "locked")
+    assert released["event"] == "release_intent"
+    # the gear results stop with the camera: stale within the deadline (0.5 s) and a tick
+    stale = next(a for a in s.alarms if a["name"] == "sensor_stale")
+    assert stale["values"]["stream"] == "gear" and stale["t"] - t_fault <= 0.5 + 0.2
+    held_for = {a["values"]["input"] for a in s.alarms if a["name"] == "holding"}
+    assert {"gear", "stereo"} <= held_for  # the stale stream, then the lost driver
 
 
 def test_uaav_turbid_water_still_docks_and_releases() -> None:

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
+import zenoh
 from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
 from cormorant.charts.node import ServiceNode, send_command
-from cormorant.clock import VirtualClock
+from cormorant.clock import VirtualClock, WallClock
 from cormorant.config import Settings
 from cormorant.msgs.types import (
     ClampCmd,
@@ -20,8 +23,10 @@ from cormorant.msgs.types import (
     Event,
     GearResult,
     MarkerResult,
+    NavPose,
     NavReset,
     OperatorCommand,
+    PressureSample,
     StateMsg,
     TactileEvent,
     TactileResult,
@@ -95,7 +100,13 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
     try:
         assert wait_for(lambda: node.watcher and node.watcher.is_alive("clamp"))
         assert wait_for(lambda: dev.session.liveliness().get(dev.keys.alive("service")))
-        dev.publish(K.CLAMP_STATUS, ClampStatus(stamp=clk.now(), gap_m=0.36, limit_open=True))
+
+        def inputs() -> None:
+            """The streams the chart decides on (fresh once heard: the clock stands still)."""
+            dev.publish(K.CLAMP_STATUS, ClampStatus(stamp=clk.now(), gap_m=0.36, limit_open=True))
+            dev.publish(K.PRESSURE, PressureSample(stamp=clk.now(), forces_n=(0.0,) * 4))
+            dev.publish(K.TACTILE, TactileResult(stamp=clk.now(), state="empty", total_n=0.0))
+
         gear = GearResult(
             stamp=clk.now(),
             detected=True,
@@ -104,7 +115,9 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
             spacing_m=0.12,
             target_gap_m=0.13,
         )
-        assert wait_for(lambda: tap.leaf() == "touchdown", poke=lambda: dev.publish(K.GEAR, gear))
+        assert wait_for(
+            lambda: tap.leaf() == "touchdown", poke=lambda: (inputs(), dev.publish(K.GEAR, gear))
+        )
         reply = send_command(
             dev, OperatorCommand(stamp=clk.now(), command="close", request_id="r1")
         )
@@ -130,17 +143,26 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
         ev = next(e for e in tap.events if e.target == "locked")
         assert ev.values["load_n"] == pytest.approx(25.0) and ev.trial_id
         assert any(e.kind == "trial" and e.name == "start" for e in tap.events)
-        # a driver gone is an emergency: the clamp opens and the service says why
+        # a driver gone while locked holds the vehicle and raises the alarm, until it is back
+        n_clamps = len(tap.clamps)
         tokens.pop("stereo").undeclare()
-        assert wait_for(lambda: tap.leaf() == "emergency")
-        assert wait_for(lambda: tap.clamps[-1].source == "emergency")
-        assert tap.clamps[-1].action == "open"
-        em = next(e for e in tap.events if e.kind == "emergency")
-        assert "stereo" in em.reason
-        r = send_command(dev, OperatorCommand(stamp=clk.now(), command="reset"))
-        assert r is not None and not r.accepted and "stereo" in r.reason
+        assert wait_for(lambda: any(e.name == "holding" for e in tap.events))
+        holding = next(e for e in tap.events if e.name == "holding")
+        assert holding.kind == "alarm" and holding.values["input"] == "stereo"
+        assert tap.leaf() == "locked" and len(tap.clamps) == n_clamps
         tokens["stereo"] = dev.declare_alive("stereo")
-        assert wait_for(lambda: node.watcher.is_alive("stereo"))
+        assert wait_for(lambda: any(e.name == "hold_cleared" for e in tap.events))
+        # elsewhere a driver gone is an emergency: the clamp opens and the service says why
+        r = send_command(dev, OperatorCommand(stamp=clk.now(), command="estop"))
+        assert r is not None and r.accepted
+        assert wait_for(lambda: bool(tap.clamps) and tap.clamps[-1].source == "emergency")
+        assert tap.clamps[-1].action == "open"
+        tokens.pop("pressure").undeclare()
+        assert wait_for(lambda: not node.watcher.is_alive("pressure"))
+        r = send_command(dev, OperatorCommand(stamp=clk.now(), command="reset"))
+        assert r is not None and not r.accepted and "pressure" in r.reason
+        tokens["pressure"] = dev.declare_alive("pressure")
+        assert wait_for(lambda: node.watcher.is_alive("pressure"))
         r = send_command(dev, OperatorCommand(stamp=clk.now(), command="reset", operator="ana"))
         assert r is not None and r.accepted and r.state == "approach"
         assert wait_for(lambda: any(o.operator == "ana" for o in tap.ops))
@@ -163,6 +185,10 @@ def test_auv_service_servos_over_the_bus(peers: tuple[Bus, Bus]) -> None:
     tap = Tap(dev)
     node = ServiceNode(svc_bus, Settings(dock="test"), clk, profile="auv").start()
     try:
+        nav = NavPose(stamp=clk.now(), position_m=(-0.9, 0.0, 0.0), yaw_rad=0.0)
+        assert wait_for(
+            lambda: node.service.logic.stream_fresh("nav"), poke=lambda: dev.publish(K.NAV, nav)
+        )
         yaw = math.radians(3)
         q = (0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2))
 
@@ -194,3 +220,69 @@ def test_auv_service_servos_over_the_bus(peers: tuple[Bus, Bus]) -> None:
         assert wait_for(lambda: tap.thrusters[-1].surge_mps < 0)
     finally:
         node.close()
+
+
+class Pressure:
+    """A pressure driver stand-in: samples at ~200 Hz on the bus until paused."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.running = threading.Event()
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _loop(self) -> None:
+        while not self.done.is_set():
+            if self.running.is_set():
+                self.bus.publish(
+                    K.PRESSURE, PressureSample(stamp=time.time(), forces_n=(1.0, 1.0, 1.0, 1.0))
+                )
+            time.sleep(0.005)
+
+    def close(self) -> None:
+        self.done.set()
+        self.thread.join(timeout=2.0)
+
+
+def test_a_stream_that_stops_is_reported_stale_then_fresh_on_the_event_key(
+    peers: tuple[Bus, Bus],
+) -> None:
+    """The event contract: JSON on ``cormorant/{dock}/event`` with the word ``stale`` and the
+    stream's name (``name`` sensor_stale / sensor_fresh, ``values.stream``), on wall time."""
+    svc_bus, dev = peers
+    raw: list[dict[str, Any]] = []
+    lock = threading.Lock()
+
+    def on_event(sample: zenoh.Sample) -> None:
+        text = sample.payload.to_bytes().decode()
+        with lock:
+            raw.append({"text": text, **json.loads(text)})
+
+    sub = dev.session.declare_subscriber(dev.keys.event, on_event)
+    node = ServiceNode(svc_bus, Settings(dock="test"), WallClock(), profile="uaav").start()
+    pressure = Pressure(dev)
+    try:
+
+        def seen(name: str) -> list[dict[str, Any]]:
+            with lock:
+                return [e for e in raw if e["name"] == name and e["values"]["stream"] == "pressure"]
+
+        pressure.running.set()
+        assert wait_for(lambda: node.service.logic.stream_fresh("pressure"), timeout=10.0)
+        assert not seen("sensor_stale")
+        pressure.running.clear()  # the driver stops (a SIGSTOP looks the same from here)
+        assert wait_for(lambda: seen("sensor_stale"), timeout=10.0)
+        stale = seen("sensor_stale")[0]
+        assert "stale" in stale["text"] and "pressure" in stale["text"]
+        assert stale["kind"] == "fault" and stale["values"]["key"] == "sensor/pressure"
+        assert stale["values"]["age_s"] > stale["values"]["deadline_s"]
+        pressure.running.set()
+        assert wait_for(lambda: seen("sensor_fresh"), timeout=10.0)
+        fresh = seen("sensor_fresh")[0]
+        assert fresh["kind"] == "fault" and "pressure" in fresh["text"]
+        assert fresh["stamp"] >= stale["stamp"] and len(seen("sensor_stale")) == 1
+    finally:
+        pressure.close()
+        node.close()
+        sub.undeclare()

@@ -3,7 +3,8 @@
 Marker results are ``marker`` chart events (frame rate); the docking conditions and their 165 ms
 hold are evaluated on each one with :mod:`cormorant.control.docking`. Navigation samples are state
 only. Thruster commands are not chart actions: :meth:`AuvLogic.control_tick` runs the P control of
-eqs 2-5 at the thruster rate in whatever mode the chart has set.
+eqs 2-5 at the thruster rate in whatever mode the chart has set, and drives the vehicle only on
+fresh inputs: the nav pose in mode 30, the marker and the nav pose in mode 32 (else zero thrust).
 """
 
 from __future__ import annotations
@@ -37,7 +38,9 @@ class AuvLogic(ChartLogic):
         "setpoint_at_d_s",
         "launched",
         "note_conditions_broken",
+        "back_off",
     )
+    consumes = {"marker": MarkerResult, "nav": NavPose}
 
     def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
         super().__init__(settings, clock, outputs)
@@ -45,14 +48,15 @@ class AuvLogic(ChartLogic):
         self.watched = list(settings.charts.watched_auv)
         self.mode = 30
         self.marker: MarkerResult | None = None
-        self.marker_t: float | None = None
+        self.marker_t: float | None = None  # arrival of the last marker result, monotonic s
         self.est: RelPose | None = None
         self.check: ConditionCheck | None = None
         self.hold = HoldTimer(self.cfg.hold_s)
         self.held = False
         self.setpoint = make_setpoint(self.cfg)
         self.nav: NavPose | None = None
-        self.backoff_until: float | None = None
+        self.backoff_until: float | None = None  # emergency back-off, monotonic s
+        self.retreat_until: float | None = None  # back-off on a stale input, monotonic s
         self.last_cmd: ThrusterCmd | None = None
         self.dockings = 0
         self.ins_error_before_m: float | None = None
@@ -63,7 +67,7 @@ class AuvLogic(ChartLogic):
 
     # -- inputs ------------------------------------------------------------------------------------
     def on_marker(self, msg: MarkerResult) -> list[str]:
-        self.marker, self.marker_t = msg, self.now()
+        self.marker, self.marker_t = msg, self.mono()
         if msg.fitness >= self.cfg.fitness_threshold and msg.position_m and msg.quaternion_xyzw:
             self.est = marker_rel_pose(msg.position_m, msg.quaternion_xyzw)
             self.check = check_conditions(self.est, self.cfg)
@@ -86,7 +90,7 @@ class AuvLogic(ChartLogic):
     # -- guards ------------------------------------------------------------------------------------
     def marker_recognised(self) -> bool:
         m = self.marker
-        fresh = self.marker_t is not None and self.now() - self.marker_t <= self.cfg.marker_lost_s
+        fresh = self.marker_t is not None and self.mono() - self.marker_t <= self.cfg.marker_lost_s
         ok = bool(m and fresh and m.fitness >= self.cfg.fitness_threshold and self.est)
         self.decide(fitness=round(m.fitness, 3) if m else None)
         return ok
@@ -171,7 +175,16 @@ class AuvLogic(ChartLogic):
         self.reason = "docked: INS error reset to the known dock pose"
 
     def start_launch(self) -> None:
+        self.end_holds("launching")
         self.setpoint.launch(self.now())
+
+    def back_off(self, stream: str) -> None:
+        """Docking, an input went stale: back straight off for ``backoff_s`` (then zero thrust
+        until the inputs are fresh), x_d frozen, as when the docking conditions break."""
+        self.fallbacks += 1
+        self.retreat_until = self.mono() + self.cfg.backoff_s
+        self.setpoint.freeze(self.now())
+        self.reason = f"{stream} stale during the docking: stop and back off"
 
     def operator_release(self) -> None:
         docked = self.outcome == "docked"
@@ -180,7 +193,8 @@ class AuvLogic(ChartLogic):
 
     def actuate_safe(self, why: str) -> None:
         self.mode = 0
-        self.backoff_until = self.now() + self.cfg.backoff_s
+        self.retreat_until = None
+        self.backoff_until = self.mono() + self.cfg.backoff_s
         self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
 
     def begin_trial(self) -> None:
@@ -221,18 +235,26 @@ class AuvLogic(ChartLogic):
 
     def control_tick(self, now: float) -> None:
         """One thruster command (30 Hz): mode 30 on the nav pose, 32 on the marker, 0 stopped."""
+        mono = self.mono()
         if self._reset_at is not None and self.nav is not None and now - self._reset_at >= 0.5:
             self.ins_error_after_m = self._ins_error()
         if self.active("emergency"):
-            if self.backoff_until is not None and now < self.backoff_until:
+            if self.backoff_until is not None and mono < self.backoff_until:
                 # back straight off the dock, then stop (mode 0: thrusters off)
                 self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
             else:
                 self._thrust(Velocity(), 0)
             return
+        if (
+            self.retreat_until is not None
+            and mono < self.retreat_until
+            and self.active("visual_servo")
+        ):
+            self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)  # as the emergency's
+            return
         if self.mode == 30:
-            if self.nav is None:
-                self._thrust(Velocity(), 30)
+            if self.nav is None or not self.stream_fresh("nav"):
+                self._thrust(Velocity(), 30)  # no position to steer on: stop
                 return
             v = nav_control(
                 self.nav.position_m,
@@ -243,9 +265,9 @@ class AuvLogic(ChartLogic):
             )
             self._thrust(v, 30)
             return
-        fresh = self.marker_t is not None and now - self.marker_t <= self.cfg.marker_lost_s
-        if self.est is None or not fresh:
-            self._thrust(Velocity(), 32)
+        fresh = self.marker_t is not None and mono - self.marker_t <= self.cfg.marker_lost_s
+        if self.est is None or not fresh or self.not_fresh():
+            self._thrust(Velocity(), 32)  # stop servoing until every input is fresh
             return
         x_d = self.setpoint.update(now)
         self._thrust(p_control(self.est, x_d, self.cfg), 32)

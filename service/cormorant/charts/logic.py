@@ -13,13 +13,14 @@ from __future__ import annotations
 import itertools
 import logging
 import uuid
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.timers import Timers
 from cormorant.clock import Clock
 from cormorant.config import Settings
-from cormorant.msgs.types import Event
+from cormorant.freshness import Change, FreshnessMonitor, deadlines
+from cormorant.msgs.types import Event, Message
 
 if TYPE_CHECKING:
     from cormorant.charts.runtime import ChartRuntime
@@ -43,7 +44,15 @@ class ChartLogic:
         "start_timer",
         "cancel_timer",
         "operator_release",
+        "inputs_fresh",
+        "stream_fresh",
+        "hold_stale",
+        "hold_stale_inputs",
+        "hold_lost",
     )
+    #: the streams the chart decides on: name -> message type (its key is the type's ``key``);
+    #: each is watched for freshness
+    consumes: ClassVar[dict[str, type[Message]]] = {}
 
     def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
         self.settings = settings
@@ -71,13 +80,28 @@ class ChartLogic:
         self.by_operator = False
         self.trials_done: list[dict[str, Any]] = []
         self._last_refusal: tuple[str, float] | None = None
+        # freshness of the consumed streams, and what the vehicle is held for (input -> why)
+        table = deadlines(settings)
+        fcfg = settings.freshness
+        self.freshness = FreshnessMonitor(
+            {s: table[s].deadline_s for s in self.consumes},
+            clock.monotonic(),
+            grace_s=fcfg.startup_grace_s,
+            stall_s=fcfg.self_stall_s,
+        )
+        self.holds: dict[str, str] = {}
 
     # -- wiring --------------------------------------------------------------------------------
     def context(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.exported}
 
     def now(self) -> float:
+        """Wall time: the stamps of messages and trial marks."""
         return self.clock.now()
+
+    def mono(self) -> float:
+        """Monotonic time: timeouts, ages and deadlines (a wall clock step moves none of them)."""
+        return self.clock.monotonic()
 
     def active(self, state: str) -> bool:
         return self.runtime is not None and state in self.runtime.configuration
@@ -120,7 +144,7 @@ class ChartLogic:
 
     def start_timer(self, name: str, setting: str) -> None:
         """Start the named timeout; its duration is the setting ``setting`` (seconds)."""
-        self.timers.start(name, self.now() + self.duration(setting))
+        self.timers.start(name, self.mono() + self.duration(setting))
 
     def duration(self, setting: str) -> float:
         for section in (self.settings.charts, self.settings.control):
@@ -142,6 +166,7 @@ class ChartLogic:
     def safe_state(self) -> None:
         """Entry of ``emergency``: the profile's safe actuator state, then say why."""
         why = self.emergency_reason or "emergency"
+        self.end_holds("emergency")
         self.actuate_safe(why)
         self.publish_event("emergency", "emergency", why, **self.emergency_values)
         self.end_trial("emergency")
@@ -162,9 +187,66 @@ class ChartLogic:
         self.trial_marks.setdefault("intent", self.now())
         self.reason = "operator command"
 
+    # -- freshness and holding --------------------------------------------------------------------
+    def stream_fresh(self, stream: str) -> bool:
+        """Guard: the stream's last message arrived within its freshness deadline."""
+        return self.freshness.fresh(stream, self.mono())
+
+    def not_fresh(self) -> list[str]:
+        """The consumed streams not heard within their deadlines."""
+        now = self.mono()
+        return [s for s in self.consumes if not self.freshness.fresh(s, now)]
+
+    def inputs_fresh(self) -> bool:
+        """Guard: every stream the chart decides on is fresh (a decision never rests on a stream
+        that has stopped, or that has not been heard yet)."""
+        missing = self.not_fresh()
+        if missing:
+            self.decide(not_fresh=missing)
+        return not missing
+
+    def on_freshness(self, change: Change) -> None:
+        """A stream went stale or came back (before the chart hears of it)."""
+        if not change.stale:
+            self.clear_hold(change.stream, change.reason)
+
+    def hold_vehicle(self, what: str, why: str) -> None:
+        """Keep the vehicle held while ``what`` (an input, a driver) is missing, and raise the
+        alarm once: only an operator's command, or the rules that stand, open the clamp."""
+        self.reason = f"holding: {why}"
+        if what in self.holds:
+            return
+        self.holds[what] = why
+        self.publish_event("alarm", "holding", f"holding the vehicle: {why}", input=what)
+
+    def clear_hold(self, what: str, why: str = "") -> None:
+        """``what`` is back: its alarm clears."""
+        if self.holds.pop(what, None) is not None:
+            self.publish_event("alarm", "hold_cleared", why or f"{what} back", input=what)
+
+    def end_holds(self, why: str) -> None:
+        """The station no longer holds the vehicle (the clamp opens, the vehicle leaves)."""
+        for what in list(self.holds):
+            self.clear_hold(what, f"{what}: {why}")
+
+    def hold_stale(self, stream: str) -> None:
+        """Chart action: a stream went stale while the vehicle is held."""
+        self.hold_vehicle(stream, f"{stream} stale")
+
+    def hold_stale_inputs(self) -> None:
+        """Chart action: hold for every consumed stream that is stale (or never heard)."""
+        for stream in self.not_fresh():
+            self.hold_stale(stream)
+
+    def hold_lost(self) -> None:
+        """Chart action: a watched driver's liveliness token went while the vehicle is held."""
+        for driver in self.lost:
+            self.hold_vehicle(driver, f"driver {driver} lost (liveliness)")
+
     # -- drivers ---------------------------------------------------------------------------------
     def driver_alive(self, driver: str, alive: bool) -> bool:
-        """Record a liveliness change; True when it is a watched driver lost (an emergency)."""
+        """Record a liveliness change; True when it is a watched driver lost (the chart's
+        ``driver_lost``)."""
         was = self.alive.get(driver)
         self.alive[driver] = alive
         if driver not in self.watched:
@@ -172,6 +254,7 @@ class ChartLogic:
         if alive:
             if driver in self.lost:
                 self.lost.remove(driver)
+                self.clear_hold(driver, f"driver {driver} back (liveliness)")
             return False
         if was and driver not in self.lost:
             self.lost.append(driver)

@@ -1,10 +1,11 @@
 """The statechart service on the bus: ``ServiceNode(bus, settings, clock, profile=...)``.
 
-Subscribes to the perception outputs, clamp status and navigation, watches the drivers'
-liveliness, answers operator commands on the ``service/command`` queryable, and publishes state,
-events and actuator commands. All decisions are made by :class:`ChartService`; this class only
-moves messages. A tick thread paced by wall time fires the timeouts and runs the control loop on
-the *given* clock, so a test's virtual clock stays under the test's control.
+Subscribes to what the profile consumes (``ChartLogic.consumes``: perception outputs, pressure,
+clamp status, navigation), watches the drivers' liveliness, answers operator commands on the
+``service/command`` queryable, and publishes state, events and actuator commands. All decisions
+are made by :class:`ChartService`; this class only moves messages. A tick thread paced by wall
+time checks the freshness deadlines, fires the timeouts and runs the control loop on the *given*
+clock, so a test's virtual clock stays under the test's control.
 """
 
 from __future__ import annotations
@@ -25,16 +26,11 @@ from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.types import (
     ClampCmd,
-    ClampStatus,
     CommandReply,
     Event,
-    GearResult,
-    MarkerResult,
-    NavPose,
     NavReset,
     OperatorCommand,
     StateMsg,
-    TactileResult,
     ThrusterCmd,
 )
 
@@ -91,13 +87,8 @@ class ServiceNode:
             return self
         self._started = True
         b, svc = self.bus, self.service
-        subs: list[tuple[str, type[Any]]] = (
-            [(K.GEAR, GearResult), (K.TACTILE, TactileResult), (K.CLAMP_STATUS, ClampStatus)]
-            if self.profile == "uaav"
-            else [(K.MARKER, MarkerResult), (K.NAV, NavPose)]
-        )
-        for suffix, msg_type in subs:
-            self._handles.append(b.subscribe(suffix, msg_type, svc.handle))
+        for msg_type in svc.logic.consumes.values():
+            self._handles.append(b.subscribe(msg_type.key, msg_type, svc.handle))
         self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
         self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
         self._handles.append(b.declare_alive("service"))

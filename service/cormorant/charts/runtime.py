@@ -99,7 +99,7 @@ class ChartRuntime:
 
     def tick(self) -> list[StepOutcome]:
         """Fire the timeouts whose time has come."""
-        return [self.send(n) for n in self.logic.timers.due(self.clock.now())]
+        return [self.send(n) for n in self.logic.timers.due(self.clock.monotonic())]
 
     def _run(self, name: str | None) -> StepOutcome:
         out = StepOutcome(event=name or "")

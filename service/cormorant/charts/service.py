@@ -3,6 +3,10 @@
 :class:`ChartService` is what ``ServiceNode`` runs on the bus and what the in-process scenario
 runner drives on a virtual clock, so both exercise exactly the same code. It is thread-safe (one
 lock): bus callbacks, the tick thread and operator queries may call it concurrently.
+
+Every message of a stream the profile consumes is noted on arrival (monotonic clock); each tick
+checks the freshness deadlines, and a stream silent past its deadline becomes a ``sensor_stale``
+event (published, and sent to the chart with the stream's name), its return a ``sensor_fresh``.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from cormorant.charts.runtime import ChartRuntime, StepOutcome
 from cormorant.charts.uaav import UaavLogic
 from cormorant.clock import Clock
 from cormorant.config import Settings
+from cormorant.freshness import Change
 from cormorant.msgs.types import (
     ClampStatus,
     CommandReply,
@@ -57,6 +62,7 @@ class ChartService:
         self._lock = threading.RLock()
         self.logic = make_logic(profile, settings, clock, outputs)
         self.logic.scenario = scenario
+        self._stream_of = {t: name for name, t in self.logic.consumes.items()}
         with self._lock:
             self.runtime = ChartRuntime(self.logic, clock, charts_dir or settings.charts.charts_dir)
         self._last_state_t = float("-inf")
@@ -67,10 +73,18 @@ class ChartService:
 
     # -- inputs ------------------------------------------------------------------------------------
     def handle(self, msg: Message) -> list[StepOutcome]:
-        """One bus message: update the logic's view, send the chart events it implies."""
+        """One bus message: note its arrival, update the logic's view, send the chart events it
+        implies."""
         with self._lock:
             names: list[str] = []
             lg = self.logic
+            outs: list[StepOutcome] = []
+            stream = self._stream_of.get(type(msg))
+            if stream is not None:
+                back = lg.freshness.note(stream, self.clock.monotonic())
+                step = None if back is None else self._freshness(back)
+                if step is not None:
+                    outs.append(step)
             if isinstance(msg, GearResult) and isinstance(lg, UaavLogic):
                 names = lg.on_gear(msg)
             elif isinstance(msg, TactileResult) and isinstance(lg, UaavLogic):
@@ -81,7 +95,9 @@ class ChartService:
                 names = lg.on_marker(msg)
             elif isinstance(msg, NavPose) and isinstance(lg, AuvLogic):
                 names = lg.on_nav(msg)
-            outs = [self._send(n) for n in names]
+            else:  # only its arrival counts (the 200 Hz pressure samples): the tick thread checks
+                return outs
+            outs += [self._send(n) for n in names]
             self.tick()
             return outs
 
@@ -90,11 +106,32 @@ class ChartService:
         with self._lock:
             return self._send(name)
 
-    def _send(self, name: str) -> StepOutcome:
+    def _send(self, name: str, **data: object) -> StepOutcome:
         self.events_sent += 1
-        out = self.runtime.send(name)
+        out = self.runtime.send(name, **data)
         self.publish_state()
         return out
+
+    def _freshness(self, change: Change) -> StepOutcome | None:
+        """A stream went stale or came back: say so on the event key, then tell the chart.
+
+        A stream never heard (stale after the start-up grace, and its first message) is
+        reported but is no chart event: every state that reacts to staleness is entered only
+        with all its inputs fresh, so none can depend on a stream never heard."""
+        lg = self.logic
+        lg.publish_event(
+            "fault",
+            change.name,
+            change.reason,
+            stream=change.stream,
+            key=lg.consumes[change.stream].key,
+            age_s=None if change.age_s is None else round(change.age_s, 3),
+            deadline_s=change.deadline_s,
+        )
+        lg.on_freshness(change)
+        if change.age_s is None:
+            return None
+        return self._send(change.name, stream=change.stream)
 
     def driver_alive(self, driver: str, alive: bool) -> StepOutcome | None:
         with self._lock:
@@ -145,10 +182,13 @@ class ChartService:
 
     # -- time --------------------------------------------------------------------------------------
     def tick(self) -> None:
-        """Fire due timeouts, run the control loop at its rate, republish the state at 1 Hz."""
+        """Check the freshness deadlines, fire due timeouts, run the control loop at its rate,
+        republish the state at 1 Hz."""
         with self._lock:
-            now = self.clock.now()
-            for name in self.logic.timers.due(now):
+            now, mono = self.clock.now(), self.clock.monotonic()
+            for change in self.logic.freshness.check(mono):
+                self._freshness(change)
+            for name in self.logic.timers.due(mono):
                 self._send(name)
             period = 1.0 / self.settings.control.thruster_rate_hz
             if self.profile == "auv" and now >= self._next_control:
@@ -185,6 +225,8 @@ class ChartService:
                 "trial_id": self.logic.trial_id,
                 "trials": list(self.logic.trials_done),
                 "timers": self.logic.timers.pending(),
+                "freshness": self.logic.freshness.snapshot(self.clock.monotonic()),
+                "holding": dict(self.logic.holds),
             }
 
 

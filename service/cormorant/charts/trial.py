@@ -50,6 +50,8 @@ class TrialSummary:
     transitions: list[dict[str, Any]] = field(default_factory=list)
     refusals: list[dict[str, Any]] = field(default_factory=list)
     emergencies: list[dict[str, Any]] = field(default_factory=list)
+    #: stale / fresh streams (kind fault) and the vehicle held for them (kind alarm)
+    alarms: list[dict[str, Any]] = field(default_factory=list)
     clamp_time_s: float | None = None
     release_time_s: float | None = None
     docking_time_s: float | None = None
@@ -215,6 +217,10 @@ class TrialRunner:
             self.summary.refusals.append({"t": t, "reason": ev.reason, "values": ev.values})
         elif ev.kind == "emergency":
             self.summary.emergencies.append({"t": t, "reason": ev.reason})
+        elif ev.kind in ("fault", "alarm"):
+            self.summary.alarms.append(
+                {"t": t, "kind": ev.kind, "name": ev.name, "reason": ev.reason, "values": ev.values}
+            )
         elif ev.kind == "info" and ev.name == "chart_error":
             self.summary.errors.append(ev.reason)
         elif ev.kind == "trial" and ev.name == "end":
@@ -301,6 +307,7 @@ class TrialRunner:
         samples = self.pressure_dev.read()
         if "pressure" in self.dead or not samples:
             return
+        self.svc.handle(samples[-1])  # the service notes the stream's arrival (freshness)
         t = np.array([p.stamp for p in samples])
         f = np.array([p.forces_n for p in samples])
         events = self.tactile.feed(t, f)

@@ -4,6 +4,9 @@ Bus messages become chart events here, filtered: every *detected* gear result is
 (frame rate), tactile results contribute only their detector events (``contact``, ``settled``,
 ``release_intent``, ``detached``, ``static_load``; the 200 Hz samples are state, not events), and
 clamp status becomes ``clamp_reached`` / ``clamp_load`` / ``clamp_opened`` / ``clamp_fault`` edges.
+
+No result is not a negative result: "no gear seen" (T_v while locked) counts only gear results
+that arrive without a gear, never a silence of the gear stream (a dead or late gear process).
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ from cormorant.charts.outputs import Outputs
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.control.clamp import closure_target_m, feasibility
-from cormorant.msgs.types import ClampCmd, ClampStatus, GearResult, TactileResult
+from cormorant.freshness import Change
+from cormorant.msgs.types import ClampCmd, ClampStatus, GearResult, PressureSample, TactileResult
 
 _REACH_TOL_M = 0.003
 _OPEN_TOL_M = 0.005
@@ -43,13 +47,26 @@ class UaavLogic(ChartLogic):
         "open_fast",
         "note_detached",
         "detached_seen",
+        "vision_negative",
+        "hold_vision",
+        "hold_fault",
+        "hold_closing",
     )
+    consumes = {
+        "pressure": PressureSample,
+        "tactile": TactileResult,
+        "clamp": ClampStatus,
+        "gear": GearResult,
+    }
 
     def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
         super().__init__(settings, clock, outputs)
         self.watched = list(settings.charts.watched_uaav)
         self.gear: GearResult | None = None
-        self.gear_t: float | None = None
+        self.gear_t: float | None = None  # arrival of the last detected gear, monotonic s
+        # since when gear results have kept arriving without a gear (monotonic s); None after
+        # a silence of the gear stream, which is no evidence either way
+        self.no_gear_since: float | None = None
         self.tactile: TactileResult | None = None
         self.contact_t: float | None = None
         self.clamp_status: ClampStatus | None = None
@@ -67,10 +84,20 @@ class UaavLogic(ChartLogic):
 
     # -- inputs: messages to filtered chart events ------------------------------------------------
     def on_gear(self, msg: GearResult) -> list[str]:
+        now = self.mono()
         if not msg.detected:
+            if self.no_gear_since is None:
+                self.no_gear_since = now
             return []
-        self.gear, self.gear_t = msg, self.now()
+        self.gear, self.gear_t = msg, now
+        self.no_gear_since = now  # a run without the gear starts after this frame
+        self.clear_hold("vision", "gear seen again")
         return ["gear"]
+
+    def on_freshness(self, change: Change) -> None:
+        super().on_freshness(change)
+        if change.stream == "gear" and change.stale:
+            self.no_gear_since = None
 
     def on_tactile(self, msg: TactileResult) -> list[str]:
         self.tactile = msg
@@ -91,6 +118,8 @@ class UaavLogic(ChartLogic):
             self.decide(fault=st.fault, load_n=st.load_n, gap_m=st.gap_m)
             events.append("clamp_fault")
         elif not st.fault:
+            if self._fault is not None:
+                self.clear_hold("clamp_fault", "clamp fault cleared")
             self._fault = None
         closing = self.phase in ("fast", "slow")
         if closing and st.moving:
@@ -118,7 +147,7 @@ class UaavLogic(ChartLogic):
         return (
             self.gear is not None
             and self.gear_t is not None
-            and self.now() - self.gear_t <= self.settings.charts.vision_confirm_age_s
+            and self.mono() - self.gear_t <= self.settings.charts.vision_confirm_age_s
         )
 
     def gear_in_touchdown_zone(self) -> bool:
@@ -160,15 +189,22 @@ class UaavLogic(ChartLogic):
         return self.gear_in_touchdown_zone() and self.clamp_feasible()
 
     def tactile_confirms(self) -> bool:
+        """A contact not yet followed by a detachment, and a load now: the tactile state is of
+        a result within its freshness deadline, not the last word of a stopped detector."""
         t = self.tactile
-        ok = self.contact_t is not None and t is not None and t.state != "empty"
+        ok = (
+            self.contact_t is not None
+            and t is not None
+            and t.state != "empty"
+            and self.stream_fresh("tactile")
+        )
         self.decide(tactile_contact=ok, total_n=round(t.total_n, 2) if t else None)
         return ok
 
     def vision_and_tactile_confirm(self) -> bool:
         v = self.vision_confirms()
         t = self.tactile_confirms()
-        if v and t:
+        if v and t and not self.not_fresh():
             self.confirmed = True
         return v and t
 
@@ -178,7 +214,21 @@ class UaavLogic(ChartLogic):
             missing.append("vision (gear feasible in the touchdown zone)")
         if not self.tactile_confirms():
             missing.append("tactile contact")
+        stale = self.not_fresh()
+        if stale:
+            missing.append(f"fresh inputs ({', '.join(stale)} not fresh)")
         return "cannot close without " + " and ".join(missing)
+
+    def vision_negative(self) -> bool:
+        """T_v of processed frames without the gear: results kept arriving (no silence of the
+        gear stream longer than its deadline) and none saw the gear. A gear stream that went
+        silent is not a negative: a dead gear process or a slow station holds the vehicle."""
+        since = self.no_gear_since
+        t_v = self.settings.charts.vision_lost_s
+        fresh = self.stream_fresh("gear")
+        span = None if since is None else self.mono() - since
+        self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
+        return fresh and span is not None and span >= t_v - 1e-9
 
     def in_fast_phase(self) -> bool:
         return self.phase == "fast"
@@ -294,6 +344,33 @@ class UaavLogic(ChartLogic):
         self.outcome = "locked"
         self.decide(baseline_n=self.baseline_n, target_gap_m=self.target_gap_m)
 
+    def hold_vision(self) -> None:
+        """Locked, T_v without a detected gear but not of processed frames: hold, say why, and
+        look again when the frames arriving now would make T_v."""
+        now = self.mono()
+        t_v = self.settings.charts.vision_lost_s
+        since = self.no_gear_since
+        age = self.freshness.age("gear", now)
+        if since is None:
+            heard = "no gear results" if age is None else f"no gear result for {age:.1f} s"
+            why = f"vision: {heard} (a silence is not a negative result)"
+        else:
+            why = f"vision: gear results without the gear for only {now - since:.1f} s"
+        self.hold_vehicle("vision", why)
+        due = since + t_v if since is not None and since + t_v > now else now + t_v
+        self.timers.start("vision_timeout", due)
+
+    def hold_fault(self) -> None:
+        """Locked: the clamp reports a fault; the jaws stay as they are."""
+        self.hold_vehicle("clamp_fault", f"clamp fault {self._fault or '?'}")
+
+    def hold_closing(self) -> None:
+        """Clamping, its timeout passed with the clamp status stale: the last close command
+        stands (the driver runs it to its target or load limit); the jaws are not opened on
+        a status nobody hears. Looked at again after another clamp timeout."""
+        self.hold_vehicle("clamp", "clamp status stale while closing: the last command stands")
+        self.start_timer("clamp_timeout", "clamp_timeout_s")
+
     def note_release_intent(self) -> None:
         self.mark("intent")
         self.outcome = "released"
@@ -301,6 +378,7 @@ class UaavLogic(ChartLogic):
 
     def open_fast(self) -> None:
         self.confirmed = False
+        self.end_holds("released, the clamp opens")
         self.phase = "opening"
         src = "operator" if self.by_operator else "service"
         self._send(

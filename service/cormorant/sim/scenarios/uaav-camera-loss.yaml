@@ -1,7 +1,9 @@
-# The nominal landing, but the stereo camera stops mid-trial (the runner applies the fault).
+# The nominal landing, but the stereo camera stops mid-trial (the runner applies the fault), once
+# the vehicle is locked: the station holds it (a stopped camera is no reason to open the clamp),
+# raises the alarm, and releases it on the vehicle's own release intent.
 name: uaav-camera-loss
 profile: uaav
-description: nominal landing; the stereo camera stops at t = 6 s
+description: nominal landing; the stereo camera stops at t = 6 s, while locked
 duration_s: 45
 uaav:
   offset_x_m: 0.03
@@ -9,4 +11,4 @@ uaav:
   angle_deg: 6
 faults:
   - {t_s: 6.0, device: stereo, kind: stop}
-expect: {outcome: emergency}
+expect: {outcome: released}
