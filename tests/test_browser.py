@@ -90,6 +90,7 @@ class FakeService:
         self.bus = bus
         self.leaf = ["station", "operating", "locked"]
         self.commands: list[str] = []
+        self.pressure_paused = False  # a pressure driver that stops
         self._stop = threading.Event()
         self.q = bus.session.declare_queryable(bus.keys.service_command, self._on_query)
         self._t = threading.Thread(target=self._run, daemon=True)
@@ -159,11 +160,14 @@ class FakeService:
             now = time.time()
             w = 9.0 if self.leaf[-1] != "approach" else 0.0
             wobble = 0.3 * ((i % 40) / 40.0)
-            self.bus.publish(
-                "sensor/pressure",
-                PressureSample(stamp=now, forces_n=(w / 4 + wobble, w / 4, w / 4 - wobble, w / 4)),
-            )
-            if i % 5 == 0:
+            if not self.pressure_paused:
+                self.bus.publish(
+                    "sensor/pressure",
+                    PressureSample(
+                        stamp=now, forces_n=(w / 4 + wobble, w / 4, w / 4 - wobble, w / 4)
+                    ),
+                )
+            if i % 5 == 0 and not self.pressure_paused:
                 self.bus.publish(
                     "perception/tactile",
                     TactileResult(
@@ -250,6 +254,16 @@ def test_page_follows_the_bus_and_commands_through_it(
         events = b.eval("document.getElementById('events').textContent")
         assert b.eval(DETACHED) and "operator release" in events
         assert svc.commands[-1] == "release"
+        # the staleness marks read the charts' freshness deadlines, served with the page's meta
+        assert b.eval("staleAfter('pressure')") == node.settings.freshness.floor_s
+        assert b.eval("staleAfter('state')") == node.settings.dashboard.stale_s
+        svc.pressure_paused = True
+        mark = "document.querySelector('.mark[data-stream=pressure]')"
+        assert b.wait_for(f"{mark}.classList.contains('stale')", 10), b.eval(f"{mark}.className")
+        assert "stale" in b.eval(f"{mark}.textContent")
+        assert "live" in b.eval("document.querySelector('.mark[data-stream=state]').className")
+        svc.pressure_paused = False
+        assert b.wait_for(f"{mark}.classList.contains('live')", 10)
         shot = b.screenshot(
             tmp_path / f"dashboard-fake-service-{'closed' if closed else 'open'}.png"
         )

@@ -23,6 +23,8 @@ from cormorant.bus.session import Bus
 from cormorant.clock import WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.dashboard import DashboardNode
+from cormorant.dashboard.hub import stale_after_s
+from cormorant.freshness import deadlines
 from cormorant.msgs.types import CommandReply, OperatorCommand, PressureSample, StateMsg
 from cormorant.record.index import TrialIndex
 from mcap.reader import make_reader
@@ -294,6 +296,18 @@ def test_state_and_health_come_from_the_bus(door: dict[str, Any]) -> None:
             )
         )
         assert h and h["bus"]["rejections"][peer.keys.pressure]["count"] >= 1
+        # the pressure stops: its mark goes stale after the charts' freshness deadline, not
+        # after the dashboard's own 2 s
+        stop.set()
+        t.join()
+        stale_after = c.get("/api/meta", headers=VIEWER).json()["stale_after_s"]
+        h = wait_for(
+            lambda: (lambda j: j if j["streams"]["pressure"]["status"] == "stale" else None)(
+                c.get("/api/health", headers=VIEWER).json()
+            )
+        )
+        assert h is not None and h["streams"]["pressure"]["age_s"] >= stale_after["pressure"]
+        assert h["streams"]["pressure"]["stale_after_s"] == stale_after["pressure"]
     finally:
         stop.set()
         t.join()
@@ -305,6 +319,16 @@ def test_state_and_health_come_from_the_bus(door: dict[str, Any]) -> None:
         )
     )
     assert h is not None
+
+
+def test_the_marks_read_the_freshness_deadlines_of_the_charts() -> None:
+    s = Settings(freshness={"deadline_s": {"gear": 1.5}})
+    marks = stale_after_s(s)
+    table = deadlines(s)
+    for stream in ("pressure", "tactile", "gear", "marker", "clamp", "nav"):
+        assert marks[stream] == table[stream].deadline_s
+    assert marks["gear"] == 1.5 and marks["image"] == table["stereo"].deadline_s
+    assert marks["state"] == s.dashboard.stale_s  # no rate-derived deadline: the door's own
 
 
 def test_tokens_never_reach_the_logs(

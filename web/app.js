@@ -300,7 +300,8 @@ const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a
 const add = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
 const mul = (a, s) => [a[0] * s, a[1] * s, a[2] * s];
 function norm(a) { const n = Math.hypot(a[0], a[1], a[2]); return n > 1e-9 ? mul(a, 1 / n) : null; }
-function fresh(name) { const t = S.lastRx[name]; return t && performance.now() - t < S.staleMs; }
+function staleAfter(name) { return (S.meta.stale_after_s || {})[name] ?? S.staleS; }  // seconds
+function fresh(name) { const t = S.lastRx[name]; return t && performance.now() - t < 1000 * staleAfter(name); }
 
 // ---------------------------------------------------------------- traces
 function axes(g, W, H, ymin, ymax, label) {
@@ -420,9 +421,9 @@ function marks() {
     const t = S.lastRx[m.dataset.stream];
     let st = "never", txt = m.dataset.stream + ": no data";
     if (t) {
-      const age = (now - t) / 1000;
-      st = age >= S.offlineS ? "offline" : age >= S.staleS ? "stale" : "live";
-      txt = m.dataset.stream + (st === "live" ? "" : ` ${st} ${age.toFixed(0)} s`);
+      const age = (now - t) / 1000, stale = staleAfter(m.dataset.stream);
+      st = age >= Math.max(S.offlineS, stale) ? "offline" : age >= stale ? "stale" : "live";
+      txt = m.dataset.stream + (st === "live" ? "" : ` ${st} ${age.toFixed(age < 10 ? 1 : 0)} s`);
     }
     m.className = "mark " + st; m.textContent = txt;
   });
@@ -530,7 +531,7 @@ async function loadMeta() {
   } else if (!S.meta) {
     S.meta = { stale_s: 2, offline_s: 5, control: false };
   }
-  S.staleS = S.meta.stale_s; S.offlineS = S.meta.offline_s; S.staleMs = S.staleS * 1000;
+  S.staleS = S.meta.stale_s; S.offlineS = S.meta.offline_s;
 }
 
 async function main() {

@@ -38,7 +38,7 @@ from cormorant.dashboard.auth import (
     operator_name,
 )
 from cormorant.dashboard.commands import send_command
-from cormorant.dashboard.hub import Hub
+from cormorant.dashboard.hub import Hub, stale_after_s
 from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.scene import camera_model
 from cormorant.dashboard.trial_log import trial_log_response
@@ -120,6 +120,11 @@ def create_app(
     sessions = Sessions(door_clock)
     alive = AliveWatcher(bus, clock=door_clock)
     camera = camera_model(settings)
+    stale_after = stale_after_s(settings)
+
+    def status_of(name: str, age: float | None) -> str:
+        stale = stale_after.get(name, cfg.stale_s)
+        return stream_status(age, stale, max(cfg.offline_s, stale))
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
@@ -189,7 +194,8 @@ def create_app(
         return {
             n: {
                 "age_s": None if a is None else round(a, 3),
-                "status": stream_status(a, cfg.stale_s, cfg.offline_s),
+                "status": status_of(n, a),
+                "stale_after_s": stale_after.get(n, cfg.stale_s),
                 "count": counts[n],
             }
             for n, a in ages.items()
@@ -270,7 +276,7 @@ def create_app(
         return {
             "state": None if item is None else item.msg.model_dump(mode="json"),
             "age_s": age,
-            "status": stream_status(age, cfg.stale_s, cfg.offline_s),
+            "status": status_of("state", age),
             "lease": lease_json(),
         }
 
@@ -436,6 +442,7 @@ def create_app(
             "dock": settings.dock,
             "profile": settings.sim.profile,
             "stale_s": cfg.stale_s,
+            "stale_after_s": stale_after,
             "offline_s": cfg.offline_s,
             "control": tokens.control_enabled,
             "viewing_open": tokens.viewing_open,

@@ -26,6 +26,8 @@ import numpy as np
 from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
+from cormorant.config import Settings
+from cormorant.freshness import deadlines
 from cormorant.msgs.stereo import StereoDecodeError, decode_stereo
 from cormorant.msgs.types import (
     ClampStatus,
@@ -49,7 +51,7 @@ log = logging.getLogger("cormorant.dashboard")
 @dataclass
 class Item:
     seq: int
-    t: float  # when the door received it (clock seconds)
+    t: float  # when the door received it (monotonic seconds of its clock)
     json: str
     msg: Any
     keep: bool = False  # never thinned away
@@ -89,6 +91,18 @@ STREAMS: list[tuple[str, str, type[Message] | None, Policy, int, bool]] = [
     ("image", K.STEREO, None, "latest", 2, True),
     ("envelope", "", None, "latest", 4, True),  # derived from gear / marker (.envelope)
 ]
+
+
+def stale_after_s(settings: Settings) -> dict[str, float]:
+    """Seconds of silence after which each stream is marked stale: the freshness deadline the
+    charts use for their inputs (the image is the stereo stream), ``dashboard.stale_s`` for the
+    streams that have none (state, events)."""
+    table = deadlines(settings)
+    out = {}
+    for name, *_ in STREAMS:
+        src = "stereo" if name == "image" else name
+        out[name] = table[src].deadline_s if src in table else settings.dashboard.stale_s
+    return out
 
 
 class Hub:
@@ -132,7 +146,7 @@ class Hub:
 
     def push(self, name: str, js: str, msg: Any, keep: bool = False) -> None:
         """Append one serialised message to a stream (called from bus threads)."""
-        now = self.clock.now()
+        now = self.clock.monotonic()
         with self._lock:
             s = self.streams[name]
             s.seq += 1
@@ -166,7 +180,7 @@ class Hub:
 
     def _on_stereo(self, payload: Any) -> None:
         """Keep the newest pair's payload (bytes or ZBytes); decoded lazily, when asked for."""
-        now = self.clock.now()
+        now = self.clock.monotonic()
         with self._lock:
             s = self.streams["image"]
             s.seq += 1
@@ -199,8 +213,8 @@ class Hub:
             return self.streams[name].seq
 
     def ages(self) -> dict[str, float | None]:
-        """Seconds since each stream's last message (None = never heard)."""
-        now = self.clock.now()
+        """Seconds since each stream's last message (None = never heard), monotonic."""
+        now = self.clock.monotonic()
         with self._lock:
             return {
                 n: (None if s.last_t is None else max(0.0, now - s.last_t))
