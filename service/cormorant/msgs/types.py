@@ -212,11 +212,14 @@ class StateMsg(Message):
 
 
 class Event(Message):
-    """A decision with its reason: every transition and refusal."""
+    """A decision with its reason: every transition and refusal, faults and alarms."""
 
     key: ClassVar[str] = "event"
     rate: ClassVar[str] = "on change"
-    kind: str = Field(description="transition | refusal | emergency | operator | trial | info")
+    kind: str = Field(
+        description="transition | refusal | emergency | operator | trial | info | fault "
+        "(sensor_stale, sensor_fresh) | alarm (holding, hold_cleared)"
+    )
     name: str = Field(description="the chart event or command")
     source: str | None = Field(None, description="state left")
     target: str | None = Field(None, description="state entered")
