@@ -401,11 +401,13 @@ class FreshnessConfig(BaseModel):
     running two CPU-bound processes beside it, the 200 Hz pressure stream has silences of up to
     about 0.2 s that are load, not faults; a 0.5 s floor is 2.5 times that. Above: a stopped
     process must be reported stale well before its Zenoh link lease (0.8 s, from
-    ``bus.liveliness_timeout_s``) runs out and its liveliness token goes; 0.5 s is, and a stopped
-    pressure driver is reported within 0.5 s plus one service tick (`charts.tick_period_s`), a
-    third of the 1.5 s allowed. With the shipped rates every deadline is the floor (five periods
-    of a 10 Hz gear pipeline is also 0.5 s); ``periods`` decides only for slower streams (a 2 Hz
-    gear pipeline gets 2.5 s).
+    ``bus.liveliness_timeout_s``) runs out and its liveliness token goes, and a stopped pressure
+    driver within 1.5 s; with 0.5 s it is reported after 0.5 s and at most one service tick
+    (``charts.tick_period_s``, 10 ms). With the shipped rates every deadline is the floor (five
+    periods of a 10 Hz gear pipeline is also 0.5 s); ``periods`` decides only for slower streams
+    (a 2 Hz gear pipeline gets 2.5 s). A stream never heard is stale only after
+    ``startup_grace_s``; what each state of the charts does about a stale input is in
+    statecharts.md.
     """
 
     floor_s: float = Field(0.5, gt=0, description="no stream's deadline is shorter, seconds")
