@@ -5,7 +5,8 @@ Printed, all measured in the same run (the machine is shared, so only ratios mea
 
 1. chart step cost: ``ChartService.handle`` of a message that implies one chart event (a
    gear result the chart ignores, one that moves it, a marker result with the docking conditions),
-   beside a bare sismic interpreter stepping a one-state chart (the library's own floor);
+   and of a pressure sample (decoded, its arrival noted for freshness, no chart event), beside a
+   bare sismic interpreter stepping a one-state chart (the library's own floor);
 2. latency over the bus, two Zenoh peers in one process on loopback TCP: a ``TactileResult``
    carrying ``contact`` (the gear already confirmed in the touchdown zone) published by one peer
    -> ``ServiceNode`` -> the ``ClampCmd`` close received back by that peer, p50/p99, beside a raw
@@ -26,7 +27,7 @@ import time
 
 import zenoh
 from cormorant.bus import keys as K
-from cormorant.bus.codec import encode
+from cormorant.bus.codec import decode, encode
 from cormorant.bus.session import Bus
 from cormorant.charts.node import ServiceNode, send_command
 from cormorant.charts.outputs import ListOutputs
@@ -99,6 +100,12 @@ def step_cost(n: int) -> None:
         uaav.handle(gone)
 
     moved = _per_call_us(moving, n // 4) / 2
+    raw = encode(PressureSample(stamp=0.0, forces_n=(2.2, 2.3, 2.1, 2.4), seq=1))
+
+    def pressure_sample() -> None:  # what the service's pressure subscription does per sample
+        uaav.handle(decode(raw, PressureSample))
+
+    pressure = _per_call_us(pressure_sample, n)
     auv = ChartService(Settings(), clk, ListOutputs(keep_thrusters=False), "auv")
     mk = MarkerResult(
         stamp=0.0,
@@ -124,12 +131,17 @@ def step_cost(n: int) -> None:
         f"   uaav gear result, no transition          {ignored:8.1f}   ratio {ignored / base:5.1f}"
     )
     print(f"   uaav gear result, one transition         {moved:8.1f}   ratio {moved / base:5.1f}")
+    ratio = pressure / base
+    print(f"   uaav pressure sample (decode, arrival)   {pressure:8.1f}   ratio {ratio:5.1f}")
     print(f"   auv marker result (conditions, hold)     {marker:8.1f}   ratio {marker / base:5.1f}")
     print(
         f"   auv control tick (eqs 2-5, thruster cmd) {control:8.1f}   ratio {control / base:5.1f}"
     )
     load = (30 * ignored + 30 * control) / 1e4
     print(f"   -> 30 gear results + 30 control ticks a second: {load:.2f} % of one core")
+    print(
+        f"   -> 200 pressure samples a second (freshness): {200 * pressure / 1e4:.2f} % of one core"
+    )
 
 
 # -- 2. latency over the bus ---------------------------------------------------------------------
