@@ -143,7 +143,10 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
         ev = next(e for e in tap.events if e.target == "locked")
         assert ev.values["load_n"] == pytest.approx(25.0) and ev.trial_id
         assert any(e.kind == "trial" and e.name == "start" for e in tap.events)
-        # a driver gone while locked holds the vehicle and raises the alarm, until it is back
+        # a driver gone while locked holds the vehicle and raises the alarm, until it is back.
+        # (Each subscriber's callback runs in a thread of its own, so the lock's stop command
+        # may be seen after the state published behind it: wait for it before counting.)
+        assert wait_for(lambda: any(c.action == "stop" for c in tap.clamps))
         n_clamps = len(tap.clamps)
         tokens.pop("stereo").undeclare()
         assert wait_for(lambda: any(e.name == "holding" for e in tap.events))
@@ -276,7 +279,7 @@ def test_a_stream_that_stops_is_reported_stale_then_fresh_on_the_event_key(
         stale = seen("sensor_stale")[0]
         assert "stale" in stale["text"] and "pressure" in stale["text"]
         assert stale["kind"] == "fault" and stale["values"]["key"] == "sensor/pressure"
-        assert stale["values"]["age_s"] > stale["values"]["deadline_s"]
+        assert stale["values"]["age_s"] >= stale["values"]["deadline_s"]  # rounded to ms
         pressure.running.set()
         assert wait_for(lambda: seen("sensor_fresh"), timeout=10.0)
         fresh = seen("sensor_fresh")[0]
