@@ -614,6 +614,20 @@ class DashboardConfig(BaseModel):
         2.0, gt=0, description="a client whose frame is not taken within this is dropped, seconds"
     )
     scene_hz: float = Field(5.0, gt=0, description="3D scene updates per second")
+    tls_certificate: Path | None = Field(
+        None,
+        description="PEM certificate (chain) to serve HTTPS with; None = plain HTTP (behind a "
+        "TLS reverse proxy, or on a network that is yours). With it, the sign-in cookie is Secure",
+    )
+    tls_private_key: Path | None = Field(
+        None, description="PEM private key of tls_certificate (required with it)"
+    )
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> DashboardConfig:
+        if (self.tls_certificate is None) != (self.tls_private_key is None):
+            raise ValueError("dashboard.tls_certificate and dashboard.tls_private_key go together")
+        return self
 
     @model_validator(mode="after")
     def _tokens_from_short_env(self) -> DashboardConfig:

@@ -49,7 +49,9 @@ class DashboardNode:
 
     @property
     def url(self) -> str:
-        return f"http://{self.settings.dashboard.host}:{self.port}"
+        cfg = self.settings.dashboard
+        scheme = "https" if cfg.tls_certificate is not None else "http"
+        return f"{scheme}://{cfg.host}:{self.port}"
 
     def start(self, timeout_s: float = 10.0) -> None:
         cfg = self.settings.dashboard
@@ -88,6 +90,9 @@ class DashboardNode:
             # than the bytes it saves on a LAN; the frames are compact JSON already
             ws_per_message_deflate=False,
             timeout_graceful_shutdown=2,
+            # uvicorn's own TLS (Python's ssl module); None = plain HTTP
+            ssl_certfile=None if cfg.tls_certificate is None else str(cfg.tls_certificate),
+            ssl_keyfile=None if cfg.tls_private_key is None else str(cfg.tls_private_key),
         )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._serve, name="dashboard-http", daemon=True)
