@@ -24,6 +24,7 @@ from cormorant.clock import WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.dashboard import DashboardNode
 from cormorant.dashboard.hub import stale_after_s
+from cormorant.dashboard.trials import TRIAL_ID_PATTERN
 from cormorant.freshness import deadlines
 from cormorant.msgs.types import CommandReply, OperatorCommand, PressureSample, StateMsg
 from cormorant.record.index import TrialIndex
@@ -165,7 +166,7 @@ def test_bad_bodies_are_422_with_the_reason(door: dict[str, Any]) -> None:
     )
     assert r.status_code == 422
     r = c.post("/api/clamp", json={"action": "open", "target_gap_m": 0.1}, headers=op())
-    assert r.status_code == 422 and "only for close" in r.json()["detail"]
+    assert r.status_code == 422 and "target_gap_m" in r.json()["detail"]
     r = c.post("/api/clamp", json={"action": "close", "target_gap_m": 0.12}, headers=op())
     assert r.status_code == 200
     assert door["responder"].received[-1].target_gap_m == pytest.approx(0.12)
@@ -440,3 +441,73 @@ def test_a_damaged_trial_index_is_503_not_500(zport: int, tmp_path: Path) -> Non
     finally:
         node.close()
         bus.close()
+
+
+def test_an_unknown_field_in_a_control_body_is_refused_by_name(door: dict[str, Any]) -> None:
+    """A misspelt target must never be read as a plain close that shuts the jaws fully."""
+    c: httpx.Client = door["client"]
+    before = len(door["responder"].received)
+    r = c.post("/api/clamp", json={"action": "close", "target": "far"}, headers=op())
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"] == "application/problem+json"
+    body = r.json()
+    assert body["type"] == "urn:cormorant:problem:invalid-request"
+    assert "target" in body["detail"] and body["errors"][0]["loc"][-1] == "target"
+    r = c.post("/api/lease", json={"force": True, "forse": True}, headers=op())
+    assert r.status_code == 422 and "forse" in r.json()["detail"]
+    assert len(door["responder"].received) == before  # nothing reached the statechart
+
+
+def test_every_error_is_a_problem_document_and_409s_differ(door: dict[str, Any]) -> None:
+    c: httpx.Client = door["client"]
+    with httpx.Client(base_url=door["node"].url, timeout=5.0) as fresh:  # no cookie
+        unauthenticated = fresh.get("/api/health")
+    answers = {
+        "unauthenticated": unauthenticated,
+        "forbidden": c.post("/api/estop", headers=VIEWER),
+        "chart-refused": c.post("/api/release", headers=op("gina")),
+        "not-found": c.get("/api/trials/t-9999", headers=VIEWER),
+        "invalid-request": c.get("/api/trials/bad$id", headers=VIEWER),
+    }
+    c.post("/api/lease", json={"force": True}, headers=op("gina"))
+    answers["lease-held"] = c.post("/api/clamp", json={"action": "stop"}, headers=op("hal"))
+    c.delete("/api/lease", headers=op("gina"))
+    route_missing = c.get("/api/nothing-here", headers=VIEWER)
+    for name, r in answers.items():
+        assert r.headers["content-type"] == "application/problem+json", (name, r.text)
+        p = r.json()
+        assert p["type"] == f"urn:cormorant:problem:{name}", (name, p)
+        assert p["status"] == r.status_code and p["title"] and p["detail"], p
+    assert answers["unauthenticated"].headers["www-authenticate"] == "Bearer"
+    assert answers["lease-held"].status_code == answers["chart-refused"].status_code == 409
+    assert "gina" in answers["lease-held"].json()["detail"]
+    assert route_missing.status_code == 404 and route_missing.json()["type"] == "about:blank"
+    assert route_missing.json()["title"] == "Not Found"
+
+
+def test_probes_are_open_and_say_nothing_more(door: dict[str, Any]) -> None:
+    c: httpx.Client = door["client"]
+    assert c.get("/healthz").json() == {"status": "up"}
+    r = c.get("/readyz")  # no service token on this bus: not ready, and why
+    assert r.status_code == 503 and r.json()["type"] == "urn:cormorant:problem:not-ready"
+    assert "service" in r.json()["detail"]
+    tok = door["peer"].declare_alive("service")
+    try:
+        r = wait_for(lambda: (lambda x: x if x.status_code == 200 else None)(c.get("/readyz")))
+        assert r is not None and r.json() == {"status": "ready"}
+    finally:
+        tok.undeclare()
+
+
+def test_the_schema_names_the_package_version_and_every_status(door: dict[str, Any]) -> None:
+    from importlib.metadata import version
+
+    schema = door["client"].get("/openapi.json").json()
+    assert schema["info"]["version"] == version("cormorant")
+    clamp = schema["paths"]["/api/clamp"]["post"]["responses"]
+    assert {"200", "401", "403", "409", "422", "503"} <= set(clamp)
+    assert list(clamp["409"]["content"]) == ["application/problem+json"]
+    trial = schema["paths"]["/api/trials/{trial_id}"]["get"]
+    assert trial["parameters"][0]["schema"]["pattern"] == TRIAL_ID_PATTERN
+    assert "HTTPValidationError" not in schema["components"]["schemas"]
+    assert "security" not in schema["paths"]["/healthz"]["get"]

@@ -19,8 +19,8 @@ from cormorant.bus.session import Bus
 from cormorant.clock import VirtualClock, WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.dashboard import DashboardNode
-from cormorant.dashboard.app import stream_status
 from cormorant.dashboard.auth import Lease
+from cormorant.dashboard.context import stream_status
 from cormorant.dashboard.hub import Item
 from cormorant.dashboard.live import thin
 from cormorant.msgs.stereo import StereoPair

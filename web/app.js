@@ -35,6 +35,13 @@ async function api(path, opts = {}) {
   return { ok: r.ok, status: r.status, data };
 }
 
+// Errors come as RFC 9457 problem documents (application/problem+json): `detail` is written for
+// the operator, `title` says the kind when there is no detail, `type` tells kinds apart.
+function problem(r) {
+  const p = r.data || {};
+  return p.detail || p.title || String(r.status);
+}
+
 // ---------------------------------------------------------------- live stream
 function connect() {
   if (S.ws) { try { S.ws.close(); } catch (e) { /* closing anyway */ } }
@@ -441,9 +448,9 @@ async function command(cmd) {
     r = await api("/api/" + cmd, { method: "POST" });
   }
   const out = $("cmdresult");
-  const why = r.data && (r.data.detail || r.data.reason) || "";
+  const why = r.ok ? (r.data && r.data.reason) || "" : problem(r);
   out.textContent = r.ok ? `${cmd}: accepted${why ? " — " + why : ""} (state ${r.data.state})`
-    : `${cmd}: ${r.status} ${typeof why === "string" ? why : JSON.stringify(why)}`;
+    : `${cmd}: ${r.status} ${why}`;
   out.className = r.ok ? "" : "bad";
   return r;
 }
@@ -476,7 +483,7 @@ async function login() {
   sessionStorage.setItem("cormorant.name", S.name);
   if (!S.token) return;
   const r = await api("/api/login", { method: "POST", body: { token: S.token } });
-  if (!r.ok) { $("cmdresult").textContent = "sign in: " + (r.data && r.data.detail); S.token = ""; setRole("viewer"); return; }
+  if (!r.ok) { $("cmdresult").textContent = "sign in: " + problem(r); S.token = ""; setRole("viewer"); return; }
   sessionStorage.setItem("cormorant.token", S.token);
   $("token").value = "";
   await loadMeta();
@@ -544,7 +551,7 @@ async function main() {
   $("refresh").addEventListener("click", loadTrials);
   $("takelease").addEventListener("click", async () => {
     const r = await api("/api/lease", { method: "POST", body: { force: false } });
-    $("cmdresult").textContent = r.ok ? "lease taken" : "lease: " + (r.data && r.data.detail);
+    $("cmdresult").textContent = r.ok ? "lease taken" : "lease: " + problem(r);
   });
   $("showscene").addEventListener("click", () => {
     const w = $("scenewrap");

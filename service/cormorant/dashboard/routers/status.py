@@ -1,0 +1,234 @@
+"""What the station is doing: probes, health, state, configuration, chart, page metadata, image.
+
+``/healthz`` (the process answers) and ``/readyz`` (the bus is open and the statechart service's
+liveliness token is seen) are open, for container and systemd probes, and say nothing beyond
+that; everything else needs a viewer.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, Response
+
+from cormorant.config import redact
+from cormorant.dashboard.context import Door
+from cormorant.dashboard.models import (
+    Chart,
+    ConfigAnswer,
+    DriverInfo,
+    Health,
+    Meta,
+    NodeInfo,
+    Probe,
+    StateAnswer,
+    StreamInfo,
+)
+from cormorant.dashboard.problems import ProblemError, problem_responses
+
+DRIVERS = ("stereo", "pressure", "clamp", "nav", "thrusters")
+NODES = (
+    "service",
+    "dashboard",
+    "recorder",
+    "perception-gear",
+    "perception-marker",
+    "perception-tactile",
+    "sim",
+)
+#: which stream tells whether a driver is talking
+DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "nav": "nav"}
+VIEWER_PROBLEMS = ("unauthenticated",)
+
+
+def streams(door: Door) -> dict[str, StreamInfo]:
+    ages = door.hub.ages()
+    counts = door.hub.counts()
+    return {
+        n: StreamInfo(
+            age_s=None if a is None else round(a, 3),
+            status=door.stream_status(n, a),
+            stale_after_s=door.stale_after.get(n, door.cfg.stale_s),
+            count=counts[n],
+        )
+        for n, a in ages.items()
+    }
+
+
+def live_status(door: Door) -> dict[str, Any]:
+    """The streams and the lease, as the live WebSocket sends them each second."""
+    return {
+        "streams": {n: s.model_dump() for n, s in streams(door).items()},
+        "lease": door.lease_info().model_dump(),
+    }
+
+
+def _driver(tok: dict[str, Any] | None, st: StreamInfo | None) -> DriverInfo:
+    if tok is None:
+        status: Any = "unknown" if st is None or st.status == "never" else st.status
+    elif not tok["alive"]:
+        status = "lost"
+    elif st is not None and st.status in ("stale", "offline"):
+        status = "stale"
+    else:
+        status = "alive"
+    return DriverInfo(
+        status=status,
+        token=None if tok is None else bool(tok["alive"]),
+        since=None if tok is None else tok["since"],
+        stream=st,
+    )
+
+
+def health(door: Door, live_clients: int) -> Health:
+    tokens_alive = door.alive.snapshot()
+    by_stream = streams(door)
+    drivers = {
+        d: _driver(tokens_alive.get(d), by_stream.get(DRIVER_STREAM.get(d, "")))
+        for d in sorted(set(DRIVERS) | {k for k in tokens_alive if k not in NODES})
+    }
+    nodes = {
+        n: NodeInfo(alive=bool(tokens_alive.get(n, {}).get("alive", False)))
+        for n in sorted(set(NODES) | {k for k in tokens_alive if k in NODES})
+    }
+    bus = door.bus
+    try:
+        peers = [str(z) for z in bus.session.info.peers_zid()]
+        routers = [str(z) for z in bus.session.info.routers_zid()]
+        zid = str(bus.session.zid())
+    except Exception:  # a closing session: report it empty rather than fail the page
+        peers, routers, zid = [], [], "?"
+    try:
+        n_trials: int | None = len(door.trials.list())
+    except Exception:
+        n_trials = None
+    drivers_ok = all(v.status == "alive" for v in drivers.values() if v.token is not None)
+    return Health.model_validate(
+        {
+            "dock": door.settings.dock,
+            "ok": drivers_ok and nodes["service"].alive,
+            "drivers": drivers,
+            "nodes": nodes,
+            "bus": {
+                "zid": zid,
+                "peers": peers,
+                "routers": routers,
+                "rejections": bus.rejections.snapshot(),
+            },
+            "recorder": {
+                "alive": nodes["recorder"].alive,
+                "enabled": door.settings.record.enabled,
+                "trials": n_trials,
+            },
+            "streams": by_stream,
+            "lease": door.lease_info(),
+            "control": door.tokens.control_enabled,
+            "live_clients": live_clients,
+        }
+    )
+
+
+def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
+    api = APIRouter(tags=["status"])
+    cfg = door.cfg
+    viewer = Depends(door.viewer)
+
+    @api.get("/healthz", summary="liveness: the dashboard's process answers (open)")
+    def healthz() -> Probe:
+        return Probe(status="up")
+
+    @api.get(
+        "/readyz",
+        summary="readiness: the bus is open and the statechart service is seen (open)",
+        responses=problem_responses("not-ready"),
+    )
+    def readyz() -> Probe:
+        if door.bus.session.is_closed():
+            raise ProblemError("not-ready", "the bus session is closed")
+        if not door.alive.is_alive("service"):
+            raise ProblemError("not-ready", "the statechart service is not reachable on the bus")
+        return Probe(status="ready")
+
+    @api.get(
+        "/api/health",
+        summary="drivers alive or stale, bus, recorder",
+        responses=problem_responses(*VIEWER_PROBLEMS),
+    )
+    def get_health(_: Any = viewer) -> Health:
+        return health(door, live_clients())
+
+    @api.get(
+        "/api/state",
+        summary="the active statechart configuration",
+        responses=problem_responses(*VIEWER_PROBLEMS),
+    )
+    def get_state(_: Any = viewer) -> StateAnswer:
+        item = door.hub.latest("state")
+        age = door.hub.ages()["state"]
+        return StateAnswer(
+            state=None if item is None else item.msg,
+            age_s=age,
+            status=door.stream_status("state", age),
+            lease=door.lease_info(),
+        )
+
+    @api.get(
+        "/api/config",
+        summary="the running configuration (secrets redacted)",
+        responses=problem_responses(*VIEWER_PROBLEMS),
+    )
+    def get_config(_: Any = viewer) -> ConfigAnswer:
+        return redact(door.settings.model_dump(mode="json"))  # type: ignore[no-any-return]
+
+    @api.get(
+        "/api/chart",
+        summary="the statechart of a profile, as JSON",
+        responses=problem_responses(*VIEWER_PROBLEMS, "invalid-request", "chart-unavailable"),
+    )
+    def get_chart(profile: Literal["uaav", "auv"] | None = None, _: Any = viewer) -> Chart:
+        from cormorant.charts import describe
+
+        try:
+            return Chart.model_validate(describe(profile or door.settings.sim.profile))
+        except Exception as exc:  # a chart file that does not load: say so, no 500
+            why = f"cannot describe the statechart: {exc}"
+            raise ProblemError("chart-unavailable", why) from exc
+
+    @api.get(
+        "/api/meta",
+        summary="what the page needs to draw",
+        responses=problem_responses(*VIEWER_PROBLEMS),
+    )
+    def get_meta(_: Any = viewer) -> Meta:
+        return Meta.model_validate(
+            {
+                "dock": door.settings.dock,
+                "profile": door.settings.sim.profile,
+                "stale_s": cfg.stale_s,
+                "stale_after_s": door.stale_after,
+                "offline_s": cfg.offline_s,
+                "control": door.tokens.control_enabled,
+                "viewing_open": door.tokens.viewing_open,
+                "viser": door.viser_port is not None,
+                "clamp_gap_open_m": door.settings.clamp.gap_open_m,
+                "clamp_gap_min_m": door.settings.clamp.gap_min_m,
+                "camera": door.camera,
+            }
+        )
+
+    @api.get(
+        "/api/stream/left.jpg",
+        summary="the newest left camera image as JPEG",
+        response_class=Response,
+        responses={
+            200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}},
+            **problem_responses(*VIEWER_PROBLEMS, "not-found"),
+        },
+    )
+    def left_jpg(_: Any = viewer) -> Response:
+        got = door.hub.jpeg(1.0 / cfg.image_hz)
+        if got is None:
+            raise ProblemError("not-found", "no stereo image received yet")
+        return Response(got[1], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+    return api
