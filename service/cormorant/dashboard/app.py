@@ -13,6 +13,7 @@ import logging
 from collections.abc import AsyncIterator
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
@@ -20,6 +21,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
@@ -163,6 +165,16 @@ def create_app(
     return app
 
 
+def _methods_of(app: FastAPI, scope: Any) -> list[str]:
+    """Every method some route serves at this request's path (the ``Allow`` of a 405)."""
+    methods: set[str] = set()
+    for route in app.router.routes:
+        match, _ = route.matches(scope)
+        if match != Match.NONE:
+            methods |= set(getattr(route, "methods", None) or ())
+    return sorted(methods)
+
+
 def _add_problem_handlers(app: FastAPI) -> None:
     """Every error the app answers, whoever raised it, as a problem document."""
 
@@ -193,8 +205,15 @@ def _add_problem_handlers(app: FastAPI) -> None:
         return problem_response(kind, 422, "; ".join(texts) or "invalid request", errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return problem_response(None, exc.status_code, str(exc.detail), exc.headers)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400:  # FastAPI's "error parsing the body": bytes that are not JSON
+            kind = PROBLEMS["invalid-request"]
+            errors = [{"loc": ["body"], "msg": "the body is not valid JSON"}]
+            return problem_response(kind, 422, "body: the body is not valid JSON", errors=errors)
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # Starlette names the first route's methods only
+            headers["Allow"] = ", ".join(_methods_of(app, request.scope))
+        return problem_response(None, exc.status_code, str(exc.detail), headers or None)
 
     @app.exception_handler(Exception)
     async def _crash(_request: Request, exc: Exception) -> JSONResponse:

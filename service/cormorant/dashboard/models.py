@@ -1,6 +1,6 @@
 """The shapes of the REST API's requests and answers, so the OpenAPI says what each route returns.
 
-Control bodies forbid unknown fields: a misspelt ``target_gap_m`` must be refused (422 naming the
+Request bodies forbid unknown fields: a misspelt ``target_gap_m`` must be refused (422 naming the
 field), never read as a plain close that shuts the jaws fully.
 """
 
@@ -17,7 +17,10 @@ DriverStatus = Literal["alive", "stale", "lost", "unknown", "offline", "never", 
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """A request body: exactly the fields and the JSON types its schema declares (strict: no
+    ``"true"`` for true, no ``1`` for a flag), so what the schema refuses the server refuses."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class ClampMove(_Body):
