@@ -51,6 +51,34 @@ class BusConfig(BaseModel):
         ge=4 * 1024 * 1024,
         description="size of a publisher's shared-memory pool, bytes (a 640x480 pair: 1.8 MB)",
     )
+    tls_root_ca: Path | None = Field(
+        None,
+        description="PEM certificate of the CA that signs the station's certificates: the other "
+        "end of a tls/ link must show one it signed",
+    )
+    tls_certificate: Path | None = Field(
+        None,
+        description="PEM certificate of this process for tls/ links (its common name is who it "
+        "is to the others' access control); None = no TLS",
+    )
+    tls_private_key: Path | None = Field(None, description="PEM private key of tls_certificate")
+    tls_mutual: bool = Field(
+        True,
+        description="mutual TLS: a process listening on tls/ asks the other end for its "
+        "certificate too (needed wherever command_publishers names who may command)",
+    )
+    tls_verify_name: bool = Field(
+        True,
+        description="check that the certificate of the end connected to names the host of the "
+        "endpoint (its subject alternative names)",
+    )
+    command_publishers: list[str] | None = Field(
+        None,
+        description="certificate common names that may publish actuator commands "
+        "(actuator/clamp/cmd, actuator/thrusters/cmd, sensor/nav/reset): Zenoh's access control "
+        "drops them from anyone else at this process's ingress; [] = from no one; None = no "
+        "access control",
+    )
 
 
 class DriversConfig(BaseModel):

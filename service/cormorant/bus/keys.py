@@ -37,6 +37,14 @@ WORLD_ASSET = "sim/world/asset"
 NODES = "nodes"
 ALIVE = "alive"
 
+#: keys that move the station: only the statechart service publishes them (bus.command_publishers)
+COMMAND_KEYS = (CLAMP_CMD, THRUSTERS_CMD, NAV_RESET)
+
+
+def every_dock(suffix: str) -> str:
+    """The key expression of ``suffix`` under any dock (``cormorant/*/suffix``)."""
+    return f"{ROOT}/*/{suffix}"
+
 
 @dataclass(frozen=True)
 class Keys:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import threading
 from collections.abc import Callable
@@ -16,6 +17,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
+from cormorant.bus import access
 from cormorant.bus.codec import CodecError, Rejections, decode, encode
 from cormorant.bus.keys import Keys
 from cormorant.config import BusConfig
@@ -72,11 +74,25 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
     if cfg.mode == "client":
         conf.insert_json5("connect/timeout_ms", "3000")
+    tls = access.tls(cfg)
+    if tls is not None:
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
+    acl = access.access_control(cfg)
+    if acl is not None:
+        conf.insert_json5("access_control", json.dumps(acl))
     return conf
+
+
+def zenoh_log_from_env() -> None:
+    """With ``RUST_LOG`` set, Zenoh's own log goes to stdout at that filter (for example
+    ``zenoh::net::routing::interceptor::access_control=trace``: every access decision)."""
+    if os.environ.get("RUST_LOG"):
+        zenoh.try_init_log_from_env()
 
 
 def open_session(cfg: BusConfig) -> zenoh.Session:
     """Open a Zenoh session or raise :class:`BusError` with a one-line reason."""
+    zenoh_log_from_env()
     try:
         return zenoh.open(zenoh_config(cfg))
     except Exception as exc:  # zenoh raises ZError with a multi-line text
@@ -104,6 +120,11 @@ class Bus:
         self._own_session = session is None
         self.session = session if session is not None else open_session(self.cfg)
         self.rejections = Rejections()
+        self.audit = (
+            access.LinkAudit(self.session, self.cfg)
+            if self.cfg.command_publishers is not None
+            else None
+        )
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
         self._lock = threading.Lock()
@@ -181,6 +202,9 @@ class Bus:
     def subscribe_key(self, key_expr: str, msg_type: type[M], callback: Callable[[M], None]) -> Any:
         def handler(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
+            if "*" in key:  # a put on a wildcard reaches past the access control (bus.access)
+                self.rejections.reject(key, "a sample on a wildcard key expression")
+                return
             try:
                 msg = decode(sample.payload.to_bytes(), msg_type)
             except CodecError as exc:
@@ -290,6 +314,8 @@ class Bus:
                 h.undeclare()
             except Exception:
                 pass
+        if self.audit is not None:
+            self.audit.close()
         if self._own_session:
             try:
                 self.session.close()

@@ -41,7 +41,9 @@ def register(app: typer.Typer) -> None:
         """Run a Zenoh router that relays the bus between stations, docks and shore."""
         import zenoh
 
+        from cormorant.bus.access import LinkAudit
         from cormorant.bus.session import zenoh_config as make_config
+        from cormorant.bus.session import zenoh_log_from_env
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
         from cormorant.supervisor.process import die_with_parent
@@ -69,10 +71,16 @@ def register(app: typer.Typer) -> None:
             )
             conf = make_config(cfg)
             where = ", ".join(cfg.listen)
+        zenoh_log_from_env()
         try:
             session = zenoh.open(conf)
         except Exception as exc:
             fail(f"cannot start the router on {where}: {_first_line(exc)}")
+        audit = (
+            LinkAudit(session, settings.bus)
+            if settings.bus.command_publishers is not None
+            else None
+        )
         done = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: done.set())
         locators = [str(x) for x in _locators(session)]
@@ -83,6 +91,8 @@ def register(app: typer.Typer) -> None:
             done.wait(duration if duration > 0 else None)
         except KeyboardInterrupt:
             pass
+        if audit is not None:
+            audit.close()
         session.close()
 
 
