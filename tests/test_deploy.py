@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from .conftest import free_port
+from .conftest import free_port, make_pki
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = str(Path(sys.executable).with_name("cormorant"))
@@ -138,15 +138,22 @@ class _Procs:
                 p.wait(5)
 
 
-def _station_bus_env(endpoint: str) -> dict[str, str]:
-    """The bus settings of deploy/station.yaml, its router moved to ``endpoint``."""
+def _station_bus_env(endpoint: str, pki: Path) -> dict[str, str]:
+    """The bus settings of deploy/station.yaml, its router moved to ``endpoint`` and its
+    certificates made in ``pki`` (one for every process here: CN cormorant-service)."""
     import yaml
 
     bus = yaml.safe_load((ROOT / "deploy" / "station.yaml").read_text())["bus"]
+    pki.mkdir(exist_ok=True)
+    make_pki(pki, "station-ca", ["cormorant-service"])
     return env_of(
         CORMORANT_BUS__MODE=bus["mode"],
         CORMORANT_BUS__LISTEN=json.dumps(bus["listen"]),
         CORMORANT_BUS__CONNECT=json.dumps([endpoint]),
+        CORMORANT_BUS__COMMAND_PUBLISHERS=json.dumps(bus["command_publishers"]),
+        CORMORANT_BUS__TLS_ROOT_CA=str(pki / "station-ca.pem"),
+        CORMORANT_BUS__TLS_CERTIFICATE=str(pki / "cormorant-service.pem"),
+        CORMORANT_BUS__TLS_PRIVATE_KEY=str(pki / "cormorant-service.key"),
     )
 
 
@@ -166,7 +173,7 @@ def test_station_processes_outlive_their_router(tmp_path: Path) -> None:
     Restart=always) is found again by the same processes. Ordering, not hard dependencies."""
     rport, dport = free_port(), free_port()
     endpoint = f"tcp/127.0.0.1:{rport}"
-    station = _station_bus_env(endpoint)
+    station = _station_bus_env(endpoint, tmp_path / "pki")
     ps = _Procs(tmp_path)
     try:
         ps.start("dashboard", ["dashboard", "--port", str(dport)], station)

@@ -158,6 +158,10 @@ def test_station_units_restart_and_order_after_the_router() -> None:
         assert exec_args[1] in commands, (u.name, exec_args[1])
         if u.name != "cormorant-router.service":
             assert "cormorant-router.service" in " ".join(unit["Unit"]["After"]), u.name
+            # each process shows its own certificate on the station's TLS links
+            env = " ".join(svc.get("Environment", []))
+            assert "CORMORANT_BUS__TLS_CERTIFICATE=" in env, u.name
+            assert "CORMORANT_BUS__TLS_PRIVATE_KEY=" in env, u.name
         base = u.name.replace("@.service", "@")
         if u.name == "cormorant-sim.service":  # a bench station's world, not a station's unit
             continue
@@ -176,3 +180,27 @@ def test_deploy_configs_are_valid_settings() -> None:
                 fields = type(getattr(s, section)).model_fields
                 assert set(values) <= set(fields), (name, section, set(values) - set(fields))
         assert s.bus.connect and not s.bus.multicast_scouting
+
+
+def test_deploy_router_config_has_the_access_control_our_settings_build() -> None:
+    """deploy/zenoh-router.json5 writes out the rules `bus.command_publishers` builds; the two
+    must not drift apart (both read by Zenoh, compared as Zenoh understood them)."""
+    import zenoh
+    from cormorant.bus.access import access_control
+
+    cfg = BusConfig(
+        tls_root_ca=Path("ca.pem"),
+        tls_certificate=Path("c.pem"),
+        tls_private_key=Path("c.key"),
+        command_publishers=["cormorant-service"],
+    )
+    built = zenoh.Config()
+    built.insert_json5("access_control", json.dumps(access_control(cfg)))
+    deployed = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh-router.json5"))
+    assert json.loads(deployed.get_json("access_control")) == json.loads(
+        built.get_json("access_control")
+    )
+    tls = json.loads(deployed.get_json("transport/link/tls"))
+    assert tls["enable_mtls"] is True
+    endpoints = json.loads(deployed.get_json("listen/endpoints"))
+    assert all(e.startswith(("tls/", "tcp/127.0.0.1:")) for e in endpoints), endpoints
