@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import ssl
 import threading
 import time
 from collections.abc import Iterator
@@ -31,7 +32,7 @@ from cormorant.record.index import TrialIndex
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from tests.conftest import connect_config, free_port, listen_config
+from tests.conftest import connect_config, free_port, listen_config, make_pki
 
 OP = "op-secret-3141"
 VIEW = "view-secret-2718"
@@ -511,3 +512,40 @@ def test_the_schema_names_the_package_version_and_every_status(door: dict[str, A
     assert trial["parameters"][0]["schema"]["pattern"] == TRIAL_ID_PATTERN
     assert "HTTPValidationError" not in schema["components"]["schemas"]
     assert "security" not in schema["paths"]["/healthz"]["get"]
+
+
+def test_https_with_a_certificate_and_the_cookie_is_then_secure(zport: int, tmp_path: Path) -> None:
+    make_pki(tmp_path, "test-ca", ["dashboard"])
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(
+            port=free_port(),
+            operator_token=OP,
+            viser_enabled=False,
+            tls_certificate=tmp_path / "dashboard.pem",
+            tls_private_key=tmp_path / "dashboard.key",
+        ),
+        record=RecordConfig(directory=tmp_path),
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    node = DashboardNode(bus, settings, WallClock())
+    node.start()
+    try:
+        assert node.url.startswith("https://")
+        trust = ssl.create_default_context(cafile=str(tmp_path / "test-ca.pem"))
+        with httpx.Client(base_url=node.url, verify=trust) as c:
+            assert c.get("/healthz").json() == {"status": "up"}
+            r = c.post("/api/login", json={"token": OP})
+            assert r.status_code == 200
+            assert "secure" in r.headers["set-cookie"].lower()
+        with pytest.raises(httpx.HTTPError):  # plain HTTP on the HTTPS port gets no answer
+            httpx.get(node.url.replace("https://", "http://") + "/healthz", timeout=3)
+    finally:
+        node.close()
+        bus.close()
+
+
+def test_the_cookie_is_not_secure_over_plain_http(door: dict[str, Any]) -> None:
+    with httpx.Client(base_url=door["node"].url, timeout=5.0) as c:
+        r = c.post("/api/login", json={"token": VIEW})
+        assert r.status_code == 200 and "secure" not in r.headers["set-cookie"].lower()

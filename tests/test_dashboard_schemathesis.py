@@ -110,7 +110,9 @@ def test_schemathesis_finds_no_failure(served: dict[str, Any], who: str, tmp_pat
     ]
     for h in headers.get(who, []):
         args += ["-H", h]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=180, env=dict(os.environ))
+    res = subprocess.run(
+        args, capture_output=True, text=True, timeout=180, env=dict(os.environ), cwd=tmp_path
+    )
     out = res.stdout + res.stderr
     assert res.returncode == 0, out[-12000:]
     (report,) = tmp_path.glob("junit-*.xml")
