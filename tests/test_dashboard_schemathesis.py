@@ -121,3 +121,5 @@ def test_schemathesis_finds_no_failure(served: dict[str, Any], who: str, tmp_pat
     ran = {case.get("name") for case in suite.iter("testcase")}
     assert "Stateful tests" in ran and "POST /api/clamp" in ran, sorted(ran)
     assert len(ran) >= 24, sorted(ran)  # every operation of the schema, and the stateful run
+    cases = [line.strip() for line in out.splitlines() if " generated, " in line]
+    print(who, cases[-1] if cases else "?")  # the count docs/reliability.md quotes (pytest -s)
