@@ -28,7 +28,7 @@ from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
 from cormorant.config import Settings
 from cormorant.dashboard.auth import COOKIE, AuthError, Lease, Sessions, Tokens, authorize
-from cormorant.dashboard.context import Door
+from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.hub import Hub
 from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.openapi import honest_openapi
@@ -64,7 +64,7 @@ def create_app(
     own_hub = hub is None
     if hub is None:
         hub = Hub(bus, door_clock, cfg.image_width_px, getattr(settings, "control", None))
-    door = Door(
+    dash = Dashboard(
         bus=bus,
         settings=settings,
         clock=clock,
@@ -83,7 +83,7 @@ def create_app(
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
         if own_hub:
-            door.hub.close()
+            dash.hub.close()
 
     app = FastAPI(
         lifespan=lifespan,
@@ -93,9 +93,9 @@ def create_app(
         "bearer token; commands go through the statechart, which may refuse them. Every error "
         "is an RFC 9457 problem document (application/problem+json) whose `type` names it.",
     )
-    app.state.door = door
+    app.state.dash = dash
     app.state.hub = hub
-    app.state.lease = door.lease
+    app.state.lease = dash.lease
     app.state.live_clients = 0
     app.state.dropped_clients = 0
     if cfg.cors_origins:
@@ -109,10 +109,10 @@ def create_app(
         hub.start()
     _add_problem_handlers(app)
 
-    app.include_router(status.router(door, live_clients=lambda: app.state.live_clients))
-    app.include_router(access.router(door))
-    app.include_router(control.router(door))
-    app.include_router(trials.router(door))
+    app.include_router(status.router(dash, live_clients=lambda: app.state.live_clients))
+    app.include_router(access.router(dash))
+    app.include_router(control.router(dash))
+    app.include_router(trials.router(dash))
     honest_openapi(app)
 
     # -- live ---------------------------------------------------------------------------------
@@ -120,9 +120,9 @@ def create_app(
     async def live(ws: WebSocket) -> None:
         header = ws.headers.get("authorization")
         token = header.partition(" ")[2].strip() if header else None
-        cookie_role = door.sessions.role_of(ws.cookies.get(COOKIE))
+        cookie_role = dash.sessions.role_of(ws.cookies.get(COOKIE))
         try:
-            authorize(door.tokens, token or None, cookie_role, "viewer")
+            authorize(dash.tokens, token or None, cookie_role, "viewer")
         except AuthError as exc:
             await ws.close(code=1008, reason=exc.reason)
             return
@@ -130,7 +130,7 @@ def create_app(
         def dropped(_why: str) -> None:
             app.state.dropped_clients += 1
 
-        client = LiveClient(ws, hub, cfg, lambda: status.live_status(door), on_drop=dropped)
+        client = LiveClient(ws, hub, cfg, lambda: status.live_status(dash), on_drop=dropped)
         app.state.live_clients += 1
         try:
             await client.run()
@@ -140,8 +140,8 @@ def create_app(
     # -- 3D scene (viser) and live Foxglove channels: loopback servers, proxied -----------------
     def ws_allowed(ws: WebSocket) -> bool:
         try:
-            cookie_role = door.sessions.role_of(ws.cookies.get(COOKIE))
-            authorize(door.tokens, None, cookie_role, "viewer")
+            cookie_role = dash.sessions.role_of(ws.cookies.get(COOKIE))
+            authorize(dash.tokens, None, cookie_role, "viewer")
             return True
         except AuthError:
             return False
@@ -149,7 +149,7 @@ def create_app(
     if viser_port is not None:
         from cormorant.dashboard.proxy import add_viser_proxy
 
-        add_viser_proxy(app, viser_port, door.viewer, ws_allowed)
+        add_viser_proxy(app, viser_port, dash.viewer, ws_allowed)
     if settings.foxglove.enabled:
         from cormorant.dashboard.proxy import add_foxglove_proxy
 

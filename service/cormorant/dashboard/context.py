@@ -1,8 +1,8 @@
 """What every router of the dashboard shares: the bus, the settings, the hub, who may do what.
 
-:class:`Door` is built once by :func:`cormorant.dashboard.app.create_app` and handed to each
-router's ``router(door)`` factory, so a route reads its collaborators from one explicit object
-rather than from globals or ``request.app.state``. ``door.viewer`` and ``door.operator`` are the
+:class:`Dashboard` is built once by :func:`cormorant.dashboard.app.create_app` and handed to each
+router's ``router(dash)`` factory, so a route reads its collaborators from one explicit object
+rather than from globals or ``request.app.state``. ``dash.viewer`` and ``dash.operator`` are the
 FastAPI dependencies that decide a request; a route that takes one is documented as secured.
 """
 
@@ -44,7 +44,9 @@ def stream_status(age: float | None, stale_s: float, offline_s: float) -> Stream
 
 
 @dataclass
-class Door:
+class Dashboard:
+    """The parts of one dashboard; ``door_clock`` keeps the name ``create_app`` takes."""
+
     bus: Bus
     settings: Settings
     clock: Clock  # stamps commands (the service's time)

@@ -11,7 +11,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Request, Response
 
 from cormorant.dashboard.auth import COOKIE, AuthError, Principal
-from cormorant.dashboard.context import Door
+from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.models import (
     LeaseInfo,
     LeaseRequest,
@@ -25,24 +25,24 @@ from cormorant.dashboard.problems import ProblemError, problem_responses
 OPERATOR_PROBLEMS = ("unauthenticated", "forbidden", "control-disabled", "invalid-request")
 
 
-def router(door: Door) -> APIRouter:
+def router(dash: Dashboard) -> APIRouter:
     api = APIRouter(tags=["access"])
-    viewer = Depends(door.viewer)
-    operator = Depends(door.operator)
-    secure_cookie = door.cfg.tls_certificate is not None
+    viewer = Depends(dash.viewer)
+    operator = Depends(dash.operator)
+    secure_cookie = dash.cfg.tls_certificate is not None
 
     @api.get(
         "/api/whoami",
         summary="your role, and who holds the lease",
         responses=problem_responses("unauthenticated", "invalid-request"),
     )
-    def whoami(p: Principal = Depends(door.named_viewer())) -> WhoAmI:
+    def whoami(p: Principal = Depends(dash.named_viewer())) -> WhoAmI:
         return WhoAmI(
             role=p.role,
             name=p.name,
-            control=door.tokens.control_enabled,
-            viewing_open=door.tokens.viewing_open,
-            lease=door.lease_info(),
+            control=dash.tokens.control_enabled,
+            viewing_open=dash.tokens.viewing_open,
+            lease=dash.lease_info(),
         )
 
     @api.post(
@@ -51,10 +51,10 @@ def router(door: Door) -> APIRouter:
         responses=problem_responses("unauthenticated", "invalid-request"),
     )
     def login(body: LoginRequest, response: Response) -> LoginAnswer:
-        role = door.tokens.role_of(body.token)
+        role = dash.tokens.role_of(body.token)
         if role is None:
             raise AuthError(401, "unknown token")
-        sid = door.sessions.open(role)
+        sid = dash.sessions.open(role)
         response.set_cookie(
             COOKIE,
             sid,
@@ -62,13 +62,13 @@ def router(door: Door) -> APIRouter:
             secure=secure_cookie,
             samesite="strict",
             path="/",
-            max_age=int(door.sessions.max_age_s),
+            max_age=int(dash.sessions.max_age_s),
         )
         return LoginAnswer(role=role)
 
     @api.post("/api/logout", summary="forget this browser's viewing cookie")
     def logout(request: Request, response: Response) -> LogoutAnswer:
-        door.sessions.close(request.cookies.get(COOKIE))
+        dash.sessions.close(request.cookies.get(COOKIE))
         response.delete_cookie(COOKIE, path="/", secure=secure_cookie, httponly=True)
         return LogoutAnswer(ok=True)
 
@@ -78,7 +78,7 @@ def router(door: Door) -> APIRouter:
         responses=problem_responses("unauthenticated"),
     )
     def get_lease(_: Any = viewer) -> LeaseInfo:
-        return door.lease_info()
+        return dash.lease_info()
 
     @api.post(
         "/api/lease",
@@ -86,10 +86,10 @@ def router(door: Door) -> APIRouter:
         responses=problem_responses(*OPERATOR_PROBLEMS, "lease-held"),
     )
     def take_lease(body: LeaseRequest | None = None, p: Principal = operator) -> LeaseInfo:
-        ok, why = door.lease.acquire(p.name, force=bool(body and body.force))
+        ok, why = dash.lease.acquire(p.name, force=bool(body and body.force))
         if not ok:
             raise ProblemError("lease-held", why)
-        return door.lease_info()
+        return dash.lease_info()
 
     @api.delete(
         "/api/lease",
@@ -97,7 +97,7 @@ def router(door: Door) -> APIRouter:
         responses=problem_responses(*OPERATOR_PROBLEMS),
     )
     def drop_lease(p: Principal = operator) -> LeaseInfo:
-        door.lease.release(p.name)
-        return door.lease_info()
+        dash.lease.release(p.name)
+        return dash.lease_info()
 
     return api

@@ -13,7 +13,7 @@ from fastapi import APIRouter, Depends
 
 from cormorant.dashboard.auth import Principal
 from cormorant.dashboard.commands import send_command
-from cormorant.dashboard.context import Door
+from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.models import ClampClose, ClampRequest, CommandAnswer
 from cormorant.dashboard.problems import ProblemError, problem_responses
 from cormorant.dashboard.routers.access import OPERATOR_PROBLEMS
@@ -23,17 +23,17 @@ COMMAND_PROBLEMS = problem_responses(
 )
 
 
-def router(door: Door) -> APIRouter:
+def router(dash: Dashboard) -> APIRouter:
     api = APIRouter(tags=["control"], responses=COMMAND_PROBLEMS)
-    operator = Depends(door.operator)
+    operator = Depends(dash.operator)
 
     def command(p: Principal, name: str, target_gap_m: float | None = None) -> CommandAnswer:
         if name != "estop":  # anyone with the operator role may stop the station
-            ok, why = door.lease.acquire(p.name)
+            ok, why = dash.lease.acquire(p.name)
             if not ok:
                 raise ProblemError("lease-held", why)
         out = send_command(
-            door.bus, door.clock, name, p.name, door.cfg.command_timeout_s, target_gap_m
+            dash.bus, dash.clock, name, p.name, dash.cfg.command_timeout_s, target_gap_m
         )
         if out.status == 409:
             raise ProblemError("chart-refused", out.reason)

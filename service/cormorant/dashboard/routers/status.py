@@ -12,7 +12,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, Depends, Response
 
 from cormorant.config import redact
-from cormorant.dashboard.context import Door
+from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.models import (
     Chart,
     ConfigAnswer,
@@ -41,25 +41,25 @@ DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "n
 VIEWER_PROBLEMS = ("unauthenticated",)
 
 
-def streams(door: Door) -> dict[str, StreamInfo]:
-    ages = door.hub.ages()
-    counts = door.hub.counts()
+def streams(dash: Dashboard) -> dict[str, StreamInfo]:
+    ages = dash.hub.ages()
+    counts = dash.hub.counts()
     return {
         n: StreamInfo(
             age_s=None if a is None else round(a, 3),
-            status=door.stream_status(n, a),
-            stale_after_s=door.stale_after.get(n, door.cfg.stale_s),
+            status=dash.stream_status(n, a),
+            stale_after_s=dash.stale_after.get(n, dash.cfg.stale_s),
             count=counts[n],
         )
         for n, a in ages.items()
     }
 
 
-def live_status(door: Door) -> dict[str, Any]:
+def live_status(dash: Dashboard) -> dict[str, Any]:
     """The streams and the lease, as the live WebSocket sends them each second."""
     return {
-        "streams": {n: s.model_dump() for n, s in streams(door).items()},
-        "lease": door.lease_info().model_dump(),
+        "streams": {n: s.model_dump() for n, s in streams(dash).items()},
+        "lease": dash.lease_info().model_dump(),
     }
 
 
@@ -80,9 +80,9 @@ def _driver(tok: dict[str, Any] | None, st: StreamInfo | None) -> DriverInfo:
     )
 
 
-def health(door: Door, live_clients: int) -> Health:
-    tokens_alive = door.alive.snapshot()
-    by_stream = streams(door)
+def health(dash: Dashboard, live_clients: int) -> Health:
+    tokens_alive = dash.alive.snapshot()
+    by_stream = streams(dash)
     drivers = {
         d: _driver(tokens_alive.get(d), by_stream.get(DRIVER_STREAM.get(d, "")))
         for d in sorted(set(DRIVERS) | {k for k in tokens_alive if k not in NODES})
@@ -91,7 +91,7 @@ def health(door: Door, live_clients: int) -> Health:
         n: NodeInfo(alive=bool(tokens_alive.get(n, {}).get("alive", False)))
         for n in sorted(set(NODES) | {k for k in tokens_alive if k in NODES})
     }
-    bus = door.bus
+    bus = dash.bus
     try:
         peers = [str(z) for z in bus.session.info.peers_zid()]
         routers = [str(z) for z in bus.session.info.routers_zid()]
@@ -99,13 +99,13 @@ def health(door: Door, live_clients: int) -> Health:
     except Exception:  # a closing session: report it empty rather than fail the page
         peers, routers, zid = [], [], "?"
     try:
-        n_trials: int | None = len(door.trials.list())
+        n_trials: int | None = len(dash.trials.list())
     except Exception:
         n_trials = None
     drivers_ok = all(v.status == "alive" for v in drivers.values() if v.token is not None)
     return Health.model_validate(
         {
-            "dock": door.settings.dock,
+            "dock": dash.settings.dock,
             "ok": drivers_ok and nodes["service"].alive,
             "drivers": drivers,
             "nodes": nodes,
@@ -117,21 +117,21 @@ def health(door: Door, live_clients: int) -> Health:
             },
             "recorder": {
                 "alive": nodes["recorder"].alive,
-                "enabled": door.settings.record.enabled,
+                "enabled": dash.settings.record.enabled,
                 "trials": n_trials,
             },
             "streams": by_stream,
-            "lease": door.lease_info(),
-            "control": door.tokens.control_enabled,
+            "lease": dash.lease_info(),
+            "control": dash.tokens.control_enabled,
             "live_clients": live_clients,
         }
     )
 
 
-def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
+def router(dash: Dashboard, live_clients: Any = lambda: 0) -> APIRouter:
     api = APIRouter(tags=["status"])
-    cfg = door.cfg
-    viewer = Depends(door.viewer)
+    cfg = dash.cfg
+    viewer = Depends(dash.viewer)
 
     @api.get("/healthz", summary="liveness: the dashboard's process answers (open)")
     def healthz() -> Probe:
@@ -143,9 +143,9 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses("not-ready"),
     )
     def readyz() -> Probe:
-        if door.bus.session.is_closed():
+        if dash.bus.session.is_closed():
             raise ProblemError("not-ready", "the bus session is closed")
-        if not door.alive.is_alive("service"):
+        if not dash.alive.is_alive("service"):
             raise ProblemError("not-ready", "the statechart service is not reachable on the bus")
         return Probe(status="ready")
 
@@ -155,7 +155,7 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses(*VIEWER_PROBLEMS),
     )
     def get_health(_: Any = viewer) -> Health:
-        return health(door, live_clients())
+        return health(dash, live_clients())
 
     @api.get(
         "/api/state",
@@ -163,13 +163,13 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses(*VIEWER_PROBLEMS),
     )
     def get_state(_: Any = viewer) -> StateAnswer:
-        item = door.hub.latest("state")
-        age = door.hub.ages()["state"]
+        item = dash.hub.latest("state")
+        age = dash.hub.ages()["state"]
         return StateAnswer(
             state=None if item is None else item.msg,
             age_s=age,
-            status=door.stream_status("state", age),
-            lease=door.lease_info(),
+            status=dash.stream_status("state", age),
+            lease=dash.lease_info(),
         )
 
     @api.get(
@@ -178,7 +178,7 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses(*VIEWER_PROBLEMS),
     )
     def get_config(_: Any = viewer) -> ConfigAnswer:
-        return redact(door.settings.model_dump(mode="json"))  # type: ignore[no-any-return]
+        return redact(dash.settings.model_dump(mode="json"))  # type: ignore[no-any-return]
 
     @api.get(
         "/api/chart",
@@ -189,7 +189,7 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         from cormorant.charts import describe
 
         try:
-            return Chart.model_validate(describe(profile or door.settings.sim.profile))
+            return Chart.model_validate(describe(profile or dash.settings.sim.profile))
         except Exception as exc:  # a chart file that does not load: say so, no 500
             why = f"cannot describe the statechart: {exc}"
             raise ProblemError("chart-unavailable", why) from exc
@@ -202,17 +202,17 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
     def get_meta(_: Any = viewer) -> Meta:
         return Meta.model_validate(
             {
-                "dock": door.settings.dock,
-                "profile": door.settings.sim.profile,
+                "dock": dash.settings.dock,
+                "profile": dash.settings.sim.profile,
                 "stale_s": cfg.stale_s,
-                "stale_after_s": door.stale_after,
+                "stale_after_s": dash.stale_after,
                 "offline_s": cfg.offline_s,
-                "control": door.tokens.control_enabled,
-                "viewing_open": door.tokens.viewing_open,
-                "viser": door.viser_port is not None,
-                "clamp_gap_open_m": door.settings.clamp.gap_open_m,
-                "clamp_gap_min_m": door.settings.clamp.gap_min_m,
-                "camera": door.camera,
+                "control": dash.tokens.control_enabled,
+                "viewing_open": dash.tokens.viewing_open,
+                "viser": dash.viser_port is not None,
+                "clamp_gap_open_m": dash.settings.clamp.gap_open_m,
+                "clamp_gap_min_m": dash.settings.clamp.gap_min_m,
+                "camera": dash.camera,
             }
         )
 
@@ -226,7 +226,7 @@ def router(door: Door, live_clients: Any = lambda: 0) -> APIRouter:
         },
     )
     def left_jpg(_: Any = viewer) -> Response:
-        got = door.hub.jpeg(1.0 / cfg.image_hz)
+        got = dash.hub.jpeg(1.0 / cfg.image_hz)
         if got is None:
             raise ProblemError("not-found", "no stereo image received yet")
         return Response(got[1], media_type="image/jpeg", headers={"Cache-Control": "no-store"})

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends
 from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
 
-from cormorant.dashboard.context import Door
+from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.problems import ProblemError, problem_responses
 from cormorant.dashboard.trial_log import MEDIA_TYPE as MCAP
 from cormorant.dashboard.trial_log import trial_log_response
@@ -44,17 +44,17 @@ def read_index(fn: Callable[..., T], *args: Any) -> T:
         raise ProblemError("index-unavailable", f"the trial index cannot be read: {first}") from exc
 
 
-def trial_path(door: Door, trial_id: str) -> Path:
+def trial_path(dash: Dashboard, trial_id: str) -> Path:
     """The MCAP file of a trial, or a 404 problem."""
-    path = read_index(door.trials.path_of, trial_id)
+    path = read_index(dash.trials.path_of, trial_id)
     if path is None or not Path(path).is_file():
         raise ProblemError("not-found", f"no log for trial {trial_id}")
     return Path(path)
 
 
-def router(door: Door) -> APIRouter:
+def router(dash: Dashboard) -> APIRouter:
     api = APIRouter(tags=["trials"])
-    viewer = Depends(door.viewer)
+    viewer = Depends(dash.viewer)
 
     @api.get(
         "/api/trials",
@@ -72,7 +72,7 @@ def router(door: Door) -> APIRouter:
         },
     )
     def get_trials(_: Any = viewer) -> list[TrialInfo]:
-        return read_index(door.trials.list)
+        return read_index(dash.trials.list)
 
     @api.get(
         "/api/trials/{trial_id}",
@@ -89,7 +89,7 @@ def router(door: Door) -> APIRouter:
         },
     )
     def get_trial(trial_id: TrialId, _: Any = viewer) -> TrialInfo:
-        rec = read_index(door.trials.get, trial_id)
+        rec = read_index(dash.trials.get, trial_id)
         if rec is None:
             raise ProblemError("not-found", f"no trial {trial_id}")
         return rec
@@ -117,7 +117,7 @@ def router(door: Door) -> APIRouter:
         },
     )
     def get_trial_log(trial_id: TrialId, _: Any = viewer) -> FileResponse:
-        path = trial_path(door, trial_id)
+        path = trial_path(dash, trial_id)
         try:
             return trial_log_response(path, trial_id)
         except Exception as exc:  # a file that is not MCAP at all: say so, no 500
