@@ -22,6 +22,7 @@ every decision (:func:`~cormorant.bus.session.open_session` passes ``RUST_LOG`` 
 from __future__ import annotations
 
 import logging
+from collections import deque
 from typing import Any
 
 from cormorant.bus.keys import COMMAND_KEYS, every_dock
@@ -83,7 +84,8 @@ class LinkAudit:
 
     def __init__(self, session: Any, cfg: BusConfig) -> None:
         self.allowed = set(cfg.command_publishers or ())
-        self.seen: list[tuple[str, str | None, bool]] = []
+        #: the latest links: (remote id, certificate CN or None, may command)
+        self.seen: deque[tuple[str, str | None, bool]] = deque(maxlen=256)
         try:
             self._listener = session.info.declare_link_events_listener(self._on_event)
         except Exception as exc:  # an older zenoh-python without link events: say so once
