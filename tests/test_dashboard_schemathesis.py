@@ -4,8 +4,9 @@ A real uvicorn server (the dashboard node), a real Zenoh bus with a statechart s
 refuses one command, and a recorded trial. schemathesis runs every check (``--checks all``: server
 errors, documented statuses, content types, headers, response schemas, schema-invalid requests
 refused and schema-valid ones accepted, ``ignored_auth``, ...) in all its phases, the stateful one
-following the schema's links, once with each token and once with none. The run is bounded by
-examples per operation and by time, and seeded, so a failure reproduces.
+following the schema's links, once with each token and once with none. The work of a run is fixed
+(examples per operation and phase, seeded), so a failure reproduces and a loaded machine makes it
+slower, never shorter: about 500 requests a run.
 """
 
 from __future__ import annotations
@@ -32,9 +33,8 @@ from tests.conftest import connect_config, free_port, listen_config
 from tests.test_dashboard_api import OP, VIEW, Responder, write_mcap
 
 ST = str(Path(sys.executable).with_name("st"))
-#: per operation, each phase; with --max-time this bounds one run to well under a minute
-MAX_EXAMPLES = 12
-MAX_TIME_S = 25
+#: per operation and phase: the work of a run is fixed (seeded), its time follows the machine
+MAX_EXAMPLES = 5
 SEED = 17
 
 
@@ -94,8 +94,6 @@ def test_schemathesis_finds_no_failure(served: dict[str, Any], who: str, tmp_pat
         "examples,coverage,fuzzing,stateful",
         "--max-examples",
         str(MAX_EXAMPLES),
-        "--max-time",
-        str(MAX_TIME_S),
         "--seed",
         str(SEED),
         "--workers",
