@@ -395,6 +395,7 @@ def test_without_an_operator_token_control_is_off(zport: int, tmp_path: Path) ->
             assert c.get("/api/health").status_code == 200  # viewing open without a viewer token
             r = c.post("/api/estop", headers={"Authorization": "Bearer anything"})
             assert r.status_code == 403 and "no operator token" in r.json()["detail"]
+            assert r.json()["type"] == "urn:cormorant:problem:control-disabled"
             assert c.get("/api/trials").json() == []
     finally:
         node.close()

@@ -187,9 +187,7 @@ def _add_problem_handlers(app: FastAPI) -> None:
         if exc.status == 401:
             kind = PROBLEMS["unauthenticated"]
             return problem_response(kind, 401, exc.reason, {"WWW-Authenticate": "Bearer"})
-        name = "control-disabled" if "control is disabled" in exc.reason else "forbidden"
-        if exc.status == 422:
-            name = "invalid-request"
+        name = "control-disabled" if exc.control_disabled else "forbidden"
         return problem_response(PROBLEMS[name], exc.status, exc.reason)
 
     @app.exception_handler(RequestValidationError)

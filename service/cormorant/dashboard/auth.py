@@ -15,7 +15,6 @@ no CSRF hole. Tokens are compared in constant time and never logged.
 from __future__ import annotations
 
 import hmac
-import re
 import secrets
 import threading
 from dataclasses import dataclass
@@ -26,16 +25,17 @@ from cormorant.config import DashboardConfig
 
 Role = Literal["viewer", "operator"]
 COOKIE = "cormorant_token"
-_NAME_RE = re.compile(r"^[A-Za-z0-9 ._@-]{1,40}$")
 
 
 class AuthError(Exception):
-    """Not allowed; ``status`` is 401 (who are you?) or 403 (not with that role)."""
+    """Not allowed; ``status`` is 401 (who are you?) or 403 (not with that role, or
+    ``control_disabled``: with no operator token configured, not with any role)."""
 
-    def __init__(self, status: int, reason: str) -> None:
+    def __init__(self, status: int, reason: str, control_disabled: bool = False) -> None:
         super().__init__(reason)
         self.status = status
         self.reason = reason
+        self.control_disabled = control_disabled
 
 
 @dataclass(frozen=True)
@@ -115,16 +115,6 @@ def bearer(authorization: str | None) -> str | None:
     return value.strip()
 
 
-def operator_name(header: str | None) -> str:
-    """The operator's display name from ``X-Operator`` (never the token); 'operator' if none."""
-    if header is None or not header.strip():
-        return "operator"
-    name = header.strip()
-    if not _NAME_RE.match(name):
-        raise AuthError(422, "X-Operator must be 1-40 letters, digits, spaces or ._@-")
-    return name
-
-
 def authorize(
     tokens: Tokens,
     header_token: str | None,
@@ -135,7 +125,9 @@ def authorize(
     """Decide a request: the principal, or :class:`AuthError` with 401/403 and the reason."""
     if need == "operator":
         if not tokens.control_enabled:
-            raise AuthError(403, "control is disabled: no operator token is configured")
+            raise AuthError(
+                403, "control is disabled: no operator token is configured", control_disabled=True
+            )
         role = tokens.role_of(header_token)
         if role is None:
             if header_token is None:

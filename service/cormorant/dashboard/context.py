@@ -19,7 +19,16 @@ from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import DashboardConfig, Settings
-from cormorant.dashboard.auth import COOKIE, Lease, Principal, Role, Sessions, Tokens, authorize
+from cormorant.dashboard.auth import (
+    COOKIE,
+    Lease,
+    Principal,
+    Role,
+    Sessions,
+    Tokens,
+    authorize,
+    bearer,
+)
 from cormorant.dashboard.hub import Hub, stale_after_s
 from cormorant.dashboard.models import LeaseInfo, StreamStatus
 from cormorant.dashboard.trials import TrialSource
@@ -94,9 +103,7 @@ class Dashboard:
         if self.tokens.viewing_open:
 
             def open_viewer(request: Request) -> Principal:
-                header = request.headers.get("authorization", "")
-                scheme, _, value = header.partition(" ")
-                token = value.strip() if scheme.lower() == "bearer" and value.strip() else None
+                token = bearer(request.headers.get("authorization"))
                 return self._decide(request, token, "viewer", "viewer")
 
             return open_viewer
