@@ -195,3 +195,17 @@ def test_the_router_forwards_no_command_from_the_shore(pki: Path, tmp_path: Path
             station.close()
         router.terminate()
         router.wait(10)
+
+
+def test_a_certificate_without_its_key_is_a_one_line_error(pki: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CORMORANT_")}
+    env["CORMORANT_BUS__TLS_CERTIFICATE"] = str(pki / f"{SERVICE}.pem")
+    res = subprocess.run(
+        [CLI, "router", "--listen", f"tls/127.0.0.1:{free_port()}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert res.stderr.strip().count("\n") == 0 and "tls_private_key" in res.stderr, res.stderr

@@ -27,10 +27,14 @@ def _open_bus(settings: Any) -> Any:
     """A bus that fails fast (one line) when a connect endpoint cannot be reached."""
     import zenoh
 
-    from cormorant.bus.session import Bus, BusError, zenoh_config
+    from cormorant.bus.session import Bus, BusError, zenoh_config, zenoh_log_from_env
     from cormorant.cli import fail
 
-    conf = zenoh_config(settings.bus)
+    zenoh_log_from_env()
+    try:
+        conf = zenoh_config(settings.bus)
+    except ValueError as exc:  # e.g. a TLS certificate without its key
+        fail(str(exc))
     if settings.bus.connect:
         conf.insert_json5("connect/exit_on_failure", "true")
         conf.insert_json5("connect/timeout_ms", "2000")

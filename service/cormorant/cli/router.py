@@ -69,7 +69,10 @@ def register(app: typer.Typer) -> None:
                     "connect": list(connect or []),
                 }
             )
-            conf = make_config(cfg)
+            try:
+                conf = make_config(cfg)
+            except ValueError as exc:  # e.g. a TLS certificate without its key
+                fail(str(exc))
             where = ", ".join(cfg.listen)
         zenoh_log_from_env()
         try:
