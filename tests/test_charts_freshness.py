@@ -15,6 +15,7 @@ from cormorant.charts.outputs import ListOutputs
 from cormorant.charts.service import ChartService
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
+from cormorant.freshness import deadlines
 from cormorant.msgs.types import (
     ClampStatus,
     Event,
@@ -30,7 +31,8 @@ from cormorant.msgs.types import (
 from .conftest import Feed
 
 S = Settings()
-DEADLINE_S = S.freshness.floor_s  # every stream's deadline with the shipped rates
+DEADLINE_S = S.freshness.floor_s  # the drivers' streams' deadline with the shipped rates
+DL = {name: d.deadline_s for name, d in deadlines(S).items()}  # every stream's
 T_V = S.charts.vision_lost_s
 
 
@@ -203,7 +205,7 @@ def test_touchdown_goes_back_to_approach_on_a_stale_input_and_never_clamps(  # t
     feed.send(gear())
     assert svc.leaf == "touchdown"
     feed.stop(stream)
-    assert feed.run(1.0, until=lambda: svc.leaf == "approach")
+    assert feed.run(DL[stream] + 0.5, until=lambda: svc.leaf == "approach")
     back = next(e for e in out.events if e.kind == "transition" and e.target == "approach")
     assert back.name == "sensor_stale" and f"{stream} stale" in back.reason
     if stream != "tactile":
@@ -237,7 +239,7 @@ def test_clamping_goes_on_when_an_input_it_does_not_use_is_stale(uaav, stream: s
     svc, feed, out = uaav
     land(svc, feed)
     feed.stop(stream)
-    feed.run(1.0)
+    feed.run(DL[stream] + 0.5)
     assert svc.leaf == "clamping" and named(out, "sensor_stale", stream=stream)
     feed.send(clamp(0.215, load=22.0))
     assert svc.leaf == "locked" and not opened(out, 1)
@@ -350,11 +352,11 @@ def test_locked_gear_results_with_gaps_past_the_deadline_do_not_add_up_to_a_nega
     svc, feed, out = uaav
     land_and_lock(svc, feed)
     feed.send(gear(detected=False))
-    for _ in range(4):  # 1.5 s of results without the gear, then 0.7 s of nothing
+    for _ in range(4):  # 1.5 s of results without the gear, then more than the deadline of nothing
         feed.start("gear")
         feed.run(1.5)
         feed.stop("gear")
-        feed.run(DEADLINE_S + 0.2)
+        feed.run(DL["gear"] + 0.2)
     assert svc.leaf == "locked"
     assert len(named(out, "sensor_stale", stream="gear")) == 4
 

@@ -22,9 +22,13 @@ def test_every_input_of_the_charts_has_a_deadline_from_its_rate() -> None:
 def test_the_defaults_sit_between_busy_silences_and_the_link_lease() -> None:
     s = Settings()
     lease_s = s.bus.liveliness_timeout_s * 0.8  # the link lease the bus configures
-    for d in deadlines(s).values():
+    for name, d in deadlines(s).items():
         assert d.deadline_s >= 2 * BUSY_SILENCE_S, d  # no false alarm on a busy machine
-        assert d.deadline_s < lease_s, d  # stale well before the liveliness token goes
+        if name in ("pressure", "clamp", "nav", "stereo"):  # a driver's: its token has a lease
+            assert d.deadline_s < lease_s, d  # stale well before the liveliness token goes
+    # the gear results: at the rate the gear node still gives on a busy machine (it drops
+    # frames there by design), five of their periods
+    assert deadlines(s)["gear"].deadline_s == pytest.approx(5 / s.gear.result_rate_hz)
     # a stopped pressure driver: reported after the deadline and at most one tick
     assert deadlines(s)["pressure"].deadline_s + s.charts.tick_period_s <= 1.5
 

@@ -12,8 +12,9 @@ import math
 
 import pytest
 from cormorant.charts.trial import TrialSummary, run_trial
-from cormorant.config import ClampConfig
+from cormorant.config import ClampConfig, Settings
 from cormorant.control.clamp import feasibility
+from cormorant.freshness import deadlines
 
 
 def closes(s: TrialSummary) -> list[dict]:  # type: ignore[type-arg]
@@ -135,9 +136,10 @@ def test_uaav_camera_loss_while_locked_holds_the_vehicle_until_its_release_inten
     assert opened and opened[0]["source"] == "service" and "release" in opened[0]["reason"]
     released = next(t for t in s.transitions if t["source"] == "locked")
     assert released["event"] == "release_intent"
-    # the gear results stop with the camera: stale within the deadline (0.5 s) and a tick
+    # the gear results stop with the camera: stale within their deadline and a frame or two
+    deadline = deadlines(Settings())["gear"].deadline_s
     stale = next(a for a in s.alarms if a["name"] == "sensor_stale")
-    assert stale["values"]["stream"] == "gear" and stale["t"] - t_fault <= 0.5 + 0.2
+    assert stale["values"]["stream"] == "gear" and stale["t"] - t_fault <= deadline + 0.2
     held_for = {a["values"]["input"] for a in s.alarms if a["name"] == "holding"}
     assert {"gear", "stereo"} <= held_for  # the stale stream, then the lost driver
 

@@ -254,10 +254,12 @@ class GearConfig(BaseModel):
         0.06, gt=0, description="touchdown zone: skid axes at most this above the platform"
     )
     result_rate_hz: float = Field(
-        10.0,
+        3.0,
         gt=0,
-        description="nominal gear results per second (one per processed frame); sets the "
-        "freshness deadline of perception/gear",
+        description="gear results per second the station counts on (one per processed frame: "
+        "about 10 on an idle 2-core station, 3 beside two CPU-bound processes, since the gear "
+        "node runs nicer and drops frames rather than delay a driver); sets the freshness "
+        "deadline of perception/gear",
     )
     cloud_rate_hz: float = Field(5.0, gt=0, description="point cloud published at most this often")
     cloud_max_points: int = Field(2000, ge=1, description="points per published cloud")
@@ -431,9 +433,10 @@ class FreshnessConfig(BaseModel):
     process must be reported stale well before its Zenoh link lease (0.8 s, from
     ``bus.liveliness_timeout_s``) runs out and its liveliness token goes, and a stopped pressure
     driver within 1.5 s; with 0.5 s it is reported after 0.5 s and at most one service tick
-    (``charts.tick_period_s``, 10 ms). With the shipped rates every deadline is the floor (five
-    periods of a 10 Hz gear pipeline is also 0.5 s); ``periods`` decides only for slower streams
-    (a 2 Hz gear pipeline gets 2.5 s). A stream never heard is stale only after
+    (``charts.tick_period_s``, 10 ms). With the shipped rates every deadline is the floor but the
+    gear results': the gear node drops frames on a busy computer by design, so its deadline is
+    five periods of the 3 results a second it still gives there (1.7 s); it is not a driver, and
+    no liveliness lease is raced. A stream never heard is stale only after
     ``startup_grace_s``; what each state of the charts does about a stale input is in
     statecharts.md.
     """

@@ -36,8 +36,10 @@ log = logging.getLogger("cormorant.bus")
 
 #: decisions and commands must not be lost when the link is saturated by images: their
 #: publishers block rather than drop. Every key keeps one priority on purpose: Zenoh delivers
-#: samples of one priority in publication order, and consumers rely on that order across keys
-#: (the recorder splits trials at the trial events; a sample must not overtake the event after it).
+#: samples of one priority from one publisher's session in publication order. Each subscriber's
+#: callback runs in a thread of its own, though, so only a consumer that subscribes once to the
+#: whole key space sees that order across keys (the recorder does: it splits trials at the trial
+#: events, and a sample must not overtake the event after it).
 _DECISION_KEYS = (
     "state",
     "event",

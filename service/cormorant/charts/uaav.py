@@ -67,6 +67,7 @@ class UaavLogic(ChartLogic):
         # since when gear results have kept arriving without a gear (monotonic s); None after
         # a silence of the gear stream, which is no evidence either way
         self.no_gear_since: float | None = None
+        self.last_negative_t: float | None = None  # the newest result without the gear
         self.tactile: TactileResult | None = None
         self.contact_t: float | None = None
         self.clamp_status: ClampStatus | None = None
@@ -88,16 +89,20 @@ class UaavLogic(ChartLogic):
         if not msg.detected:
             if self.no_gear_since is None:
                 self.no_gear_since = now
+            self.last_negative_t = now
+            if self.active("locked") and self.vision_negative(record=False):
+                return ["vision_timeout"]  # the frames themselves have shown no gear for T_v
             return []
         self.gear, self.gear_t = msg, now
         self.no_gear_since = now  # a run without the gear starts after this frame
+        self.last_negative_t = None
         self.clear_hold("vision", "gear seen again")
         return ["gear"]
 
     def on_freshness(self, change: Change) -> None:
         super().on_freshness(change)
         if change.stream == "gear" and change.stale:
-            self.no_gear_since = None
+            self.no_gear_since = self.last_negative_t = None
 
     def on_tactile(self, msg: TactileResult) -> list[str]:
         self.tactile = msg
@@ -219,15 +224,17 @@ class UaavLogic(ChartLogic):
             missing.append(f"fresh inputs ({', '.join(stale)} not fresh)")
         return "cannot close without " + " and ".join(missing)
 
-    def vision_negative(self) -> bool:
+    def vision_negative(self, record: bool = True) -> bool:
         """T_v of processed frames without the gear: results kept arriving (no silence of the
-        gear stream longer than its deadline) and none saw the gear. A gear stream that went
-        silent is not a negative: a dead gear process or a slow station holds the vehicle."""
-        since = self.no_gear_since
+        gear stream longer than its deadline) and none saw the gear, from the last frame that
+        saw it to the newest one that did not. A silence is not a negative, and neither is the
+        time since the last result: a dead gear process or a slow station holds the vehicle."""
+        since, last = self.no_gear_since, self.last_negative_t
         t_v = self.settings.charts.vision_lost_s
         fresh = self.stream_fresh("gear")
-        span = None if since is None else self.mono() - since
-        self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
+        span = None if since is None or last is None else last - since
+        if record:
+            self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
         return fresh and span is not None and span >= t_v - 1e-9
 
     def in_fast_phase(self) -> bool:
