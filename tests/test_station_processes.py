@@ -142,3 +142,78 @@ def test_a_killed_gear_process_runs_again_with_its_token(station: Station) -> No
     assert not [e for e in w.events_since(t0) if e.kind == "emergency"]
     text = station.out.read_text()
     assert "gear" in text and "restarting gear" in text
+
+
+def _leaves_since(w: Watch, t0: float) -> list[str]:
+    with w.lock:
+        return [s.leaf for t, s in w.states if t >= t0]
+
+
+def _named(w: Watch, t0: float, name: str, **values: object) -> list[Event]:
+    return [
+        e
+        for e in w.events_since(t0)
+        if e.name == name and all(e.values.get(k) == v for k, v in values.items())
+    ]
+
+
+def test_a_stopped_driver_while_locked_holds_the_vehicle(station: Station) -> None:
+    """SIGSTOP of the ESP32 node (pressure and clamp) while a vehicle is held: its streams go
+    stale and its tokens go, the chart holds the vehicle and says so; SIGCONT: they come back,
+    the alarm clears, and the trial ends with the vehicle's own release."""
+    w = station.watch
+    assert wait_for(lambda: w.leaf() == "locked", 150), _leaves_since(w, 0)
+    esp32 = w.node("esp32")
+    assert esp32 is not None and esp32.pid
+    t0 = time.monotonic()
+    os.kill(esp32.pid, signal.SIGSTOP)
+    try:
+        assert wait_for(lambda: _named(w, t0, "sensor_stale", stream="pressure"), 5)
+        time.sleep(2.0)  # past the Zenoh link lease: the driver's tokens go too
+    finally:
+        os.kill(esp32.pid, signal.SIGCONT)
+    t_cont = time.monotonic()
+    stale = _named(w, t0, "sensor_stale", stream="pressure")[0]
+    assert stale.kind == "fault" and stale.values["key"] == "sensor/pressure"
+    assert _named(w, t0, "sensor_stale", stream="clamp")
+    assert wait_for(lambda: _named(w, t0, "sensor_fresh", stream="pressure"), 20)
+    assert wait_for(lambda: _named(w, t0, "hold_cleared"), 20)
+    holding = _named(w, t0, "holding")
+    assert holding and all(h.kind == "alarm" for h in holding)
+    # held all along: still locked, no command to open the jaws, no emergency
+    assert set(_leaves_since(w, t0)) == {"locked"}
+    with w.lock:
+        opens = [c for t, c in w.clamp_cmds if t0 <= t <= t_cont + 1.0 and c.action == "open"]
+    assert not opens
+    # the vehicle leaves when it wants to: released, never an emergency
+    assert wait_for(
+        lambda: any(e.kind == "trial" and e.name == "end" for e in w.events_since(t0)), 90
+    )
+    end = next(e for e in w.events_since(t0) if e.kind == "trial" and e.name == "end")
+    assert end.values["outcome"] == "released", end
+    assert not [e for e in w.events_since(t0) if e.kind == "emergency"]
+
+
+def test_a_stopped_driver_in_approach_closes_nothing(station: Station) -> None:
+    """SIGSTOP of the ESP32 node with no vehicle held: stale, then lost; the documented reaction
+    in approach is an emergency, whose safe state (open) is where the clamp is already."""
+    w = station.watch
+    assert wait_for(lambda: w.leaf() == "approach", 60)
+    esp32 = w.node("esp32")
+    assert esp32 is not None and esp32.pid
+    t0 = time.monotonic()
+    os.kill(esp32.pid, signal.SIGSTOP)
+    try:
+        assert wait_for(lambda: _named(w, t0, "sensor_stale", stream="pressure"), 5)
+        time.sleep(2.0)
+    finally:
+        os.kill(esp32.pid, signal.SIGCONT)
+    assert wait_for(lambda: _named(w, t0, "sensor_fresh", stream="pressure"), 20)
+    with w.lock:
+        closes = [c for t, c in w.clamp_cmds if t >= t0 and c.action in ("close", "move")]
+    assert not closes
+    leaves = set(_leaves_since(w, t0))
+    assert leaves <= {"approach", "emergency"}, leaves
+    for e in w.events_since(t0):
+        if e.kind == "emergency":
+            assert "liveliness" in e.reason, e
