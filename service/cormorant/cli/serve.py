@@ -1,9 +1,11 @@
 """``cormorant serve``: the statechart service on the bus (and, on request, simulated drivers).
 
-``--sim stereo,clamp`` runs the simulated twins of just those devices in this process (the world
-is stepped here); the other devices are expected from real drivers or other processes on the same
-bus. ``--perception`` adds the perception nodes of the profile. ``--diagram`` and ``--describe``
-print the loaded chart (mermaid / JSON) and exit.
+A station runs the service as ``cormorant node service``, one process among its nodes. ``serve``
+is the same service with, on request, more in its one process, for benches and tests that put
+several docks or network drills on one machine: ``--sim stereo,clamp`` runs the simulated twins of
+those devices in this process (the world is stepped here); the other devices are expected from
+real drivers or other processes on the same bus. ``--perception`` adds the perception nodes of
+the profile. ``--diagram`` and ``--describe`` print the loaded chart (mermaid / JSON) and exit.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""``cormorant sim``: a scenario, either as one whole trial in-process (``--until-done``) or as the
-simulated station plus service on the bus at real (or scaled) time."""
+"""``cormorant sim --until-done``: one whole trial of a scenario in this process, as fast as it
+computes, on a virtual clock (the world, the twins, the perception and the charts): its summary,
+or JSON. A live simulated station on the bus is ``cormorant demo``, one process per node."""
 
 from __future__ import annotations
 
@@ -52,9 +53,8 @@ def register(app: typer.Typer) -> None:
         ),
         vision_rate: float = typer.Option(None, "--vision-rate", help="vision results per s"),
         dockings: int = typer.Option(None, "--dockings", help="auv: dockings to run"),
-        speed: float = typer.Option(1.0, "--speed", help="bus mode: 1 = real time"),
     ) -> None:
-        """Run a scenario: a trial summary with --until-done, else the live station on the bus."""
+        """Run one whole trial of a scenario in-process (--until-done) and print its summary."""
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
 
@@ -98,38 +98,7 @@ def register(app: typer.Typer) -> None:
             else:
                 _print_summary(d)
             raise typer.Exit(1 if d["errors"] else 0)
-        # live: the station's twins + perception + service on the bus, at real (scaled) time
-        from cormorant.bus.session import Bus, BusError
-        from cormorant.cli.serve import _perception_nodes, wait_until_interrupted
-        from cormorant.clock import ScaledClock, WallClock
-
-        settings.sim.profile = profile  # type: ignore[assignment]
-        settings.sim.scenario = scenario
-        settings.sim.seed = seed
-        if speed <= 0:
-            fail("--speed must be > 0")
-        clock = WallClock() if speed == 1.0 else ScaledClock(speed)
-        try:
-            bus = Bus(settings.bus, settings.dock)
-        except BusError as exc:
-            fail(str(exc))
-        from cormorant.charts.node import ServiceNode
-        from cormorant.drivers.station import SimStation
-
-        nodes: list[Any] = []
-        try:
-            nodes.append(ServiceNode(bus, settings, clock, profile=profile, scenario=scenario))
-            nodes += _perception_nodes(bus, settings, clock, profile)
-            nodes.append(SimStation(bus, settings, clock, loop_trials=True))
-            for n in nodes:
-                n.start()
-        except (ValueError, ImportError, OSError) as exc:
-            for n in reversed(nodes):
-                n.close()
-            bus.close()
-            fail(f"cannot start the simulation: {exc}")
-        typer.echo(f"cormorant sim: {profile} {scenario} on the bus (Ctrl-C to stop)")
-        wait_until_interrupted()
-        for n in reversed(nodes):
-            n.close()
-        bus.close()
+        fail(
+            "a live simulated station is `cormorant demo` (one process per node); "
+            "`cormorant sim --until-done` runs one whole trial in this process"
+        )
