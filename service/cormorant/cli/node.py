@@ -93,14 +93,19 @@ def register(app: typer.Typer) -> None:
 
 
 def _warmup() -> None:
-    """Compile the gear pipeline's kernels into the on-disk cache (once per installation)."""
+    """Compile the gear pipeline's and the renderer's kernels into the on-disk cache (once per
+    installation)."""
     import time
 
+    from cormorant.jit import cache_report
     from cormorant.perception import gear_kernels
+    from cormorant.sim import render_kernels
 
     t0 = time.monotonic()
     gear_kernels.warm_up()
-    report = {**gear_kernels.cache_report(), "seconds": round(time.monotonic() - t0, 2)}
+    render_kernels.warm_up()
+    kernels = {**gear_kernels.kernels(), **render_kernels.kernels()}
+    report = {**cache_report(kernels), "seconds": round(time.monotonic() - t0, 2)}
     typer.echo(json.dumps(report))
 
 

@@ -18,18 +18,11 @@ formulas to rounding, not bit for bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 
-
-def _jit(fn: Callable) -> Callable:
-    """Compiled, cached on disk when some cache directory is writable (module doc)."""
-    try:
-        return njit(cache=True, nogil=True)(fn)
-    except RuntimeError:  # numba found no writable cache location
-        return njit(nogil=True)(fn)
+from cormorant.jit import cache_report as _cache_report
+from cormorant.jit import jit as _jit
 
 
 @_jit
@@ -372,9 +365,4 @@ def cache_report() -> dict[str, object]:
     """After :func:`warm_up`: which kernels were loaded from the on-disk cache and which were
     compiled in this process (``cormorant warmup`` prints it; a station's restarted perception
     node must show no compile)."""
-    loaded, compiled, where = [], [], None
-    for name, k in kernels().items():
-        stats = k.stats  # type: ignore[attr-defined]
-        where = where or stats.cache_path
-        (compiled if sum(stats.cache_misses.values()) else loaded).append(name)
-    return {"loaded": loaded, "compiled": compiled, "cache_dir": where}
+    return _cache_report(kernels())

@@ -31,6 +31,7 @@ import numpy as np
 
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim import geometry as g
+from cormorant.sim import render_kernels
 
 # --------------------------------------------------------------------------------------------
 # primitives (poses and points in the scene frame)
@@ -192,6 +193,7 @@ class StereoRenderer:
         rng: np.random.Generator,
         noise_bank: int = 8,
     ) -> None:
+        render_kernels.warm_up()  # from the on-disk cache: no frame waits for the compiler
         self.calibration = calibration
         self.optics = optics
         self.rng = rng
@@ -382,7 +384,7 @@ class StereoRenderer:
                 )
             up_c = cTs[:3, 2].copy()  # the scene's z axis in the camera frame
             for roi in rois:
-                self._cast(cam, roi, self._capsule_hits, (a, b, s, up_c), col, rng_buf, attenuate)
+                self._capsule(cam, roi, a, b, s, up_c, col, rng_buf, attenuate)
             return
         else:
             cTb = cTs @ s.scene_T_box
@@ -431,60 +433,44 @@ class StereoRenderer:
         j = np.floor(b / texel).astype(np.int64) % n1
         return detail[i, j]
 
-    def _capsule_hits(self, rx, ry, rz, roi, a, b, s: Capsule, up_c: np.ndarray):
+    def _capsule(
+        self, cam: _Camera, roi, a, b, s: Capsule, up_c: np.ndarray, col, rng_buf, attenuate: bool
+    ) -> None:
+        """A capsule in one rectangle: a ray-capsule quadratic (body, then the hemispherical
+        caps), z-tested, Lambert-shaded with the light at the camera, textured in the surface's
+        own coordinates (length along the axis, arc about it from a reference fixed in the
+        scene, so both cameras see the same surface), attenuated at its range. Compiled
+        (:mod:`cormorant.sim.render_kernels`): a numpy cast of the skids held the stereo
+        twin's process at a whole core."""
+        u0, v0, u1, v1 = roi
+        if u1 <= u0 or v1 <= v0:
+            return
         ba = b - a
-        oa = -a
-        baba = float(ba @ ba)
-        r = s.radius_m
-        b0, b1, b2_ = (float(v) for v in ba)
-        o0, o1, o2 = (float(v) for v in oa)
-        bard = rx * b0 + ry * b1 + rz * b2_
-        rdoa = rx * o0 + ry * o1 + rz * o2
-        baoa = float(ba @ oa)
-        oaoa = float(oa @ oa)
-        qa = baba - bard * bard
-        qb = baba * rdoa - baoa * bard
-        qc = baba * oaoa - baoa * baoa - r * r * baba
-        h = qb * qb - qa * qc
-        t = np.full(rx.shape, -1.0, np.float32)
-        ok = h >= 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tb = (-qb - np.sqrt(np.maximum(h, 0))) / qa
-        y = baoa + tb * bard
-        body = ok & (y > 0) & (y < baba)
-        t[body] = tb[body]
-        # hemispherical caps
-        for centre, sel in ((a, ok & (y <= 0)), (b, ok & (y >= baba))):
-            if not sel.any():
-                continue
-            oc = -centre
-            b2 = rx * float(oc[0]) + ry * float(oc[1]) + rz * float(oc[2])
-            c2 = float(oc @ oc) - r * r
-            h2 = b2 * b2 - c2
-            cap = sel & (h2 > 0)
-            tc = -b2 - np.sqrt(np.maximum(h2, 0))
-            t[cap] = tc[cap]
-        hitm = t > 0
-        if not hitm.any():
-            return t, hitm, None
-        th = t[hitm]
-        P = np.stack([rx[hitm] * th, ry[hitm] * th, rz[hitm] * th], axis=1)
-        yy = np.clip(((P - a) @ ba) / baba, 0.0, 1.0)
-        axis_pt = a + yy[:, None] * ba
-        nrm = (P - axis_pt) / r
-        # texture angle about the axis, from a reference fixed in the scene (not the camera),
-        # so that both cameras see the same surface
-        ax = ba / np.sqrt(baba)
+        ax = ba / math.sqrt(float(ba @ ba))
         up = up_c if abs(float(ax @ up_c)) < 0.9 else np.array([up_c[1], up_c[2], up_c[0]])
         e1 = _cross3(ax, up)
         e1 /= math.sqrt(float(e1 @ e1))
         e2 = _cross3(ax, e1)
-        phi = np.arctan2(nrm @ e2, nrm @ e1)
-        tex = self._lookup(s.detail, yy * np.sqrt(baba), (phi + np.pi) * r, s.texel_m)
-        d = np.stack([rx[hitm], ry[hitm], rz[hitm]], axis=1)
-        shade = 0.35 + 0.65 * np.abs(np.sum(nrm * d, axis=1))
-        lum = (1.0 - s.contrast + s.contrast * tex) * shade
-        return t, hitm, (lum[:, None] * np.asarray(s.color_bgr, np.float32)).astype(np.float32)
+        render_kernels.capsule_draw(
+            cam.rx[v0:v1, u0:u1],
+            cam.ry[v0:v1, u0:u1],
+            cam.rz[v0:v1, u0:u1],
+            a,
+            b,
+            float(s.radius_m),
+            e1,
+            e2,
+            np.ascontiguousarray(s.detail, np.float32),
+            float(s.texel_m),
+            float(s.contrast),
+            np.asarray(s.color_bgr, np.float64),
+            col[v0:v1, u0:u1],
+            rng_buf[v0:v1, u0:u1],
+            attenuate,
+            self.c,
+            self.A,
+            col.dtype == np.uint8,
+        )
 
     def _box_dirs(self, cam: _Camera, R: np.ndarray) -> tuple[np.ndarray, ...] | None:
         """Full-image ray directions in a box's frame and their inverses, kept while a static
