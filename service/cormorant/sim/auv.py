@@ -36,7 +36,16 @@ from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, MarineSnow
-from cormorant.sim.render import Box, Capsule, Plane, RenderSetup, Scene, Sphere, WaterOptics
+from cormorant.sim.render import (
+    Box,
+    Capsule,
+    Plane,
+    RenderSetup,
+    Scene,
+    Sphere,
+    StereoRenderer,
+    WaterOptics,
+)
 from cormorant.sim.scenarios import Scenario
 from cormorant.sim.uaav import make_calibration, substep
 
@@ -149,9 +158,14 @@ class AuvWorld:
         optics = WaterOptics(w.attenuation_per_m, w.backscatter_bgr, w.noise_dn, w.blur_px)
         # the render stream (_r_render), by name (spawn 2 of the seed), for renderers elsewhere
         self.render_setup = RenderSetup(self.calibration, optics, seed, (2,))
-        self.renderer = self.render_setup.make()
 
     # -- SimWorld ---------------------------------------------------------------------------
+    @functools.cached_property
+    def renderer(self) -> StereoRenderer:
+        """This world's own renderer, made when a frame is first drawn here: a world that only
+        serves its twins (the simulator's process) never pays for the noise bank."""
+        return self.render_setup.make()
+
     @property
     def t(self) -> float:
         return self._t

@@ -32,7 +32,15 @@ from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
 from cormorant.sim.effects import Bubbles, DriftingNet, MarineSnow
-from cormorant.sim.render import Box, Capsule, Plane, RenderSetup, Scene, WaterOptics
+from cormorant.sim.render import (
+    Box,
+    Capsule,
+    Plane,
+    RenderSetup,
+    Scene,
+    StereoRenderer,
+    WaterOptics,
+)
 from cormorant.sim.scenarios import CameraConfig, Scenario
 
 GONE_HEIGHT_M = 0.5
@@ -189,9 +197,14 @@ class UaavWorld:
         # the render stream (_r_render), by name (spawn 2 of the seed), for renderers elsewhere;
         # the mast camera never moves
         self.render_setup = RenderSetup(self.calibration, optics, seed, (2,), static_camera=True)
-        self.renderer = self.render_setup.make()
 
     # -- SimWorld ---------------------------------------------------------------------------
+    @functools.cached_property
+    def renderer(self) -> StereoRenderer:
+        """This world's own renderer, made when a frame is first drawn here: a world that only
+        serves its twins (the simulator's process) never pays for the noise bank."""
+        return self.render_setup.make()
+
     @property
     def t(self) -> float:
         return self._t
