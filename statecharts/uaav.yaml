@@ -37,8 +37,18 @@ statechart:
               ensure_open()
             transitions:
               - event: gear
-                guard: gear_in_touchdown_zone() and clamp_feasible() and inputs_fresh()
+                guard: >-
+                  gear_in_touchdown_zone() and clamp_feasible() and inputs_fresh()
+                  and not tactile_confirms()
                 target: docking
+              # the contact came first (vision is the slower of the two): the result that sees
+              # the gear in the zone confirms both, and the jaws close on it
+              - event: gear
+                guard: inputs_fresh() and vision_and_tactile_confirm()
+                target: clamping
+                action: |
+                  plan_closure()
+                  vision_and_tactile_confirm()
               - event: gear
                 guard: gear_in_touchdown_zone() and not clamp_feasible()
                 action: refuse_infeasible()

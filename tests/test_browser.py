@@ -289,14 +289,14 @@ SCENARIO = """
 name: uaav-browser
 profile: uaav
 description: nominal landing held long enough for an operator to release it; the vehicle lifts
-  off when it presses 22 s after touchdown and finds the jaws open
+  off when it presses 30 s after touchdown and finds the jaws open
 duration_s: 90
 uaav:
   object: gear
   offset_x_m: 0.02
   offset_y_m: 0.01
   angle_deg: 4
-  hold_s: 22
+  hold_s: 30
 expect: {outcome: released}
 """
 
@@ -325,8 +325,10 @@ def test_page_runs_a_uaav_trial(tmp_path: Path) -> None:
         sign_in(b, OP, "browser-test")
         assert b.wait_for("window.leafLog.includes('locked')", 150), b.eval("window.leafLog")
         assert pressure_moves(b)
-        b.hold("[data-testid=release]", 1.3)
-        result = b.wait_for("document.getElementById('cmdresult').textContent", 10)
+        before = b.eval("document.getElementById('cmdresult').textContent")
+        answered = f"document.getElementById('cmdresult').textContent !== {json.dumps(before)}"
+        assert b.hold_until("[data-testid=release]", answered, 20), "the page never answered"
+        result = b.eval("document.getElementById('cmdresult').textContent")
         assert "accepted" in result, result
         assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
         assert b.wait_for(DETACHED, 90), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))

@@ -140,6 +140,27 @@ class Browser:
             "Input.dispatchMouseEvent", type="mouseReleased", x=x, y=y, button="left", clickCount=1
         )
 
+    def hold_until(self, selector: str, done_js: str, timeout: float = 10.0) -> bool:
+        """Press on an element and keep it down until ``done_js`` is true, as an operator holds
+        a hold-to-confirm button until its bar fills and the page answers; then release. A
+        fixed hold would race the page's own timer when a loaded machine delays the events."""
+        x, y = self.center_of(selector)
+        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+        self.send(
+            "Input.dispatchMouseEvent", type="mousePressed", x=x, y=y, button="left", clickCount=1
+        )
+        try:
+            return bool(self.wait_for(done_js, timeout))
+        finally:
+            self.send(
+                "Input.dispatchMouseEvent",
+                type="mouseReleased",
+                x=x,
+                y=y,
+                button="left",
+                clickCount=1,
+            )
+
     def type_into(self, selector: str, text: str) -> None:
         self.eval(f"document.querySelector({json.dumps(selector)}).focus()")
         self.send("Input.insertText", text=text)

@@ -180,6 +180,18 @@ def test_driver_loss_is_an_emergency_and_blocks_the_reset(uaav) -> None:  # type
     assert svc.command(op("reset")).accepted
 
 
+def test_a_contact_before_vision_closes_on_the_first_gear_result_in_the_zone(uaav) -> None:  # type: ignore[no-untyped-def]
+    """Vision is the slower input: when the contact comes first, the gear result that sees the
+    gear in the zone confirms both, and the jaws close on it, not on the result after."""
+    svc, feed, out = uaav
+    feed.send(tactile("contact", state="contact"))
+    assert svc.leaf == "approach" and not out.clamps or out.clamps[-1].action != "close"
+    feed.send(gear())
+    assert svc.leaf == "clamping"
+    assert out.clamps[-1].action == "close", out.clamps[-1]
+    assert svc.logic.closed_without_confirmation == 0
+
+
 def test_operator_commands_go_through_the_chart(uaav) -> None:  # type: ignore[no-untyped-def]
     svc, feed, out = uaav
     r = svc.command(op("close"))
