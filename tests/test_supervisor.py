@@ -85,6 +85,43 @@ def test_starts_in_order_prefixes_lines_and_stops_in_reverse(tmp_path: Path) -> 
     assert [(v.state, v.last_exit) for v in sup.views()] == [("stopped", "exit 0")] * 2
 
 
+SLOW_READY = """
+import signal, sys, time
+from cormorant.supervisor.process import die_with_parent
+die_with_parent()
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+time.sleep(1.0)
+print('{"ready": true}', flush=True)
+while True:
+    time.sleep(0.1)
+"""
+
+
+def test_processes_start_once_what_they_come_after_is_ready(tmp_path: Path) -> None:
+    """``b`` and ``c`` need only ``a``: they start together, without waiting for each other;
+    ``d`` comes after both, and start() returns when every process is ready."""
+    changes: list[tuple[str, str]] = []
+    spec = {n: _script(tmp_path, n, SLOW_READY) for n in "abcd"}
+    specs = [
+        ProcessSpec("a", spec["a"], ready_line='"ready"'),
+        ProcessSpec("b", spec["b"], ready_line='"ready"', after=("a",)),
+        ProcessSpec("c", spec["c"], ready_line='"ready"', after=("a",)),
+        ProcessSpec("d", spec["d"], ready_line='"ready"', after=("b", "c")),
+    ]
+    sup = Supervisor(specs, on_line=Lines(), on_change=lambda v: changes.append((v.name, v.state)))
+    sup.start()
+    try:
+        assert [v.state for v in sup.views()] == ["running"] * 4
+        at = changes.index
+        assert at(("a", "running")) < at(("b", "starting"))
+        assert at(("c", "starting")) < at(("b", "running"))  # c did not wait for b
+        assert max(at(("b", "running")), at(("c", "running"))) < at(("d", "starting"))
+    finally:
+        sup.stop()
+    with pytest.raises(ValueError, match="do not start before it"):
+        Supervisor([ProcessSpec("x", spec["a"], after=("y",)), ProcessSpec("y", spec["b"])])
+
+
 def test_a_killed_process_is_restarted_with_growing_backoff(tmp_path: Path) -> None:
     lines = Lines()
     sup = Supervisor(

@@ -1,8 +1,9 @@
 """Which processes a station runs, in which order and at which priority.
 
 One process a node, linked only by the bus (a Zenoh router the nodes meet at, then peer to peer over
-loopback, stereo pairs through shared memory). The order is the start order; they stop in reverse.
-The simulated world comes after the service: a scenario starts when the station is up. Priorities
+loopback, stereo pairs through shared memory). Every node starts once the router is up, all
+together; the simulated world once every other node is ready, so a scenario starts when the
+station watches. They stop in reverse order. Priorities
 are nice levels, as on a real station: what keeps the vehicle safe and the data flowing (router,
 world, drivers, tactile, service) runs at the default priority; what may fall behind without harm
 (the stereo perception, the recorder, the dashboard) runs nicer, so that a busy computer slows the
@@ -96,26 +97,30 @@ def station_plan(settings: Settings, router: str, exe: str | None = None) -> lis
     The world (``sim``) runs when any device of the profile is simulated."""
     exe = exe or cormorant_exe()
     profile = settings.sim.profile
-    specs = [
-        ProcessSpec(
-            "router", [exe, "router", "--listen", router], NICE["router"], ready_line='"router"'
-        )
-    ]
+    router_spec = ProcessSpec(
+        "router", [exe, "router", "--listen", router], NICE["router"], ready_line='"router"'
+    )
+    # every node needs only the router to start; they start together, which on a busy 2-core
+    # machine saves most of a minute of one-after-another imports
+    first = ("router",)
+    specs = [router_spec]
     if settings.record.enabled:
-        specs.append(_node(exe, "recorder", None))
+        specs.append(_node(exe, "recorder", None, first))
     drivers = DRIVERS[profile]
-    specs += [_node(exe, name, streams) for name, streams in drivers]
-    specs += [_node(exe, name, None) for name in PERCEPTION[profile]]
-    specs.append(_node(exe, "service", None))
-    # the simulated world starts once the station watches: its scenario's vehicle arrives then,
-    # not while the perception is still starting (a twin waits for the world, token down)
+    specs += [_node(exe, name, streams, first) for name, streams in drivers]
+    specs += [_node(exe, name, None, first) for name in PERCEPTION[profile]]
+    specs.append(_node(exe, "service", None, first))
+    # the simulated world starts once the station watches and records: its scenario's vehicle
+    # arrives then, not while the perception is still starting (a twin waits for the world,
+    # token down)
     devices = [d for _, streams in drivers for d in streams.split(",")]
     if any(getattr(settings.drivers, d) == "sim" for d in devices):
-        specs.append(_node(exe, "sim", None))
-    specs.append(_node(exe, "dashboard", None))
+        watchers = tuple(s.name for s in specs[1:])
+        specs.append(_node(exe, "sim", None, watchers))
+    specs.append(_node(exe, "dashboard", None, first))
     return specs
 
 
-def _node(exe: str, name: str, streams: str | None) -> ProcessSpec:
+def _node(exe: str, name: str, streams: str | None, after: tuple[str, ...]) -> ProcessSpec:
     argv = [exe, "node", name] + (["--streams", streams] if streams else [])
-    return ProcessSpec(name, argv, NICE[name], ready_line=READY)
+    return ProcessSpec(name, argv, NICE[name], ready_line=READY, after=after)

@@ -13,9 +13,10 @@ a hundred lines with these properties, tested (``tests/test_supervisor.py``):
   ``stable_s`` starts again from ``backoff_s``;
 - **priorities**: each process may run at a niceness (``nice`` wraps the command, so ``ps`` still
   shows the node's own command line after ``exec``);
-- **order**: processes start in the order given, each waiting, when it asks to
-  (``ready_line``), until the previous one printed that it is ready; they stop in reverse order,
-  SIGTERM first and SIGKILL after ``stop_timeout_s``.
+- **order**: processes start in the order given, each once the processes it comes ``after`` (by
+  default the previous one) printed that they are ready (``ready_line``), so that independent
+  ones start together; they stop in reverse order, SIGTERM first and SIGKILL after
+  ``stop_timeout_s``.
 
 Every state change is reported to ``on_change(ProcessView)`` (the station publishes it on the bus
 and in its event log); every output line to ``on_line(name, line)``.
@@ -73,6 +74,10 @@ class ProcessSpec:
     ready_line: str | None = None
     ready_timeout_s: float = 60.0
     restart: bool = True
+    #: the processes that must be ready before this one starts; ``None``: the one before it in
+    #: the order. Processes that need nothing of each other start together, which saves a
+    #: station's start most of the time of its slowest imports on a busy machine.
+    after: tuple[str, ...] | None = None
 
 
 @dataclass
@@ -133,6 +138,10 @@ class Supervisor:
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
             raise ValueError(f"process names must be unique: {names}")
+        for i, spec in enumerate(specs):
+            late = [d for d in spec.after or () if d not in names[:i]]
+            if late:
+                raise ValueError(f"{spec.name} comes after {late}, which do not start before it")
         self._children = {s.name: _Child(s) for s in specs}
         self._order = names
         self.on_line = on_line or (lambda name, line: print(f"{name} | {line}", flush=True))
@@ -184,13 +193,23 @@ class Supervisor:
 
         def run() -> None:
             try:
+                previous: tuple[str, ...] = ()
                 for name in self._order:
+                    c = self._children[name]
+                    deps = c.spec.after if c.spec.after is not None else previous
+                    if wait_ready:
+                        for d in deps:
+                            if self._children[d].spec.ready_line is not None:
+                                self._await_ready(self._children[d])
                     if self._stopping.is_set():
                         break
-                    c = self._children[name]
                     self._spawn(c)
-                    if wait_ready and c.spec.ready_line is not None:
-                        self._await_ready(c)
+                    previous = (name,)
+                if wait_ready:  # start() returns once every process is ready
+                    for name in self._order:
+                        c = self._children[name]
+                        if c.spec.ready_line is not None and c.proc is not None:
+                            self._await_ready(c)
             except BaseException as exc:  # pragma: no cover - reported to start()'s caller
                 failure.append(exc)
             finally:
