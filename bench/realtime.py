@@ -12,7 +12,10 @@ all from one run:
    the pressure sample on which the tactile node decided ``contact`` (the stamp of the tactile
    result carrying the event) to the arrival of the clamp's close command the chart sent for it,
    beside a **raw Zenoh round trip** between this client and an echo process of our own, in the
-   same run and condition (the latency crosses the same two inter-process hops more);
+   same run and condition (the latency crosses the same two inter-process hops more). Counted
+   apart: contacts that came while the chart was still in ``approach`` (the gear not yet seen in
+   the touchdown zone), whose close waited for a gear result as well (vision and touch must
+   both confirm);
 3. a **stopped pressure driver** (SIGSTOP of the ``esp32`` node): how long until the service
    reports ``sensor_stale`` for pressure; and a **killed gear process** (SIGKILL of ``gear``):
    how long until it runs again with its liveliness token;
@@ -66,6 +69,7 @@ class Seen:
     pressure: dict[float, float] = field(default_factory=dict)  # sample stamp -> arrival
     contacts: list[float] = field(default_factory=list)  # tactile result stamp with a contact
     closes: list[float] = field(default_factory=list)  # arrival of clamp close commands
+    leaves: list[tuple[float, str]] = field(default_factory=list)  # arrival, the chart's leaf
     events: list[tuple[float, dict]] = field(default_factory=list)
     alive: list[tuple[float, str, bool]] = field(default_factory=list)
     nodes: dict = field(default_factory=dict)
@@ -91,6 +95,8 @@ class Seen:
                 self.closes.append(now)
             elif suffix == "event":
                 self.events.append((now, msg))
+            elif suffix == "state":
+                self.leaves.append((now, msg["leaf"]))
             elif suffix == "nodes":
                 self.nodes = {n["name"]: n for n in msg["nodes"]}
 
@@ -108,14 +114,19 @@ class Seen:
                 if t0 <= t < t1 and e["kind"] == "trial" and e["name"] == "end"
             ]
             emergencies = [e for t, e in self.events if t0 <= t < t1 and e["kind"] == "emergency"]
-            lat = []
+            lat, lat_vision = [], []
             for stamp in self.contacts:
                 arrived = self.pressure.get(stamp)
                 if arrived is None or not t0 <= arrived < t1:
                     continue
                 after = [c for c in self.closes if c >= arrived]
-                if after and after[0] - arrived < 5.0:
-                    lat.append(after[0] - arrived)
+                if not after or after[0] - arrived >= 5.0:
+                    continue
+                before = [leaf for t, leaf in self.leaves if t <= arrived]
+                # the chart already in touchdown: vision had confirmed, the contact was all it
+                # waited for; else the close waited for a gear result too
+                waited_only_for_touch = bool(before) and before[-1] == "touchdown"
+                (lat if waited_only_for_touch else lat_vision).append(after[0] - arrived)
         return {
             "stereo_hz": rate("sensor/stereo"),
             "gear_per_s": rate("perception/gear"),
@@ -124,6 +135,7 @@ class Seen:
             "trials": [e["values"].get("outcome") for e in trials],
             "emergencies": [e.get("reason") for e in emergencies],
             "latency_ms": [1000 * x for x in lat],
+            "latency_vision_ms": [1000 * x for x in lat_vision],
         }
 
 
@@ -208,11 +220,18 @@ def report(name: str, w: dict, rtt: list[float]) -> None:
         r50, r99 = pct(rtt, 0.5), pct(rtt, 0.99)
         l50, l99 = pct(lat, 0.5), pct(lat, 0.99)
         print(
-            f"  contact -> clamp command: p50 {l50:.2f} ms ({l50 - r50:+.2f} ms vs raw),"
-            f" p99 {l99:.2f} ms ({l99 / r99:.2f}x raw) (n={len(lat)})"
+            f"  contact -> clamp command (vision had confirmed): p50 {l50:.2f} ms"
+            f" ({l50 - r50:+.2f} ms vs raw), p99 {l99:.2f} ms ({l99 / r99:.2f}x raw)"
+            f" (n={len(lat)})"
         )
     else:
-        print("  contact -> clamp command: no contact in this window")
+        print("  contact -> clamp command (vision had confirmed): no such contact in this window")
+    lv = w["latency_vision_ms"]
+    if lv:
+        print(
+            f"  contact -> clamp command (contact first, the close waited for a gear result):"
+            f" p50 {pct(lv, 0.5):.0f} ms, max {max(lv):.0f} ms (n={len(lv)})"
+        )
 
 
 def stale_and_restart(seen: Seen) -> None:
