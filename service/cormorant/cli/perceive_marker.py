@@ -2,8 +2,8 @@
 
 ``perceive marker`` runs the RM-GA on one pair as if the same pair came ``--frames`` times in a row
 (offline there is no frame period, so the budget is a fixed number of generations per frame and the
-result is deterministic for a ``--seed``), and prints the JSON of DESIGN.md. ``--baseline`` prints
-the colour-blob baseline's answer instead.
+result is deterministic for a ``--seed``), and prints the JSON of ``docs/formats.md``.
+``--baseline`` prints the colour-blob baseline's answer instead.
 
 ``marker hue`` measures the hue ranges of a physical marker from sample images: for each ball of
 the model, the pixels of the largest saturated, bright blob whose hue lies near the model's range

@@ -1,4 +1,4 @@
-"""Stereo calibration: the OpenCV FileStorage YAML of DESIGN.md, and rectification from it.
+"""Stereo calibration: the OpenCV FileStorage YAML of ``docs/formats.md``, and rectification.
 
 The file holds ``image_width``, ``image_height``, ``K_l``, ``D_l``, ``K_r``, ``D_r``, ``R``, ``T``
 (metres; ``X_r = R @ X_l + T``, the ``cv2.stereoCalibrate`` convention) and, optionally,

@@ -1,7 +1,7 @@
 """The 3D marker model file: spheres with colour, hue range per camera, radius and position.
 
-Format (DESIGN.md): ``spheres: [{color, hue_deg: [min, max], radius_m, position_m}]``; hue in
-degrees 0-360, a range with min > max wraps through 0; ``hue_deg`` may also be a mapping
+Format (``docs/formats.md``): ``spheres: [{color, hue_deg: [min, max], radius_m, position_m}]``;
+hue in degrees 0-360, a range with min > max wraps through 0; ``hue_deg`` may also be a mapping
 ``{left: [min, max], right: [min, max]}`` for cameras whose hue differs (seed 001, Table 2).
 An optional ``face_z_m`` gives the plane ``z = face_z_m`` of the marker frame that carries the balls
 (the marker's box face; the body of the marker lies at larger z): a ball sunk into it shows only its

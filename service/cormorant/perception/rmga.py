@@ -87,7 +87,7 @@ class MarkerEstimate:
     projected_px: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
 
     def as_json(self) -> dict:
-        """The offline tool's output (DESIGN.md): pose only when recognised."""
+        """The offline tool's output (``docs/formats.md``): pose only when recognised."""
         return {
             "detected": self.detected,
             "fitness": round(float(self.fitness), 4),
