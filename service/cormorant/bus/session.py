@@ -22,6 +22,7 @@ from cormorant.bus.codec import CodecError, Rejections, decode, encode
 from cormorant.bus.keys import Keys
 from cormorant.config import BusConfig
 from cormorant.msgs.stereo import (
+    Encoding,
     StereoDecodeError,
     StereoPair,
     decode_stereo,
@@ -159,19 +160,19 @@ class Bus:
         key = self.keys.key(suffix)
         self._publisher(key, encoding).put(payload)
 
-    def publish_stereo(self, pair: StereoPair, encoding: str = "bgr8") -> None:
+    def publish_stereo(self, pair: StereoPair, encoding: Encoding = "bgr8") -> None:
         """One pair on ``sensor/stereo``; raw pairs go through shared memory (see below)."""
         from cormorant.bus.keys import STEREO
 
         if encoding in ("bgr8", "mono8") and self.cfg.shared_memory:
             key = self.keys.key(STEREO)
-            buf = self._shm_pair(pair, encoding)  # type: ignore[arg-type]
+            buf = self._shm_pair(pair, encoding)
             if buf is not None:
                 self._publisher(key, zenoh.Encoding.APPLICATION_OCTET_STREAM).put(buf)
                 return
-        self.publish_bytes(STEREO, encode_stereo(pair, encoding))  # type: ignore[arg-type]
+        self.publish_bytes(STEREO, encode_stereo(pair, encoding))
 
-    def _shm_pair(self, pair: StereoPair, encoding: str) -> Any:
+    def _shm_pair(self, pair: StereoPair, encoding: Encoding) -> Any:
         """The encoded pair written straight into a shared-memory buffer, or None (no room).
 
         A subscriber in another process of this machine then maps the buffer instead of
@@ -183,7 +184,7 @@ class Bus:
             if self._shm is None:
                 self._shm = zshm.ShmProvider.default_backend(self.cfg.shared_memory_bytes)
             provider = self._shm
-        header, left, right = stereo_parts(pair, encoding)  # type: ignore[arg-type]
+        header, left, right = stereo_parts(pair, encoding)
         size = len(header) + len(left) + len(right)
         try:  # wait for a buffer the subscribers have let go, rather than fail
             buf = provider.alloc(size, policy=zshm.BlockOn(zshm.GarbageCollect()))

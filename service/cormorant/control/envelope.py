@@ -23,7 +23,7 @@ def auv_envelope(marker: MarkerResult, control_cfg: Any) -> dict[str, Any]:
 
     est = marker_rel_pose(marker.position_m, marker.quaternion_xyzw)
     chk = check_conditions(est, control_cfg)
-    rows = [
+    rows: list[dict[str, Any]] = [
         {"name": "sway |y_d - y|", "value": abs(chk.dy_m), "limit": chk.r_m, "unit": "m"},
         {"name": "heave |z_d - z|", "value": abs(chk.dz_m), "limit": chk.r_m, "unit": "m"},
         {

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import struct
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -59,14 +59,16 @@ def stereo_parts(
     if pair.left.shape != pair.right.shape:
         raise ValueError("left and right images must have the same shape")
     h, w = pair.left.shape[:2]
+    lb: bytes | memoryview
+    rb: bytes | memoryview
     if encoding in ("bgr8", "mono8"):
         want = 3 if encoding == "bgr8" else 1
         ch = 1 if pair.left.ndim == 2 else pair.left.shape[2]
         if ch != want:
             raise ValueError(f"{encoding} needs {want} channel(s), image has {ch}")
         # memoryviews, not .tobytes(): the join below is then the only copy of the pixels
-        lb = memoryview(np.ascontiguousarray(pair.left, dtype=np.uint8)).cast("B")
-        rb = memoryview(np.ascontiguousarray(pair.right, dtype=np.uint8)).cast("B")
+        lb = np.ascontiguousarray(pair.left, dtype=np.uint8).data.cast("B")
+        rb = np.ascontiguousarray(pair.right, dtype=np.uint8).data.cast("B")
     else:
         ext = ".jpg" if encoding == "jpeg" else ".png"
         params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if encoding == "jpeg" else []
@@ -90,7 +92,7 @@ def stereo_parts(
     return MAGIC + struct.pack("<I", len(header)) + header, lb, rb
 
 
-def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict, int]:
+def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict[str, Any], int]:
     """The header dict and the offset of the left image, without decoding the images."""
     buf = memoryview(payload)
     if len(buf) < 8 or bytes(buf[:4]) != MAGIC:
@@ -125,6 +127,8 @@ def decode_stereo(payload: bytes | memoryview) -> StereoPair:
     w, h, enc = header["width"], header["height"], header["encoding"]
     lb = buf[off : off + header["left_len"]]
     rb = buf[off + header["left_len"] :]
+    left: np.ndarray | None
+    right: np.ndarray | None
     if enc in ("bgr8", "mono8"):
         ch = 3 if enc == "bgr8" else 1
         if len(lb) != w * h * ch or len(rb) != w * h * ch:
