@@ -333,8 +333,6 @@ def test_shore_container_copies_what_the_dashboard_needs() -> None:
     text = (ROOT / "deploy" / "Containerfile").read_text()
     for path in (
         "service",
-        "statecharts",
-        "web",
         "deploy/shore.yaml",
         "deploy/shore-entrypoint.sh",
     ):

@@ -185,7 +185,7 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     used, source = rig_calibration(settings, "uaav")
     assert cal.size == used.size and abs(cal.K_l - used.K_l).max() < 1e-9
     chart = attachments["statecharts/uaav.yaml"]
-    assert chart.data == (ROOT / "statecharts" / "uaav.yaml").read_bytes()
+    assert chart.data == (ROOT / "service/cormorant/data/statecharts/uaav.yaml").read_bytes()
     config = attachments[context.CONFIG]
     assert config.media_type == "application/json"
     resolved = json.loads(config.data)

@@ -1,4 +1,4 @@
-"""The operator dashboard: REST API, live WebSocket, the page from ``web/`` and the 3D scene.
+"""The operator dashboard: REST API, live WebSocket, the page from ``data/web/`` and the 3D scene.
 
 ``create_app(bus, settings, clock, trial_index=...)`` is the FastAPI app on its own (tests serve
 it with uvicorn); ``DashboardNode(bus, settings, clock)`` runs it (and viser) as a bus node.

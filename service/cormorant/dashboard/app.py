@@ -11,14 +11,13 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import AsyncIterator
-from importlib import metadata
-from pathlib import Path
+from importlib import metadata, resources
 from typing import Any
 
 from fastapi import FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
@@ -38,7 +37,8 @@ from cormorant.dashboard.scene import camera_model
 from cormorant.dashboard.trials import TrialSource, open_trials
 
 log = logging.getLogger("cormorant.dashboard")
-WEB_DIR = Path(__file__).resolve().parents[3] / "web"
+#: the page: package data (``cormorant/data/web/``), found through importlib as a wheel installs it
+WEB_PACKAGE = ("cormorant", "data/web")
 
 
 def _version() -> str:
@@ -156,12 +156,13 @@ def create_app(
         add_foxglove_proxy(app, settings.foxglove.port, ws_allowed)
 
     # -- the page -----------------------------------------------------------------------------
-    @app.get("/", include_in_schema=False)
-    def index() -> FileResponse:
-        return FileResponse(WEB_DIR / "index.html", headers={"Cache-Control": "no-cache"})
+    page = resources.files(WEB_PACKAGE[0]) / WEB_PACKAGE[1] / "index.html"
 
-    if WEB_DIR.is_dir():
-        app.mount("/web", StaticFiles(directory=WEB_DIR), name="web")
+    @app.get("/", include_in_schema=False)
+    def index() -> HTMLResponse:
+        return HTMLResponse(page.read_text(), headers={"Cache-Control": "no-cache"})
+
+    app.mount("/web", StaticFiles(packages=[WEB_PACKAGE]), name="web")
     return app
 
 

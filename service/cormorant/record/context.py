@@ -4,7 +4,8 @@ Attachments (MCAP attachment records, at the head of every trial file):
 
 - ``calibration/stereo.yaml`` (``application/x-yaml``): the stereo calibration the pipelines
   used, as OpenCV FileStorage (what ``--calib`` reads);
-- ``statecharts/<profile>.yaml`` (``application/x-yaml``): the statechart file of the profile;
+- ``statecharts/<profile>.yaml`` (``application/x-yaml``): the statechart file of the profile (the
+  shipped one, or the one in ``charts.charts_dir``);
 - ``config/resolved.json`` (``application/json``): the resolved configuration, secrets redacted.
 
 Metadata record ``cormorant``: ``trial_id``, ``dock``, ``profile``, ``scenario``, ``seed``,
