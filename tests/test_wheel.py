@@ -113,12 +113,12 @@ def test_the_wheel_carries_the_package_data(installed: tuple[Path, Path]) -> Non
 
 
 def test_a_whole_trial_runs_from_the_installed_wheel(installed: tuple[Path, Path]) -> None:
+    """The charts, scenarios, tactile detection and clamp of the installed copy, with the gear
+    seen from the world's truth: the packaging is under test here, and a fresh installation's
+    first gear fit would spend minutes compiling the kernels (``cormorant warmup``'s job)."""
     bin_dir, elsewhere = installed
-    r = _run(
-        [str(bin_dir / "cormorant"), "sim", "--profile", "uaav", "--until-done", "--json"],
-        elsewhere,
-        900,
-    )
+    argv = ["sim", "--profile", "uaav", "--until-done", "--json", "--vision", "truth"]
+    r = _run([str(bin_dir / "cormorant"), *argv], elsewhere, 900)
     summary = json.loads(r.stdout)
     assert summary["errors"] == [], summary["errors"]
     assert summary["outcome"] == "released", summary
