@@ -10,8 +10,13 @@ offsets |x| <= 100 mm (between the open jaws), |y| <= 150 mm, radius <= 150 mm, 
 world is stepped until the gear has landed (or, for the net and the debris, for a few seconds),
 then one stereo pair is rendered and run through ``GearPipeline``. Errors are against
 ``world.truth()`` in the camera frame: centre (3D distance), direction (angle, sign-free),
-spacing. Timing is the median over the same frames of the whole pipeline and of bare SGBM
-(``cv2.StereoSGBM.compute`` with the same parameters on the same rectified pair), printed as
+spacing. Clutter: 3-12 pebbles and shells around the landing (0-2 of them between a jaw and a
+skid), a net drifting 4-8 cm above the deck with a 5-10 cm mesh (each frame another), both in
+turbid water, and the net of ``uaav-net`` 14 cm up (above the deck band, near the camera). For
+every detected gear, what the simulator put in the jaws' sweep (``sweep_truth``) is set against
+the obstructions the pipeline reported. Timing is the median over the same frames of the whole
+pipeline and of bare SGBM (``cv2.StereoSGBM.compute`` with the same parameters on the same
+rectified pair), interleaved frame by frame, printed as
 ratios: pipeline / SGBM and pipeline / the 33 ms frame period. These frames are independent, so
 each is measured whole (``GearPipeline.forget_track``): the time to find a gear.
 
@@ -38,11 +43,57 @@ CONDITIONS: dict[str, tuple[str, dict, bool]] = {
     "clean": ("uaav-nominal", {}, True),
     "turbid": ("uaav-turbid", {}, True),
     "bubbles": ("uaav-bubbles", {}, True),
-    "gear under net": ("uaav-nominal", {"net__enabled": True}, True),
+    "gear among pebbles and shells": ("uaav-gear-debris", {"clutter__in_sweep": (0, 2)}, True),
+    "gear under a drifting net": ("uaav-gear-net", {}, True),
+    "both, in turbid water": ("uaav-gear-clutter-turbid", {}, True),
+    "gear under a net 14 cm up": ("uaav-nominal", {"net__enabled": True}, True),
     "held by the jaws": ("uaav-nominal", {}, True),
     "fishing net only": ("uaav-net", {}, False),
     "debris only": ("uaav-debris", {}, False),
 }
+NETS = ("gear under a drifting net", "both, in turbid water")  # a net of another density each
+
+
+def net_of(rng: np.random.Generator) -> dict:
+    """A drifting net of varying density: mesh 5-10 cm, 4-8 cm above the deck, placed anew."""
+    return {
+        "net__mesh_m": float(rng.uniform(0.05, 0.10)),
+        "net__height_m": float(rng.uniform(0.04, 0.08)),
+        "net__start_m": (float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05))),
+    }
+
+
+def sweep_truth(w) -> list[str]:
+    """What the simulator put in the jaws' sweep (strictly inside it: under the jaws' tops,
+    clear of the jaws' faces and the skids by the pipeline's own margins): "debris" per deck
+    item, "strand" per net thread."""
+    from cormorant.config import ClampConfig
+    from cormorant.control.clamp import JawSweep
+    from cormorant.perception.gear_clutter import JAW_CLEAR_M, SKID_CLEAR_M
+    from cormorant.sim.clutter import items_in_sweep
+
+    t = w.truth()
+    if t.gear_center_platform_m is None:
+        return []
+    cfg = ClampConfig()
+    r, length = t.extras["skid_radius_m"], t.extras["skid_length_m"]
+    sweep = JawSweep.of(w.clamp_status().gap_m, t.gear_spacing_m + 2 * r - cfg.squeeze_m, cfg)
+    kinds = ["debris" for _ in items_in_sweep(t.extras.get("clutter", []), sweep, JAW_CLEAR_M)]
+    th = t.gear_yaw_platform_rad
+    u = np.array([-np.sin(th), np.cos(th), 0.0])
+    v = np.array([np.cos(th), np.sin(th), 0.0])
+    c = np.array(t.gear_center_platform_m)
+    axes = [(c + sv * t.gear_spacing_m / 2 * v, u) for sv in (-1.0, 1.0)]
+    for lines in w.scene().lines:
+        for poly in lines.polylines:
+            inside = sweep.contains(poly) & (np.abs(poly[:, 0]) <= sweep.outer_m - JAW_CLEAR_M)
+            for a, d in axes:
+                off = poly - a
+                along = np.clip(off @ d, -(length / 2 - r), length / 2 - r)
+                inside &= np.linalg.norm(off - np.outer(along, d), axis=1) > r + SKID_CLEAR_M
+            if inside.sum() >= 3:
+                kinds.append("strand")
+    return kinds
 
 
 @dataclass
@@ -56,6 +107,9 @@ class Row:
     sgbm_ms: list[float] = field(default_factory=list)
     stages: list[dict] = field(default_factory=list)
     rejections: list[str] = field(default_factory=list)
+    obstructed: int = 0  # detected frames with something in the jaws' sweep (truth)
+    reported: int = 0  # of those, the frames where the pipeline reported it
+    false_obstruction: int = 0  # detected frames reporting one where the truth has none
 
 
 def landing(rng: np.random.Generator) -> dict:
@@ -159,7 +213,8 @@ def run(frames: int, seed: int) -> dict[str, Row]:
         row = rows.setdefault(name, Row())
         rng = np.random.default_rng(seed * 1000 + zlib.crc32(name.encode()) % 1000)
         for k in range(frames):
-            w, left, right = frame_of(scenario, over, seed + k, gear, rng, held=name == HELD)
+            o = {**over, **net_of(rng)} if name in NETS else over
+            w, left, right = frame_of(scenario, o, seed + k, gear, rng, held=name == HELD)
             key = id(type(w))
             if key not in pipes:
                 pipes[key] = GearPipeline(w.calibration)
@@ -183,6 +238,10 @@ def run(frames: int, seed: int) -> dict[str, Row]:
             elif r.rejected:
                 row.rejections.append(r.rejected)
             if r.detected and gear and t.gear_center_m is not None:
+                in_sweep = sweep_truth(w)
+                row.obstructed += bool(in_sweep)
+                row.reported += bool(in_sweep) and bool(r.obstructions)
+                row.false_obstruction += not in_sweep and bool(r.obstructions)
                 row.center_mm.append(
                     float(np.linalg.norm(np.subtract(r.center_m, t.gear_center_m))) * 1000
                 )
@@ -308,25 +367,50 @@ def _q(v: list[float], q: float) -> str:
 def table(rows: dict[str, Row]) -> str:
     out = [
         "| condition | frames | detected | centre median / p95 (mm) | direction median / p95 "
-        "(deg) | spacing median / p95 (mm) | pipeline / SGBM (median) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "(deg) | spacing median / p95 (mm) | obstruction in the sweep: reported / there "
+        "(false) | pipeline / SGBM (median) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in rows.items():
+        ob = f"{r.reported} / {r.obstructed} ({r.false_obstruction})" if r.detected else "-"
         out.append(
             f"| {name} | {r.frames} | {r.detected} | "
             f"{_q(r.center_mm, 0.5)} / {_q(r.center_mm, 0.95)}"
             f" | {_q(r.dir_deg, 0.5)} / {_q(r.dir_deg, 0.95)} | {_q(r.spacing_mm, 0.5)} / "
-            f"{_q(r.spacing_mm, 0.95)} | {np.median(np.divide(r.ms, r.sgbm_ms)):.2f} |"
+            f"{_q(r.spacing_mm, 0.95)} | {ob} | {np.median(np.divide(r.ms, r.sgbm_ms)):.2f} |"
         )
     allc = [v for r in rows.values() for v in r.center_mm]
     if allc:
         out.append(
-            f"| all gear frames | {len(allc)} | | {_q(allc, 0.5)} / {_q(allc, 0.95)} | | | |"
+            f"| all gear frames | {len(allc)} | | {_q(allc, 0.5)} / {_q(allc, 0.95)} | | | | |"
         )
     return "\n".join(out)
 
 
+CLEAR_WATER = ("clean", "turbid", "bubbles", "held by the jaws")  # no clutter in view
+
+
 def timing(rows: dict[str, Row]) -> str:
+    groups = {
+        "without clutter": [r for n, r in rows.items() if n in CLEAR_WATER],
+        "with clutter (pebbles, nets, debris)": [
+            r for n, r in rows.items() if n not in CLEAR_WATER
+        ],
+    }
+    lines = []
+    for label, rs in groups.items():
+        ratios = [a / b for r in rs for a, b in zip(r.ms, r.sgbm_ms, strict=True)]
+        if ratios:
+            pm = float(np.median([v for r in rs for v in r.ms]))
+            lines.append(
+                f"{label}: {len(ratios)} frames, pipeline / SGBM median {np.median(ratios):.2f}"
+                f" (p90 {np.quantile(ratios, 0.9):.2f}), pipeline median {pm:.1f} ms = "
+                f"{pm / FRAME_PERIOD_MS:.2f} periods"
+            )
+    return "\n".join(lines) + "\n" + _timing_all(rows)
+
+
+def _timing_all(rows: dict[str, Row]) -> str:
     ms = [v for r in rows.values() for v in r.ms]
     sg = [v for r in rows.values() for v in r.sgbm_ms]
     pm, sm = float(np.median(ms)), float(np.median(sg))

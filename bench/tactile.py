@@ -7,12 +7,13 @@
    the load at 1-5 Hz, per-channel tare and noise, plus the Fig. 6 figures; debris for
    ``static_load``), against the truth onset: contact after the first channel starts rising
    (goal <= 100 ms), release intent after the sustained rise begins (goal <= 300 ms), detached
-   after the load is back at the empty baseline, settled after the landing transient ends
-   (B needs a stable W_r + W_d), static_load after the debris landed (needs W_r + W_d + static_s).
+   after the load is back at the empty baseline, settled after the load comes to stay within 10 %
+   of its settled value (the generator's own truth, ``traces.settled_at``; goal <= 0.5 s),
+   static_load after the debris landed (needs W_r + W_d + static_s).
    Misses and extra events are counted.
 2. false events per hour of simulated hydrodynamic noise at 200 Hz: an empty platform under flow
    noise, and a locked vehicle under hydrodynamic fluctuation (where contact and settled are
-   true and anything after them is false). Goal: 0 in >= 1 h each.
+   true and anything after them is false). Goal: 0 in 6 h each.
 3. samples per second of ``TactileDetector.feed`` on the hour of data in one batch, and in
    10-sample batches (what the bus node sees at 200 Hz), against a plain numpy pass over the
    same data (cumulative sums of the four channels and the two window means by index
@@ -166,10 +167,10 @@ def _stats(v: list[float]) -> str:
 def main() -> None:
     quick = "--quick" in sys.argv[1:]
     n_cycles, n_fig6, n_debris, hours = (60, 10, 20, 0.25) if quick else (400, 50, 100, 1.0)
-    seeds = 1 if quick else 3
+    seeds = 1 if quick else 6
     print(f"1. detection delay ({n_cycles} cycles + {n_fig6} Fig. 6 traces, {n_debris} debris)")
     d = delays(n_cycles, n_fig6, n_debris)
-    goals = {"contact": 0.1, "release_intent": 0.3}
+    goals = {"contact": 0.1, "release_intent": 0.3, "settled": 0.5}
     for kind in (*CYCLE, "static_load"):
         v = d["delays"].get(kind, [])
         line = _stats(v) if v else "none"

@@ -10,7 +10,9 @@ statechart:
   name: uaav
   description: |
     Landing on the clamp platform: watch the touchdown zone, confirm with vision AND touch,
-    close gradually to the computed constriction, hold, release on the vehicle's intent.
+    close gradually to the computed constriction while nothing else lies in the jaws' sweep,
+    hold, release on the vehicle's intent; after a release, a new touchdown needs the gear to
+    have left the zone (or a fresh contact).
   root state:
     name: station
     initial: operating
@@ -37,10 +39,12 @@ statechart:
               ensure_open()
             transitions:
               - event: gear
-                guard: gear_in_touchdown_zone() and clamp_feasible() and inputs_fresh()
+                guard: >-
+                  gear_in_touchdown_zone() and clamp_feasible() and inputs_fresh()
+                  and zone_left_since_release()
                 target: docking
               - event: gear
-                guard: gear_in_touchdown_zone() and not clamp_feasible()
+                guard: gear_in_touchdown_zone() and not clamp_feasible() and zone_left_since_release()
                 action: refuse_infeasible()
               - event: contact
                 guard: not vision_confirms()
@@ -63,18 +67,27 @@ statechart:
                 on exit: cancel_timer('touchdown_timeout')
                 transitions:
                   - event: contact
-                    guard: inputs_fresh() and vision_and_tactile_confirm()
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and sweep_clear()
+                    target: clamping
+                  - event: contact
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and not sweep_clear()
+                    action: refuse(why_blocked())
+                  - event: gear
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and sweep_clear()
                     target: clamping
                   - event: gear
-                    guard: inputs_fresh() and vision_and_tactile_confirm()
-                    target: clamping
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and not sweep_clear()
+                    action: refuse(why_blocked())
                   - event: gear
                     guard: not clamp_feasible()
                     target: approach
                     action: refuse_infeasible()
                   - event: op_close
-                    guard: inputs_fresh() and vision_and_tactile_confirm()
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and sweep_clear()
                     target: clamping
+                  - event: op_close
+                    guard: inputs_fresh() and vision_and_tactile_confirm() and not sweep_clear()
+                    action: refuse(why_blocked())
                   - event: op_close
                     guard: not (inputs_fresh() and vision_and_tactile_confirm())
                     action: refuse(why_not_confirmed())
@@ -92,6 +105,10 @@ statechart:
                   start_timer('clamp_timeout', 'clamp_timeout_s')
                 on exit: cancel_timer('clamp_timeout')
                 transitions:
+                  - event: gear
+                    guard: obstruction_seen()
+                    target: touchdown
+                    action: stop_clamp(why_blocked())
                   - event: clamp_reached
                     guard: in_fast_phase()
                     action: close_gradually()
@@ -166,7 +183,9 @@ statechart:
                   - event: clamp_opened
                     guard: detached_seen()
                     target: approach
-                    action: end_trial()
+                    action: |
+                      await_departure()
+                      end_trial()
                   - event: clamp_opened
                     guard: not detached_seen()
                     target: detaching
@@ -183,10 +202,13 @@ statechart:
                     target: approach
                     action: |
                       note_detached()
+                      await_departure()
                       end_trial()
                   - event: detach_timeout
                     target: approach
-                    action: end_trial('open_no_detach')
+                    action: |
+                      await_departure()
+                      end_trial('open_no_detach')
                   - event: op_open
                     action: ensure_open()
       - name: emergency

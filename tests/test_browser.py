@@ -331,16 +331,19 @@ def test_page_runs_a_uaav_trial(tmp_path: Path) -> None:
         assert b.wait_for("window.leafLog.some((l) => ['opening', 'detaching'].includes(l))", 20)
         assert b.wait_for(DETACHED, 90), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
         # the trial ends after the release and the station starts the next: the page shows the end
-        # event and a leaf of the next trial. While the departing gear is still seen in the
-        # touchdown zone, the next trial's approach can last a single gear frame, too short to
-        # reach the page, and go on to touchdown (which times out without contact): either counts
+        # event and the next trial's approach, where the chart stays: the departing gear, still
+        # seen in the touchdown zone for a moment, is no new landing
         back = (
             "(() => { const log = window.leafLog;"
             " const r = Math.max(log.lastIndexOf('opening'), log.lastIndexOf('detaching'));"
-            " return r >= 0 && log.slice(r + 1).some((l) => ['approach', 'touchdown'].includes(l))"
+            " return r >= 0 && log.slice(r + 1).includes('approach')"
             f" && {EVENT_NAMES}.includes('end'); }})()"
         )
         assert b.wait_for(back, 20), (b.eval("window.leafLog"), b.eval(EVENT_NAMES))
+        time.sleep(3.0)  # the vehicle is gone by now; nothing lands again
+        log = b.eval("window.leafLog")
+        r = max(i for i, leaf in enumerate(log) if leaf in ("opening", "detaching"))
+        assert "touchdown" not in log[r + 1 :], log
         b.screenshot(tmp_path / "dashboard-uaav-trial.png")
         log = b.eval("window.leafLog")
         first_release = min(log.index(x) for x in ("opening", "detaching") if x in log)

@@ -75,19 +75,14 @@ def test_node_follows_the_clamp_status(bus_pair, held) -> None:
         node.close()
 
 
-def test_a_gear_seen_in_pieces_through_a_net_is_not_reported() -> None:
-    """Under a drifting net the skids show between its strands; a pair of pieces whose joint
-    fit holds the radius at the prior's bound is not trusted (a regression: it once was)."""
+def test_a_gear_under_a_net_is_measured_and_the_strands_in_the_sweep_reported() -> None:
+    """A net drifting low over the gear, strands across the skids and hanging between them and
+    the jaws: the gear is measured between the strands (the view was rejected whole before),
+    and what lies in the jaws' sweep is reported, where it is, for the chart to refuse to close
+    on."""
     from cormorant.sim import make_world
 
-    w = make_world(
-        "uaav-nominal",
-        seed=9,
-        net__enabled=True,
-        offset_x_m=0.03777310571787537,
-        offset_y_m=0.0875651785983941,
-        angle_deg=32.01935202012638,
-    )
+    w = make_world("uaav-gear-net", seed=3)
     while w.truth().phase != "landed" and w.t < 8.0:
         w.step(0.005)
     for _ in range(40):
@@ -95,10 +90,17 @@ def test_a_gear_seen_in_pieces_through_a_net_is_not_reported() -> None:
     left, right = w.render_stereo()
     pipe = GearPipeline(w.calibration)
     pipe.set_jaw_gap(w.clamp_status().gap_m)
-    pipe.process(left, right)
     r = pipe.process(left, right).result
-    assert not r.detected
-    assert r.rejected
+    t = w.truth()
+    assert r.detected, r.rejected
+    assert np.linalg.norm(np.subtract(r.center_m, t.gear_center_m)) < 0.003
+    assert r.sweep_checked and r.obstructions
+    ob = r.obstructions[0]
+    assert ob.kind == "strand"
+    # between a skid and a jaw, under the jaws' height
+    x, y, z = ob.center_platform_m
+    assert 0.5 * r.target_gap_m < abs(x) < 0.5 * w.clamp_status().gap_m
+    assert abs(y) < Settings().clamp.l_m and 0.0 < z < Settings().clamp.jaw_height_m
 
 
 def test_offline_tool_takes_the_jaw_gap(held, tmp_path) -> None:

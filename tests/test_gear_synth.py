@@ -57,6 +57,8 @@ class Scene:
         net: bool = False,
         seed: int = 1,
         round_ends: bool = False,
+        pebbles: tuple[tuple[float, float, float], ...] = (),
+        strands: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (),
     ) -> None:
         rng = np.random.default_rng(seed)
         self.tex_deck = _texture(rng)
@@ -67,6 +69,9 @@ class Scene:
         self.spacing, self.radius, self.length = spacing, radius, length
         self.gear, self.net = gear, net
         self.round_ends = round_ends  # hemispherical caps within the length, else cut tubes
+        self.pebbles = pebbles  # (x, y, radius) of spheres lying on the deck
+        self.strands = strands  # (start, end) of dark threads 1 mm in radius (a net's twine)
+        self.tex_pebble = _texture(rng, 256)
         self.platform_T_camera = look_at([0.0, -0.30, 0.36], [0.0, 0.0, 0.0])
         self.calib = StereoCalibration.ideal(
             640, 480, 600.0, 0.06, platform_T_camera=self.platform_T_camera
@@ -148,6 +153,38 @@ class Scene:
                 )
                 tbest = np.where(hit, tc, tbest)
                 col[hit] = skid[hit]
+        for px, py, pr in self.pebbles:  # textured spheres on the deck
+            c = np.array([px, py, pr])
+            oc = o - c
+            b = d @ oc
+            disc = b * b - (d * d).sum(1) * (oc @ oc - pr * pr)
+            tp = np.where(disc > 0, (-b - np.sqrt(np.maximum(disc, 0))) / (d * d).sum(1), np.inf)
+            hit = (tp > 0) & (tp < tbest)
+            n = (o + d * np.where(hit, tp, 0.0)[:, None] - c) / pr
+            gs = _sample(
+                self.tex_pebble,
+                ((np.arctan2(n[:, 1], n[:, 0]) / (2 * np.pi)) % 1.0 * 255).astype(np.float32),
+                ((n[:, 2] * 0.5 + 0.5) * 255).astype(np.float32),
+            )
+            shade = 0.5 + 0.5 * np.clip(n[:, 2], 0, 1)
+            peb = np.stack([0.2 + 0.3 * gs, 0.22 + 0.3 * gs, 0.25 + 0.3 * gs], -1) * shade[:, None]
+            tbest = np.where(hit, tp, tbest)
+            col[hit] = peb[hit]
+        for a, b in self.strands:  # thin dark cylinders (no caps)
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            ax = (b - a) / np.linalg.norm(b - a)
+            w_ = o - a
+            dp = d - np.outer(d @ ax, ax)
+            wp = w_ - (w_ @ ax) * ax
+            A = (dp * dp).sum(1)
+            B = 2 * (dp @ wp)
+            C = wp @ wp - 0.001**2
+            disc = B * B - 4 * A * C
+            ts = np.where(disc > 0, (-B - np.sqrt(np.maximum(disc, 0))) / (2 * A), np.inf)
+            along = ((o + d * np.where(np.isfinite(ts), ts, 0.0)[:, None]) - a) @ ax
+            hit = (ts > 0) & (ts < tbest) & (along >= 0) & (along <= np.linalg.norm(b - a))
+            tbest = np.where(hit, ts, tbest)
+            col[hit] = np.array([0.12, 0.14, 0.1])
         img = (np.clip(col, 0, 1) * 255).reshape(H, W, 3).astype(np.uint8)
         return img
 
@@ -232,3 +269,46 @@ def test_the_2d_source_beside_sgbm_changes_nothing(nominal) -> None:
     beside.close()  # idempotent; it still works, in one thread
     c = beside.process(left, right)
     assert c.result.center_m == serial.process(left, right).result.center_m
+
+
+def test_pebbles_beside_and_between_the_skids_leave_the_gear_measured() -> None:
+    """Pebbles on the deck between the skids and beyond their ends (outside the jaws' sweep):
+    the gear is measured as without them, and nothing blocks the jaws."""
+    pebbles = ((0.02, 0.0, 0.008), (-0.03, 0.06, 0.006), (0.0, -0.1, 0.009), (0.12, 0.17, 0.01))
+    bare = Scene(center_xy=(0.0, 0.01), yaw_rad=np.radians(8), radius=0.009)
+    sc = Scene(center_xy=(0.0, 0.01), yaw_rad=np.radians(8), radius=0.009, pebbles=pebbles)
+    c_true, _ = sc.truth_camera()
+    a = GearPipeline(bare.calib, GearConfig(skid_ends="flat")).process(*bare.pair()).result
+    b = GearPipeline(sc.calib, GearConfig(skid_ends="flat")).process(*sc.pair()).result
+    assert a.detected and b.detected, b.rejected
+    assert np.linalg.norm(np.array(b.center_m) - c_true) < 0.002
+    assert np.linalg.norm(np.subtract(a.center_m, b.center_m)) < 0.001
+    assert b.sweep_checked and not b.obstructions
+
+
+def test_a_pebble_between_a_skid_and_a_jaw_is_reported_where_it_lies() -> None:
+    """A pebble beside a skid, in the path of the (open) jaws, and a thread across the
+    closing path on the other side: both are reported, with their kind and place."""
+    strand = ((-0.17, 0.05, 0.02), (-0.11, -0.04, 0.012))
+    sc = Scene(
+        center_xy=(0.0, 0.0),
+        yaw_rad=0.0,
+        radius=0.009,
+        pebbles=((0.14, 0.02, 0.009),),
+        strands=(strand,),
+    )
+    r = GearPipeline(sc.calib, GearConfig(skid_ends="flat")).process(*sc.pair()).result
+    assert r.detected, r.rejected
+    kinds = {o.kind: o for o in r.obstructions}
+    assert set(kinds) == {"debris", "strand"}, r.obstructions
+    x, y, z = kinds["debris"].center_platform_m
+    assert abs(x - 0.14) < 0.006 and abs(y - 0.02) < 0.006 and 0 < z < 0.018
+    assert kinds["strand"].center_platform_m[0] < -0.1
+
+
+def test_one_skid_alone_is_no_gear_and_says_so() -> None:
+    """A single skid on the deck, nothing else: rejected with the reason, never an error."""
+    sc = Scene(spacing=0.6, center_xy=(0.3, 0.0))  # the second skid far out of view
+    r = GearPipeline(sc.calib).process(*sc.pair()).result
+    assert not r.detected
+    assert r.rejected and "one skid-like structure" in r.rejected

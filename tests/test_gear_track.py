@@ -39,6 +39,14 @@ def elsewhere() -> tuple:
     return _landing(seed=5, x=-0.04, y=0.06, yaw_deg=-25.0, frames=40)[1][-1]
 
 
+def _rests(truth) -> bool:
+    """The gear of ``truth`` rests on the deck as the pipeline tells it (``LANDED_M``)."""
+    from cormorant.perception.gear_pipeline import LANDED_M
+
+    z = truth.gear_center_platform_m[2]
+    return z <= 0.008 + LANDED_M  # the scenario's skid radius
+
+
 def _error_mm(result, truth) -> float:
     return float(np.linalg.norm(np.subtract(result.center_m, truth.gear_center_m))) * 1000.0
 
@@ -120,7 +128,12 @@ def test_tracking_follows_a_descent_in_windows_as_well_as_whole_frames(descent) 
     assert max(err_tracked) < 3.0
     assert np.mean(err_tracked) < np.mean(err_whole) + 0.3, (err_tracked, err_whole)
     assert windows[0] is None  # found on a whole frame
-    assert all(w is not None for w in windows[1:])  # then followed in windows
+    # then followed in windows while it comes down; once it rests on the deck in the touchdown
+    # zone the chart may close on it, so the next frames are whole: they see the jaws' sweep
+    after = list(zip(windows[1:], [_rests(t) for _, _, t in frames[:-1]], strict=True))
+    assert all(w is not None for w, landed in after if not landed)
+    assert any(landed for _, landed in after)
+    assert all(w is None for w, landed in after if landed)
     tracked.close()
     whole.close()
 
@@ -143,7 +156,7 @@ def test_a_gear_that_is_not_in_the_window_is_found_in_the_whole_frame(descent, e
 def test_a_window_that_cuts_the_gear_is_not_trusted(descent) -> None:
     calib, frames = descent
     pipe = GearPipeline(calib)
-    left, right, truth = frames[-1]
+    left, right, truth = frames[-4]  # still coming down: followed in a window
     first = pipe.process(left, right)
     y0, y1, x0, x1 = pipe._track
     pipe._track = (y0, y1, x0, (x0 + x1) // 2)  # half the gear left out
@@ -161,25 +174,13 @@ def test_whole_frames_come_back_every_track_full_every_frames(descent) -> None:
     assert pipe.process(*frames[7][:2]).window is None
 
 
-def test_a_net_drifting_over_a_tracked_gear_ends_the_track() -> None:
-    """The same landing without and then with a drifting net: the window's candidates break
-    the priors, the whole frame is measured and rejects it too, and the track is given up."""
-    from cormorant.sim import make_world
-
-    landing = dict(offset_x_m=0.0378, offset_y_m=0.0876, angle_deg=32.0)
-    pairs = []
-    for net in (False, True):
-        w = make_world("uaav-nominal", seed=9, net__enabled=net, **landing)
-        while w.truth().phase != "landed" and w.t < 8.0:
-            w.step(0.005)
-        for _ in range(40):
-            w.step(0.005)
-        pairs.append(w.render_stereo())
-    pipe = GearPipeline(w.calibration)
-    pipe.set_jaw_gap(w.clamp_status().gap_m)
-    assert pipe.process(*pairs[0]).result.detected
-    assert pipe.process(*pairs[0]).window is not None  # tracked
-    fr = pipe.process(*pairs[1])
-    assert not fr.result.detected and fr.result.rejected
-    assert fr.window is None  # the window's answer was not taken: the whole frame's is this
-    assert pipe._track is None
+def test_a_landed_gear_is_measured_whole_and_its_sweep_searched(descent) -> None:
+    """Resting in the touchdown zone, the gear is what the chart may close on: the frames after
+    the first landed one are whole and look at the jaws' sweep; a window never claims to."""
+    calib, frames = descent
+    pipe = GearPipeline(calib)
+    results = [pipe.process(left, right) for left, right, _ in frames]
+    for fr in results:
+        assert fr.result.sweep_checked == (fr.window is None)
+    assert results[-1].window is None and results[-1].result.sweep_checked
+    assert not results[-1].result.obstructions  # nothing but the gear on this deck

@@ -199,3 +199,42 @@ def test_auv_ins_error_is_reset_at_docking(vision: str) -> None:
         assert e["before_m"] > 5 * e["after_m"]
     approach = [t for t in s.transitions if t["source"] == "approach"]
     assert approach and approach[0]["target"] == "visual_servo"  # mode 30 -> 32 on the marker
+
+
+# -- the gear among clutter ------------------------------------------------------------------------
+@pytest.mark.parametrize("vision", [pytest.param("pipeline", marks=pytest.mark.slow), "truth"])
+def test_uaav_pebbles_beside_and_between_the_skids_block_nothing(vision: str) -> None:
+    """Pebbles and shells between the skids and beyond their ends, none in the jaws' sweep: the
+    landing docks and releases as the nominal one does, and their weight is no static load."""
+    s = run_trial("uaav", "uaav-gear-debris", vision=vision)
+    assert_clean(s)
+    assert s.outcome == "released", (s.transitions, s.refusals, s.emergencies)
+    assert s.clamp_time_s is not None and s.clamp_time_s <= 6.0
+
+
+@pytest.mark.parametrize("vision", ["pipeline", "truth"])
+def test_uaav_a_shell_between_a_jaw_and_a_skid_is_never_clamped(vision: str) -> None:
+    """The gear is seen and touched, but a shell or pebble lies in the jaws' path: the chart
+    refuses to close, saying what and where, for as long as it lies there."""
+    s = run_trial(
+        "uaav",
+        "uaav-gear-debris",
+        vision=vision,
+        duration_s=8.0,
+        world_overrides={"clutter__in_sweep": (1, 2)},
+    )
+    assert_clean(s)
+    assert not closes(s)
+    assert "touchdown" in [t["target"] for t in s.transitions]
+    blocked = [r for r in s.refusals if "in the jaws' sweep" in r["reason"]]
+    assert blocked and "debris" in blocked[0]["reason"], s.refusals
+    assert blocked[0]["values"]["obstruction"] == "debris"
+
+
+def test_uaav_a_net_in_the_jaws_sweep_is_never_clamped() -> None:
+    """A net drifting low over the landed gear, strands hanging between the skids and the
+    jaws: measured through the net, refused because of it; the jaws never close on it."""
+    s = run_trial("uaav", "uaav-gear-net", vision="pipeline", duration_s=8.0)
+    assert_clean(s)
+    assert not closes(s)
+    assert any("net strand in the jaws' sweep" in r["reason"] for r in s.refusals), s.refusals

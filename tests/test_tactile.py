@@ -43,7 +43,10 @@ def test_fig6_cycle_events_times_and_baseline() -> None:
     assert 0.0 <= ev["detached"].t - 13.2 <= 0.3  # back at the baseline by 5.2 s (+ 8 s)
     # B near 9 N (load above the empty tare), eq 11
     assert det.baseline_n == pytest.approx(tr.info["load_n"], rel=0.05)
-    assert ev["settled"].detail["baseline_n"] == pytest.approx(det.baseline_n)
+    # settled once the load stays in its band (the generator's truth), B first over the settle
+    # window, then over the whole stable segment
+    assert 0.0 < ev["settled"].t - tr.truth_time("settled") <= 0.5
+    assert ev["settled"].detail["baseline_n"] == pytest.approx(tr.info["load_n"], rel=0.05)
     assert ev["contact"].detail["channels"] == [True] * 4
     assert det.phase == "empty" and det.snapshot.state == "empty"
 
@@ -58,6 +61,7 @@ def test_seeded_cycles_with_different_masses(seed: int) -> None:
     assert 0.0 < ev["release_intent"].t - tr.truth_time("release_intent") <= 0.3
     assert ev["detached"].t >= tr.truth_time("detached") - 0.2
     assert det.baseline_n == pytest.approx(tr.info["load_n"], rel=0.08)
+    assert 0.0 < ev["settled"].t - tr.truth_time("settled") <= 0.5
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
@@ -230,7 +234,7 @@ def test_settled_waits_for_the_chart_lock() -> None:
     rest = det.feed(tr.t[i_lock:], tr.forces[i_lock:])
     assert types(rest) == ["settled", "release_intent", "detached"]
     cfg = det.cfg
-    assert rest[0].t >= tr.t[i_lock] + cfg.w_ref_s + cfg.w_det_s
+    assert rest[0].t >= tr.t[i_lock] + cfg.settle_s  # stable for settle_s since the lock
 
 
 def test_no_release_intent_unless_locked() -> None:
@@ -334,9 +338,10 @@ def test_windows_eta_and_state_match_the_equations() -> None:
     t_set = next(e.t for e in events if e.type == "settled")
     t_int = next(e.t for e in events if e.type == "release_intent")
     checked = 0
+    t_b = t_set - cfg.settle_s + cfg.w_ref_s  # B is the stable segment's mean over W_r from here
     for i in range(0, tr.t.size, 23):
         ti = tr.t[i]
-        if not t_set < ti < t_int:
+        if not t_b + cfg.w_det_s < ti < t_int:
             continue
         d = (tr.t > ti - cfg.w_det_s) & (tr.t <= ti)  # eq 10
         r = (tr.t > ti - cfg.w_det_s - cfg.w_ref_s) & (tr.t <= ti - cfg.w_det_s)  # eq 9
@@ -349,8 +354,34 @@ def test_windows_eta_and_state_match_the_equations() -> None:
         assert tra.state[i] == (3 if eta >= cfg.theta else 2)  # eq 13: interaction / stable
         checked += 1
     assert checked > 20
-    # B (eq 11): the mean load above the tare over the reference window when it was taken
+    # B (eq 11): the mean load above the tare over the stable segment, W_r from its start (the
+    # settle window before the settled event), and at the event over the settle window alone
     i_set = int(np.searchsorted(tr.t, t_set))
-    r = (tr.t > t_set - cfg.w_det_s - cfg.w_ref_s) & (tr.t <= t_set - cfg.w_det_s)
     tare = tra.tare_n[i_set]
-    assert det.baseline_n == pytest.approx(agg[r].mean() - tare, abs=1e-9)
+    seg = (tr.t > t_set - cfg.settle_s) & (tr.t <= t_b)
+    assert det.baseline_n == pytest.approx(agg[seg].mean() - tare, abs=1e-9)
+    first = (tr.t > t_set - cfg.settle_s) & (tr.t <= t_set)
+    settled = next(e for e in events if e.type == "settled")
+    assert settled.detail["baseline_n"] == pytest.approx(agg[first].mean() - tare, abs=1e-5)
+
+
+def test_pebbles_on_the_deck_before_the_landing_are_part_of_the_tare() -> None:
+    """Pebbles and shells lie on the platform from the start: the empty platform's tare holds
+    their weight, the landing is a contact on top of it, and nothing is a static load."""
+    from cormorant.sim import make_world
+
+    big = {"clutter__count": (12, 12), "pebble_radius_m": (0.01, 0.014), "shell_share": 0.0}
+    w = make_world("uaav-gear-debris", seed=4, hold_s=5.0, **big)
+    assert len(w.truth().extras["clutter"]) >= 8
+    t, f = [], []
+    while w.t < 12.0:
+        w.step(0.005)
+        t.append(w.t)
+        f.append(w.pressure_forces_n())
+    events = TactileDetector().feed(np.array(t), np.array(f))
+    assert types(events) == CYCLE, [(e.t, e.type) for e in events]
+    pebbles = sum(w.clutter.weights_n())
+    assert pebbles > 0.5
+    # the tare the contact was measured from: the empty platform's offsets and the pebbles
+    assert events[0].detail["tare_n"] == pytest.approx(float(np.sum(w.tare)), abs=0.05)
+    assert events[0].detail["tare_n"] > pebbles - 0.15

@@ -35,7 +35,10 @@ def test_fig6_csv_prints_events_and_baseline(tmp_path: Path) -> None:
     assert out["baseline_n"] == pytest.approx(tr.info["load_n"], rel=0.05)
     assert out["channels_ok"] == [True, True, True, True]
     detailed = json.loads(perceive("--csv", str(path), "--detail").stdout)
-    assert detailed["events"][1]["detail"]["baseline_n"] == pytest.approx(out["baseline_n"])
+    # B over the settle window at the event, then over the whole stable segment
+    assert detailed["events"][1]["detail"]["baseline_n"] == pytest.approx(
+        out["baseline_n"], rel=0.03
+    )
 
 
 def test_columns_in_any_order_extra_columns_and_no_header(tmp_path: Path) -> None:
@@ -132,7 +135,7 @@ def test_lock_times_like_the_chart(tmp_path: Path) -> None:
         "release_intent",
         "detached",
     ]
-    assert out["events"][1]["t"] >= 5.0 + 1.04  # B only after the lock, from a stable segment
+    assert 5.0 + 0.2 <= out["events"][1]["t"] <= 5.0 + 0.5  # stable for settle_s since the lock
     # the clamp opened before the press: no release intent, only the departure
     res = perceive("--csv", str(path), "--locked-at", "5.0", "--unlocked-at", "8.0")
     out = json.loads(res.stdout)

@@ -8,7 +8,7 @@ import time
 from cormorant.bus.keys import PRESSURE, STATE, TACTILE
 from cormorant.bus.session import Bus
 from cormorant.clock import VirtualClock
-from cormorant.config import Settings
+from cormorant.config import Settings, TactileConfig
 from cormorant.msgs.types import PressureSample, StateMsg, TactileResult
 from cormorant.perception.tactile import TactileDetector
 from cormorant.perception.tactile_node import TactileNode
@@ -117,7 +117,7 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
             "detached",
         ]
         settled = next(e for e in col.events() if e.type == "settled")
-        assert settled.t >= tr.t[i_lock] + 1.0
+        assert settled.t >= tr.t[i_lock] + TactileConfig().settle_s  # stable since the lock
         # a source restarting from zero: the detector resets instead of failing
         publish(b, traces.empty_noise(1, 2.0))
         assert wait_for(lambda: node.resets == 1, 5.0)

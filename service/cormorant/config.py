@@ -160,8 +160,9 @@ class GearConfig(BaseModel):
     """Landing-gear perception (seed 000 Sec. II.C): SGBM depth, DDMF masks, skid-model priors.
 
     SGBM disparities are chosen from the depth range and the calibration (``d = f B / Z``). The
-    priors describe the gear (two parallel skids of equal radius, symmetric about the centre), never
-    a particular scene; a structure that breaks them (net, debris) is rejected.
+    priors describe the gear (two parallel skids of equal radius, level and symmetric about the
+    centre), never a particular scene; clutter among the gear's points (a net, pebbles) is left out
+    point by point, and what lies in the jaws' sweep is reported beside the gear.
     """
 
     depth_min_m: float = Field(0.25, gt=0, description="nearest depth SGBM searches, metres")
@@ -229,6 +230,9 @@ class GearConfig(BaseModel):
     spacing_max_m: float = Field(0.34, gt=0, description="prior: greatest skid spacing, metres")
     parallel_tol_deg: float = Field(6.0, gt=0, description="prior: skids parallel within, deg")
     radius_tol_m: float = Field(0.004, gt=0, description="prior: skid radii equal within, m")
+    level_tol_m: float = Field(
+        0.01, gt=0, description="prior: the skid axes stand as high above the deck within, m"
+    )
     symmetry_tol_m: float = Field(
         0.04, gt=0, description="prior: skid mid-points level along the skids within, metres"
     )
@@ -391,6 +395,12 @@ class ChartsConfig(BaseModel):
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
     )
+    sweep_clear_s: float = Field(
+        0.5,
+        ge=0,
+        description="the jaws close only once no gear result has reported anything in their "
+        "sweep for this long (a strand seen in one frame and missed in the next), seconds",
+    )
     touchdown_timeout_s: float = Field(
         15.0, gt=0, description="gear in the zone but no contact this long: back to approach, s"
     )
@@ -494,6 +504,12 @@ class TactileConfig(BaseModel):
     )
     min_channels: int = Field(
         3, ge=1, le=4, description="fewest healthy channels that can validate a contact"
+    )
+    settle_s: float = Field(
+        0.2,
+        gt=0,
+        description="settled: the load stays within theta of its running mean over this window "
+        "for this long; B (eq 11) is then taken over the stable segment, up to W_r, s",
     )
     intent_s: float = Field(
         0.15, gt=0, description="a rise above (1 + theta) B held this long is a release intent, s"

@@ -33,6 +33,7 @@ from cormorant.msgs.types import (
     GearResult,
     MarkerResult,
     NavReset,
+    Obstruction,
     StateMsg,
     TactileResult,
     ThrusterCmd,
@@ -346,7 +347,8 @@ class TrialRunner:
             res = self.gear.process(left, right, now).result
             res.stamp = now
             return res
-        return gear_from_truth(self.world.truth(), self.settings, now)
+        cal = self.world.calibration
+        return gear_from_truth(self.world.truth(), self.settings, now, cal.platform_T_camera)
 
     def _marker_result(self, now: float) -> MarkerResult:
         if self.marker_tracker is not None:
@@ -421,10 +423,14 @@ class TrialRunner:
         return sm
 
 
-def gear_from_truth(truth: Any, settings: Settings, now: float) -> GearResult:
+def gear_from_truth(
+    truth: Any, settings: Settings, now: float, platform_T_camera: np.ndarray | None = None
+) -> GearResult:
     """A gear result from the simulator's ground truth, with the pipeline's own decisions
-    (feasibility eqs 1-3, touchdown zone, closure target) computed on it."""
-    from cormorant.control.clamp import closure_target_m, feasibility
+    (feasibility eqs 1-3, touchdown zone, closure target, what lies in the jaws' sweep)
+    computed on it."""
+    from cormorant.control.clamp import JawSweep, closure_target_m, feasibility
+    from cormorant.sim.clutter import items_in_sweep
 
     c = truth.gear_center_platform_m
     yaw = truth.gear_yaw_platform_rad
@@ -434,6 +440,22 @@ def gear_from_truth(truth: Any, settings: Settings, now: float) -> GearResult:
     zone = math.hypot(c[0], c[1]) <= settings.gear.touchdown_radius_m and (
         c[2] <= settings.gear.touchdown_height_m
     )
+    target = closure_target_m(truth.gear_spacing_m, settings.charts.skid_diameter_m, settings.clamp)
+    # the deck clutter the simulator put in the jaws' sweep (its nets are not in the truth)
+    sweep = JawSweep.of(truth.clamp_gap_m or settings.clamp.gap_open_m, target, settings.clamp)
+    cTp = np.linalg.inv(platform_T_camera) if platform_T_camera is not None else np.eye(4)
+    obstructions = [
+        Obstruction(
+            kind="debris",
+            center_m=tuple(float(v) for v in cTp[:3, :3] @ item["center_platform_m"] + cTp[:3, 3]),  # type: ignore[arg-type]
+            center_platform_m=tuple(item["center_platform_m"]),  # type: ignore[arg-type]
+            length_m=2.0 * item["footprint_m"],
+            width_m=2.0 * item["footprint_m"],
+            height_m=item["height_m"],
+            points=0,
+        )
+        for item in items_in_sweep(truth.extras.get("clutter", []), sweep)
+    ]
     return GearResult(
         stamp=now,
         detected=True,
@@ -445,10 +467,10 @@ def gear_from_truth(truth: Any, settings: Settings, now: float) -> GearResult:
         feasible=f.feasible,
         phi_m=f.phi_m,
         theta_max_rad=f.theta_max_rad,
-        target_gap_m=closure_target_m(
-            truth.gear_spacing_m, settings.charts.skid_diameter_m, settings.clamp
-        ),
+        target_gap_m=target,
         in_touchdown_zone=bool(zone),
+        sweep_checked=True,
+        obstructions=obstructions,
         frame_stamp=now,
     )
 

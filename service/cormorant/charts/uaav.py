@@ -51,6 +51,11 @@ class UaavLogic(ChartLogic):
         "hold_vision",
         "hold_fault",
         "hold_closing",
+        "sweep_clear",
+        "obstruction_seen",
+        "why_blocked",
+        "await_departure",
+        "zone_left_since_release",
     )
     consumes = {
         "pressure": PressureSample,
@@ -81,11 +86,24 @@ class UaavLogic(ChartLogic):
         self.baseline_n: float | None = None
         self.detached_flag = False
         self.confirmed = False  # both confirmed since this touchdown began
+        #: after a release: the departing gear has not yet left the touchdown zone (and no fresh
+        #: contact came), so it is no new landing
+        self.awaiting_departure = False
+        self._zone_seen_t: float | None = None  # the departing gear last seen in the zone
+        #: the last gear result that reported something in the jaws' sweep, and when
+        self._obstruction: tuple[GearResult, float] | None = None
         self.closed_without_confirmation = 0  # a safety counter the tests watch; must stay 0
 
     # -- inputs: messages to filtered chart events ------------------------------------------------
     def on_gear(self, msg: GearResult) -> list[str]:
         now = self.mono()
+        if msg.obstructions:
+            self._obstruction = (msg, now)
+        if self.awaiting_departure and msg.detected:
+            if msg.in_touchdown_zone:
+                self._zone_seen_t = now
+            else:
+                self.awaiting_departure = False  # it left the zone
         if not msg.detected:
             if self.no_gear_since is None:
                 self.no_gear_since = now
@@ -110,6 +128,7 @@ class UaavLogic(ChartLogic):
         for ev in msg.events:
             if ev.type == "contact":
                 self.contact_t = self.now()
+                self.awaiting_departure = False  # a fresh landing
             elif ev.type == "detached":
                 self.contact_t = None
             events.append(ev.type)
@@ -236,6 +255,64 @@ class UaavLogic(ChartLogic):
         if record:
             self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
         return fresh and span is not None and span >= t_v - 1e-9
+
+    def _recent_obstruction(self) -> GearResult | None:
+        """The last result reporting something in the jaws' sweep, if within ``sweep_clear_s``."""
+        if self._obstruction is None:
+            return None
+        msg, t = self._obstruction
+        return msg if self.mono() - t <= self.settings.charts.sweep_clear_s else None
+
+    def sweep_clear(self) -> bool:
+        """The latest gear result looked at the jaws' sweep, and nothing but the gear has been
+        reported in it for ``sweep_clear_s``: the jaws would trap a net strand or a shell."""
+        g = self.gear
+        ok = g is not None and g.sweep_checked and self._recent_obstruction() is None
+        self.decide(sweep_clear=ok)
+        return ok
+
+    def obstruction_seen(self) -> bool:
+        """A gear result reported something in the jaws' sweep within ``sweep_clear_s``."""
+        seen = self._recent_obstruction() is not None
+        self.decide(obstruction_seen=seen)
+        return seen
+
+    def why_blocked(self) -> str:
+        g = self.gear
+        if g is None or not g.sweep_checked:
+            return "cannot close: the latest gear result did not look at the jaws' sweep"
+        g = self._recent_obstruction()
+        if g is None:
+            return "the jaws' sweep is clear"
+        o = g.obstructions[0]
+        x, y, z = (round(1000.0 * v) for v in o.center_platform_m)
+        more = f" (and {len(g.obstructions) - 1} more)" if len(g.obstructions) > 1 else ""
+        self.decide(
+            obstruction=o.kind,
+            obstruction_platform_m=[round(v, 4) for v in o.center_platform_m],
+            obstructions=len(g.obstructions),
+        )
+        return (
+            f"cannot close: {'a net strand' if o.kind == 'strand' else 'debris'} in the jaws' "
+            f"sweep at x {x} mm, y {y} mm, {z} mm above the deck{more}"
+        )
+
+    def await_departure(self) -> None:
+        """After a release: the gear still seen in the touchdown zone is the one leaving."""
+        self.awaiting_departure = True
+        self._zone_seen_t = self.mono()
+
+    def zone_left_since_release(self) -> bool:
+        """No release waits for its gear to leave: the released gear was seen out of the zone,
+        a fresh contact came, or the zone has shown no gear for ``vision_confirm_age_s``."""
+        if not self.awaiting_departure:
+            return True
+        t = self._zone_seen_t
+        if t is not None and self.mono() - t <= self.settings.charts.vision_confirm_age_s:
+            self.decide(awaiting_departure=True)
+            return False
+        self.awaiting_departure = False
+        return True
 
     def in_fast_phase(self) -> bool:
         return self.phase == "fast"

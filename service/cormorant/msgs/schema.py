@@ -8,7 +8,10 @@ and the types cannot drift apart. Regenerate with ``cormorant config --bus-doc``
 from __future__ import annotations
 
 import json
+import typing
 from typing import Any
+
+from pydantic import BaseModel
 
 from cormorant.msgs.types import MESSAGE_TYPES, Message
 
@@ -63,4 +66,36 @@ def bus_markdown() -> str:
             req = "" if f.is_required() else " (optional)"
             lines.append(f"| `{name}` | `{_type_name(f.annotation)}`{req} | {desc} |")
         lines.append("")
+    for t in _nested_types():
+        doc = (t.__doc__ or "").strip().splitlines()[0]
+        lines += [
+            f"### `{t.__name__}` (inside messages)",
+            "",
+            doc,
+            "",
+            "| field | type | meaning |",
+        ]
+        lines.append("| --- | --- | --- |")
+        for name, f in t.model_fields.items():
+            desc = (f.description or "").replace("|", "\\|")
+            req = "" if f.is_required() else " (optional)"
+            lines.append(f"| `{name}` | `{_type_name(f.annotation)}`{req} | {desc} |")
+        lines.append("")
     return "\n".join(lines)
+
+
+def _nested_types() -> list[type[BaseModel]]:
+    """The models that travel inside messages (a list of events, of obstructions), in order of
+    first use."""
+    out: list[type[BaseModel]] = []
+    for t in MESSAGE_TYPES.values():
+        for f in t.model_fields.values():
+            for arg in typing.get_args(f.annotation) or (f.annotation,):
+                if (
+                    isinstance(arg, type)
+                    and issubclass(arg, BaseModel)
+                    and not issubclass(arg, Message)
+                    and arg not in out
+                ):
+                    out.append(arg)
+    return out

@@ -108,6 +108,22 @@ class ThrusterCmd(Message):
     mode: int = Field(30, description="30 = navigation, 32 = visual servo, 0 = stop")
 
 
+class Obstruction(BaseModel):
+    """Something other than the gear's skids inside the jaws' sweep: closing would trap it."""
+
+    model_config = ConfigDict(extra="ignore")
+    kind: Literal["strand", "debris"] = Field(
+        description="strand: long and thin (the twine of a net); debris: compact (a pebble, a "
+        "shell)"
+    )
+    center_m: Vec3 = Field(description="middle of its points in the sweep, camera frame, metres")
+    center_platform_m: Vec3 = Field(description="the same in the platform frame, metres")
+    length_m: float = Field(description="its extent along its longest direction on the deck, m")
+    width_m: float = Field(description="its extent across that direction on the deck, metres")
+    height_m: float = Field(description="its highest point above the deck, metres")
+    points: int = Field(description="points of it seen inside the sweep")
+
+
 class GearResult(Message):
     """Landing gear seen by stereo (seed 000 II.C), in the camera frame."""
 
@@ -128,7 +144,19 @@ class GearResult(Message):
     theta_max_rad: float | None = None
     target_gap_m: float | None = Field(None, description="closure target for the clamp")
     in_touchdown_zone: bool = False
-    rejected: str | None = Field(None, description="why a candidate was rejected (net, debris)")
+    rejected: str | None = Field(
+        None, description="why no gear is reported: what of the gear could not be measured"
+    )
+    sweep_checked: bool = Field(
+        False,
+        description="the jaws' sweep (from the jaw gap now to target_gap_m) was searched for "
+        "obstructions: needs the platform pose and a detected gear",
+    )
+    obstructions: list[Obstruction] = Field(
+        default_factory=list,
+        description="unrelated structure inside the jaws' sweep, largest first; the chart does "
+        "not close while any is reported",
+    )
     frame_stamp: float | None = Field(None, description="stamp of the stereo pair it came from")
     ms: float = Field(0.0, description="processing time, milliseconds")
 
@@ -152,6 +180,8 @@ class MarkerResult(Message):
 
 
 class TactileEvent(BaseModel):
+    """One event of the tactile detector (seed 000 Sec. II.D-E), at the sample that completed it."""
+
     model_config = ConfigDict(extra="ignore")
     t: float = Field(description="time of the event, seconds")
     type: Literal["contact", "settled", "release_intent", "detached", "static_load"]

@@ -26,6 +26,7 @@ the skid-axis height, direction = unit vector along the skids, spacing = distanc
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +56,8 @@ FIT_POINTS = 300  # per candidate skid, for the iterative fits (extents and the 
 JOINT_POINTS = 400  # per skid, for the joint two-skid fit
 CORE_ITERS = 4  # iterations of a strip's first (core) cylinder fit
 MAX_STRUCTURES = 10  # the largest fused instances considered as candidate structures
+GLOBAL_DIRECTIONS = 4  # in-plane directions searched for strips over all the points
+ONE_SKID = "one skid-like structure, no second skid"
 PINNED_M = 1e-5  # a fitted radius this close to a bound of the prior is held by the bound
 
 
@@ -353,12 +356,17 @@ def reconstruct(
     cfg: GearConfig,
     labels: np.ndarray | None = None,
     confirmed: np.ndarray | None = None,
+    end_slack: EndSlack | None = None,
+    skid_place: SkidPlace | None = None,
 ) -> GearFit:
     """Fit the two-skid model to camera-frame points P (N, 3) of the fused mask, after SOR.
 
-    ``labels`` (N,) says which fused instance each point came from; each instance is a candidate
-    structure. One that is not a single skid is split into straight strips (two skids joined by
-    struts, or a skid touching a jaw); one whose strips hold too little of it is mesh-like.
+    ``labels`` (N,) says which structure each point belongs to; each is a candidate. One that is
+    not a single skid is split into straight strips (two skids joined by struts, or a skid
+    touching a jaw); one whose strips hold too little of it is mesh-like. ``end_slack`` tells
+    how far a skid may go on beyond where it is seen to end (see :data:`EndSlack`); without it
+    every end is taken as seen. ``skid_place`` says why a skid cannot lie where a candidate does
+    (inside or against a jaw), when that is known.
     """
     n_in = int(P.shape[0])
     if n_in < 30:
@@ -375,7 +383,8 @@ def reconstruct(
     e1, e2 = _basis(plane.normal)
     q_all = np.stack([P @ e1, P @ e2], axis=1)
     skids: list[Skid] = []
-    reasons: list[str] = []
+    reasons: list[str] = []  # why a structure is not a skid
+    near: list[str] = []  # why two skid candidates are not the gear
     to_split: list[tuple] = []
     labs, counts = np.unique(labels, return_counts=True)
     for lab in labs[np.argsort(-counts)][:MAX_STRUCTURES]:
@@ -409,7 +418,7 @@ def reconstruct(
             reasons.append(why)  # too small to hold a skid beside something else
         else:
             to_split.append((Pi, hi, qi, ci, why))
-    best = _best_pair(P, skids, plane, cfg, reasons)
+    best = _best_pair(P, skids, plane, cfg, reasons, end_slack, skid_place, near)
     if best is None and to_split:
         # second look: structures that are not one skid may hold one (a skid touching a jaw,
         # two skids joined by struts); split them into straight strips
@@ -426,51 +435,82 @@ def reconstruct(
                     found = True
             if not found:
                 reasons.append(why)
-        best = _best_pair(P, skids, plane, cfg, reasons)
+        best = _best_pair(P, skids, plane, cfg, reasons, end_slack, skid_place, near)
+    if best is None and P.shape[0] >= 200:
+        # third look: the skids seen in pieces between things in front of them (a net's
+        # strands), each piece too short to be a candidate: straight strips over every point
+        found = []
+        strips, _share = split_strips(q_all, cfg, directions=GLOBAL_DIRECTIONS, per_dir=3)
+        for theta, st in strips:
+            sk = _fit_strip(P, h, q_all, theta, st, plane, cfg, confirmed)
+            if _skid_problem(sk, plane, cfg) is None:
+                found.append(sk)
+        if found:
+            best = _best_pair(P, skids + found, plane, cfg, reasons, end_slack, skid_place, near)
+            skids += found
     if best is None:
         if not skids and not reasons:
             return GearFit(False, points=int(P.shape[0]), details={"why": "no structure"})
-        if len(skids) == 1:
-            reasons.insert(0, "one skid-like structure, no second skid")
-        return GearFit(
-            False,
-            points=int(P.shape[0]),
-            rejected="structure above the platform breaks the gear priors: "
-            + "; ".join(list(dict.fromkeys(reasons))[:3]),
-        )
+        others = [r for r in dict.fromkeys(reasons) if r != ONE_SKID]
+        if near:
+            why = "two skid-like structures, but " + "; ".join(list(dict.fromkeys(near))[:2])
+        elif ONE_SKID in reasons:
+            why = ONE_SKID + (f" (others: {others[0]})" if others else "")
+        else:
+            why = "no skid-like structure" + (": " + "; ".join(others[:3]) if others else "")
+        return GearFit(False, points=int(P.shape[0]), rejected="no gear measured: " + why)
     return best
 
 
 def _best_pair(
-    P: np.ndarray, cands: list[Skid], plane: Plane, cfg: GearConfig, reasons: list[str]
+    P: np.ndarray,
+    cands: list[Skid],
+    plane: Plane,
+    cfg: GearConfig,
+    reasons: list[str],
+    end_slack: EndSlack | None = None,
+    skid_place: SkidPlace | None = None,
+    near: list[str] | None = None,
 ) -> GearFit | None:
-    """The joint fit of the best pair of skid candidates that keeps every prior, or None."""
+    """The joint fit of the best pair of skid candidates that keeps every prior, or None.
+
+    Why a pair of skid candidates is not the gear goes to ``near`` (it comes closest to one),
+    why a candidate is not a skid to ``reasons``."""
+    near = reasons if near is None else near
     skids, why_short = _merge_collinear(list(cands), plane, cfg)
     reasons += why_short
+    if skid_place is not None:
+        placed = []
+        for sk in skids:
+            why = skid_place(sk.point + sk.u * sk.t_lo, sk.point + sk.u * sk.t_hi, sk.radius)
+            if why is None:
+                placed.append(sk)
+            else:
+                reasons.append(why)
+        skids = placed
+    if len(skids) == 1:
+        reasons.insert(0, ONE_SKID)
+    seen = [max(_end_slacks(sk, end_slack)) == 0.0 for sk in skids]
     pairs = []
     for i in range(len(skids)):
         for j in range(i + 1, len(skids)):
-            why = _pair_problem(skids[i], skids[j], cfg)
+            why = _pair_problem(skids[i], skids[j], plane, cfg, seen[i] and seen[j])
             if why is None:
                 pairs.append((min(len(skids[i].pts), len(skids[j].pts)), i, j))
             else:
-                reasons.append(why)
+                near.append(why)
     for _score, i, j in sorted(pairs, reverse=True):
-        fit = _joint_fit([skids[i], skids[j]], cfg)
+        fit = _joint_fit([skids[i], skids[j]], cfg, end_slack)
+        if fit.rejected:
+            near.insert(0, fit.rejected)
+            continue
         rad = fit.radius_m or 0.0
         if not (cfg.skid_radius_min_m + PINNED_M < rad < cfg.skid_radius_max_m - PINNED_M):
             # the joint model holds the radius inside the prior; held at a bound, it is not a gear
-            reasons.append(f"joint fit radius {rad * 1000:.1f} mm at the bound of the skid prior")
+            near.append(f"joint fit radius {rad * 1000:.1f} mm at the bound of the skid prior")
             continue
         if fit.fit_rmse_m is not None and fit.fit_rmse_m > cfg.max_fit_rmse_m:
-            reasons.append(f"joint fit rmse {fit.fit_rmse_m * 1000:.1f} mm")
-            continue
-        clutter = _clutter_share(P, fit)
-        if clutter > CLUTTER_MAX:
-            reasons.append(
-                f"two skid-like strips with other structure over them ({clutter:.0%} of their "
-                "points; a net or debris): not trusted"
-            )
+            near.append(f"joint fit rmse {fit.fit_rmse_m * 1000:.1f} mm")
             continue
         fit.details["skid_candidates"] = len(skids)
         return fit
@@ -553,34 +593,6 @@ def _fit_strip(
 
 
 LENGTH_RATIO_MIN = 0.8  # a symmetric gear in full view shows two skids of one length
-CLUTTER_MAX = 0.15  # other points over the gear's footprint, as a share of the skids' points
-
-
-def _clutter_share(P: np.ndarray, fit: GearFit) -> float:
-    """Points that are not the skids' but lie over the gear's footprint, per skid point.
-
-    The footprint is the rectangle spanned by the two skids (spacing x length, 15 mm margin),
-    from the deck up to 0.3 m. A gear has nothing there at skid height or above it in view but
-    its skids; a net draped or drifting over strips, or clutter beside them, has.
-    """
-    if fit.center_m is None or fit.direction is None or fit.inliers is None:
-        return 1.0
-    u = fit.direction
-    c = fit.center_m
-    d = P - c
-    t = d @ u
-    # across-skid direction in the gear plane: from the inliers' spread perpendicular to u
-    off = fit.inliers - c
-    perp = off - np.outer(off @ u, u)
-    w, V = np.linalg.eigh(perp.T @ perp)
-    v_dir = V[:, 2]
-    s_ = d @ v_dir
-    half_len = 0.5 * (fit.length_m or 0.0) + 0.015
-    half_w = 0.5 * (fit.spacing_m or 0.0) - 2.0 * (fit.radius_m or 0.0) - 0.005
-    if half_w <= 0:
-        return 0.0
-    inside = (np.abs(t) < half_len) & (np.abs(s_) < half_w)
-    return float(inside.sum()) / max(1, fit.points)
 
 
 def rmax_band(cfg: GearConfig) -> float:
@@ -690,22 +702,42 @@ def _skid_problem(
     return None
 
 
-def _pair_problem(a: Skid, b: Skid, cfg: GearConfig) -> str | None:
-    """Why two skids are not one gear (None: they are)."""
+def _pair_problem(
+    a: Skid, b: Skid, plane: Plane, cfg: GearConfig, ends_seen: bool = True
+) -> str | None:
+    """Why two skids are not one gear (None: they are).
+
+    The gear is rigid and level: its skids have equal radii, are parallel, their axes stand
+    as high above the deck (``level_tol_m``) and as far apart as the priors allow.
+
+    Seen lengths and the level of the mid-points are compared only when all four ends are in
+    view (``ends_seen``): a strand or a pebble in front of an end shortens what is seen of that
+    skid, not the skid. Otherwise what is seen of each must lie along the other's (the two
+    seen extents overlap over at least half the shorter one), as two parts of one gear do."""
     if abs(a.radius - b.radius) > cfg.radius_tol_m:
         return f"unequal radii {a.radius * 1000:.1f}/{b.radius * 1000:.1f} mm"
     ang = np.degrees(np.arccos(min(1.0, abs(float(a.u @ b.u)))))
     if ang > cfg.parallel_tol_deg:
         return f"skids {ang:.1f} deg from parallel"
+    ha, hb = (float(h) for h in plane.height_m(np.stack([a.mid, b.mid])))
+    if abs(ha - hb) > cfg.level_tol_m:
+        return f"skid axes {ha * 1000:.0f}/{hb * 1000:.0f} mm above the deck: not a level gear"
     u = a.u if float(a.u @ b.u) > 0 else -a.u
     dm = b.mid - a.mid
     along = abs(float(dm @ u))
     sep = float(np.linalg.norm(dm - u * (dm @ u)))
     if not (cfg.spacing_min_m <= sep <= cfg.spacing_max_m):
         return f"spacing {sep * 1000:.0f} mm outside the prior"
-    if along > cfg.symmetry_tol_m:
+    if ends_seen and along > cfg.symmetry_tol_m:
         return f"skids offset {along * 1000:.0f} mm along their length: not symmetric"
-    if min(a.length, b.length) < LENGTH_RATIO_MIN * max(a.length, b.length):
+    if not ends_seen:
+        ta = (a.mid - a.point) @ u  # a's seen extent on u, about a.point
+        half_a, half_b = 0.5 * a.length, 0.5 * b.length
+        tb = ta + float(dm @ u)
+        overlap = min(ta + half_a, tb + half_b) - max(ta - half_a, tb - half_b)
+        if overlap < 0.5 * min(a.length, b.length):
+            return f"skids offset {along * 1000:.0f} mm along their length: not side by side"
+    if ends_seen and min(a.length, b.length) < LENGTH_RATIO_MIN * max(a.length, b.length):
         return (
             f"skids seen {a.length * 1000:.0f}/{b.length * 1000:.0f} mm long: one is partly "
             "hidden, or they are not a gear"
@@ -738,7 +770,7 @@ def _cap_reach(end_m: np.ndarray, outward: np.ndarray) -> float:
     return 1.0 if c <= 0.0 else float(np.sqrt(max(0.0, 1.0 - c * c)))
 
 
-def _along_extent(
+def _skid_ends(
     P: np.ndarray,
     side: np.ndarray,
     c: np.ndarray,
@@ -747,19 +779,19 @@ def _along_extent(
     spacing: float,
     rad: float,
     cfg: GearConfig,
-) -> tuple[float, float | None]:
-    """(offset of the gear's centre along u from c, skid length): from each skid's seen ends.
+) -> list[tuple[float, float] | None]:
+    """Where each skid's seen extent starts and ends along u, from c (None: too few points).
 
-    The middle of each skid's seen extent, averaged over the two (the gear is symmetric).
     Pixels sample the near part of a skid far more densely than the far part, so quantiles or
     means along the axis are pulled towards the camera; the extreme points (the mean of the few
     outermost, after the outlier removal) are not. Round ends: see :func:`_cap_reach`.
     """
     t = (P - c) @ u
-    mids, lengths = [], []
+    out: list[tuple[float, float] | None] = []
     for sel, sv in ((~side, -0.5), (side, 0.5)):
         ts = t[sel]
         if ts.size <= 20:
+            out.append(None)
             continue
         k = max(3, ts.size // 400)
         # the k outermost at each end, in sorted order (their means as of a full sort)
@@ -769,14 +801,62 @@ def _along_extent(
             axis_pt = c + sv * spacing * v
             lo -= rad * (1.0 - _cap_reach(axis_pt + lo * u, -u))
             hi += rad * (1.0 - _cap_reach(axis_pt + hi * u, u))
-        mids.append(0.5 * (lo + hi))
-        lengths.append(hi - lo)
-    if not mids:
-        return 0.0, None
-    return float(np.mean(mids)), float(np.mean(lengths))
+        out.append((lo, hi))
+    return out
 
 
-def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
+def _along_extent(
+    ends: list[tuple[float, float] | None], slacks: list[tuple[float, float]]
+) -> tuple[float, float] | None:
+    """(offset of the gear's centre along u, skid length) from the skids' ends.
+
+    The gear is symmetric, so its two skids end level. Each skid's seen end bounds the gear's
+    end there from inside, and its slack (how far the skid may go on hidden, 0 when the deck is
+    seen right beyond it) from outside: the gear's end is the mean of the ends seen exactly, else
+    the middle of the interval both skids allow when that is at most ``END_SLACK_MAX_M`` wide;
+    None when one side of the gear is hidden more than that (no centre along the skids).
+    """
+    out = []
+    for k, sign in ((0, -1.0), (1, 1.0)):
+        ts = [sign * e[k] for e in ends if e is not None]
+        ss = [sl[k] for e, sl in zip(ends, slacks, strict=True) if e is not None]
+        if not ts:
+            return None
+        exact = [t for t, sl in zip(ts, ss, strict=True) if sl <= 0.0]
+        if exact:
+            out.append(sign * float(np.mean(exact)))
+            continue
+        lower = max(ts)
+        upper = min(t + sl for t, sl in zip(ts, ss, strict=True))
+        if not math.isfinite(upper) or upper - lower > END_SLACK_MAX_M:
+            return None
+        out.append(sign * 0.5 * (lower + max(upper, lower)))
+    lo, hi = out
+    return 0.5 * (lo + hi), hi - lo
+
+
+END_SLACK_MAX_M = 0.008  # a gear's end bounded within this (hidden under a strand) still counts
+
+#: ``end_slack(end_m, outward, radius_m)``: how far (metres) a skid whose axis is seen to end at
+#: the camera-frame point ``end_m``, pointing ``outward`` (unit), radius ``radius_m``, may go on
+#: hidden beyond it: 0 when the deck is seen right beyond the end, inf when it cannot be told
+EndSlack = Callable[[np.ndarray, np.ndarray, float], float]
+
+#: ``skid_place(a_m, b_m, radius_m)``: why a skid whose axis runs from ``a_m`` to ``b_m`` (camera
+#: frame) cannot lie there (None: it can)
+SkidPlace = Callable[[np.ndarray, np.ndarray, float], str | None]
+
+
+def _end_slacks(sk: Skid, end_slack: EndSlack | None) -> tuple[float, float]:
+    """(slack at the start, slack at the end) of one skid candidate along its own axis."""
+    if end_slack is None:
+        return 0.0, 0.0
+    lo = sk.point + sk.u * sk.t_lo
+    hi = sk.point + sk.u * sk.t_hi
+    return end_slack(lo, -sk.u, sk.radius), end_slack(hi, sk.u, sk.radius)
+
+
+def _joint_fit(sk: list[Skid], cfg: GearConfig, end_slack: EndSlack | None = None) -> GearFit:
     a, b = sk
     u0 = a.u if float(a.u @ b.u) > 0 else -a.u
     u0 = u0 + (b.u if float(a.u @ b.u) > 0 else -b.u)
@@ -794,6 +874,10 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
         # surface, which shrinks the radius of a depth-only fit) gives the radius
         r_lat = 0.5 * (lateral_radius(a) + lateral_radius(b))
         if rlo < r_lat < rhi:
+            # the seen surface stays, the axis lies the larger radius behind it: start there
+            # (from the smaller radius' axis the fit can settle with the axis in front)
+            sight = c0 / max(float(np.linalg.norm(c0)), 1e-9)
+            c0 = c0 + sight * (r_lat - r0)
             r0 = rlo = rhi = r_lat
     pa0 = _subsample(a.all_pts if a.all_pts is not None else a.pts, JOINT_POINTS)
     pb0 = _subsample(b.all_pts if b.all_pts is not None else b.pts, JOINT_POINTS)
@@ -817,7 +901,25 @@ def _joint_fit(sk: list[Skid], cfg: GearConfig) -> GearFit:
     )
     inl = np.abs(r) < max(3.0 * scale, 1e-3)
     rmse = float(np.sqrt(np.mean(r[inl] ** 2)))
-    along, length = _along_extent(P[inl], side[inl], c, u, v, float(s), rad, cfg)
+    ends = _skid_ends(P[inl], side[inl], c, u, v, float(s), rad, cfg)
+    slacks = []
+    for e, sv in zip(ends, (-0.5, 0.5), strict=True):
+        axis_pt = c + sv * float(s) * v
+        if e is None or end_slack is None:
+            slacks.append((0.0, 0.0))
+        else:
+            slacks.append(
+                (end_slack(axis_pt + e[0] * u, -u, rad), end_slack(axis_pt + e[1] * u, u, rad))
+            )
+    extent = _along_extent(ends, slacks)
+    if extent is None:
+        return GearFit(
+            False,
+            points=int(inl.sum()),
+            rejected="the skids' ends are hidden at one side (structure in front of them): "
+            "no centre along the skids",
+        )
+    along, length = extent
     c = c + u * along
     return GearFit(
         True,

@@ -3,7 +3,8 @@
 rectify + SGBM-3way depth (eqs 5-6) -> 2D mask source (classical, or ONNX when configured) and 3D
 mask source (height above the RANSAC platform plane) -> DDMF (eq 7) -> back-projection (eq 8) ->
 statistical outlier removal -> two-skid model fit with the gear priors -> clamp feasibility
-(eqs 1-4) and closure target when the calibration places the camera on the platform.
+(eqs 1-4) and closure target when the calibration places the camera on the platform -> what else
+lies in the jaws' sweep (``gear_clutter``), the chart's condition to close.
 
 The fit runs in the rectified left camera frame; results are rotated back into the left camera's
 optical frame (``R1^T``), which is the camera frame of the bus contract.
@@ -14,29 +15,41 @@ own points out; and where the gear was last found, which makes the next frame a 
 it (``gear.track``): only the window is rectified, matched, masked and fitted. The window's result
 stands only if it found the gear clear of the window's sides; otherwise the same frame is
 measured whole at once, as it is at least every ``gear.track_full_every`` frames and whenever no
-gear is being tracked. The 2D source runs on a second thread beside SGBM
-(``gear.parallel_2d``); :meth:`GearPipeline.close` stops it.
+gear is being tracked. Once the gear rests on the deck in the touchdown zone the window holds the
+jaws' sweep too (in practice: whole frames), since the chart may close on the next result, and a
+result whose window did not hold the sweep says ``sweep_checked: false``. The 2D source runs on a
+second thread beside SGBM (``gear.parallel_2d``); :meth:`GearPipeline.close` stops it.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from cormorant.config import ClampConfig, GearConfig
+from cormorant.control.clamp import JawSweep
 from cormorant.msgs.types import GearResult
 from cormorant.perception import gear_kernels
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.clamp_geometry import ClampGeometry, feasibility, target_gap
 from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
 from cormorant.perception.gear import GearFit, grid_sor, reconstruct
+from cormorant.perception.gear_clutter import find_obstructions
 from cormorant.perception.masks.appearance import AppearanceMaskSource
 from cormorant.perception.masks.base import InstanceMask
-from cormorant.perception.masks.depth import PRIOR_KEEP, DepthMaskSource, Plane
+from cormorant.perception.masks.depth import (
+    PRIOR_KEEP,
+    DepthMaskSource,
+    Plane,
+    drawn_in,
+    structures_at_least,
+)
 from cormorant.perception.stereo import DepthFrame, StereoDepth, back_project
 
 
@@ -75,9 +88,22 @@ class GearPipeline:
             self.source_2d = OnnxMaskSource(cfg.onnx_model, cfg.onnx_input_px, cfg.onnx_class)
         else:
             self.source_2d = AppearanceMaskSource()
-        self.source_3d = DepthMaskSource(cfg.height_min_m, cfg.height_max_m, cfg.plane_tol_px)
+        self.source_3d = DepthMaskSource(
+            cfg.height_min_m,
+            cfg.height_max_m,
+            cfg.plane_tol_px,
+            fattening_px=cfg.block_size // 2,
+            min_width_m=2.0 * cfg.skid_radius_min_m,
+        )
         # rectified left frame -> left camera optical frame
         self._cam_R_rect = calibration.rectification.R1.T.copy()
+        #: rectified left frame -> platform frame (None without the platform pose)
+        self._platform_T_rect: np.ndarray | None = None
+        if calibration.platform_T_camera is not None:
+            T = np.eye(4)
+            T[:3, :3] = calibration.platform_T_camera[:3, :3] @ self._cam_R_rect
+            T[:3, 3] = calibration.platform_T_camera[:3, 3]
+            self._platform_T_rect = T
         self.geometry = ClampGeometry.from_config(self.clamp)
         self._pool: ThreadPoolExecutor | None = None
         self._closed = False
@@ -136,6 +162,9 @@ class GearPipeline:
             self._since_full = 0
         else:
             self._since_full += 1
+        if fr.result.detected and fr.result.in_touchdown_zone and _landed(fr):
+            # the chart may close on this gear: the next frames must see the jaws' sweep too
+            box = _union_box(box, self._sweep_box(fr.result))
         self._track = self._window_around(box) if fr.result.detected else None
         fr.result.ms = (time.perf_counter() - t0) * 1000.0  # a window tried first counts too
         return fr
@@ -254,6 +283,9 @@ class GearPipeline:
         t3 = time.perf_counter()
         ms["mask_2d_wait"] = (t3 - t2) * 1000.0
         fused = fuse(m2, m3, cfg.tau)
+        for f in fused:
+            if f.confidence_2d is None:  # an outline from depth alone (eq 7's union branch)
+                f.mask = drawn_in(f.mask, self.source_3d.fattening_px)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
         xyz = _xyz_image(depth, mask)
         jaws = self._jaws_in_xyz(xyz, mask)
@@ -268,21 +300,54 @@ class GearPipeline:
             max_points=cfg.max_points,
             rng=np.random.default_rng(0),
         )
-        P = xyz[keep].astype(np.float64)
-        label_img = np.zeros(mask.shape, np.int32)
+        # candidate structures: what is at least a thin skid wide, one per connected region
+        f_px = float(depth.K[0, 0])
+        wide = structures_at_least(
+            mask, depth.depth_m, f_px, 2.0 * cfg.skid_radius_min_m, self.source_3d.fattening_px
+        )
         both = np.zeros(mask.shape, bool)  # pixels whose mask both domains confirmed
-        for k, f in enumerate(fused):
-            y0, y1, x0, x1 = f.bbox or (0, mask.shape[0], 0, mask.shape[1])
-            sub = f.mask[y0:y1, x0:x1]
-            label_img[y0:y1, x0:x1][sub] = k + 1
+        for f in fused:
             if f.branch == "intersection":
-                both[y0:y1, x0:x1] |= sub
+                y0, y1, x0, x1 = f.bbox or (0, mask.shape[0], 0, mask.shape[1])
+                both[y0:y1, x0:x1] |= f.mask[y0:y1, x0:x1]
+        label_img = _structures(wide, depth.disparity_px, both)
+        cand = keep & (label_img > 0)
+        P = xyz[cand].astype(np.float64)
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
-        fit = reconstruct(P, plane, cfg, labels=label_img[keep], confirmed=both[keep])
+        end_slack = None if plane is None else _EndProbe(depth, plane)
+        fit = reconstruct(
+            P,
+            plane,
+            cfg,
+            labels=label_img[cand],
+            confirmed=both[cand],
+            end_slack=end_slack,
+            skid_place=self._skid_place if self._frame_gap is not None else None,
+        )
         t5 = time.perf_counter()
         ms["fit"] = (t5 - t4) * 1000.0
         res = self._result(fit, stamp)
+        sweep = self._sweep(res)
+        if (
+            sweep is not None
+            and fit.detected
+            and self.source_3d.height is not None
+            and _inside(self._sweep_box(res), window, self.calibration.size)
+        ):
+            res.obstructions = find_obstructions(
+                self.source_3d.height,
+                depth,
+                _skid_axes(fit),
+                sweep,
+                self._platform_T_rect,
+                self._cam_R_rect,
+                cfg.height_min_m,
+                self.source_3d.fattening_px,
+            )
+            res.sweep_checked = True
+        t6 = time.perf_counter()
+        ms["sweep"] = (t6 - t5) * 1000.0
         cloud = fit.inliers @ self._cam_R_rect.T if fit.inliers is not None else np.empty((0, 3))
         res.ms = (time.perf_counter() - t0) * 1000.0
         return GearFrame(res, depth, m2, m3, fused, fit, cloud, ms, window)
@@ -319,12 +384,11 @@ class GearPipeline:
         merge into one structure that breaks the gear priors. Their boxes come from the
         calibration's platform pose, the measured gap and the jaw size in ``ClampConfig``.
         """
-        T = self.calibration.platform_T_camera
+        T = self._platform_T_rect
         if T is None or self._frame_gap is None:
             return None
         c, m = self.clamp, self.cfg.jaw_margin_m
-        R = T[:3, :3] @ self._cam_R_rect  # rectified camera -> platform
-        P = P_rect @ R.T + T[:3, 3]
+        P = P_rect @ T[:3, :3].T + T[:3, 3]
         ax = np.abs(P[:, 0])
         return (
             (ax >= 0.5 * self._frame_gap - m)
@@ -332,6 +396,18 @@ class GearPipeline:
             & (np.abs(P[:, 1]) <= c.l_m + m)
             & (P[:, 2] <= c.jaw_height_m + m)
         )
+
+    def _skid_place(self, a: np.ndarray, b: np.ndarray, radius_m: float) -> str | None:
+        """Why a skid cannot run from a to b (rectified camera frame): the gear lies between the
+        jaws, so no skid stands in a jaw or beyond its inner face (None: it can)."""
+        T = self._platform_T_rect
+        if T is None or self._frame_gap is None:
+            return None
+        x = np.abs((np.stack([a, b]) @ T[:3, :3].T + T[:3, 3])[:, 0])
+        reach = float(x.max()) + radius_m - self.cfg.jaw_margin_m
+        if reach > 0.5 * self._frame_gap:
+            return f"a skid-like structure reaches {reach * 1000:.0f} mm from the axis: in a jaw"
+        return None
 
     def _in_jaws(self, depth: DepthFrame, pixels: np.ndarray) -> np.ndarray | None:
         """Which of ``pixels`` (H, W bool) show a point inside a jaw; None = jaws unknown."""
@@ -354,6 +430,35 @@ class GearPipeline:
         if sel.any():
             out[sel] = self._jaw_test(points())
         return out
+
+    def _sweep_box(self, res: GearResult) -> tuple[float, float, float, float] | None:
+        """(u0, v0, u1, v1): the box of the jaws' sweep in the whole rectified image."""
+        sweep = self._sweep(res)
+        if sweep is None or self._platform_T_rect is None:
+            return None
+        corners = np.array(
+            [
+                [sx * x, sy * sweep.half_length_m, z]
+                for sx in (-1.0, 1.0)
+                for x in (sweep.inner_m, sweep.outer_m)
+                for sy in (-1.0, 1.0)
+                for z in (0.0, sweep.height_m)
+            ]
+        )
+        T = self._platform_T_rect
+        uv = self._pixels_of((corners - T[:3, 3]) @ T[:3, :3])  # platform -> rectified camera
+        if uv is None:
+            return None
+        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        return float(u0), float(v0), float(u1), float(v1)
+
+    def _sweep(self, res: GearResult) -> JawSweep | None:
+        """The jaws' sweep for this result: from the jaw gap now (the open gap while none was
+        heard) to its closure target; None without the platform pose or a target."""
+        if self.calibration.platform_T_camera is None or res.target_gap_m is None:
+            return None
+        gap = self._frame_gap if self._frame_gap is not None else self.clamp.gap_open_m
+        return JawSweep.of(gap, res.target_gap_m, self.clamp)
 
     def _result(self, fit: GearFit, stamp: float) -> GearResult:
         if not fit.detected:
@@ -399,6 +504,38 @@ class GearPipeline:
         return res
 
 
+def _landed(fr: GearFrame) -> bool:
+    """The gear rests on the deck: its skid axes at most ``LANDED_M`` above a skid's radius."""
+    c, r = fr.result.center_platform_m, fr.fit.radius_m
+    return c is not None and r is not None and c[2] <= r + LANDED_M
+
+
+def _inside(
+    box: tuple[float, float, float, float] | None,
+    window: tuple[int, int, int, int] | None,
+    size: tuple[int, int],
+) -> bool:
+    """Whether the measured region (a window, None = the whole image) holds ``box`` (clipped to
+    the image)."""
+    if box is None:
+        return False
+    if window is None:
+        return True
+    w, h = size
+    u0, v0 = max(0.0, box[0]), max(0.0, box[1])
+    u1, v1 = min(w - 1.0, box[2]), min(h - 1.0, box[3])
+    y0, y1, x0, x1 = window
+    return x0 <= u0 and u1 <= x1 - 1 and y0 <= v0 and v1 <= y1 - 1
+
+
+def _union_box(a, b):
+    """The box holding two (u0, v0, u1, v1) boxes; either may be None."""
+    if a is None or b is None:
+        return a if b is None else b
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
+
+
+LANDED_M = 0.005  # a gear this little above resting on its skids has landed
 MIN_DECK_SHARE = 0.5  # the platform plane steers the next band while it holds this share
 WINDOW_DECK_SHARE = 0.3  # a window's deck refines the whole frame's plane while it holds this
 WINDOW_MAX_SHARE = 0.6  # a window this large a share of the image: measure the whole frame
@@ -423,6 +560,157 @@ def _deck_moved_px(abc_old, abc_new, size: tuple[int, int]) -> float:
     w, h = size
     diff = np.asarray(abc_new, float) - np.asarray(abc_old, float)
     return max(abs(diff[0] * u + diff[1] * v + diff[2]) for u in (0, w - 1) for v in (0, h - 1))
+
+
+class _EndProbe:
+    """How far a skid may go on hidden beyond where it is seen to end: :data:`gear.EndSlack`.
+
+    A skid really ends where the camera sees past it: probe points every few millimetres along
+    the line of its top beyond the end must show something behind them (a disparity at least
+    ``JUMP_PX`` below the probe's own: the deck, or open water), with nothing in front. A probe
+    whose line of sight meets the skid itself is skipped (beyond a far end the skid hides what
+    lies just past it; beyond a near end the line of sight runs into its round end). Something
+    in front (a strand, a pebble), the same skid going on (a piece left out of the fit: about
+    the probe's disparity) or a pixel where nothing could be matched is not a clear view. The
+    slack is 0 when most of the first ``END_PROBES_USED`` probes in view are clear, else the
+    distance to the first two clear ones in a row (the skid may go on hidden up to there), and
+    inf when there are none or the probes leave the image.
+    """
+
+    def __init__(self, depth: DepthFrame, plane: Plane) -> None:
+        self.d = depth.disparity_px
+        self.K = depth.K
+        self.fb = depth.fb
+        self.plane = plane
+        self.up = plane.normal  # from the deck towards the camera
+
+    def _look(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(in the image, observed disparity (NaN: none or outside), the probes' own)."""
+        z = np.maximum(Q[:, 2], 1e-3)
+        K = self.K
+        u = np.round(K[0, 0] * Q[:, 0] / z + K[0, 2]).astype(np.int64)
+        v = np.round(K[1, 1] * Q[:, 1] / z + K[1, 2]).astype(np.int64)
+        h, w = self.d.shape
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (Q[:, 2] > 1e-3)
+        d_obs = np.full(len(Q), np.nan)
+        d_obs[inside] = self.d[v[inside], u[inside]]
+        return inside, d_obs, self.fb / z
+
+    def __call__(self, end_m: np.ndarray, outward: np.ndarray, radius_m: float) -> float:
+        Q = end_m + radius_m * self.up + np.outer(radius_m + END_PROBES_M, outward)
+        # lines of sight from the camera through each probe and on behind it
+        own = _ray_segment_distance(3.0 * Q, end_m, end_m - 0.2 * outward) <= 1.05 * radius_m
+        dist, Q = END_PROBES_M[~own], Q[~own]
+        if len(Q) < END_PROBES_USED:
+            return math.inf
+        inside, d_obs, d_own = self._look(Q)
+        if not inside[:END_PROBES_USED].all():
+            return math.inf
+        clear = np.isfinite(d_obs) & (d_obs <= d_own - JUMP_PX)
+        foot_h = float(self.plane.height_m(end_m[None])[0])
+        if foot_h <= 2.0 * radius_m:
+            # a skid on the deck: what lies on the deck beyond its end is in front of the deck
+            # (the probes' feet, where the skid itself does not hide them)
+            F = Q - self.up * (foot_h + radius_m)
+            seen = _ray_segment_distance(F, end_m, end_m - 0.2 * outward) > 1.05 * radius_m
+            f_in, f_obs, f_own = self._look(F)
+            deck = np.isfinite(f_obs) & (np.abs(f_obs - f_own) <= JUMP_PX)
+            clear &= deck | ~seen | ~f_in
+        if clear[:END_PROBES_USED].all():
+            return 0.0
+        for k in range(len(clear) - 1):
+            if not inside[k + 1]:
+                break
+            if clear[k] and clear[k + 1]:
+                return float(dist[k])
+        return math.inf
+
+
+def _ray_segment_distance(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of the segment a-b to each segment from the camera centre to Q (N, 3): the
+    closest points of two segments, clamped to both (all at once)."""
+    d1 = np.asarray(Q, float)
+    d2 = b - a
+    r = -a  # the camera centre minus a
+    a11 = np.einsum("ij,ij->i", d1, d1)
+    a22 = float(d2 @ d2)
+    a12 = d1 @ d2
+    b1 = d1 @ r
+    b2 = float(d2 @ r)
+    den = a11 * a22 - a12 * a12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(den > 1e-18, (a12 * b2 - a22 * b1) / den, 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    t = (a12 * s + b2) / max(a22, 1e-18)
+    lo, hi = t < 0.0, t > 1.0
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where(lo, np.clip(-b1 / a11, 0.0, 1.0), s)
+    s = np.where(hi, np.clip((a12 - b1) / a11, 0.0, 1.0), s)
+    gap = s[:, None] * d1 - (a + t[:, None] * d2)
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+
+
+END_PROBES_M = np.arange(0.003, 0.0451, 0.003)  # deck points beyond a skid's end, metres
+END_PROBES_USED = 4
+JUMP_PX = 1.5  # neighbouring disparities further apart than this are two surfaces
+
+
+def _disparity_jumps(d: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels beside a neighbour (4-connected) whose disparity differs by more
+    than ``JUMP_PX``. The block matcher's smoothness term (eq 5: P2 for steps over one pixel)
+    keeps one surface's disparities within about a pixel of their neighbours, so such a step is
+    where one structure stands in front of another (a strand over a skid)."""
+    out = np.zeros(d.shape, bool)
+    with np.errstate(invalid="ignore"):
+        dx = np.abs(d[:, 1:] - d[:, :-1]) > JUMP_PX
+        dy = np.abs(d[1:, :] - d[:-1, :]) > JUMP_PX
+    out[:, 1:] |= dx
+    out[:, :-1] |= dx
+    out[1:, :] |= dy
+    out[:-1, :] |= dy
+    return out
+
+
+def _skid_axes(fit: GearFit) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The fitted skids as (axis start, axis end, radius), rectified camera frame: the axis
+    between the centres of their round ends (a flat end is taken as round: a little more is
+    the skid's)."""
+    c, u, v = fit.center_m, fit.direction, fit.across
+    if c is None or u is None or v is None or fit.spacing_m is None or fit.radius_m is None:
+        return []
+    r = fit.radius_m
+    half = max(0.5 * (fit.length_m or 0.0) - r, 0.0)
+    out = []
+    for sv in (-0.5, 0.5):
+        mid = c + sv * fit.spacing_m * v
+        out.append((mid - half * u, mid + half * u, r))
+    return out
+
+
+def _structures(mask: np.ndarray, d: np.ndarray, outlined: np.ndarray) -> np.ndarray:
+    """(H, W) int32 labels of the mask's structures (0: none): regions connected in the image
+    and in depth (a step of more than ``JUMP_PX`` between neighbours separates two).
+
+    A pixel at a step is where the block matcher's fattening puts a nearer structure's
+    disparity on what lies behind it: where the 2D source outlines the structure too
+    (``outlined``) it joins the neighbouring structure nearest to it in disparity; where the
+    outline rests on depth alone it is left out."""
+    jumps = _disparity_jumps(d) & mask
+    _n, labels = cv2.connectedComponents((mask & ~jumps).astype(np.uint8), connectivity=8)
+    v, u = np.nonzero(jumps & outlined)
+    if v.size:
+        h, w = mask.shape
+        best = np.full(v.size, np.inf)
+        lab = np.zeros(v.size, np.int32)
+        for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)):
+            vv, uu = np.clip(v + dv, 0, h - 1), np.clip(u + du, 0, w - 1)
+            nl = labels[vv, uu]
+            with np.errstate(invalid="ignore"):
+                gap = np.abs(d[vv, uu] - d[v, u])
+            take = (nl > 0) & (gap < best)
+            best[take], lab[take] = gap[take], nl[take]
+        labels[v, u] = lab
+    return labels
 
 
 def _xyz_image(depth: DepthFrame, mask: np.ndarray) -> np.ndarray:

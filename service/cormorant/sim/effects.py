@@ -6,6 +6,8 @@ the renderer primitives in the scene frame (z up).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from cormorant.sim.render import Lines, Particles
@@ -133,7 +135,29 @@ class DriftingNet:
         )
         return np.stack([X, Y, Z], axis=-1)
 
-    def lines(self) -> Lines:
+    def lines(self, support: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Lines:
+        """The threads as polylines through the knots. With ``support`` (the height of what is
+        beneath, over deck points x, y) the net is draped: each thread is sampled every
+        ``DRAPE_STEP_M`` and lies on whatever its free surface would pass through."""
         k = self.knots()
         polys = [k[i] for i in range(k.shape[0])] + [k[:, j] for j in range(k.shape[1])]
-        return Lines(polys, 0.0009, (45.0, 60.0, 55.0))
+        r = self.cfg.strand_radius_m
+        if support is not None:
+            polys = [_draped(p, support, r) for p in polys]
+        return Lines(polys, r, (45.0, 60.0, 55.0))
+
+
+DRAPE_STEP_M = 0.003  # a draped thread follows what it lies on at this spacing
+
+
+def _draped(
+    poly: np.ndarray, support: Callable[[np.ndarray, np.ndarray], np.ndarray], r: float
+) -> np.ndarray:
+    """``poly`` resampled every ``DRAPE_STEP_M`` and lifted to lie on ``support`` (+ r)."""
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, int(np.ceil(s[-1] / DRAPE_STEP_M)) + 1)
+    si = np.linspace(0.0, s[-1], n)
+    p = np.stack([np.interp(si, s, poly[:, k]) for k in range(3)], axis=1)
+    p[:, 2] = np.maximum(p[:, 2], support(p[:, 0], p[:, 1]) + r)
+    return p

@@ -269,7 +269,7 @@ class StereoRenderer:
         for s in (*extra, *scene.solids):  # moving solids straight into the 8-bit image
             self._solid(cam, cTs, s, out, rng_buf, attenuate=True)
         for lines in scene.lines:
-            self._lines(cam, cTs, lines, out)
+            self._lines(cam, cTs, lines, out, rng_buf)
         for p in scene.particles:
             self._particles(cam, cTs, p, out, rng_buf)
         if self.optics.blur_px > 0:
@@ -595,7 +595,12 @@ class StereoRenderer:
                 c = (float(col[k, 0]), float(col[k, 1]), float(col[k, 2]))
                 cv2.circle(out, (cen[k, 0], cen[k, 1]), rr[k], c, -1, cv2.LINE_AA, 2)
 
-    def _lines(self, cam: _Camera, cTs: np.ndarray, lines: Lines, out: np.ndarray) -> None:
+    def _lines(
+        self, cam: _Camera, cTs: np.ndarray, lines: Lines, out: np.ndarray, rng_buf: np.ndarray
+    ) -> None:
+        """Each polyline drawn anti-aliased at its mean thickness and colour, where it is in
+        front of what the range buffer holds: a thread behind a solid (a net lying on the deck
+        behind a skid) is hidden. The range of a drawn pixel is that of its segment."""
         f = cam.K[0, 0]
         for poly in lines.polylines:
             pc = g.apply(cTs, poly)
@@ -606,7 +611,36 @@ class StereoRenderer:
             thick = max(1, int(round(2 * f * lines.radius_m / zmean)))
             colour = self._attenuate(lines.color_bgr, float(np.linalg.norm(pc.mean(axis=0))))
             pts = np.round(uv * 4).astype(np.int32).reshape(-1, 1, 2)
-            cv2.polylines(out, [pts], False, colour, thick, cv2.LINE_AA, shift=2)
+            pad = thick + 3
+            u0 = max(0, int(np.floor(uv[:, 0].min())) - pad)
+            v0 = max(0, int(np.floor(uv[:, 1].min())) - pad)
+            u1 = min(cam.w, int(np.ceil(uv[:, 0].max())) + pad + 1)
+            v1 = min(cam.h, int(np.ceil(uv[:, 1].max())) + pad + 1)
+            if u1 <= u0 or v1 <= v0:
+                continue
+            sub = out[v0:v1, u0:u1]
+            drawn = sub.copy()
+            local = pts - np.array([u0 * 4, v0 * 4], np.int32)
+            cv2.polylines(drawn, [local], False, colour, thick, cv2.LINE_AA, shift=2)
+            changed = np.any(drawn != sub, axis=2)
+            if not changed.any():
+                continue
+            # each segment's range over its pixels (a little wider than the drawn line)
+            seg_rng = np.full(changed.shape, np.inf, np.float32)
+            rng = np.linalg.norm(pc, axis=1)
+            for k in range(len(local) - 1):
+                cv2.line(
+                    seg_rng,
+                    tuple(int(v) for v in local[k, 0]),
+                    tuple(int(v) for v in local[k + 1, 0]),
+                    float(0.5 * (rng[k] + rng[k + 1])),
+                    thick + 2,
+                    cv2.LINE_8,
+                    shift=2,
+                )
+            hidden = np.isfinite(seg_rng) & (seg_rng >= rng_buf[v0:v1, u0:u1])
+            show = changed & ~hidden
+            sub[show] = drawn[show]
 
 
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -8,7 +8,9 @@ over the four sensors and the fluctuation (1-5 Hz) is partly common, partly rock
 
 Every generator returns a :class:`Trace` (stamps in seconds, forces in newtons, shape N x 4) and
 its truth: the times at which each event *happened* (onsets), against which detection delays are
-measured. The detector is never tuned to these: they are one plausible family among many.
+measured. "Settled" is when the vehicle's load (the landing's rise and bounce, from the
+generator's own signal, without the fluctuation) comes to stay within ``SETTLE_BAND`` of its
+settled value. The detector is never tuned to these: they are one plausible family among many.
 """
 
 from __future__ import annotations
@@ -57,6 +59,22 @@ def band_noise(n: int, fs: float, lo: float, hi: float, rms: float, rng: np.rand
 def smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+SETTLE_BAND = 0.1  # the load has settled once it stays within this share of its settled value
+
+
+def settled_at(t: np.ndarray, level: np.ndarray, after: float, before: float = np.inf) -> float:
+    """When the vehicle's load ``level`` (its weight's share, 1 = settled; the landing's rise
+    and bounce, without the fluctuation or noise) has come to stay within ``SETTLE_BAND`` of
+    1, between ``after`` (the contact) and ``before`` (the next change, e.g. the press)."""
+    sel = (t >= after) & (t < before)
+    out = np.abs(level[sel] - 1.0) > SETTLE_BAND
+    ts = t[sel]
+    if not out.any():
+        return float(ts[0]) if ts.size else float(after)
+    last = int(np.flatnonzero(out)[-1])
+    return float(ts[min(last + 1, ts.size - 1)])
 
 
 def _platform(n: int, fs: float, rng: np.random.Generator, noise: dict[str, float]) -> np.ndarray:
@@ -120,12 +138,14 @@ def landing_takeoff(
     # landing bounce: damped oscillation after touchdown
     bounce_f = rng.uniform(6.0, 12.0)
     bounce_a = rng.uniform(0.1, 0.3)
+    landed = np.zeros(n)  # the vehicle's weight share on the four sensors, 1 = settled
     for k in range(4):
         on = tc + rng.uniform(0.0, jitter_s)
         x = smoothstep((t - on) / rise_s)
         tau = np.maximum(t - on - rise_s, 0.0)
         bounce = bounce_a * np.exp(-tau / 0.15) * np.sin(2 * np.pi * bounce_f * tau) * (t > on)
         level = x * (1.0 + bounce)
+        landed += w[k] * level
         level = level + pu * smoothstep((t - t_push) / push_ramp)
         off = smoothstep((t - t_lift) / drop)
         present = level * (1.0 - off)
@@ -133,7 +153,7 @@ def landing_takeoff(
         f[:, k] += present * (w[k] * load + w[k] * fluct + sign * 0.25 * rock)
     truth = [
         (tc, "contact"),
-        (tc + rise_s + 0.3, "settled"),
+        (settled_at(t, landed, tc, t_push), "settled"),
         (t_push, "release_intent"),
         (t_gone, "detached"),
     ]
@@ -184,11 +204,13 @@ def locked_noise(
     w = _weights(rng)
     fluct = band_noise(n, rate_hz, 1.0, 5.0, fl * load, rng)
     rock = band_noise(n, rate_hz, 1.0, 5.0, 0.5 * fl * load, rng)
+    landed = np.zeros(n)
     for k in range(4):
         x = smoothstep((t - tc - rng.uniform(0, 0.015)) / 0.03)
+        landed += w[k] * x
         sign = 1.0 if k in (0, 1) else -1.0
         f[:, k] += x * (w[k] * load + w[k] * fluct + sign * 0.25 * rock)
-    truth = [(tc, "contact"), (tc + 0.33, "settled")]
+    truth = [(tc, "contact"), (settled_at(t, landed, tc), "settled")]
     return Trace(t, f, truth, dict(load_n=load, rate_hz=rate_hz))
 
 
@@ -204,10 +226,13 @@ def debris(
     t = np.arange(n) / rate_hz
     f = _platform(n, rate_hz, rng, {})
     w = _weights(rng)
+    landed = np.zeros(n)
     for k in range(4):
         x = smoothstep((t - tc - rng.uniform(0, 0.01)) / 0.03)
+        landed += w[k] * x
         f[:, k] += x * w[k] * load
-    truth = [(tc, "contact"), (tc + 0.03, "settled"), (tc + 0.03, "static_load")]
+    t_settled = settled_at(t, landed, tc)
+    truth = [(tc, "contact"), (t_settled, "settled"), (t_settled, "static_load")]
     return Trace(t, f, truth, dict(load_n=load, rate_hz=rate_hz))
 
 

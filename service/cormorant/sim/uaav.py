@@ -31,6 +31,7 @@ from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
+from cormorant.sim.clutter import DeckClutter
 from cormorant.sim.effects import Bubbles, DriftingNet, MarineSnow
 from cormorant.sim.render import (
     Box,
@@ -139,8 +140,8 @@ class UaavWorld:
         u = scenario.uaav
         self.u = u
         ss = np.random.SeedSequence(seed)
-        streams = [np.random.default_rng(s) for s in ss.spawn(6)]
-        r_phys, r_press, _r_render, _r_tex, r_fx, r_net = streams
+        streams = [np.random.default_rng(s) for s in ss.spawn(7)]
+        r_phys, r_press, _r_render, _r_tex, r_fx, r_net, r_clutter = streams
         self.rng = r_phys
         self.rng_press = r_press
         cam = scenario.camera
@@ -170,6 +171,10 @@ class UaavWorld:
         self.cop_y = BandNoise(r_press, u.fluct_band_hz)
         self.rock = [BandNoise(r_phys, u.fluct_band_hz, 5) for _ in range(3)]
         self.tare = r_press.normal(0, 0.02, 4)
+        # pebbles and shells lie there from the start: their weight is part of the tare
+        self.clutter = DeckClutter(r_clutter, scenario.clutter, self.landing, u.gear, self.cfg)
+        for it, w_n in zip(self.clutter.items, self.clutter.weights_n(), strict=True):
+            self.tare = self.tare + w_n * self._shares(it.x_m, it.y_m)
         self.touchdown_t: float | None = None
         self.press_attempts = 0
         self.jammed = False
@@ -408,19 +413,22 @@ class UaavWorld:
                 gain = 1.6 if self.phase == "pressing" else 1.0
                 load *= 1.0 + gain * u.fluct_frac * self.fluct(t)
         self.load_n = max(load, 0.0)
-        a, b = u.sensor_half_span_m
         x, y = self.x, self.y
         if live:
             x += 0.006 * self.cop_x(t)
             y += 0.006 * self.cop_y(t)
+        noise = self.rng_press.normal(0.0, u.sensor_noise_n, 4)
+        f = self.load_n * self._shares(x, y) + self.tare + noise
+        self.forces = tuple(float(v) for v in f)  # type: ignore[assignment]
+
+    def _shares(self, x: float, y: float) -> np.ndarray:
+        """How a load at (x, y) on the deck spreads over the four corner sensors."""
+        a, b = self.u.sensor_half_span_m
         x = min(max(x, -a), a)
         y = min(max(y, -b), b)
         wl, wr = (a - x) / (2 * a), (a + x) / (2 * a)
         wf, wb = (b + y) / (2 * b), (b - y) / (2 * b)
-        shares = np.array([wl * wf, wr * wf, wl * wb, wr * wb])
-        noise = self.rng_press.normal(0.0, u.sensor_noise_n, 4)
-        f = self.load_n * shares + self.tare + noise
-        self.forces = tuple(float(v) for v in f)  # type: ignore[assignment]
+        return np.array([wl * wf, wr * wf, wl * wb, wr * wb])
 
     # -- the picture -----------------------------------------------------------------------
     def pose(self) -> tuple[float, float, float, float]:
@@ -478,12 +486,33 @@ class UaavWorld:
                     contrast=0.7,
                 )
             )
+        sc.background.extend(self.clutter.primitives(self.debris_detail))
         if self.net is not None:
-            sc.lines.append(self.net.lines())
+            sc.lines.append(self.net.lines(self._support_m if self.net.cfg.drape else None))
         sc.particles.append(self.snow.particles())
         if len(self.bubbles.pos):
             sc.particles.append(self.bubbles.particles())
         return sc
+
+    def _support_m(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Height of the highest surface over deck points (x, y): the deck, the jaws, the skids
+        and the clutter (what a net sinking onto the platform comes to rest on)."""
+        c = self.cfg
+        z = self.clutter.top_m(x, y)
+        half_gap = self.clamp.gap_m / 2
+        ax = np.abs(x)
+        jaw = (ax >= half_gap) & (ax <= half_gap + c.jaw_thickness_m) & (np.abs(y) <= c.l_m)
+        z = np.where(jaw, np.maximum(z, c.jaw_height_m), z)
+        if self.object == "gear" and self.phase != "gone":
+            r = self.u.gear.radius_m
+            for a, b in self._skids():
+                ab = (b - a)[:2]
+                t = np.clip(((x - a[0]) * ab[0] + (y - a[1]) * ab[1]) / float(ab @ ab), 0.0, 1.0)
+                dx, dy = x - a[0] - t * ab[0], y - a[1] - t * ab[1]
+                d2 = dx * dx + dy * dy
+                top = a[2] + t * (b[2] - a[2]) + np.sqrt(np.maximum(r * r - d2, 0.0))
+                z = np.where(d2 < r * r, np.maximum(z, top), z)
+        return z
 
     # -- truth -----------------------------------------------------------------------------
     def truth(self) -> SimTruth:
@@ -521,6 +550,8 @@ class UaavWorld:
         elif self.object == "debris" and visible:
             extras["debris_center_platform_m"] = [self.x, self.y, self.z]
             extras["debris_size_m"] = list(self.u.debris_size_m)
+        if self.clutter.items:
+            extras["clutter"] = self.clutter.truth()
         if self.net is not None:
             extras["net_center_platform_m"] = [*self.net.centre_m().tolist(), self.net.cfg.height_m]
         return SimTruth(

@@ -127,6 +127,18 @@ def height_map(frame: DepthFrame, plane: Plane) -> np.ndarray:
 class DepthMaskSource:
     """Instances of what stands ``height_min..height_max`` above the fitted platform plane.
 
+    With ``min_width_m``, structure narrower than that where it stands is no instance (see
+    :func:`structures_at_least`; the other half block of fattening is allowed for there): the
+    gear pipeline asks for its thinnest skid, so that the twine of a net neither is a candidate
+    nor joins the skids it crosses into one structure.
+
+    ``fattening_px``: a block matcher gives the pixels within about half a block of a nearer
+    structure that structure's disparity (foreground fattening), so the raw outline of what
+    stands on the deck lies up to half a block outside its silhouette, and a thread narrower
+    than the block looks a block wide. The instances keep their raw outline (where the 2D source
+    sees the structure too, eq 7's intersection bounds it by the 2D outline); :func:`drawn_in`
+    draws in an outline that rests on depth alone.
+
     Confidence of an instance: the share of its filled outline that has a valid depth, times how
     far above the depth noise it stands (height median over four times ``height_min``, capped at
     1). A thin mesh or a speckle cloud scores low, a solid structure high.
@@ -140,11 +152,15 @@ class DepthMaskSource:
         height_max_m: float,
         plane_tol_px: float = 0.5,
         min_area_px: int = 80,
+        fattening_px: int = 0,
+        min_width_m: float | None = None,
     ) -> None:
         self.height_min_m = height_min_m
         self.height_max_m = height_max_m
         self.plane_tol_px = plane_tol_px
         self.min_area_px = min_area_px
+        self.fattening_px = fattening_px
+        self.min_width_m = min_width_m
         self.plane: Plane | None = None
         self.height: np.ndarray | None = None
 
@@ -170,6 +186,15 @@ class DepthMaskSource:
                 raw &= ~known
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         binary = cv2.morphologyEx(raw.astype(np.uint8), cv2.MORPH_OPEN, k)
+        if self.min_width_m is not None:
+            # judged on the outline drawn in by the fattening; what is kept keeps its outline
+            f = float(frame.K[0, 0])
+            fat = _disc(self.fattening_px)
+            inner = cv2.erode(binary, fat) > 0 if self.fattening_px > 0 else binary > 0
+            wide = structures_at_least(inner, frame.depth_m, f, self.min_width_m, self.fattening_px)
+            if self.fattening_px > 0:
+                wide = cv2.dilate(wide.astype(np.uint8), fat) > 0
+            binary = (wide & (binary > 0)).astype(np.uint8)
         valid = frame.valid
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 
@@ -184,3 +209,52 @@ class DepthMaskSource:
             return cover * min(1.0, lift)
 
         return components(binary, self.name, confidence, self.min_area_px)
+
+
+WIDE_SHARE = 0.8  # a core this share of the least half width from the outline
+
+
+def structures_at_least(
+    mask: np.ndarray,
+    depth_m: np.ndarray,
+    focal_px: float,
+    width_m: float,
+    margin_px: float = 0.0,
+) -> np.ndarray:
+    """The pixels of ``mask`` in structures at least ``width_m`` wide where they stand.
+
+    At depth ``Z`` a structure ``width_m`` wide spans ``width_m f / Z`` pixels. The mask's
+    distance transform (pixels to the nearest pixel outside it) is the half width of the
+    structure around a pixel; the cores at least ``WIDE_SHARE`` of the half width, plus
+    ``margin_px`` (what an outline may still lie outside the structure, as a block matcher's
+    fattening), from the outline are kept and grown back to the outline (within the largest
+    such distance), so a thin strand crossing a wide structure leaves at most a stub of that
+    length on it.
+    """
+    if not mask.any():
+        return mask.copy()
+    dt = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        need = np.float32(0.5 * WIDE_SHARE * width_m * focal_px) / depth_m
+        need += np.float32(margin_px)
+    core = mask & (dt >= need)  # NaN depth: no core
+    if not core.any():
+        return core
+    grow = int(np.ceil(float(need[core].max()))) + 1
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1))
+    return (cv2.dilate(core.astype(np.uint8), k) > 0) & mask
+
+
+def _disc(radius_px: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def drawn_in(mask: np.ndarray, fattening_px: int) -> np.ndarray:
+    """A depth-only outline drawn in by the block matcher's fattening (see DepthMaskSource).
+
+    Left out, the rim's pixels are deck points lifted to the structure's depth: they widen a
+    skid's fitted radius, lower its axis and lengthen its seen ends.
+    """
+    if fattening_px <= 0:
+        return mask
+    return cv2.erode(mask.astype(np.uint8), _disc(fattening_px)) > 0

@@ -179,6 +179,8 @@ class TactileDetector:
         self.baseline_n: float | None = None
         self._b = NAN
         self._sd_b = NAN
+        self._t_b0 = NAN  # where the stable segment of B (eq 11) began
+        self._b_final = True  # B no longer grows with the stable segment
         self._e_k = np.zeros(4)
         self._se_k = np.zeros(4)
         self._e = 0.0
@@ -683,6 +685,20 @@ class TactileDetector:
         self._runs.pop("gone", None)
         self._runs.pop("static", None)
 
+    def _window_mean(
+        self, s: _Seg, i: int, e: int, start: np.ndarray | float, end: float | None = None
+    ) -> np.ndarray:
+        """Mean aggregate (with the tare) of the samples after ``start`` up to each position in
+        [i, e) (up to ``end`` at the latest), from the running sums; NaN when none."""
+        t = s.t[i:e]
+        ib = s.ib[i:e]
+        if end is not None:
+            ib = np.minimum(ib, np.searchsorted(s.tt, end, "right") - 1)
+        ia = np.searchsorted(s.tt, np.broadcast_to(start, t.shape), "right") - 1
+        ia = np.maximum(ia, 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return (s.s_agg[ib] - s.s_agg[ia]) / (ib - ia) + self._k
+
     def _h_loaded(self, s: _Seg, i: int, e: int) -> int:
         """All phases with something on the platform share detachment and the static test."""
         c = self.cfg
@@ -729,25 +745,33 @@ class TactileDetector:
         # phase-specific exits: (index array, name)
         exits: list[tuple[int, str]] = []
         extra: dict[str, np.ndarray] = {}
+        extra_b: np.ndarray | None = None  # B at each sample while it is still being taken
         if ph == CONTACT:
-            # a stable segment: the two halves of R agree within theta (a trend test that
-            # averages the hydrodynamic fluctuation out), with R wholly after the contact
-            ia_m = np.searchsorted(s.tt, t - c.w_det_s - 0.5 * c.w_ref_s, "right") - 1
-            ia_d, ia_r = s.ia_d[i:e], s.ia_r[i:e]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                m2 = (s.s_agg[ia_d] - s.s_agg[ia_m]) / (ia_d - ia_m)
-                m1 = (s.s_agg[ia_m] - s.s_agg[ia_r]) / (ia_m - ia_r)
-                stable = (load_r > gone_thr) & (np.abs(m2 - m1) < c.theta * load_r)
-            since = max(self._t_onset, self._t_entry)
+            # settled: the load (the detection window's mean) stays within theta of its running
+            # mean over the settle window S = the last settle_s, for settle_s, with S wholly
+            # after the contact's onset
+            load_s = self._window_mean(s, i, e, t - c.settle_s) - self._e
+            with np.errstate(invalid="ignore"):
+                stable = (load_s > gone_thr) & (np.abs(load_d - load_s) < c.theta * load_s)
+            since = max(self._t_onset + c.settle_s, self._t_entry)
             if self._informed:
                 stable &= self._locked
                 since = max(since, self._t_lock) if self._locked else since
             h_sb, rs_sb = held_for(stable, t, self._run("stable"), since)
             extra["stable"] = rs_sb
-            exits.append((first_true(h_sb >= self._span), "settled"))
+            exits.append((first_true(h_sb >= c.settle_s), "settled"))
         elif ph == SETTLED:
             if self._informed and not self._locked:
                 exits.append((0, "unlocked"))
+            if not self._b_final:
+                # eq 11 over the stable segment so far (at most W_r long): B grows more exact
+                # while the vehicle sits; until R holds only that segment, it is the reference
+                b_now = self._window_mean(s, i, e, self._t_b0, self._t_b0 + c.w_ref_s) - self._e
+                ref = np.where(t - self._span >= self._t_b0, mu_r, b_now + self._e)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    rel = (mu_d - ref) / b_now
+                    eta = np.where(np.isfinite(rel), np.abs(rel), 0.0)
+                extra_b = b_now
             exits.append((first_true((rel >= c.theta) & locked_ok), "rise"))
         elif ph == RISE:
             if self._informed and not self._locked:
@@ -779,9 +803,15 @@ class TactileDetector:
         s.phase[sl] = ph
         s.load[sl] = s.raw[sl] - self._e
         s.eta[sl] = eta[:m]
+        if extra_b is not None:
+            b_last = float(extra_b[m - 1])
+            if math.isfinite(b_last) and b_last > 0:
+                self._b = self.baseline_n = b_last
+            if t[m - 1] >= self._t_b0 + c.w_ref_s or kind == "rise":
+                self._b_final = True
         if has_b:
             s.state[sl] = np.where(eta[:m] >= c.theta, S_INTERACTION, S_STABLE)
-            s.base[sl] = self._b
+            s.base[sl] = self._b if extra_b is None else extra_b[:m]
         else:
             s.state[sl] = S_CONTACT
         if lref is not None:
@@ -812,7 +842,10 @@ class TactileDetector:
             )
             self._enter(STATIC, tj)
         elif kind == "settled":
-            self._b = float(load_r[m - 1])
+            # B (eq 11) over the settle window to begin with, then over the stable segment
+            self._t_b0 = tj - c.settle_s
+            self._b_final = False
+            self._b = float(self._window_mean(s, m - 1 + i, m + i, tj - c.settle_s)[0] - self._e)
             self._sd_b = float(sd_r[m - 1])
             self.baseline_n = self._b
             fl = math.sqrt(max(self._sd_b**2 - self._se**2, 0.0)) / self._b

@@ -123,6 +123,32 @@ class NetConfig(_Section):
     drift_mps: tuple[float, float] = Field((0.012, 0.006), description="drift in x, y, m/s")
     wave_m: float = Field(0.02, ge=0, description="amplitude of the net's undulation, m")
     start_m: tuple[float, float] = Field((-0.15, -0.05), description="net centre at t=0, m")
+    strand_radius_m: float = Field(0.0009, gt=0, description="radius of the net's twine, m")
+    drape: bool = Field(
+        False,
+        description="the net sinks onto what is beneath it: where its free surface would pass "
+        "through the skids, the jaws, a pebble or the deck, its strands lie on them",
+    )
+
+
+class ClutterConfig(_Section):
+    """Pebbles and shells lying on the deck from the start, around where the gear will land.
+
+    They are there before the landing, so their weight is part of the empty platform's tare.
+    Each is placed in one of three zones: between the skids, beyond the skids' ends (both outside
+    the jaws' sweep), or between a jaw and a skid (inside it: ``in_sweep`` of them).
+    """
+
+    count: tuple[int, int] = Field((0, 0), description="how many, drawn per seed in this range")
+    in_sweep: tuple[int, int] = Field(
+        (0, 0), description="of them, how many lie between a jaw and a skid (drawn per seed)"
+    )
+    shell_share: float = Field(0.4, ge=0, le=1, description="share of shells among them")
+    pebble_radius_m: tuple[float, float] = Field((0.004, 0.009), description="pebble radius, m")
+    shell_length_m: tuple[float, float] = Field((0.014, 0.028), description="shell length, m")
+    shell_height_m: tuple[float, float] = Field((0.005, 0.009), description="shell height, m")
+    near_m: float = Field(0.05, gt=0, description="how far beyond the skids' ends they lie, m")
+    density_kg_m3: float = Field(2650.0, gt=1025, description="pebble density (shells: 0.3 of it)")
 
 
 class PushConfig(_Section):
@@ -184,6 +210,7 @@ class Scenario(_Section):
     camera: CameraConfig = Field(default_factory=CameraConfig)
     uaav: UaavConfig = Field(default_factory=UaavConfig)
     net: NetConfig = Field(default_factory=NetConfig)
+    clutter: ClutterConfig = Field(default_factory=ClutterConfig)
     auv: AuvConfig = Field(default_factory=AuvConfig)
     faults: list[Fault] = Field(default_factory=list)
     expect: dict[str, Any] = Field(
