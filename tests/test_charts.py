@@ -433,30 +433,30 @@ def obstructed(kind: str = "strand", x: float = 0.12) -> GearResult:
 def test_uaav_never_closes_while_something_lies_in_the_jaws_sweep(uaav) -> None:  # type: ignore[no-untyped-def]
     """Vision and touch confirm, but a strand lies between a jaw and a skid: no close, whatever
     the event (contact, gear, operator), with the obstruction in the refusal; once the sweep is
-    clear the jaws close, and a strand drifting in while they close stops them."""
-    svc, clk, out = uaav
-    svc.handle(obstructed())
+    clear the jaws close, and a stone seen while they close stops them."""
+    svc, feed, out = uaav
+    feed.send(obstructed())
     assert svc.leaf == "touchdown"
-    clk.advance(0.1)
-    svc.handle(tactile("contact", state="contact"))
-    svc.handle(obstructed())
+    feed.run(0.1)
+    feed.send(tactile("contact", state="contact"))
+    feed.run(0.3)  # the results keep reporting the strand
     assert svc.leaf == "touchdown"
     assert not svc.command(op("close")).accepted
     assert not [c for c in out.clamps if c.action == "close"]
-    blocked = [e for e in out.events if e.kind == "refusal" and "jaws' sweep" in e.reason]
+    blocked = [e for e in out.events if e.kind == "refusal" and "in the jaws' sweep" in e.reason]
     assert blocked and "net strand" in blocked[0].reason and "x 120 mm" in blocked[0].reason
     assert blocked[0].values["obstruction"] == "strand"
-    clk.advance(0.1)
-    svc.handle(gear(sweep_checked=False))  # a result that did not see the sweep: no close
+    feed.send(gear(sweep_checked=False))  # results that did not see the sweep: no close
+    feed.run(0.3)
     assert svc.leaf == "touchdown"
-    svc.handle(gear())  # the strand is not seen: it may have drifted away, or be missed
+    feed.send(gear())  # the strand is not seen: it may have drifted away, or be missed
+    feed.run(0.1)
     assert svc.leaf == "touchdown"
-    clk.advance(Settings().charts.sweep_clear_s)
-    svc.handle(gear())  # nothing in the sweep for sweep_clear_s
+    feed.run(Settings().charts.sweep_clear_s)  # nothing in the sweep for sweep_clear_s
     assert svc.leaf == "clamping"
     assert out.clamps[-1].action == "close"
-    clk.advance(0.2)
-    svc.handle(obstructed("debris", -0.13))
+    feed.run(0.2)
+    feed.send(obstructed("debris", -0.13))
     assert svc.leaf == "touchdown" and out.clamps[-1].action == "stop"
     assert "debris" in out.clamps[-1].reason
     assert svc.logic.closed_without_confirmation == 0
@@ -465,42 +465,34 @@ def test_uaav_never_closes_while_something_lies_in_the_jaws_sweep(uaav) -> None:
 def test_uaav_after_a_release_the_departing_gear_is_no_new_landing(uaav) -> None:  # type: ignore[no-untyped-def]
     """The released gear still seen in the touchdown zone does not start a touchdown; once it
     has left the zone (or a fresh contact came) the next landing does."""
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
-    clk.advance(3.0)
-    svc.handle(tactile("release_intent", state="interaction"))
-    clk.advance(2.0)
-    svc.handle(clamp(0.36, limit_open=True))
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.run(3.0)
+    feed.send(tactile("release_intent", state="interaction"))
+    feed.run(2.0)
+    feed.send(clamp(0.36, limit_open=True))
     assert svc.leaf == "detaching"
-    svc.handle(gear())  # lifting off, still low over the deck
-    svc.handle(tactile("detached", state="empty", total=0.0))
+    feed.send(gear())  # lifting off, still low over the deck
+    feed.send(tactile("detached", state="empty", total=0.0))
     assert svc.leaf == "approach"
-    for _ in range(5):
-        clk.advance(0.2)
-        svc.handle(gear())
-        assert svc.leaf == "approach"
-    clk.advance(0.2)
-    svc.handle(gear(in_zone=False))  # it rose out of the zone
-    clk.advance(0.2)
-    svc.handle(gear())  # a new landing
+    feed.run(1.0)  # still seen in the zone, result after result
+    assert svc.leaf == "approach"
+    feed.send(gear(in_zone=False))  # it rose out of the zone
+    feed.run(0.2)
+    feed.send(gear())  # a new landing
     assert svc.leaf == "touchdown"
 
 
 def test_uaav_a_fresh_contact_after_a_release_is_a_new_landing(uaav) -> None:  # type: ignore[no-untyped-def]
-    svc, clk, out = uaav
-    land_and_lock(svc, clk)
-    svc.handle(tactile("release_intent", state="interaction"))
-    clk.advance(2.0)
-    svc.handle(tactile("detached", state="empty", total=0.0))
-    svc.handle(clamp(0.36, limit_open=True))
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.send(tactile("release_intent", state="interaction"))
+    feed.run(2.0)
+    feed.send(tactile("detached", state="empty", total=0.0))
+    feed.send(clamp(0.36, limit_open=True))
     assert svc.leaf == "approach"
-    clk.advance(0.2)
-    svc.handle(gear())
+    feed.run(0.3)
     assert svc.leaf == "approach"
-    svc.handle(tactile("contact", state="contact"))  # a new vehicle landed
-    clk.advance(0.1)
-    svc.handle(gear())
-    assert svc.leaf == "touchdown"
-    clk.advance(0.1)
-    svc.handle(gear())
+    feed.send(tactile("contact", state="contact"))  # a new vehicle landed
+    feed.run(0.3)
     assert svc.leaf == "clamping"  # in the zone, touched, feasible, sweep clear

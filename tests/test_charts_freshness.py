@@ -44,6 +44,7 @@ def gear(in_zone: bool = True, detected: bool = True) -> GearResult:
         feasible=True,
         spacing_m=0.2,
         phi_m=-0.01,
+        sweep_checked=detected,  # the jaws' sweep seen, nothing in it
     )
 
 

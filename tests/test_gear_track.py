@@ -40,7 +40,7 @@ def elsewhere() -> tuple:
 
 
 def _rests(truth) -> bool:
-    """The gear of ``truth`` rests on the deck as the pipeline tells it (``LANDED_M``)."""
+    """The gear of ``truth`` rests on the deck, or is about to, as the pipeline tells it."""
     from cormorant.perception.gear_pipeline import LANDED_M
 
     z = truth.gear_center_platform_m[2]
@@ -156,7 +156,7 @@ def test_a_gear_that_is_not_in_the_window_is_found_in_the_whole_frame(descent, e
 def test_a_window_that_cuts_the_gear_is_not_trusted(descent) -> None:
     calib, frames = descent
     pipe = GearPipeline(calib)
-    left, right, truth = frames[-4]  # still coming down: followed in a window
+    left, right, truth = frames[2]  # still coming down: followed in a window
     first = pipe.process(left, right)
     y0, y1, x0, x1 = pipe._track
     pipe._track = (y0, y1, x0, (x0 + x1) // 2)  # half the gear left out

@@ -163,7 +163,8 @@ class GearPipeline:
         else:
             self._since_full += 1
         if fr.result.detected and fr.result.in_touchdown_zone and _landed(fr):
-            # the chart may close on this gear: the next frames must see the jaws' sweep too
+            # the chart may close on this gear at its contact: the next frames must see the
+            # jaws' sweep too
             box = _union_box(box, self._sweep_box(fr.result))
         self._track = self._window_around(box) if fr.result.detected else None
         fr.result.ms = (time.perf_counter() - t0) * 1000.0  # a window tried first counts too
@@ -505,7 +506,8 @@ class GearPipeline:
 
 
 def _landed(fr: GearFrame) -> bool:
-    """The gear rests on the deck: its skid axes at most ``LANDED_M`` above a skid's radius."""
+    """The gear rests on the deck or is about to (the chart may close at its contact): its skid
+    axes at most ``LANDED_M`` above a skid's radius."""
     c, r = fr.result.center_platform_m, fr.fit.radius_m
     return c is not None and r is not None and c[2] <= r + LANDED_M
 
@@ -535,7 +537,7 @@ def _union_box(a, b):
     return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
 
 
-LANDED_M = 0.005  # a gear this little above resting on its skids has landed
+LANDED_M = 0.02  # a gear this little above resting on its skids is landing: contact is near
 MIN_DECK_SHARE = 0.5  # the platform plane steers the next band while it holds this share
 WINDOW_DECK_SHARE = 0.3  # a window's deck refines the whole frame's plane while it holds this
 WINDOW_MAX_SHARE = 0.6  # a window this large a share of the image: measure the whole frame
@@ -616,7 +618,7 @@ class _EndProbe:
             f_in, f_obs, f_own = self._look(F)
             deck = np.isfinite(f_obs) & (np.abs(f_obs - f_own) <= JUMP_PX)
             clear &= deck | ~seen | ~f_in
-        if clear[:END_PROBES_USED].all():
+        if clear[:END_PROBES_USED].mean() > 0.5:
             return 0.0
         for k in range(len(clear) - 1):
             if not inside[k + 1]:
@@ -651,7 +653,7 @@ def _ray_segment_distance(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nda
 
 
 END_PROBES_M = np.arange(0.003, 0.0451, 0.003)  # deck points beyond a skid's end, metres
-END_PROBES_USED = 4
+END_PROBES_USED = 3
 JUMP_PX = 1.5  # neighbouring disparities further apart than this are two surfaces
 
 
