@@ -385,3 +385,27 @@ def test_pebbles_on_the_deck_before_the_landing_are_part_of_the_tare() -> None:
     # the tare the contact was measured from: the empty platform's offsets and the pebbles
     assert events[0].detail["tare_n"] == pytest.approx(float(np.sum(w.tare)), abs=0.05)
     assert events[0].detail["tare_n"] > pebbles - 0.15
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pebbles_settling_as_the_detector_starts_are_part_of_the_tare(seed: int) -> None:
+    """The detector starts while pebbles are still coming to rest on the deck (their step lies
+    in its first reference window): that load is the empty platform's too. Its step is no noise
+    of the empty platform, so the later landing is still a live contact and no static load."""
+    tr = traces.landing_takeoff(seed, t_contact=6.0)
+    rng = np.random.default_rng(100 + seed)
+    pebbles = rng.uniform(0.3, 2.0) * rng.dirichlet(np.ones(4))
+    on = traces.smoothstep((tr.t - 0.1) / 0.03)[:, None]
+    f = tr.forces + pebbles * on
+    events = TactileDetector().feed(tr.t, f)
+    assert types(events) == CYCLE, [(e.t, e.type) for e in events]
+    contact = events[0]
+    assert 0.0 < contact.t - tr.truth_time("contact") <= 0.1
+    assert contact.detail["tare_n"] == pytest.approx(
+        float(tr.forces[:200].sum(1).mean() + pebbles.sum()), abs=0.1
+    )
+    det = TactileDetector()
+    one_by_one = [
+        e for k in range(0, tr.t.size, 10) for e in det.feed(tr.t[k : k + 10], f[k : k + 10])
+    ]
+    assert [(e.type, e.t) for e in one_by_one] == [(e.type, e.t) for e in events]

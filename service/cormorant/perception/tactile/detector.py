@@ -19,7 +19,9 @@ Phases (internal) and the events between them::
 Every threshold is relative: the contact rise to the noise measured in R (with a floor at the
 sensor resolution), release intent and detachment to B, the static-load test to the load. The
 empty platform's offset (tare) is the reference window's mean just before the contact, per channel,
-and every load is measured above it.
+and every load is measured above it. What already lies on the deck (pebbles there before the
+landing, or settling while the detector warms up) is part of that tare; the step of a load that
+settled before the detector was warm is no noise of the empty platform either.
 
 Batches: :meth:`TactileDetector.feed` computes the window statistics for a whole batch with
 numpy, then walks the phase machine by jumping from one transition to the next, so feeding N
@@ -196,6 +198,7 @@ class TactileDetector:
         self._static_done = False
         self._last_tare = 0.0
         self._sd_empty = 0.0
+        self._t_deck_step = -math.inf  # the last load change on the deck before it was warm
         self.snapshot = TactileSnapshot()
         self.trace: TactileTrace | None = None
         self._events: list[TactileEvent] = []
@@ -578,8 +581,18 @@ class TactileDetector:
             np.maximum.accumulate(idx, out=idx)
             tare = np.where(idx >= 0, tare[np.maximum(idx, 0)], self._last_tare)
         ok_n = int(self._ok.sum()) >= c.min_channels
+        # a load that comes or goes before the detector is warm (pebbles settling on the deck as
+        # it starts) is no contact it could judge: it is part of the empty platform, and its
+        # step is no noise of it. Such a step moves D away from R as a contact would.
+        t_seg = s.t[i:e]
+        with np.errstate(invalid="ignore"):
+            moved = np.abs(mu_d - mu_r) > c.k_sigma * np.maximum(sd_r, self._floor_agg())
+        step_t = np.where(~s.warm[i:e] & moved, t_seg, -math.inf)
+        step_t = np.maximum(np.maximum.accumulate(step_t), self._t_deck_step) if e > i else step_t
         # the empty platform's noise: peak of the reference std once R holds only empty samples
-        quiet = s.warm[i:e] & ((s.t[i:e] - self._span) >= self._t_entry) & np.isfinite(sd_r)
+        # of the deck as it is now
+        since = np.maximum(step_t, self._t_entry)
+        quiet = s.warm[i:e] & ((t_seg - self._span) >= since) & np.isfinite(sd_r)
         peak = np.maximum.accumulate(np.where(quiet, sd_r, 0.0)) if e > i else sd_r
         peak = np.maximum(peak, self._sd_empty)
         # (the same noise the candidate is then held to, so it cannot fail on its first sample)
@@ -596,8 +609,10 @@ class TactileDetector:
             self._last_tare = float(tare[stop - i - 1])
         if j < 0:
             self._sd_empty = float(peak[-1])
+            self._t_deck_step = float(step_t[-1]) if e > i else self._t_deck_step
             return e
         self._sd_empty = float(peak[j])
+        self._t_deck_step = float(step_t[j])
         # freeze the empty reference of each channel and of the aggregate at the candidate
         jj = i + j
         self._freeze_tare(s, jj)
