@@ -68,7 +68,7 @@ def sweep_truth(w) -> list[str]:
     clear of the jaws' faces and the skids by the pipeline's own margins): "debris" per deck
     item, "strand" per net thread."""
     from cormorant.config import ClampConfig
-    from cormorant.control.clamp import JawSweep
+    from cormorant.control.clamp import JawSweep, closure_target_m
     from cormorant.perception.gear_clutter import JAW_CLEAR_M, SKID_CLEAR_M
     from cormorant.sim.clutter import items_in_sweep
 
@@ -77,7 +77,7 @@ def sweep_truth(w) -> list[str]:
         return []
     cfg = ClampConfig()
     r, length = t.extras["skid_radius_m"], t.extras["skid_length_m"]
-    sweep = JawSweep.of(w.clamp_status().gap_m, t.gear_spacing_m + 2 * r - cfg.squeeze_m, cfg)
+    sweep = JawSweep.of(w.clamp_status().gap_m, closure_target_m(t.gear_spacing_m, 2 * r, cfg), cfg)
     kinds = ["debris" for _ in items_in_sweep(t.extras.get("clutter", []), sweep, JAW_CLEAR_M)]
     th = t.gear_yaw_platform_rad
     u = np.array([-np.sin(th), np.cos(th), 0.0])

@@ -16,7 +16,6 @@ summary, for when the question is the decision logic rather than perception.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -429,7 +428,7 @@ def gear_from_truth(
     """A gear result from the simulator's ground truth, with the pipeline's own decisions
     (feasibility eqs 1-3, touchdown zone, closure target, what lies in the jaws' sweep)
     computed on it."""
-    from cormorant.control.clamp import JawSweep, closure_target_m, feasibility
+    from cormorant.control.clamp import JawSweep, closure_target_m, feasibility, in_touchdown_zone
     from cormorant.sim.clutter import items_in_sweep
 
     c = truth.gear_center_platform_m
@@ -437,9 +436,7 @@ def gear_from_truth(
     if c is None or yaw is None or truth.gear_spacing_m is None:
         return GearResult(stamp=now, detected=False, rejected="not in view (truth)")
     f = feasibility(c[0], c[1], yaw, settings.clamp)
-    zone = math.hypot(c[0], c[1]) <= settings.gear.touchdown_radius_m and (
-        c[2] <= settings.gear.touchdown_height_m
-    )
+    zone = in_touchdown_zone(c, settings.gear)
     target = closure_target_m(truth.gear_spacing_m, settings.charts.skid_diameter_m, settings.clamp)
     # the deck clutter the simulator put in the jaws' sweep (its nets are not in the truth)
     sweep = JawSweep.of(truth.clamp_gap_m or settings.clamp.gap_open_m, target, settings.clamp)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cormorant.config import ClampConfig
+from cormorant.config import ClampConfig, GearConfig
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,14 @@ def closure_target_m(spacing_m: float, skid_diameter_m: float, cfg: ClampConfig)
     """
     target = spacing_m + skid_diameter_m - cfg.squeeze_m
     return min(cfg.gap_open_m, max(cfg.gap_min_m, target))
+
+
+def in_touchdown_zone(center_platform_m: tuple[float, float, float], cfg: GearConfig) -> bool:
+    """The gear's centre (platform frame, metres) lies in the touchdown zone: within
+    ``touchdown_radius_m`` of the clamp's axis on the deck and at most ``touchdown_height_m``
+    above it."""
+    x, y, z = center_platform_m
+    return math.hypot(x, y) <= cfg.touchdown_radius_m and z <= cfg.touchdown_height_m
 
 
 @dataclass(frozen=True)

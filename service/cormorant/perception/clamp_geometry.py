@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cormorant.config import ClampConfig
+from cormorant.control.clamp import closure_target_m
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,7 @@ def target_gap(spacing_m: float, skid_radius_m: float, cfg: ClampConfig) -> tupl
     ``(target_gap_m, outer_width_m)``.
     """
     outer = float(spacing_m + 2.0 * skid_radius_m)
-    gap = float(np.clip(outer - cfg.squeeze_m, cfg.gap_min_m, cfg.gap_open_m))
-    return gap, outer
+    return closure_target_m(spacing_m, 2.0 * skid_radius_m, cfg), outer
 
 
 def theta_max_map(

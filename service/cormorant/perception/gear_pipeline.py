@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from cormorant.config import ClampConfig, GearConfig
-from cormorant.control.clamp import JawSweep
+from cormorant.control.clamp import JawSweep, in_touchdown_zone
 from cormorant.msgs.types import GearResult
 from cormorant.perception import gear_kernels
 from cormorant.perception.calibration import StereoCalibration
@@ -498,10 +498,7 @@ class GearPipeline:
             res.phi_m = f.phi
             res.theta_max_rad = f.theta_max_rad
             res.target_gap_m = gap
-            res.in_touchdown_zone = bool(
-                np.hypot(cp[0], cp[1]) <= self.cfg.touchdown_radius_m
-                and cp[2] <= self.cfg.touchdown_height_m
-            )
+            res.in_touchdown_zone = in_touchdown_zone(res.center_platform_m, self.cfg)
         return res
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cormorant.config import ClampConfig
-from cormorant.control.clamp import JawSweep
+from cormorant.control.clamp import JawSweep, closure_target_m
 from cormorant.sim import geometry as g
 from cormorant.sim.render import Box, Capsule
 from cormorant.sim.scenarios import ClutterConfig, GearConfig
@@ -119,7 +119,7 @@ class DeckClutter:
         if n == 0:
             return
         n_sweep = min(n, int(rng.integers(cfg.in_sweep[0], cfg.in_sweep[1] + 1)))
-        target = gear.spacing_m + 2.0 * gear.radius_m - clamp.squeeze_m
+        target = closure_target_m(gear.spacing_m, 2.0 * gear.radius_m, clamp)
         self.sweep = JawSweep.of(clamp.gap_open_m, target, clamp)
         zones = ["sweep"] * n_sweep + [
             "between" if rng.random() < 0.5 else "ends" for _ in range(n - n_sweep)
