@@ -18,6 +18,7 @@ from cormorant.msgs.types import (
     GearResult,
     MarkerResult,
     NavPose,
+    Obstruction,
     OperatorCommand,
     PressureSample,
     TactileEvent,
@@ -30,6 +31,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "statecharts"
 
 
 def gear(in_zone: bool = True, feasible: bool | None = True, **kw: object) -> GearResult:
+    kw.setdefault("sweep_checked", True)  # the jaws' sweep seen, nothing in it
     return GearResult(
         stamp=0.0,
         detected=True,
@@ -421,3 +423,88 @@ def test_locked_gear_must_stay_seen_a_rejected_view_is_not_the_gear(uaav) -> Non
     assert svc.command(op("reset")).accepted
     feed.send(tactile("contact", state="contact"))
     assert svc.leaf == "approach"
+
+
+def obstructed(kind: str = "strand", x: float = 0.12) -> GearResult:
+    """A gear in the zone with something between a jaw and a skid."""
+    return gear(
+        obstructions=[
+            Obstruction(
+                kind=kind,  # type: ignore[arg-type]
+                center_m=(0.1, 0.05, 0.4),
+                center_platform_m=(x, 0.03, 0.02),
+                length_m=0.06,
+                width_m=0.004,
+                height_m=0.03,
+                points=120,
+            )
+        ],
+    )
+
+
+def test_uaav_never_closes_while_something_lies_in_the_jaws_sweep(uaav) -> None:  # type: ignore[no-untyped-def]
+    """Vision and touch confirm, but a strand lies between a jaw and a skid: no close, whatever
+    the event (contact, gear, operator), with the obstruction in the refusal; once the sweep is
+    clear the jaws close, and a stone seen while they close stops them."""
+    svc, feed, out = uaav
+    feed.send(obstructed())
+    assert svc.leaf == "touchdown"
+    feed.run(0.1)
+    feed.send(tactile("contact", state="contact"))
+    feed.run(0.3)  # the results keep reporting the strand
+    assert svc.leaf == "touchdown"
+    assert not svc.command(op("close")).accepted
+    assert not [c for c in out.clamps if c.action == "close"]
+    blocked = [e for e in out.events if e.kind == "refusal" and "in the jaws' sweep" in e.reason]
+    assert blocked and "net strand" in blocked[0].reason and "x 120 mm" in blocked[0].reason
+    assert blocked[0].values["obstruction"] == "strand"
+    feed.send(gear(sweep_checked=False))  # results that did not see the sweep: no close
+    feed.run(0.3)
+    assert svc.leaf == "touchdown"
+    feed.send(gear())  # the strand is not seen: it may have drifted away, or be missed
+    feed.run(0.1)
+    assert svc.leaf == "touchdown"
+    feed.run(Settings().charts.sweep_clear_s)  # nothing in the sweep for sweep_clear_s
+    assert svc.leaf == "clamping"
+    assert out.clamps[-1].action == "close"
+    feed.run(0.2)
+    feed.send(obstructed("debris", -0.13))
+    assert svc.leaf == "touchdown" and out.clamps[-1].action == "stop"
+    assert "debris" in out.clamps[-1].reason
+    assert svc.logic.closed_without_confirmation == 0
+
+
+def test_uaav_after_a_release_the_departing_gear_is_no_new_landing(uaav) -> None:  # type: ignore[no-untyped-def]
+    """The released gear still seen in the touchdown zone does not start a touchdown; once it
+    has left the zone (or a fresh contact came) the next landing does."""
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.run(3.0)
+    feed.send(tactile("release_intent", state="interaction"))
+    feed.run(2.0)
+    feed.send(clamp(0.36, limit_open=True))
+    assert svc.leaf == "detaching"
+    feed.send(gear())  # lifting off, still low over the deck
+    feed.send(tactile("detached", state="empty", total=0.0))
+    assert svc.leaf == "approach"
+    feed.run(1.0)  # still seen in the zone, result after result
+    assert svc.leaf == "approach"
+    feed.send(gear(in_zone=False))  # it rose out of the zone
+    feed.run(0.2)
+    feed.send(gear())  # a new landing
+    assert svc.leaf == "touchdown"
+
+
+def test_uaav_a_fresh_contact_after_a_release_is_a_new_landing(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    feed.send(tactile("release_intent", state="interaction"))
+    feed.run(2.0)
+    feed.send(tactile("detached", state="empty", total=0.0))
+    feed.send(clamp(0.36, limit_open=True))
+    assert svc.leaf == "approach"
+    feed.run(0.3)
+    assert svc.leaf == "approach"
+    feed.send(tactile("contact", state="contact"))  # a new vehicle landed
+    feed.run(0.3)
+    assert svc.leaf == "clamping"  # in the zone, touched, feasible, sweep clear

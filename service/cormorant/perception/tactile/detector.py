@@ -19,7 +19,9 @@ Phases (internal) and the events between them::
 Every threshold is relative: the contact rise to the noise measured in R (with a floor at the
 sensor resolution), release intent and detachment to B, the static-load test to the load. The
 empty platform's offset (tare) is the reference window's mean just before the contact, per channel,
-and every load is measured above it.
+and every load is measured above it. What already lies on the deck (pebbles there before the
+landing, or settling while the detector warms up) is part of that tare; the step of a load that
+settled before the detector was warm is no noise of the empty platform either.
 
 Batches: :meth:`TactileDetector.feed` computes the window statistics for a whole batch with
 numpy, then walks the phase machine by jumping from one transition to the next, so feeding N
@@ -179,6 +181,8 @@ class TactileDetector:
         self.baseline_n: float | None = None
         self._b = NAN
         self._sd_b = NAN
+        self._t_b0 = NAN  # where the stable segment of B (eq 11) began
+        self._b_final = True  # B no longer grows with the stable segment
         self._e_k = np.zeros(4)
         self._se_k = np.zeros(4)
         self._e = 0.0
@@ -194,6 +198,7 @@ class TactileDetector:
         self._static_done = False
         self._last_tare = 0.0
         self._sd_empty = 0.0
+        self._t_deck_step = -math.inf  # the last load change on the deck before it was warm
         self.snapshot = TactileSnapshot()
         self.trace: TactileTrace | None = None
         self._events: list[TactileEvent] = []
@@ -576,8 +581,18 @@ class TactileDetector:
             np.maximum.accumulate(idx, out=idx)
             tare = np.where(idx >= 0, tare[np.maximum(idx, 0)], self._last_tare)
         ok_n = int(self._ok.sum()) >= c.min_channels
+        # a load that comes or goes before the detector is warm (pebbles settling on the deck as
+        # it starts) is no contact it could judge: it is part of the empty platform, and its
+        # step is no noise of it. Such a step moves D away from R as a contact would.
+        t_seg = s.t[i:e]
+        with np.errstate(invalid="ignore"):
+            moved = np.abs(mu_d - mu_r) > c.k_sigma * np.maximum(sd_r, self._floor_agg())
+        step_t = np.where(~s.warm[i:e] & moved, t_seg, -math.inf)
+        step_t = np.maximum(np.maximum.accumulate(step_t), self._t_deck_step) if e > i else step_t
         # the empty platform's noise: peak of the reference std once R holds only empty samples
-        quiet = s.warm[i:e] & ((s.t[i:e] - self._span) >= self._t_entry) & np.isfinite(sd_r)
+        # of the deck as it is now
+        since = np.maximum(step_t, self._t_entry)
+        quiet = s.warm[i:e] & ((t_seg - self._span) >= since) & np.isfinite(sd_r)
         peak = np.maximum.accumulate(np.where(quiet, sd_r, 0.0)) if e > i else sd_r
         peak = np.maximum(peak, self._sd_empty)
         # (the same noise the candidate is then held to, so it cannot fail on its first sample)
@@ -594,8 +609,10 @@ class TactileDetector:
             self._last_tare = float(tare[stop - i - 1])
         if j < 0:
             self._sd_empty = float(peak[-1])
+            self._t_deck_step = float(step_t[-1]) if e > i else self._t_deck_step
             return e
         self._sd_empty = float(peak[j])
+        self._t_deck_step = float(step_t[j])
         # freeze the empty reference of each channel and of the aggregate at the candidate
         jj = i + j
         self._freeze_tare(s, jj)
@@ -683,6 +700,20 @@ class TactileDetector:
         self._runs.pop("gone", None)
         self._runs.pop("static", None)
 
+    def _window_mean(
+        self, s: _Seg, i: int, e: int, start: np.ndarray | float, end: float | None = None
+    ) -> np.ndarray:
+        """Mean aggregate (with the tare) of the samples after ``start`` up to each position in
+        [i, e) (up to ``end`` at the latest), from the running sums; NaN when none."""
+        t = s.t[i:e]
+        ib = s.ib[i:e]
+        if end is not None:
+            ib = np.minimum(ib, np.searchsorted(s.tt, end, "right") - 1)
+        ia = np.searchsorted(s.tt, np.broadcast_to(start, t.shape), "right") - 1
+        ia = np.maximum(ia, 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return (s.s_agg[ib] - s.s_agg[ia]) / (ib - ia) + self._k
+
     def _h_loaded(self, s: _Seg, i: int, e: int) -> int:
         """All phases with something on the platform share detachment and the static test."""
         c = self.cfg
@@ -729,25 +760,33 @@ class TactileDetector:
         # phase-specific exits: (index array, name)
         exits: list[tuple[int, str]] = []
         extra: dict[str, np.ndarray] = {}
+        extra_b: np.ndarray | None = None  # B at each sample while it is still being taken
         if ph == CONTACT:
-            # a stable segment: the two halves of R agree within theta (a trend test that
-            # averages the hydrodynamic fluctuation out), with R wholly after the contact
-            ia_m = np.searchsorted(s.tt, t - c.w_det_s - 0.5 * c.w_ref_s, "right") - 1
-            ia_d, ia_r = s.ia_d[i:e], s.ia_r[i:e]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                m2 = (s.s_agg[ia_d] - s.s_agg[ia_m]) / (ia_d - ia_m)
-                m1 = (s.s_agg[ia_m] - s.s_agg[ia_r]) / (ia_m - ia_r)
-                stable = (load_r > gone_thr) & (np.abs(m2 - m1) < c.theta * load_r)
-            since = max(self._t_onset, self._t_entry)
+            # settled: the load (the detection window's mean) stays within theta of its running
+            # mean over the settle window S = the last settle_s, for settle_s, with S wholly
+            # after the contact's onset
+            load_s = self._window_mean(s, i, e, t - c.settle_s) - self._e
+            with np.errstate(invalid="ignore"):
+                stable = (load_s > gone_thr) & (np.abs(load_d - load_s) < c.theta * load_s)
+            since = max(self._t_onset + c.settle_s, self._t_entry)
             if self._informed:
                 stable &= self._locked
                 since = max(since, self._t_lock) if self._locked else since
             h_sb, rs_sb = held_for(stable, t, self._run("stable"), since)
             extra["stable"] = rs_sb
-            exits.append((first_true(h_sb >= self._span), "settled"))
+            exits.append((first_true(h_sb >= c.settle_s), "settled"))
         elif ph == SETTLED:
             if self._informed and not self._locked:
                 exits.append((0, "unlocked"))
+            if not self._b_final:
+                # eq 11 over the stable segment so far (at most W_r long): B grows more exact
+                # while the vehicle sits; until R holds only that segment, it is the reference
+                b_now = self._window_mean(s, i, e, self._t_b0, self._t_b0 + c.w_ref_s) - self._e
+                ref = np.where(t - self._span >= self._t_b0, mu_r, b_now + self._e)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    rel = (mu_d - ref) / b_now
+                    eta = np.where(np.isfinite(rel), np.abs(rel), 0.0)
+                extra_b = b_now
             exits.append((first_true((rel >= c.theta) & locked_ok), "rise"))
         elif ph == RISE:
             if self._informed and not self._locked:
@@ -779,9 +818,15 @@ class TactileDetector:
         s.phase[sl] = ph
         s.load[sl] = s.raw[sl] - self._e
         s.eta[sl] = eta[:m]
+        if extra_b is not None:
+            b_last = float(extra_b[m - 1])
+            if math.isfinite(b_last) and b_last > 0:
+                self._b = self.baseline_n = b_last
+            if t[m - 1] >= self._t_b0 + c.w_ref_s or kind == "rise":
+                self._b_final = True
         if has_b:
             s.state[sl] = np.where(eta[:m] >= c.theta, S_INTERACTION, S_STABLE)
-            s.base[sl] = self._b
+            s.base[sl] = self._b if extra_b is None else extra_b[:m]
         else:
             s.state[sl] = S_CONTACT
         if lref is not None:
@@ -812,7 +857,10 @@ class TactileDetector:
             )
             self._enter(STATIC, tj)
         elif kind == "settled":
-            self._b = float(load_r[m - 1])
+            # B (eq 11) over the settle window to begin with, then over the stable segment
+            self._t_b0 = tj - c.settle_s
+            self._b_final = False
+            self._b = float(self._window_mean(s, m - 1 + i, m + i, tj - c.settle_s)[0] - self._e)
             self._sd_b = float(sd_r[m - 1])
             self.baseline_n = self._b
             fl = math.sqrt(max(self._sd_b**2 - self._se**2, 0.0)) / self._b
