@@ -75,9 +75,10 @@ class JawSweep:
         """Which platform-frame points (N, 3) lie in the swept volume (``margin_m`` around it)."""
         p = np.asarray(p_platform, float).reshape(-1, 3)
         ax = np.abs(p[:, 0])
-        return (
+        inside: np.ndarray = (
             (ax >= self.inner_m - margin_m)
             & (ax <= self.outer_m + margin_m)
             & (np.abs(p[:, 1]) <= self.half_length_m + margin_m)
             & (p[:, 2] <= self.height_m + margin_m)
         )
+        return inside

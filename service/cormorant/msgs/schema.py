@@ -66,17 +66,17 @@ def bus_markdown() -> str:
             req = "" if f.is_required() else " (optional)"
             lines.append(f"| `{name}` | `{_type_name(f.annotation)}`{req} | {desc} |")
         lines.append("")
-    for t in _nested_types():
-        doc = (t.__doc__ or "").strip().splitlines()[0]
+    for nested in _nested_types():
+        doc = (nested.__doc__ or "").strip().splitlines()[0]
         lines += [
-            f"### `{t.__name__}` (inside messages)",
+            f"### `{nested.__name__}` (inside messages)",
             "",
             doc,
             "",
             "| field | type | meaning |",
         ]
         lines.append("| --- | --- | --- |")
-        for name, f in t.model_fields.items():
+        for name, f in nested.model_fields.items():
             desc = (f.description or "").replace("|", "\\|")
             req = "" if f.is_required() else " (optional)"
             lines.append(f"| `{name}` | `{_type_name(f.annotation)}`{req} | {desc} |")
