@@ -26,6 +26,7 @@ from cormorant.msgs.types import (
 )
 
 from .conftest import Demo, connect_config, wait_for
+from .test_browser_cdp import HAVE_CHROMIUM, Browser
 
 # a landing whose vehicle stays on the platform long enough to be stopped under
 LONG_HOLD = """\
@@ -76,6 +77,7 @@ class Station:
     bus: Bus
     watch: Watch
     out: Path
+    url: str
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +111,7 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
     try:
         demo.wait_up()
         assert wait_for(lambda: bool(w.gear) and bool(w.pressure) and w.leaf() is not None, 60)
-        yield Station(demo.proc, bus, w, demo.out)
+        yield Station(demo.proc, bus, w, demo.out, demo.url)
     finally:
         bus.close()
         demo.stop()
@@ -217,3 +219,32 @@ def test_a_stopped_driver_in_approach_closes_nothing(station: Station) -> None:
     for e in w.events_since(t0):
         if e.kind == "emergency":
             assert "liveliness" in e.reason, e
+
+
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason="Debian chromium not installed")
+def test_the_page_shows_a_restarted_node(station: Station) -> None:
+    """The dashboard's processes table follows the supervisor without a reload: the gear process
+    killed, its row shows a new pid and one more restart, and the kill as its last exit."""
+    w = station.watch
+    row = "document.querySelector('#processes tr[data-node=gear]')"
+    cell = f"(i) => {row}.children[i].textContent"
+    b = Browser()
+    try:
+        b.goto(station.url + "/")
+        assert b.wait_for("window.cormorant && window.cormorant.ready === true", 60), b.console
+        assert b.wait_for(f"!!{row} && ({cell})(1) === 'running'", 30), b.console
+        pid, restarts = int(b.eval(f"({cell})(2)")), int(b.eval(f"({cell})(3)"))
+        gear = w.node("gear")
+        assert gear is not None and gear.pid == pid and gear.restarts == restarts
+        os.kill(pid, signal.SIGKILL)
+        back = (
+            f"!!{row} && ({cell})(1) === 'running' && +({cell})(2) !== {pid}"
+            f" && +({cell})(3) === {restarts + 1}"
+        )
+        assert b.wait_for(back, 60), (b.eval(f"{row} && {row}.textContent"), w.node("gear"))
+        assert "SIGKILL" in b.eval(f"({cell})(4)")
+        health = b.eval("fetch('/api/health').then((r) => r.json())")
+        nodes = {n["name"]: n for n in health["processes"]["nodes"]}
+        assert nodes["gear"]["restarts"] == restarts + 1 and nodes["gear"]["pid"] != pid
+    finally:
+        b.close()

@@ -99,6 +99,7 @@ function handle(f) {
   if (f.gear) { rx("gear"); S.gear = f.gear; }
   if (f.clamp) { rx("clamp"); S.clamp = f.clamp; showClamp(); }
   if (f.nav) rx("nav");
+  if (f.nodes) { rx("nodes"); showProcesses(f.nodes); }
   if (f.envelope) { rx("envelope"); S.envelope = f.envelope; showEnvelope(); }
   if (f.image) {
     rx("image");
@@ -505,6 +506,21 @@ async function loadTrials() {
   }).join("");
 }
 
+// The station's processes as the supervisor says them (cormorant/{dock}/nodes): a node that died
+// and was restarted shows its new pid and one more restart; a node waiting to be restarted shows
+// "restarting".
+function showProcesses(st) {
+  const tb = document.querySelector("#processes tbody");
+  tb.innerHTML = (st.nodes || []).map((p) => {
+    const cls = ["failed", "backoff", "stopped"].includes(p.state) ? "bad" : p.restarts ? "warn" : "";
+    const state = p.state === "backoff" ? "restarting" : p.state;
+    return `<tr class="${cls}" data-node="${esc(p.name)}"><td>${esc(p.name)}</td><td>${esc(state)}</td>` +
+      `<td class="num">${p.pid ?? "–"}</td><td class="num">${p.restarts || 0}</td>` +
+      `<td>${esc(p.last_exit || "")}</td></tr>`;
+  }).join("");
+  $("procage").textContent = `supervisor pid ${st.supervisor_pid}`;
+}
+
 async function loadHealth() {
   const r = await api("/api/health");
   if (!r.ok) return;
@@ -519,6 +535,7 @@ async function loadHealth() {
   rows.push(`<tr><td>bus</td><td>${h.bus.peers.length} peers, ${h.bus.routers.length} routers, ${rej} rejected messages</td></tr>`);
   rows.push(`<tr><td>recorder</td><td>${h.recorder.alive ? "alive" : "absent"}, ${h.recorder.trials ?? "?"} trials</td></tr>`);
   document.querySelector("#health tbody").innerHTML = rows.join("");
+  if (h.processes) showProcesses(h.processes);
   showLease(h.lease);
 }
 

@@ -9,7 +9,8 @@ Streams have one of three policies:
 * ``all`` — every message (state, events): small and rare, a late joiner gets the recent ones;
 * ``batch`` — every message since the client's cursor, thinned to the client's rate (pressure,
   tactile); a tactile result that carries events is never thinned away;
-* ``latest`` — only the newest one, at the client's rate (gear, marker, clamp, nav, image).
+* ``latest`` — only the newest one, at the client's rate (gear, marker, clamp, nav, the
+  station's processes, image).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from cormorant.msgs.types import (
     MarkerResult,
     Message,
     NavPose,
+    NodesStatus,
     OperatorCommand,
     PointCloud,
     PressureSample,
@@ -86,6 +88,7 @@ STREAMS: list[tuple[str, str, type[Message] | None, Policy, int, bool]] = [
     ("marker", K.MARKER, MarkerResult, "latest", 4, True),
     ("clamp", K.CLAMP_STATUS, ClampStatus, "latest", 4, True),
     ("nav", K.NAV, NavPose, "latest", 4, True),
+    ("nodes", K.NODES, NodesStatus, "latest", 4, True),
     ("cloud", K.GEAR_CLOUD, PointCloud, "latest", 2, False),
     ("truth", K.SIM_TRUTH, SimTruth, "latest", 2, False),
     ("image", K.STEREO, None, "latest", 2, True),

@@ -3,7 +3,7 @@
 Every tick (``live_tick_hz``) a client gets one JSON frame with whatever is new for it::
 
     {"t": 12.3, "state": {...}, "event": [...], "pressure": [...], "tactile": [...],
-     "gear": {...}, "marker": {...}, "clamp": {...}, "nav": {...}, "image": {...},
+     "gear": {...}, "marker": {...}, "clamp": {...}, "nav": {...}, "nodes": {...}, "image": {...},
      "health": {"streams": {...}, "lease": {...}}}
 
 State and events are sent on change and, to a late joiner, at once (the current state and the
@@ -33,7 +33,7 @@ from cormorant.dashboard.hub import Hub, Item
 log = logging.getLogger("cormorant.dashboard")
 
 #: streams sent newest-only at ``result_hz``
-RESULT_STREAMS = ("gear", "marker", "clamp", "nav", "envelope")
+RESULT_STREAMS = ("gear", "marker", "clamp", "nav", "nodes", "envelope")
 #: streams sent in full
 ALL_STREAMS = ("state", "event", "operator")
 #: streams thinned to ``pressure_hz``

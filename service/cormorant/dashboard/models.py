@@ -10,6 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from cormorant.msgs.types import NodeInfo as ProcessInfo
 from cormorant.msgs.types import StateMsg
 
 StreamStatus = Literal["live", "stale", "offline", "never"]
@@ -83,7 +84,9 @@ class DriverInfo(BaseModel):
     stream: StreamInfo | None = Field(description="the stream that shows the driver talking")
 
 
-class NodeInfo(BaseModel):
+class NodeAlive(BaseModel):
+    """A node of the station seen by its liveliness token."""
+
     alive: bool
 
 
@@ -105,17 +108,28 @@ class RecorderInfo(BaseModel):
     trials: int | None = Field(description="trials in the index, None when it cannot be read")
 
 
+class Processes(BaseModel):
+    """The station's processes, as its supervisor last said (``cormorant/{dock}/nodes``)."""
+
+    supervisor_pid: int
+    age_s: float | None = Field(description="seconds since the supervisor said it")
+    nodes: list[ProcessInfo]
+
+
 class Health(BaseModel):
     dock: str
     ok: bool = Field(description="the service and every driver that holds a token are alive")
     drivers: dict[str, DriverInfo]
-    nodes: dict[str, NodeInfo]
+    nodes: dict[str, NodeAlive]
     bus: BusInfo
     recorder: RecorderInfo
     streams: dict[str, StreamInfo]
     lease: LeaseInfo
     control: bool = Field(description="an operator token is configured")
     live_clients: int
+    processes: Processes | None = Field(
+        None, description="the supervisor's processes, None = no supervisor heard"
+    )
 
 
 class StateAnswer(BaseModel):

@@ -19,8 +19,9 @@ from cormorant.dashboard.models import (
     DriverInfo,
     Health,
     Meta,
-    NodeInfo,
+    NodeAlive,
     Probe,
+    Processes,
     StateAnswer,
     StreamInfo,
 )
@@ -63,6 +64,19 @@ def live_status(dash: Dashboard) -> dict[str, Any]:
     }
 
 
+def processes(dash: Dashboard) -> Processes | None:
+    """The supervisor's last word on the station's processes (None: no supervisor heard)."""
+    item = dash.hub.latest("nodes")
+    if item is None:
+        return None
+    age = dash.hub.ages()["nodes"]
+    return Processes(
+        supervisor_pid=item.msg.supervisor_pid,
+        age_s=None if age is None else round(age, 3),
+        nodes=list(item.msg.nodes),
+    )
+
+
 def _driver(tok: dict[str, Any] | None, st: StreamInfo | None) -> DriverInfo:
     if tok is None:
         status: Any = "unknown" if st is None or st.status == "never" else st.status
@@ -88,7 +102,7 @@ def health(dash: Dashboard, live_clients: int) -> Health:
         for d in sorted(set(DRIVERS) | {k for k in tokens_alive if k not in NODES})
     }
     nodes = {
-        n: NodeInfo(alive=bool(tokens_alive.get(n, {}).get("alive", False)))
+        n: NodeAlive(alive=bool(tokens_alive.get(n, {}).get("alive", False)))
         for n in sorted(set(NODES) | {k for k in tokens_alive if k in NODES})
     }
     bus = dash.bus
@@ -124,6 +138,7 @@ def health(dash: Dashboard, live_clients: int) -> Health:
             "lease": dash.lease_info(),
             "control": dash.tokens.control_enabled,
             "live_clients": live_clients,
+            "processes": processes(dash),
         }
     )
 
