@@ -59,6 +59,12 @@ statechart:
                 action: ensure_open()
               - event: op_start
                 action: note('watching the touchdown zone')
+              - event: op_clamp_test
+                guard: platform_empty()
+                target: clamp_test
+              - event: op_clamp_test
+                guard: not platform_empty()
+                action: refuse(why_not_empty())
           - name: visual_servo
             # the uaav station does not steer the vehicle; kept so both profiles share the states
           - name: docking
@@ -199,6 +205,44 @@ statechart:
                     action: end_trial('open_no_detach')
                   - event: op_open
                     action: ensure_open()
+          - name: clamp_test
+            # the pre-trial check an operator asks for: the empty clamp closes to its closed
+            # limit and opens again; anything on the platform stops it and opens the jaws
+            initial: test_closing
+            on exit: cancel_timer('test_timeout')
+            transitions:
+              - event: test_timeout
+                target: approach
+                action: refuse('clamp test - the clamp did not reach its limit in time')
+              - event: op_abort
+                target: approach
+                action: note('clamp test stopped by the operator')
+              - event: op_open
+                target: approach
+                action: note('clamp test stopped by the operator')
+            states:
+              - name: test_closing
+                on entry: |
+                  start_timer('test_timeout', 'clamp_timeout_s')
+                  close_for_test()
+                transitions:
+                  - event: clamp_reached
+                    target: test_opening
+                    action: note('clamp test - closed limit reached')
+                  - event: clamp_load
+                    target: test_opening
+                    action: refuse('clamp test - load on the jaws, opening')
+                  - event: contact
+                    target: test_opening
+                    action: refuse('clamp test - contact on the platform, opening')
+              - name: test_opening
+                on entry: |
+                  start_timer('test_timeout', 'open_timeout_s')
+                  open_after_test()
+                transitions:
+                  - event: clamp_opened
+                    target: approach
+                    action: note('clamp test - open limit reached')
       - name: emergency
         on entry: safe_state()
         transitions:

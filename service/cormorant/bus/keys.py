@@ -27,6 +27,8 @@ STATE = "state"
 EVENT = "event"
 OPERATOR_CMD = "operator/cmd"
 SERVICE_COMMAND = "service/command"
+SERVICE_STATUS = "service/status"
+RECORDER_STATUS = "recorder/status"
 SIM_TRUTH = "sim/truth"
 #: between the simulated world's process and the driver twins' (simulator only)
 WORLD_SAMPLE = "sim/world/sample"
@@ -90,6 +92,8 @@ class Keys:
     event = property(lambda self: self.key(EVENT))
     operator_cmd = property(lambda self: self.key(OPERATOR_CMD))
     service_command = property(lambda self: self.key(SERVICE_COMMAND))
+    service_status = property(lambda self: self.key(SERVICE_STATUS))
+    recorder_status = property(lambda self: self.key(RECORDER_STATUS))
     sim_truth = property(lambda self: self.key(SIM_TRUTH))
     nodes = property(lambda self: self.key(NODES))
 

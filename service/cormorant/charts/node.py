@@ -6,12 +6,20 @@ clamp status, navigation), watches the drivers' liveliness, answers operator com
 are made by :class:`ChartService`; this class only moves messages. A tick thread paced by wall
 time checks the freshness deadlines, fires the timeouts and runs the control loop on the *given*
 clock, so a test's virtual clock stays under the test's control.
+
+It also answers ``service/status`` queries with :class:`~cormorant.msgs.types.ServiceStatus`:
+the latency of its recent decisions (an input that sent the chart an event, from the subscriber's
+callback to the end of the chart step and its outputs, on ``time.perf_counter``) and the pending
+timeouts. The dashboard asks once a second; the round trip of that query is its bus latency.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
+from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -27,14 +35,42 @@ from cormorant.config import Settings
 from cormorant.msgs.types import (
     ClampCmd,
     CommandReply,
+    DecisionLatency,
     Event,
+    Message,
     NavReset,
     OperatorCommand,
+    ServiceStatus,
     StateMsg,
     ThrusterCmd,
 )
 
 log = logging.getLogger("cormorant.service")
+#: decisions kept for the latency figures of ``service/status``
+DECISION_WINDOW = 512
+
+
+class DecisionTimes:
+    """The durations of the service's recent decisions (thread-safe, bounded)."""
+
+    def __init__(self, window: int = DECISION_WINDOW) -> None:
+        self._ms: deque[float] = deque(maxlen=window)
+        self._lock = threading.Lock()
+
+    def add(self, ms: float) -> None:
+        with self._lock:
+            self._ms.append(ms)
+
+    def summary(self) -> DecisionLatency:
+        with self._lock:
+            ms = sorted(self._ms)
+        if not ms:
+            return DecisionLatency()
+
+        def q(p: float) -> float:
+            return round(ms[min(len(ms) - 1, int(p * (len(ms) - 1) + 0.5))], 3)
+
+        return DecisionLatency(count=len(ms), p50_ms=q(0.5), p99_ms=q(0.99), max_ms=q(1.0))
 
 
 class BusOutputs:
@@ -79,6 +115,7 @@ class ServiceNode:
         self._thread: threading.Thread | None = None
         self._handles: list[Any] = []
         self.watcher: AliveWatcher | None = None
+        self.decisions = DecisionTimes()
         self._started = False
         self._closed = False
 
@@ -88,8 +125,9 @@ class ServiceNode:
         self._started = True
         b, svc = self.bus, self.service
         for msg_type in svc.logic.consumes.values():
-            self._handles.append(b.subscribe(msg_type.key, msg_type, svc.handle))
+            self._handles.append(b.subscribe(msg_type.key, msg_type, self._timed(svc.handle)))
         self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
+        self._handles.append(b.queryable(b.keys.service_status, self._on_status))
         self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
         self._handles.append(b.declare_alive("service"))
         self._thread = threading.Thread(target=self._loop, name="cormorant-service", daemon=True)
@@ -103,6 +141,30 @@ class ServiceNode:
                 self.service.tick()
             except Exception:  # keep deciding; the error is logged once per occurrence
                 log.exception("service tick failed")
+
+    def _timed(self, handle: Callable[[Message], list[Any]]) -> Callable[[Message], None]:
+        """``handle`` timed: an input that sent the chart an event is a decision."""
+
+        def timed(msg: Message) -> None:
+            t0 = time.perf_counter()
+            outs = handle(msg)
+            if outs:
+                self.decisions.add((time.perf_counter() - t0) * 1000.0)
+
+        return timed
+
+    def status(self) -> ServiceStatus:
+        leaf, timers = self.service.leaf_and_timers()
+        return ServiceStatus(
+            stamp=self.clock.now(),
+            profile=self.profile,  # type: ignore[arg-type]
+            leaf=leaf,
+            decisions=self.decisions.summary(),
+            timers_s=timers,
+        )
+
+    def _on_status(self, _key: str, _payload: bytes) -> bytes:
+        return encode(self.status())
 
     def _on_query(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""

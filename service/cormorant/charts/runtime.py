@@ -79,6 +79,11 @@ class ChartRuntime:
         conf = self.interp.configuration
         return conf[-1] if conf else ""
 
+    def timers_left(self) -> dict[str, float]:
+        """The pending named timeouts: seconds left, by name (never below zero)."""
+        mono = self.clock.monotonic()
+        return {n: round(max(0.0, due - mono), 3) for n, due in self.logic.timers.pending().items()}
+
     def state_msg(self) -> StateMsg:
         return StateMsg(
             stamp=self.clock.now(),
@@ -88,6 +93,7 @@ class ChartRuntime:
             last_event=self.last_event,
             since=self.since,
             trial_id=self.logic.trial_id,
+            timers_s=self.timers_left(),
         )
 
     # -- events -----------------------------------------------------------------------------------

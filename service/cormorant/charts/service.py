@@ -67,6 +67,7 @@ class ChartService:
             self.runtime = ChartRuntime(self.logic, clock, charts_dir or settings.charts.charts_dir)
         self._last_state_t = float("-inf")
         self._last_leaf: str | None = None
+        self._last_timers: tuple[str, ...] = ()
         self._next_control = clock.now()
         self.events_sent = 0
         self.publish_state(force=True)
@@ -197,14 +198,18 @@ class ChartService:
             self.publish_state()
 
     def publish_state(self, force: bool = False) -> None:
+        """On a change of the leaf or of the pending timeouts, and every ``state_period_s``."""
         now = self.clock.now()
         leaf = self.runtime.leaf
+        timers = tuple(sorted(self.logic.timers.pending()))
         if (
             force
             or leaf != self._last_leaf
+            or timers != self._last_timers
             or now - self._last_state_t >= (self.settings.charts.state_period_s)
         ):
             self._last_leaf = leaf
+            self._last_timers = timers
             self._last_state_t = now
             self.out.state(self.runtime.state_msg())
 
@@ -212,6 +217,11 @@ class ChartService:
     @property
     def leaf(self) -> str:
         return self.runtime.leaf
+
+    def leaf_and_timers(self) -> tuple[str, dict[str, float]]:
+        """The leaf state and the pending timeouts (seconds left), read together."""
+        with self._lock:
+            return self.runtime.leaf, self.runtime.timers_left()
 
     @property
     def configuration(self) -> list[str]:

@@ -51,6 +51,10 @@ class UaavLogic(ChartLogic):
         "hold_vision",
         "hold_fault",
         "hold_closing",
+        "platform_empty",
+        "why_not_empty",
+        "close_for_test",
+        "open_after_test",
     )
     consumes = {
         "pressure": PressureSample,
@@ -237,6 +241,23 @@ class UaavLogic(ChartLogic):
             self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
         return fresh and span is not None and span >= t_v - 1e-9
 
+    def why_not_empty(self) -> str:
+        """Why the platform does not count as empty ('' when it does): a clamp test needs the
+        tactile pipeline to read an empty platform now, and no gear seen in the touchdown zone."""
+        t = self.tactile
+        if t is None or not self.stream_fresh("tactile"):
+            return "clamp test refused: no fresh tactile result says the platform is empty"
+        if t.state != "empty" or self.contact_t is not None:
+            return f"clamp test refused: the platform is not empty (tactile {t.state})"
+        if self._gear_fresh() and self.gear is not None and self.gear.in_touchdown_zone:
+            return "clamp test refused: a gear is in the touchdown zone"
+        return ""
+
+    def platform_empty(self) -> bool:
+        why = self.why_not_empty()
+        self.decide(platform_empty=not why)
+        return not why
+
     def in_fast_phase(self) -> bool:
         return self.phase == "fast"
 
@@ -259,8 +280,9 @@ class UaavLogic(ChartLogic):
         )
 
     def _closing_allowed(self) -> bool:
-        # entry actions run before sismic adds the state, so check the parent: only docking closes
-        return self.active("docking") and self.confirmed
+        # entry actions run before sismic adds the state, so check the parent: only docking
+        # closes on a vehicle, and the clamp test on an empty platform (checked on entering it)
+        return (self.active("docking") and self.confirmed) or self.active("clamp_test")
 
     def refuse_infeasible(self) -> None:
         vals = self._feasibility()[1]
@@ -377,6 +399,30 @@ class UaavLogic(ChartLogic):
         a status nobody hears. Looked at again after another clamp timeout."""
         self.hold_vehicle("clamp", "clamp status stale while closing: the last command stands")
         self.start_timer("clamp_timeout", "clamp_timeout_s")
+
+    def close_for_test(self) -> None:
+        """Clamp test: close to the closed limit at full speed, stopping at the holding load
+        (anything between the jaws stops them, and the chart opens them again)."""
+        c = self.settings.clamp
+        self.phase = "slow"
+        self.reason = "clamp test: closing to the closed limit"
+        self._send(
+            "close",
+            source="operator",
+            reason="clamp test: closing to the closed limit",
+            target_gap_m=c.gap_min_m,
+            speed_mps=c.speed_max_mps,
+            max_load_n=c.hold_load_n,
+        )
+
+    def open_after_test(self) -> None:
+        self.phase = "opening"
+        self._send(
+            "open",
+            source="operator",
+            reason="clamp test: opening to the open limit",
+            speed_mps=self.settings.clamp.speed_max_mps,
+        )
 
     def note_release_intent(self) -> None:
         self.mark("intent")

@@ -209,6 +209,10 @@ class StateMsg(Message):
     since: float = Field(description="when the leaf state was entered, seconds")
     trial_id: str | None = None
     lease_holder: str | None = Field(None, description="operator holding the control lease")
+    timers_s: dict[str, float] = Field(
+        default_factory=dict,
+        description="the chart's pending named timeouts: seconds left at stamp, by name",
+    )
 
 
 class Event(Message):
@@ -218,7 +222,8 @@ class Event(Message):
     rate: ClassVar[str] = "on change"
     kind: str = Field(
         description="transition | refusal | emergency | operator | trial | info | fault "
-        "(sensor_stale, sensor_fresh) | alarm (holding, hold_cleared)"
+        "(sensor_stale, sensor_fresh, disk_low, disk_ok, recorder_disk_full) | alarm (holding, "
+        "hold_cleared, alarm_acknowledged) | supervisor (node_died, node_restarted) | selftest"
     )
     name: str = Field(description="the chart event or command")
     source: str | None = Field(None, description="state left")
@@ -233,7 +238,12 @@ class OperatorCommand(Message):
 
     key: ClassVar[str] = "operator/cmd"
     rate: ClassVar[str] = "on command"
-    command: Literal["open", "close", "stop", "estop", "reset", "release", "start", "abort"]
+    command: Literal[
+        "open", "close", "stop", "estop", "reset", "release", "start", "abort", "clamp_test"
+    ] = Field(
+        description="clamp_test: close the empty clamp to its closed limit and open it again "
+        "(the pre-trial check; refused with a vehicle on the platform)"
+    )
     target_gap_m: float | None = Field(None, ge=0.0)
     operator: str = Field("operator", description="who (never the token)")
     request_id: str | None = None
@@ -254,6 +264,50 @@ class CommandReply(Message):
     reason: str = ""
     state: str = Field("", description="leaf state after the command")
     request_id: str | None = None
+
+
+class DecisionLatency(BaseModel):
+    """How long the service took to decide, over its recent decisions."""
+
+    model_config = ConfigDict(extra="ignore")
+    count: int = Field(0, description="decisions in the window")
+    p50_ms: float | None = Field(None, description="median, milliseconds")
+    p99_ms: float | None = Field(None, description="99th percentile, milliseconds")
+    max_ms: float | None = Field(None, description="longest, milliseconds")
+
+
+class ServiceStatus(Message):
+    """The statechart service's answer to a status query (``service/status``).
+
+    The dashboard asks once a second: the query's round trip is the bus latency it shows. A
+    decision is one input message that sent the chart an event, from the moment the service's
+    subscriber received it to the moment its chart step and outputs were done."""
+
+    key: ClassVar[str] = "service/status"
+    rate: ClassVar[str] = "query reply"
+    profile: Literal["uaav", "auv"]
+    leaf: str = Field(description="the innermost active state")
+    decisions: DecisionLatency = Field(description="decision latency over the recent decisions")
+    timers_s: dict[str, float] = Field(
+        default_factory=dict, description="pending named timeouts, seconds left"
+    )
+
+
+class RecorderStatus(Message):
+    """The recorder's disk and what it writes, once a second."""
+
+    key: ClassVar[str] = "recorder/status"
+    rate: ClassVar[str] = "1 Hz"
+    free_bytes: int = Field(description="free space of the trial folder's file system, bytes")
+    total_bytes: int = Field(description="size of that file system, bytes")
+    low_free_bytes: int = Field(
+        description="below this much free space the disk is nearly full (record.disk_low_bytes)"
+    )
+    disk_low: bool = Field(description="free_bytes < low_free_bytes")
+    trial_id: str | None = Field(None, description="the trial being recorded, None between trials")
+    writing: bool = Field(
+        True, description="false after a write failure until the next trial's file opens"
+    )
 
 
 class SimTruth(Message):
@@ -375,5 +429,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         WorldCommand,
         WorldFault,
         NodesStatus,
+        ServiceStatus,
+        RecorderStatus,
     )
 }
