@@ -229,8 +229,11 @@ def test_recorded_trial_has_exact_counts_and_valid_json(
             elif suffix == "custom/blob":
                 assert channel.message_encoding == "application/octet-stream"
                 assert message.data == b"\x00\x01binary"
+    # the recorder's own status (free space, once a second) is recorded too; it is not ours
     counts_wo_alive = {
-        k: v for k, v in by_topic.items() if not k.endswith("/alive") and "/foxglove/" not in k
+        k: v
+        for k, v in by_topic.items()
+        if not k.endswith(("/alive", "/recorder/status")) and "/foxglove/" not in k
     }
     assert counts_wo_alive == dict(sent)
     assert {"driver": "pressure", "alive": True} in [
@@ -264,10 +267,10 @@ def test_preroll_and_trial_replay_on_another_dock(
     rec.close()
     path = idx.path_of("t-001")
     assert path is not None
-    recorded = [
+    recorded = [  # the recorder's own status is the recorder's, not the trial's traffic
         m
         for m in iter_messages(path)
-        if not m.topic.endswith("/alive") and "/foxglove/" not in m.topic  # not replayed
+        if not m.topic.endswith(("/alive", "/recorder/status")) and "/foxglove/" not in m.topic
     ]
     assert sum(sent.values()) + 1 == len(recorded)
     assert json.loads(recorded[0].data)["seq"] == 99  # the preroll sample came first

@@ -58,13 +58,15 @@ def test_full_disk_ends_the_trial_cleanly_raises_an_alarm_and_recording_goes_on(
 ) -> None:
     a, b = bus_pair
     alarms: list[dict] = []
+    low: list[dict] = []
     lock = threading.Lock()
 
     def on_event(_key: str, payload: bytes) -> None:
         obj = json.loads(payload)
         if obj.get("kind") == "fault":
             with lock:
-                alarms.append(obj)
+                # a 3 MiB disk is nearly full from the start (record.disk_low_bytes)
+                (low if obj.get("name") == "disk_low" else alarms).append(obj)
 
     a.subscribe_raw(f"{PFX}/event", on_event)
     rec = RecorderNode(b, _settings(small_disk, image_rate_hz=1000.0), WallClock())
@@ -87,6 +89,7 @@ def test_full_disk_ends_the_trial_cleanly_raises_an_alarm_and_recording_goes_on(
         idx = TrialIndex(small_disk)
         assert wait_for(lambda: getattr(idx.get("t-001"), "outcome", None) == "disk_full")
         assert alarms[0]["name"] == "recorder_disk_full" and alarms[0]["trial_id"] == "t-001"
+        assert low and low[0]["values"]["free_bytes"] < 4 * 1024 * 1024
         assert "recording stopped" in alarms[0]["reason"]
 
         # the file is a valid MCAP of what was written before the disk filled, read in full

@@ -542,6 +542,35 @@ class TactileConfig(BaseModel):
         return self
 
 
+class SelftestConfig(BaseModel):
+    """The pre-trial checklist (``cormorant selftest``, the page's *checklist*)."""
+
+    planned_trials: int = Field(
+        5, ge=1, description="trials the disk must have room for, unless the operator says"
+    )
+    trial_bytes: int = Field(
+        300 * 1024**2,
+        gt=0,
+        description="bytes one trial is assumed to take when the trial index has none recorded "
+        "yet (else the largest recorded one counts), bytes",
+    )
+    tare_max_n: float = Field(
+        5.0,
+        gt=0,
+        description="largest plausible empty-platform offset of the aggregate load (tactile "
+        "tare_n), newtons",
+    )
+    listen_s: float = Field(
+        2.0, gt=0, description="how long the checklist listens to the streams before judging, s"
+    )
+    clamp_margin: float = Field(
+        2.0,
+        ge=1,
+        description="the clamp's travel (open to closed and back at its fastest) may take this "
+        "many times its nominal duration before the check fails",
+    )
+
+
 class SimConfig(BaseModel):
     """The simulated world."""
 
@@ -597,6 +626,15 @@ class RecordConfig(BaseModel):
         description="retention: the oldest finished trials are removed while the folder's trials "
         "hold more than this (None = no limit); never the one recording or one marked keep",
     )
+    disk_low_bytes: int = Field(
+        2 * 1024**3,
+        ge=0,
+        description="free space of the trial folder's disk below which the disk is nearly full: "
+        "a disk_low fault event and an alarm on the dashboard, bytes",
+    )
+    status_period_s: float = Field(
+        1.0, gt=0, description="the recorder's status (free space, trial) is published this often"
+    )
 
 
 class FoxgloveConfig(BaseModel):
@@ -645,6 +683,15 @@ class DashboardConfig(BaseModel):
         2.0, gt=0, description="a client whose frame is not taken within this is dropped, seconds"
     )
     scene_hz: float = Field(5.0, gt=0, description="3D scene updates per second")
+    latency_probe_s: float = Field(
+        1.0,
+        gt=0,
+        description="the dashboard asks the statechart service for its status this often; the "
+        "query's round trip is the bus latency the page shows, seconds",
+    )
+    replay_sessions: int = Field(
+        8, ge=1, description="recorded trials open for replay at once (least recently used goes)"
+    )
     tls_certificate: Path | None = Field(
         None,
         description="PEM certificate (chain) to serve HTTPS with; None = plain HTTP (behind a "
@@ -694,6 +741,7 @@ class Settings(BaseSettings):
     marker: MarkerConfig = Field(default_factory=MarkerConfig)
     tactile: TactileConfig = Field(default_factory=TactileConfig)
     record: RecordConfig = Field(default_factory=RecordConfig)
+    selftest: SelftestConfig = Field(default_factory=SelftestConfig)
     foxglove: FoxgloveConfig = Field(default_factory=FoxgloveConfig)
     dashboard: DashboardConfig = Field(default_factory=DashboardConfig)
 

@@ -1,9 +1,14 @@
 """The trial index: one SQLite row per recorded trial, next to the MCAP files.
 
-``<record.directory>/index.sqlite`` has one table ``trials``. The recorder inserts a row when a
+``<record.directory>/index.sqlite`` has a table ``trials``. The recorder inserts a row when a
 trial starts and completes it when the trial ends; the dashboard lists and serves it. Every call
 opens its own short connection (WAL journal), so the recorder's writer thread, the dashboard's
 threads and other processes can use one index at the same time.
+
+Operators' bookmarks and notes live in a second table, ``bookmarks`` (trial, time, note, who,
+when), never in the trial's file: a finished file is never rewritten. The dashboard writes them
+into the copy of the file that a download serves (:mod:`cormorant.record.notes`). A trial's row
+also keeps the result of the pre-trial checklist that preceded it (``selftest``).
 """
 
 from __future__ import annotations
@@ -36,11 +41,31 @@ CREATE TABLE IF NOT EXISTS trials (
     keep      INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS trials_start ON trials(start);
+CREATE TABLE IF NOT EXISTS bookmarks (
+    id        INTEGER PRIMARY KEY AUTOINCREMENT,
+    trial_id  TEXT NOT NULL,
+    t         REAL NOT NULL,
+    note      TEXT NOT NULL DEFAULT '',
+    author    TEXT NOT NULL DEFAULT '',
+    created   REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS bookmarks_trial ON bookmarks(trial_id, t);
 """
 #: columns added since the first index version, added to an older index when it is opened
-_ADDED_COLUMNS = {"keep": "INTEGER NOT NULL DEFAULT 0"}
+_ADDED_COLUMNS = {"keep": "INTEGER NOT NULL DEFAULT 0", "selftest": "TEXT"}
 
 TIMING_KEYS = ("clamp_time_s", "release_time_s", "docking_time_s")
+
+
+class Bookmark(BaseModel):
+    """A moment of a trial an operator marked, with a note."""
+
+    id: int = Field(description="bookmark id, unique in the index")
+    trial_id: str
+    t: float = Field(description="the moment marked, seconds (the trial's log time)")
+    note: str = Field("", description="what the operator wrote")
+    author: str = Field("", description="who marked it (the operator's name)")
+    created: float = Field(description="when it was written, seconds (wall time)")
 
 
 class TrialInfo(BaseModel):
@@ -64,6 +89,12 @@ class TrialInfo(BaseModel):
     counts: dict[str, int] = Field(default_factory=dict, description="messages per topic")
     dropped: int = Field(0, description="messages the recorder dropped (queue full)")
     keep: bool = Field(False, description="marked by an operator: never removed by retention")
+    bookmarks: list[Bookmark] = Field(
+        default_factory=list, description="operators' bookmarks and notes, by time"
+    )
+    selftest: dict[str, Any] | None = Field(
+        None, description="the pre-trial checklist's result that preceded this trial"
+    )
 
     @property
     def duration_s(self) -> float | None:
@@ -183,6 +214,35 @@ class TrialIndex:
 
     def remove(self, trial_id: str) -> None:
         self._update("DELETE FROM trials WHERE id=?", (trial_id,))
+        self._update("DELETE FROM bookmarks WHERE trial_id=?", (trial_id,))
+
+    def set_selftest(self, trial_id: str, result: dict[str, Any]) -> bool:
+        """Keep the checklist's result with a trial; False when there is no such trial."""
+        sql = "UPDATE trials SET selftest=? WHERE id=?"
+        return self._update(sql, (json.dumps(result, sort_keys=True), trial_id)) > 0
+
+    # -- bookmarks (the dashboard) ------------------------------------------------------------
+    def add_bookmark(self, trial_id: str, t: float, note: str, author: str, created: float) -> int:
+        """A new bookmark of a trial; returns its id."""
+        con = self._connect(create=True)
+        try:
+            with con:
+                cur = con.execute(
+                    "INSERT INTO bookmarks (trial_id, t, note, author, created) "
+                    "VALUES (?, ?, ?, ?, ?)",
+                    (trial_id, t, note, author, created),
+                )
+                return int(cur.lastrowid or 0)
+        finally:
+            con.close()
+
+    def remove_bookmark(self, trial_id: str, bookmark_id: int) -> bool:
+        sql = "DELETE FROM bookmarks WHERE trial_id=? AND id=?"
+        return self._update(sql, (trial_id, bookmark_id)) > 0
+
+    def bookmarks(self, trial_id: str) -> list[Bookmark]:
+        rows = self._query("SELECT * FROM bookmarks WHERE trial_id=? ORDER BY t, id", (trial_id,))
+        return [Bookmark.model_validate(dict(r)) for r in rows]
 
     def put(self, info: TrialInfo) -> None:
         """Insert or replace a whole row (a trial copied from another station)."""
@@ -247,22 +307,32 @@ class TrialIndex:
 
     # -- reading (dashboard, CLI) -----------------------------------------------------------
     @staticmethod
-    def _row(row: sqlite3.Row) -> TrialInfo:
+    def _row(row: sqlite3.Row, bookmarks: list[Bookmark] | None = None) -> TrialInfo:
         d = dict(row)
         d["timings"] = json.loads(d.get("timings") or "{}")
         d["counts"] = json.loads(d.get("counts") or "{}")
         d["keep"] = bool(d.get("keep") or 0)
+        d["selftest"] = json.loads(d["selftest"]) if d.get("selftest") else None
+        d["bookmarks"] = bookmarks or []
         return TrialInfo.model_validate(d)
 
+    def _all_bookmarks(self) -> dict[str, list[Bookmark]]:
+        out: dict[str, list[Bookmark]] = {}
+        for r in self._query("SELECT * FROM bookmarks ORDER BY t, id"):
+            b = Bookmark.model_validate(dict(r))
+            out.setdefault(b.trial_id, []).append(b)
+        return out
+
     def list(self, limit: int | None = None) -> list[TrialInfo]:
-        """Trials, newest first."""
+        """Trials, newest first, each with its bookmarks."""
         sql = "SELECT * FROM trials ORDER BY start DESC, id DESC"
         rows = self._query(sql + " LIMIT ?", (limit,)) if limit else self._query(sql)
-        return [self._row(r) for r in rows]
+        marks = self._all_bookmarks() if rows else {}
+        return [self._row(r, marks.get(r["id"])) for r in rows]
 
     def get(self, trial_id: str) -> TrialInfo | None:
         rows = self._query("SELECT * FROM trials WHERE id=?", (trial_id,))
-        return self._row(rows[0]) if rows else None
+        return self._row(rows[0], self.bookmarks(trial_id)) if rows else None
 
     def path_of(self, trial_id: str) -> Path | None:
         """The MCAP file of a trial, or None when the trial or its file is unknown."""

@@ -17,6 +17,13 @@ summary, which the next recorder on the folder recovers into a complete file and
 ``disk_full``), raises a ``recorder_disk_full`` fault event and leaves the recorder running for the
 next trial. A small reserve file (:data:`RESERVE_BYTES`) is kept in the folder and given up at that
 moment, so that the file's end and the index row can still be written.
+
+Every ``record.status_period_s`` it publishes :class:`~cormorant.msgs.types.RecorderStatus`
+(the folder's free space, the trial it writes); free space falling under ``record.disk_low_bytes``
+is a ``disk_low`` fault event (``disk_ok`` when it is back), which the dashboard shows as an
+alarm. The result of the pre-trial checklist (an event of kind ``selftest``) is kept with the
+trial being recorded, else with the next one to begin: in the trial's row and as the file's
+``cormorant.selftest`` metadata.
 """
 
 from __future__ import annotations
@@ -32,11 +39,11 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 
-from cormorant.bus.keys import EVENT
+from cormorant.bus.keys import EVENT, RECORDER_STATUS
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import RecordConfig, Settings
-from cormorant.msgs.types import Event
+from cormorant.msgs.types import Event, RecorderStatus
 from cormorant.record import context
 from cormorant.record.channels import split_key
 from cormorant.record.index import TrialIndex
@@ -50,6 +57,8 @@ log = logging.getLogger("cormorant.record")
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
 _PREROLL_MAX_ITEMS = 20000
+_CARRY_MAX = 200
+_CARRIED_KINDS = ("alarm", "selftest", "supervisor")
 #: bytes held in ``<folder>/.reserve`` and freed when the disk fills, to end the file cleanly
 RESERVE_BYTES = 1024 * 1024
 RESERVE_NAME = ".reserve"
@@ -86,6 +95,15 @@ def _operator_of(payload: bytes) -> str | None:
         return None
     name = obj.get("operator") if isinstance(obj, dict) else None
     return name if isinstance(name, str) and name else None
+
+
+def _event_kind(payload: bytes) -> str | None:
+    try:
+        obj = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    kind = obj.get("kind") if isinstance(obj, dict) else None
+    return kind if isinstance(kind, str) else None
 
 
 def _text(value: Any) -> str:
@@ -144,6 +162,9 @@ class RecorderNode:
         self._alive: dict[str, bool] = {}
         self._preroll: deque[Item] = deque()
         self._preroll_bytes = 0
+        #: between trials, the events an operator must find in the next trial's file whatever
+        #: the preroll keeps (alarm acknowledgements, checklist results, process deaths)
+        self._carry: deque[Item] = deque(maxlen=_CARRY_MAX)
         self._trial: _Trial | None = None
         self._lock = threading.Lock()
         self.trials_recorded: list[str] = []
@@ -160,6 +181,11 @@ class RecorderNode:
         )
         self._token: Any = None
         self._closed = False
+        self._next_status = 0.0
+        self._disk_low: bool | None = None
+        self._writing = True
+        #: the checklist's latest result, until a trial keeps it
+        self._selftest: dict[str, Any] | None = None
 
     # -- lifetime -----------------------------------------------------------------------------
     def start(self) -> None:
@@ -262,6 +288,7 @@ class RecorderNode:
                     if ev is not None:
                         self._on_trial_event(ev, it)
                         continue
+                    self._check_selftest(it.payload)
                 elif it.key == self._state_key:
                     self._check_state(it)
                 if self._trial is not None:
@@ -286,10 +313,83 @@ class RecorderNode:
                     self._trial.log.maybe_flush()
                 except LogWriteError as exc:
                     self._write_failed(self._trial, exc)
+            now = self.clock.monotonic()
+            if now >= self._next_status:
+                self._next_status = now + self.cfg.status_period_s
+                self._status()
+
+    def _status(self) -> None:
+        """Publish the recorder's status; a crossing of the disk-low threshold is an event."""
+        try:
+            usage = shutil.disk_usage(self.directory)
+        except OSError as exc:
+            log.warning("free space of %s unknown: %s", self.directory, exc)
+            return
+        low = usage.free < self.cfg.disk_low_bytes
+        t = self._trial
+        msg = RecorderStatus(
+            stamp=self.clock.now(),
+            free_bytes=usage.free,
+            total_bytes=usage.total,
+            low_free_bytes=self.cfg.disk_low_bytes,
+            disk_low=low,
+            trial_id=t.source_id if t else None,
+            writing=self._writing,
+        )
+        try:
+            self.bus.publish(RECORDER_STATUS, msg)
+        except Exception:
+            log.debug("recorder status not published")
+        if low != self._disk_low and (low or self._disk_low is not None):
+            gib = usage.free / 1024**3
+            name, why = (
+                ("disk_low", f"the trial disk is nearly full: {gib:.2f} GiB free")
+                if low
+                else ("disk_ok", f"the trial disk has room again: {gib:.2f} GiB free")
+            )
+            self._publish_event("fault", name, why, free_bytes=usage.free)
+        self._disk_low = low
+
+    def _publish_event(self, kind: str, name: str, reason: str, **values: Any) -> None:
+        ev = Event(stamp=self.clock.now(), kind=kind, name=name, reason=reason, values=values)
+        try:
+            self.bus.publish(EVENT, ev)
+        except Exception as exc:
+            log.error("event %s not published: %s", name, exc)
+
+    def _check_selftest(self, payload: bytes) -> None:
+        """A checklist result: kept with the trial being recorded, else with the next one."""
+        try:
+            obj = json.loads(payload)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            return
+        if not isinstance(obj, dict) or obj.get("kind") != "selftest":
+            return
+        values = obj.get("values")
+        if not isinstance(values, dict):
+            return
+        self._selftest = {**values, "stamp": obj.get("stamp"), "reason": obj.get("reason", "")}
+        if self._trial is not None:
+            self._keep_selftest(self._trial)
+
+    def _keep_selftest(self, trial: _Trial) -> None:
+        result, self._selftest = self._selftest, None
+        if result is None:
+            return
+        try:
+            self.index.set_selftest(trial.id, result)
+            trial.log.add_metadata(
+                "cormorant.selftest", {"json": json.dumps(result, sort_keys=True)}
+            )
+        except LogWriteError as exc:
+            self._write_failed(trial, exc)
+        except Exception:
+            log.exception("checklist result not kept with trial %s", trial.id)
 
     def _write_failed(self, trial: _Trial, exc: OSError) -> None:
         """The disk is full (or failing): end the file at its last chunk, finish the row, raise
         the alarm, and go on listening for the next trial."""
+        self._writing = False
         self._release_reserve()
         try:
             trial.log.seal()
@@ -349,6 +449,9 @@ class RecorderNode:
         return obj
 
     def _remember(self, it: Item) -> None:
+        if it.key == self._event_key and _event_kind(it.payload) in _CARRIED_KINDS:
+            self._carry.append(it)
+            return
         if self.cfg.preroll_s <= 0:
             return
         self._preroll.append(it)
@@ -472,6 +575,7 @@ class RecorderNode:
         trial.scenario = meta["scenario"] or None
         trial.dropped_at_start = self.tap.dropped_total
         self._trial = trial
+        self._writing = True
         self.index.begin(
             index_id,
             stamp,
@@ -483,6 +587,9 @@ class RecorderNode:
             for driver, alive in sorted(self._alive.items()):
                 mlog.write_alive(self.dock, driver, alive, t0)
             mlog.begin(self.dock, t0)
+            for old in self._carry:
+                _write(mlog, old, self.dock)
+            self._carry.clear()
             for old in self._preroll:
                 if old.driver is None:  # liveliness is in the snapshot above
                     _write(mlog, old, self.dock)
@@ -493,6 +600,8 @@ class RecorderNode:
             self._write_failed(trial, exc)
         self._preroll.clear()
         self._preroll_bytes = 0
+        if self._trial is trial:
+            self._keep_selftest(trial)
         log.info("recording trial %s to %s", index_id, file)
 
     def _rig(self, profile: str) -> Any:

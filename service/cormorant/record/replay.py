@@ -5,8 +5,9 @@ channel's topic, paced by their log times divided by ``speed`` (``speed=0``: as 
 JSON payloads are republished byte for byte, stamps included. The two logged images of a stereo
 pair (``.../sensor/stereo/left`` and ``/right``, same log time and sequence) become one stereo
 payload again, ``jpeg`` (or ``png``) encoded, on ``.../sensor/stereo``. The ``alive`` channel is
-not replayed (liveliness tokens belong to living processes), nor are the ``foxglove/*`` channels
-(drawn from the others when the file was written). ``dock`` moves every key to another
+not replayed (liveliness tokens belong to living processes), nor is the recorder's own status
+(the disk of the recording station, not a fact about the trial), nor are the ``foxglove/*``
+channels (drawn from the others when the file was written). ``dock`` moves every key to another
 dock id, e.g. to replay a station's trial beside the live one.
 """
 
@@ -22,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from cormorant.bus.keys import ALIVE, ROOT, STEREO, Keys
+from cormorant.bus.keys import ALIVE, RECORDER_STATUS, ROOT, STEREO, Keys
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
 from cormorant.foxglove.view import PREFIX as FOXGLOVE_PREFIX
@@ -94,7 +95,7 @@ class Replayer:
         kind = "json"
         if suffix in (f"{STEREO}/left", f"{STEREO}/right"):
             kind, suffix = suffix.rsplit("/", 1)[1], STEREO
-        elif suffix == ALIVE or suffix.startswith(FOXGLOVE_PREFIX):
+        elif suffix in (ALIVE, RECORDER_STATUS) or suffix.startswith(FOXGLOVE_PREFIX):
             return None  # liveliness belongs to living processes; foxglove/* is derived
         if self.include and not _glob_match(suffix, self.include):
             return None
