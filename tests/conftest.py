@@ -340,3 +340,168 @@ def make_pki(directory: Path, ca_name: str, names: list[str]) -> None:
             serialization.NoEncryption(),
         )
         (directory / f"{cn}.key").write_bytes(pem)
+
+
+# -- a recorded trial, written by the recorder's own writer ------------------------------------
+#: the state lane of :func:`write_trial`: (seconds after its start, active configuration)
+TRIAL_LANE: list[tuple[float, list[str]]] = [
+    (0.0, ["station", "operating", "approach"]),
+    (8.0, ["station", "operating", "docking", "touchdown"]),
+    (11.0, ["station", "operating", "docking", "clamping"]),
+    (16.0, ["station", "operating", "locked"]),
+    (30.0, ["station", "operating", "release", "opening"]),
+    (34.0, ["station", "operating", "release", "detaching"]),
+    (36.0, ["station", "operating", "approach"]),
+]
+TRIAL_SPAN_S = 40.0
+
+
+def trial_leaf_at(dt: float) -> str:
+    """The leaf state :func:`write_trial` records ``dt`` seconds after its start."""
+    leaf = TRIAL_LANE[0][1][-1]
+    for t, active in TRIAL_LANE:
+        if t <= dt:
+            leaf = active[-1]
+    return leaf
+
+
+def write_trial(path: Path, dock: str = "test", t0: float = 1000.0, trial_id: str = "t-1") -> Path:
+    """A 40 s uaav trial as the recorder writes one (its :class:`McapLog`, foxglove channels and
+    all): the state lane of :data:`TRIAL_LANE` (state at 2 Hz and on change, a transition event
+    at each change), pressure at 100 Hz with the vehicle's weight from touchdown to detaching,
+    tactile results at 20 Hz, clamp status at 20 Hz closing during clamping and opening during
+    release, a gear result at 5 Hz while the vehicle is over the platform, and a stereo pair at
+    2 Hz whose left image names the state (so a replay's image shows the moment). Log times are
+    ``t0 + dt`` seconds. Deterministic."""
+    import cv2
+    import numpy as np
+    from cormorant.bus.codec import encode
+    from cormorant.config import Settings
+    from cormorant.foxglove.view import FoxgloveView
+    from cormorant.msgs.stereo import StereoPair, encode_stereo
+    from cormorant.msgs.types import (
+        ClampStatus,
+        Event,
+        GearResult,
+        PressureSample,
+        StateMsg,
+        TactileEvent,
+        TactileResult,
+        ThrusterCmd,
+    )
+    from cormorant.record.mcap_writer import McapLog
+    from cormorant.rig import rig_calibration
+
+    settings = Settings(dock=dock)
+    cal, source = rig_calibration(settings, "uaav")
+    view = FoxgloveView(settings, cal, "uaav", 5.0, source)
+    log = McapLog(path, metadata={"trial_id": trial_id, "dock": dock}, view=view, created_s=t0)
+    key = f"cormorant/{dock}/"
+    log.begin(dock, t0)
+    rng = np.random.default_rng(7)
+    c = settings.clamp
+    prev_leaf = None
+
+    def pub(suffix: str, msg: Any, dt: float) -> None:
+        log.write(key + suffix, encode(msg), t0 + dt)
+
+    pub("event", Event(stamp=t0, kind="trial", name="start", trial_id=trial_id), 0.0)
+    steps = int(TRIAL_SPAN_S * 100)
+    for i in range(steps + 1):
+        dt = i / 100.0
+        t = t0 + dt
+        active = TRIAL_LANE[0][1]
+        for start, act in TRIAL_LANE:
+            if start <= dt:
+                active = act
+        leaf = active[-1]
+        on = 8.0 <= dt < 34.5
+        weight = 9.0 if on else 0.0
+        if leaf != prev_leaf:
+            if prev_leaf is not None:
+                ev = Event(
+                    stamp=t,
+                    kind="transition",
+                    name="step",
+                    source=prev_leaf,
+                    target=leaf,
+                    reason=f"to {leaf}",
+                    trial_id=trial_id,
+                )
+                pub("event", ev, dt)
+            pub(
+                "state",
+                StateMsg(
+                    stamp=t, profile="uaav", active=active, leaf=leaf, since=t, trial_id=trial_id
+                ),
+                dt,
+            )
+            prev_leaf = leaf
+        elif i % 50 == 0:
+            pub(
+                "state",
+                StateMsg(
+                    stamp=t, profile="uaav", active=active, leaf=leaf, since=t, trial_id=trial_id
+                ),
+                dt,
+            )
+        if i % 100 == 0 and i:
+            log.flush()  # a chunk a second, as the recorder's record.chunk_max_s closes them
+        noise = rng.normal(0.0, 0.02, 4)
+        forces = tuple(float(weight / 4 + n) for n in noise)
+        pub("sensor/pressure", PressureSample(stamp=t, forces_n=forces, seq=i), dt)
+        if i % 5 == 0:
+            events = [TactileEvent(t=t, type="contact")] if i == 800 else []
+            tac = TactileResult(
+                stamp=t,
+                state="stable" if on else "empty",
+                total_n=weight,
+                baseline_n=9.0 if dt >= 16.0 and on else None,
+                threshold=0.1,
+                events=events,
+            )
+            pub("perception/tactile", tac, dt)
+            if 11.0 <= dt < 16.0:
+                gap = c.gap_open_m - (c.gap_open_m - 0.13) * (dt - 11.0) / 5.0
+            elif 16.0 <= dt < 30.0:
+                gap = 0.13
+            elif 30.0 <= dt < 34.0:
+                gap = 0.13 + (c.gap_open_m - 0.13) * (dt - 30.0) / 4.0
+            else:
+                gap = c.gap_open_m
+            load = 20.0 if 16.0 <= dt < 30.0 else 0.0
+            pub("actuator/clamp/status", ClampStatus(stamp=t, gap_m=gap, load_n=load), dt)
+            pub("actuator/thrusters/cmd", ThrusterCmd(stamp=t), dt)
+        if i % 20 == 0 and 6.0 <= dt < 35.0:
+            g = GearResult(
+                stamp=t,
+                detected=True,
+                center_m=(0.01, 0.0, 0.45),
+                direction=(0.0, 1.0, 0.0),
+                spacing_m=0.12,
+                points=900,
+                center_platform_m=(0.01, 0.0, 0.0),
+                yaw_platform_rad=0.05,
+                feasible=True,
+                phi_m=-0.02,
+                in_touchdown_zone=dt >= 8.0,
+            )
+            pub("perception/gear", g, dt)
+        if i % 50 == 0:
+            img = np.full((240, 320, 3), (40 + i % 200, 60, 90), np.uint8)
+            cv2.putText(img, leaf, (10, 120), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
+            pair = StereoPair(stamp=t, left=img, right=img, seq=i)
+            log.write(key + "sensor/stereo", encode_stereo(pair), t)
+    pub(
+        "event",
+        Event(
+            stamp=t0 + TRIAL_SPAN_S,
+            kind="trial",
+            name="end",
+            trial_id=trial_id,
+            values={"outcome": "released"},
+        ),
+        TRIAL_SPAN_S,
+    )
+    log.close()
+    return path

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request, WebSocket
+from fastapi import Path as FastPath
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
@@ -27,15 +28,17 @@ from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
 from cormorant.config import Settings
+from cormorant.dashboard.alarms import AlarmBoard
 from cormorant.dashboard.auth import COOKIE, AuthError, Lease, Sessions, Tokens, authorize
 from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.hub import Hub
+from cormorant.dashboard.latency import LatencyProbe
 from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.openapi import honest_openapi
 from cormorant.dashboard.problems import PROBLEMS, ProblemError, problem_response
-from cormorant.dashboard.routers import access, control, status, trials
+from cormorant.dashboard.routers import access, alarms, checklist, control, replay, status, trials
 from cormorant.dashboard.scene import camera_model
-from cormorant.dashboard.trials import TrialSource, open_trials
+from cormorant.dashboard.trials import TRIAL_ID_PATTERN, TrialSource, open_trials
 
 log = logging.getLogger("cormorant.dashboard")
 WEB_DIR = Path(__file__).resolve().parents[3] / "web"
@@ -64,6 +67,20 @@ def create_app(
     own_hub = hub is None
     if hub is None:
         hub = Hub(bus, door_clock, cfg.image_width_px, getattr(settings, "control", None))
+    board = AlarmBoard(bus, door_clock)
+    for item in hub.since("event", 0):  # what the hub heard before the board was made
+        board.on_message("event", item.msg)
+    for name in ("state", "nodes", "recorder"):
+        item = hub.latest(name)
+        if item is not None:
+            board.on_message(name, item.msg)
+    hub.listen(board.on_message)
+    camera = camera_model(settings)
+    replay_scenes = None
+    if viser_port is not None:
+        from cormorant.dashboard.replay_scene import ReplayScenes
+
+        replay_scenes = ReplayScenes(settings, camera, cfg.replay_sessions)
     dash = Dashboard(
         bus=bus,
         settings=settings,
@@ -74,14 +91,19 @@ def create_app(
         tokens=Tokens(cfg),
         lease=Lease(door_clock, cfg.lease_s),
         sessions=Sessions(door_clock),
-        alive=AliveWatcher(bus, clock=door_clock),
-        camera=camera_model(settings),
+        alive=AliveWatcher(bus, on_change=board.on_alive, clock=door_clock),
+        camera=camera,
+        alarms=board,
+        latency=LatencyProbe(bus, cfg.latency_probe_s),
         viser_port=viser_port,
+        replay_scenes=replay_scenes,
     )
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        dash.start()
         yield
+        dash.close()
         if own_hub:
             dash.hub.close()
 
@@ -113,6 +135,9 @@ def create_app(
     app.include_router(access.router(dash))
     app.include_router(control.router(dash))
     app.include_router(trials.router(dash))
+    app.include_router(replay.router(dash))
+    app.include_router(alarms.router(dash))
+    app.include_router(checklist.router(dash))
     honest_openapi(app)
 
     # -- live ---------------------------------------------------------------------------------
@@ -130,7 +155,9 @@ def create_app(
         def dropped(_why: str) -> None:
             app.state.dropped_clients += 1
 
-        client = LiveClient(ws, hub, cfg, lambda: status.live_status(dash), on_drop=dropped)
+        client = LiveClient(
+            ws, hub, cfg, lambda: status.live_status(dash), on_drop=dropped, alarms=dash.alarms
+        )
         app.state.live_clients += 1
         try:
             await client.run()
@@ -147,9 +174,11 @@ def create_app(
             return False
 
     if viser_port is not None:
-        from cormorant.dashboard.proxy import add_viser_proxy
+        from cormorant.dashboard.proxy import add_replay_proxy, add_viser_proxy
 
         add_viser_proxy(app, viser_port, dash.viewer, ws_allowed)
+        if replay_scenes is not None:
+            add_replay_proxy(app, replay_scenes, dash.viewer, ws_allowed)
     if settings.foxglove.enabled:
         from cormorant.dashboard.proxy import add_foxglove_proxy
 
@@ -158,6 +187,11 @@ def create_app(
     # -- the page -----------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
+        return FileResponse(WEB_DIR / "index.html", headers={"Cache-Control": "no-cache"})
+
+    @app.get("/trials/{trial_id}", include_in_schema=False)
+    def replay_page(trial_id: str = FastPath(pattern=TRIAL_ID_PATTERN)) -> FileResponse:
+        """The page, replaying a recorded trial (the page reads the id from its address)."""
         return FileResponse(WEB_DIR / "index.html", headers={"Cache-Control": "no-cache"})
 
     if WEB_DIR.is_dir():

@@ -8,8 +8,10 @@ FastAPI dependencies that decide a request; a route that takes one is documented
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from fastapi import Depends, Header, Request
@@ -19,6 +21,7 @@ from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import DashboardConfig, Settings
+from cormorant.dashboard.alarms import AlarmBoard
 from cormorant.dashboard.auth import (
     COOKIE,
     Lease,
@@ -30,8 +33,10 @@ from cormorant.dashboard.auth import (
     bearer,
 )
 from cormorant.dashboard.hub import Hub, stale_after_s
+from cormorant.dashboard.latency import LatencyProbe
 from cormorant.dashboard.models import LeaseInfo, StreamStatus
 from cormorant.dashboard.trials import TrialSource
+from cormorant.record.timeline import Timelines
 
 _bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
 _cookie = APIKeyCookie(
@@ -67,16 +72,58 @@ class Dashboard:
     sessions: Sessions
     alive: AliveWatcher
     camera: dict[str, Any]
+    alarms: AlarmBoard
+    latency: LatencyProbe
     viser_port: int | None = None
+    replay_scenes: Any = None  # ReplayScenes, when the 3D scene is served
     counters: dict[str, int] = field(default_factory=lambda: {"live": 0, "dropped": 0})
     viewer: Callable[..., Principal] = field(init=False)
     operator: Callable[..., Principal] = field(init=False)
     stale_after: dict[str, float] = field(init=False)
+    timelines: Timelines = field(init=False)
+    checklist: Any = field(init=False)  # Checklist (it needs this object)
+    _ticker_stop: threading.Event = field(init=False, repr=False)
+    _ticker: threading.Thread | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        from cormorant.dashboard.checklist import Checklist
+
         self.viewer = self._viewer_dependency()
         self.operator = self._operator_dependency()
         self.stale_after = stale_after_s(self.settings)
+        self.timelines = Timelines(self.cfg.replay_sessions)
+        self.checklist = Checklist(self)
+        self._ticker_stop = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def start(self) -> None:
+        """The dashboard's own threads: the latency probe, the alarm board's clock."""
+        self.latency.start()
+        if self._ticker is None:
+            self._ticker = threading.Thread(target=self._tick, name="dashboard-alarms", daemon=True)
+            self._ticker.start()
+
+    def _tick(self) -> None:
+        while not self._ticker_stop.wait(1.0):
+            try:
+                self.alarms.tick()
+            except Exception:  # the board must keep its clock
+                pass
+
+    def close(self) -> None:
+        self._ticker_stop.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=2.0)
+            self._ticker = None
+        self.latency.close()
+        self.timelines.close()
+        if self.replay_scenes is not None:
+            self.replay_scenes.close()
+
+    @property
+    def notes_cache(self) -> Path:
+        """Where the downloads with bookmarks are kept (a hidden folder beside the trials)."""
+        return Path(self.settings.record.directory) / ".with-bookmarks"
 
     def stream_status(self, name: str, age: float | None) -> StreamStatus:
         """live | stale | offline | never of one stream, by its own freshness deadline."""

@@ -9,8 +9,11 @@ Streams have one of three policies:
 * ``all`` — every message (state, events): small and rare, a late joiner gets the recent ones;
 * ``batch`` — every message since the client's cursor, thinned to the client's rate (pressure,
   tactile); a tactile result that carries events is never thinned away;
-* ``latest`` — only the newest one, at the client's rate (gear, marker, clamp, nav, the
-  station's processes, image).
+* ``latest`` — only the newest one, at the client's rate (gear, marker, clamp, nav, thruster
+  commands, the station's processes, the recorder's status, image).
+
+Other parts of the dashboard (the alarm board) hear every message as it is kept through
+:meth:`Hub.listen`; a listener must be as quick as the hub itself.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -41,9 +45,11 @@ from cormorant.msgs.types import (
     OperatorCommand,
     PointCloud,
     PressureSample,
+    RecorderStatus,
     SimTruth,
     StateMsg,
     TactileResult,
+    ThrusterCmd,
 )
 
 Policy = Literal["all", "batch", "latest"]
@@ -88,7 +94,9 @@ STREAMS: list[tuple[str, str, type[Message] | None, Policy, int, bool]] = [
     ("marker", K.MARKER, MarkerResult, "latest", 4, True),
     ("clamp", K.CLAMP_STATUS, ClampStatus, "latest", 4, True),
     ("nav", K.NAV, NavPose, "latest", 4, True),
+    ("thrusters", K.THRUSTERS_CMD, ThrusterCmd, "latest", 4, True),
     ("nodes", K.NODES, NodesStatus, "latest", 4, True),
+    ("recorder", K.RECORDER_STATUS, RecorderStatus, "latest", 4, True),
     ("cloud", K.GEAR_CLOUD, PointCloud, "latest", 2, False),
     ("truth", K.SIM_TRUTH, SimTruth, "latest", 2, False),
     ("image", K.STEREO, None, "latest", 2, True),
@@ -106,6 +114,21 @@ def stale_after_s(settings: Settings) -> dict[str, float]:
         src = "stereo" if name == "image" else name
         out[name] = table[src].deadline_s if src in table else settings.dashboard.stale_s
     return out
+
+
+def envelope_of(msg: Message, control_cfg: Any) -> dict[str, Any] | None:
+    """The docking envelope a gear or marker result gives (None for other messages), as the
+    live page and the replay show it; never raises."""
+    from cormorant.control.envelope import auv_envelope, uaav_envelope
+
+    try:
+        if isinstance(msg, MarkerResult):
+            return None if control_cfg is None else auv_envelope(msg, control_cfg)
+        if isinstance(msg, GearResult):
+            return uaav_envelope(msg)
+    except Exception as exc:  # a bad value must not stop the stream it came with
+        return {"go": False, "why": f"envelope not computable: {exc}", "rows": []}
+    return None
 
 
 class Hub:
@@ -126,6 +149,11 @@ class Hub:
         self._jpeg: tuple[int, float, str] | None = None  # (stereo seq, encoded at, json)
         self._jpeg_lock = threading.Lock()
         self._subs: list[Any] = []
+        self._listeners: list[Callable[[str, Any], None]] = []
+
+    def listen(self, listener: Callable[[str, Any], None]) -> None:
+        """Call ``listener(stream, message)`` for every message the hub keeps from now on."""
+        self._listeners.append(listener)
 
     def start(self) -> None:
         for name, suffix, msg_type, _p, _n, _l in STREAMS:
@@ -144,6 +172,11 @@ class Hub:
             self.push(name, msg.model_dump_json(), msg, keep)
             if name in ("gear", "marker"):
                 self._envelope(msg)
+            for listener in self._listeners:
+                try:
+                    listener(name, msg)
+                except Exception:  # a listener's bug must not cost the stream its messages
+                    log.exception("hub listener failed on %s", name)
 
         return cb
 
@@ -160,20 +193,9 @@ class Hub:
     def _envelope(self, msg: Message) -> None:
         import json
 
-        from cormorant.control.envelope import auv_envelope, uaav_envelope
-
-        try:
-            if isinstance(msg, MarkerResult):
-                if self.control_cfg is None:
-                    return
-                env = auv_envelope(msg, self.control_cfg)
-            elif isinstance(msg, GearResult):
-                env = uaav_envelope(msg)
-            else:
-                return
-        except Exception as exc:  # a bad value must not stop the stream it came with
-            env = {"go": False, "why": f"envelope not computable: {exc}", "rows": []}
-        self.push("envelope", json.dumps(env), env)
+        env = envelope_of(msg, self.control_cfg)
+        if env is not None:
+            self.push("envelope", json.dumps(env), env)
 
     def _on_stereo_sample(self, sample: Any) -> None:
         try:

@@ -3,13 +3,15 @@
 Every tick (``live_tick_hz``) a client gets one JSON frame with whatever is new for it::
 
     {"t": 12.3, "state": {...}, "event": [...], "pressure": [...], "tactile": [...],
-     "gear": {...}, "marker": {...}, "clamp": {...}, "nav": {...}, "nodes": {...}, "image": {...},
-     "health": {"streams": {...}, "lease": {...}}}
+     "gear": {...}, "marker": {...}, "clamp": {...}, "nav": {...}, "thrusters": {...},
+     "nodes": {...}, "recorder": {...}, "image": {...}, "alarms": [...],
+     "health": {"streams": {...}, "lease": {...}, "latency": {...}}}
 
 State and events are sent on change and, to a late joiner, at once (the current state and the
 recent events); pressure and tactile are thinned to the client's rate; results and images are
-sent newest-only at the client's rate. A client may ask for lower rates with a text frame
-``{"rates": {"pressure_hz": 20, "image_hz": 1}}`` (never above the configured ones).
+sent newest-only at the client's rate; the alarm board whole, at once and on every change. A
+client may ask for lower rates with a text frame ``{"rates": {"pressure_hz": 20, "image_hz":
+1}}`` (never above the configured ones).
 
 A client that does not take a frame within ``send_timeout_s`` is dropped: it can fall behind, it
 cannot hold anything back, because the hub never waits for a client.
@@ -28,12 +30,13 @@ from typing import Any
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from cormorant.config import DashboardConfig
+from cormorant.dashboard.alarms import AlarmBoard
 from cormorant.dashboard.hub import Hub, Item
 
 log = logging.getLogger("cormorant.dashboard")
 
 #: streams sent newest-only at ``result_hz``
-RESULT_STREAMS = ("gear", "marker", "clamp", "nav", "nodes", "envelope")
+RESULT_STREAMS = ("gear", "marker", "clamp", "nav", "thrusters", "nodes", "recorder", "envelope")
 #: streams sent in full
 ALL_STREAMS = ("state", "event", "operator")
 #: streams thinned to ``pressure_hz``
@@ -88,6 +91,7 @@ class LiveClient:
         cfg: DashboardConfig,
         status: Callable[[], dict[str, Any]],
         on_drop: Callable[[str], None] | None = None,
+        alarms: AlarmBoard | None = None,
     ) -> None:
         self.ws = ws
         self.hub = hub
@@ -102,6 +106,8 @@ class LiveClient:
         self.frames = 0
         self.closed = False
         self.last_state_key: Any = None
+        self.alarms = alarms
+        self.alarms_version = -1
 
     def _first_cursors(self) -> None:
         for name in RESULT_STREAMS + ("image",):
@@ -159,6 +165,10 @@ class LiveClient:
             if got is not None and got[0] > self.cursor["image"]:
                 self.cursor["image"] = got[0]
                 parts.append(f'"image":{got[1]}')
+        if self.alarms is not None and self.alarms.version != self.alarms_version:
+            self.alarms_version = self.alarms.version
+            board = ",".join(a.model_dump_json() for a in self.alarms.alarms())
+            parts.append(f'"alarms":[{board}]')
         if self._due("health", now, 1.0):
             parts.append(f'"health":{json.dumps(self.status())}')
         if not parts:

@@ -10,8 +10,20 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from cormorant.dashboard.latency import Latency
+from cormorant.msgs.types import (
+    ClampStatus,
+    Event,
+    GearResult,
+    MarkerResult,
+    NavPose,
+    RecorderStatus,
+    StateMsg,
+    TactileResult,
+    ThrusterCmd,
+)
 from cormorant.msgs.types import NodeInfo as ProcessInfo
-from cormorant.msgs.types import StateMsg
+from cormorant.record.index import Bookmark
 
 StreamStatus = Literal["live", "stale", "offline", "never"]
 DriverStatus = Literal["alive", "stale", "lost", "unknown", "offline", "never", "live"]
@@ -106,6 +118,9 @@ class RecorderInfo(BaseModel):
     alive: bool
     enabled: bool
     trials: int | None = Field(description="trials in the index, None when it cannot be read")
+    status: RecorderStatus | None = Field(
+        None, description="the recorder's last status (free space, trial), None = never heard"
+    )
 
 
 class Processes(BaseModel):
@@ -130,6 +145,8 @@ class Health(BaseModel):
     processes: Processes | None = Field(
         None, description="the supervisor's processes, None = no supervisor heard"
     )
+    latency: Latency = Field(description="bus round trip and the service's decision latency")
+    alarms: int = Field(description="alarms on the board not yet acknowledged")
 
 
 class StateAnswer(BaseModel):
@@ -218,3 +235,80 @@ class Meta(BaseModel):
 
 #: the running configuration: the settings' own shape, secrets replaced by asterisks
 ConfigAnswer = dict[str, Any]
+
+
+class EventsAnswer(BaseModel):
+    events: list[Event] = Field(description="the recent events, oldest first")
+
+
+# -- alarms ------------------------------------------------------------------------------------
+class AlarmAck(_Body):
+    note: str = Field("", max_length=200, description="what the operator adds, for the record")
+
+
+# -- replay ------------------------------------------------------------------------------------
+class LaneEntry(BaseModel):
+    t: float = Field(description="when the chart entered this configuration, seconds (log time)")
+    leaf: str
+    active: list[str]
+
+
+class ReplayEvent(Event):
+    t: float = Field(description="when the recorder received it, seconds (log time)")
+
+
+class TrialTimelineAnswer(BaseModel):
+    """A recorded trial for replay: its span, state lane, events, traces and bookmarks."""
+
+    id: str
+    start_s: float = Field(description="first message, seconds (log time)")
+    end_s: float = Field(description="last message, seconds (log time)")
+    profile: str | None
+    lane: list[LaneEntry] = Field(description="each change of the active configuration")
+    events: list[ReplayEvent]
+    traces: dict[str, dict[str, list[float | None]]] = Field(
+        description="columns by trace (pressure p1-p4; load total, baseline, threshold; clamp "
+        "gap_m, load_n; nav x, y, z, yaw; thrusters surge, sway, heave, yaw; fitness), each with "
+        "its t, bucketed to bucket_s"
+    )
+    bucket_s: float = Field(description="the traces' time resolution, seconds")
+    bookmarks: list[Bookmark]
+
+
+class ReplayImage(BaseModel):
+    t: float = Field(description="when the recorder received the pair, seconds (log time)")
+    width: int
+    height: int
+    jpeg_b64: str = Field(description="the left image, JPEG, base64")
+
+
+class TrialMoment(BaseModel):
+    """What the station showed at one moment of a recorded trial."""
+
+    t: float = Field(description="the moment, seconds (log time)")
+    state: LaneEntry | None = Field(description="the chart's configuration then")
+    gear: GearResult | None = None
+    marker: MarkerResult | None = None
+    clamp: ClampStatus | None = None
+    nav: NavPose | None = None
+    tactile: TactileResult | None = None
+    thrusters: ThrusterCmd | None = None
+    envelope: dict[str, Any] | None = Field(None, description="the docking envelope then")
+    image: ReplayImage | None = None
+
+
+class BookmarkRequest(_Body):
+    t: float = Field(ge=0.0, le=1e11, description="the moment to mark, seconds (log time)")
+    note: str = Field("", max_length=500, description="what happened there")
+
+
+class ChecklistRequest(_Body):
+    planned_trials: int | None = Field(
+        None,
+        ge=1,
+        le=10000,
+        description="trials the disk must hold (None = selftest.planned_trials)",
+    )
+    clamp: bool = Field(
+        False, description="also close the empty clamp to its closed limit and open it again"
+    )

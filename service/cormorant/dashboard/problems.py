@@ -52,6 +52,8 @@ PROBLEMS = _kinds(
     ProblemType("log-unreadable", 503, "The trial's log cannot be read"),
     ProblemType("chart-unavailable", 503, "The statechart description is not available"),
     ProblemType("not-ready", 503, "Not ready"),
+    ProblemType("checklist-running", 409, "A checklist is already running"),
+    ProblemType("replay-unavailable", 503, "The 3D replay view is not available"),
     ProblemType("internal", 500, "Internal error"),
 )
 

@@ -57,6 +57,45 @@ def add_viser_proxy(
     app.add_api_websocket_route("/viser/", viser_ws)
 
 
+def add_replay_proxy(
+    app: FastAPI,
+    scenes: Any,
+    viewer: Callable[..., Any],
+    ws_allowed: Callable[[WebSocket], bool],
+) -> None:
+    """``/viser-replay/{session}/`` (HTTP) and ``/viser-replay/{session}`` (WebSocket) to the
+    loopback viser server of one replay session (:class:`~.replay_scene.ReplayScenes`), made
+    on the first request that names it."""
+    client = httpx.AsyncClient(timeout=10.0)
+
+    @app.get("/viser-replay/{session}", include_in_schema=False)
+    def replay_root(session: str) -> RedirectResponse:
+        return RedirectResponse(f"/viser-replay/{session}/")
+
+    @app.get("/viser-replay/{session}/{path:path}", include_in_schema=False)
+    async def replay_http(session: str, path: str, _: Any = Depends(viewer)) -> Response:
+        if not scenes.valid(session):
+            return Response("not a replay session", status_code=404)
+        port = await asyncio.to_thread(scenes.port_of, session)
+        try:
+            r = await client.get(f"http://127.0.0.1:{port}/{path}")
+        except httpx.HTTPError as exc:
+            return Response(f"3D replay unavailable: {exc}", status_code=502)
+        headers = {k: v for k, v in r.headers.items() if k.lower() not in _HOP}
+        return Response(r.content, status_code=r.status_code, headers=headers)
+
+    async def replay_ws(ws: WebSocket) -> None:
+        session = ws.path_params.get("session", "")
+        if not scenes.valid(session):
+            await ws.close(code=1008, reason="not a replay session")
+            return
+        port = await asyncio.to_thread(scenes.port_of, session)
+        await bridge(ws, port, ws_allowed, "3D replay")
+
+    app.add_api_websocket_route("/viser-replay/{session}", replay_ws)
+    app.add_api_websocket_route("/viser-replay/{session}/", replay_ws)
+
+
 def add_foxglove_proxy(app: FastAPI, port: int, ws_allowed: Callable[[WebSocket], bool]) -> None:
     """``/foxglove`` (WebSocket) to the live Foxglove node on ``127.0.0.1:<port>``: Foxglove's
     "Foxglove WebSocket" connection opens ``ws(s)://<dashboard>/foxglove`` after the viewer has

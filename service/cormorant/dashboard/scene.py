@@ -28,6 +28,7 @@ from cormorant.frames import (
     skid_direction_on_platform,
     skid_segments,
 )
+from cormorant.msgs.types import GearResult, MarkerResult, PointCloud
 from cormorant.rig import rig_calibration
 
 log = logging.getLogger("cormorant.dashboard")
@@ -46,20 +47,15 @@ def camera_model(settings: Settings) -> dict[str, Any]:
     return rig.camera_model(*rig_calibration(settings))
 
 
-class Scene:
-    """Owns the viser server and keeps it in step with the hub."""
+class SceneDrawer:
+    """Draws the station on one viser scene: the server's (every live viewer) or one client's
+    (a replay). Keeps the handles it made, by scene name."""
 
-    def __init__(self, hub: Hub, settings: Settings, port: int) -> None:
-        self.hub = hub
+    def __init__(self, scene: Any, settings: Settings, camera: dict[str, Any]) -> None:
+        self.scene = scene
         self.settings = settings
-        self.port = port
-        self.server: Any = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._seen: dict[str, int] = {}
-        self.camera = camera_model(settings)
+        self.camera = camera
         self.camera_pose = self._camera_pose()
-        self.updates = 0
         self._marker: Any = None
         #: what is drawn, by scene name (viser handles)
         self.handles: dict[str, Any] = {}
@@ -70,29 +66,9 @@ class Scene:
             return np.asarray(ptc, dtype=float)
         return default_camera_pose(self.settings.sim.profile)
 
-    def start(self) -> int:
-        """Start viser on loopback; returns the port it got."""
-        import viser
-
-        self.server = viser.ViserServer(
-            host="127.0.0.1", port=self.port, label="Cormorant", verbose=False
-        )
-        self.port = int(self.server.get_port())
-        # viser can open a public share tunnel on a client's request: the scene must stay behind
-        # the door, so the button is hidden and the request does nothing
-        self.server.gui.configure_theme(show_share_button=False)
-        self.server.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
-        self._static()
-        self._thread = threading.Thread(target=self._run, name="dashboard-scene", daemon=True)
-        self._thread.start()
-        return self.port
-
-    def _static(self) -> None:
-        sc = self.server.scene
+    def static(self) -> None:
+        sc = self.scene
         sc.set_up_direction("+z")
-        # the platform is ~0.4 m across: start close, looking at the clamping region
-        self.server.initial_camera.position = (0.55, -0.75, 0.55)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.03)
         self.handles["/platform/grid"] = sc.add_grid(
             "/platform/grid", width=1.0, height=1.0, cell_size=0.05, section_size=0.25
         )
@@ -111,10 +87,10 @@ class Scene:
         self.handles["/camera/frustum"] = sc.add_camera_frustum(
             "/camera/frustum", fov=fov, aspect=aspect, scale=0.05, color=(40, 90, 200)
         )
-        self._jaws(self.settings.clamp.gap_open_m)
+        self.jaws(self.settings.clamp.gap_open_m)
 
-    def _jaws(self, gap_m: float, load_n: float = 0.0) -> None:
-        sc = self.server.scene
+    def jaws(self, gap_m: float, load_n: float = 0.0) -> None:
+        sc = self.scene
         c = self.settings.clamp
         color = (220, 60, 40) if load_n > 0.5 else (120, 120, 130)
         boxes = jaw_boxes(gap_m, c.jaw_thickness_m, 2 * c.l_m, c.jaw_height_m)
@@ -130,47 +106,40 @@ class Scene:
                 key, color=color, dimensions=tuple(float(v) for v in size), position=pos
             )
 
-    def _new(self, name: str) -> Any:
-        item = self.hub.latest(name)
-        if item is None or self._seen.get(name) == item.seq:
-            return None
-        self._seen[name] = item.seq
-        return item.msg
+    def cloud(self, cloud: PointCloud | None) -> None:
+        pts = cloud.points_m if cloud is not None else []
+        key = "/camera/gear_cloud"
+        if not pts:
+            if key in self.handles:
+                self.handles[key].visible = False
+            return
+        self.handles[key] = self.scene.add_point_cloud(
+            key,
+            points=np.asarray(pts, dtype=np.float32),
+            colors=(30, 200, 120),
+            point_size=0.004,
+        )
 
-    def update(self) -> None:
-        """Redraw what changed since the last call."""
-        sc = self.server.scene
-        cloud = self._new("cloud")
-        if cloud is not None and cloud.points_m:
-            pts = np.asarray(cloud.points_m, dtype=np.float32)
-            self.handles["/camera/gear_cloud"] = sc.add_point_cloud(
-                "/camera/gear_cloud", points=pts, colors=(30, 200, 120), point_size=0.004
+    def marker(self, marker: MarkerResult | None) -> None:
+        ok = marker is not None and marker.detected and marker.position_m
+        if ok and marker is not None and marker.quaternion_xyzw and marker.position_m:
+            x, y, z, w = marker.quaternion_xyzw
+            self._marker = self.handles["/camera/marker"] = self.scene.add_frame(
+                "/camera/marker",
+                wxyz=(w, x, y, z),
+                position=marker.position_m,
+                axes_length=0.08,
+                axes_radius=0.004,
             )
-        gear = self._new("gear")
-        if gear is not None:
-            self._gear(gear)
-        clamp = self._new("clamp")
-        if clamp is not None:
-            self._jaws(clamp.gap_m, clamp.load_n)
-        marker = self._new("marker")
-        if marker is not None:
-            ok = marker.detected and marker.position_m and marker.quaternion_xyzw
-            if ok:
-                x, y, z, w = marker.quaternion_xyzw
-                self._marker = self.handles["/camera/marker"] = sc.add_frame(
-                    "/camera/marker",
-                    wxyz=(w, x, y, z),
-                    position=marker.position_m,
-                    axes_length=0.08,
-                    axes_radius=0.004,
-                )
-            elif self._marker is not None:
-                self._marker.visible = False  # not recognised: no frame, rather than a stale one
-        self.updates += 1
+        elif self._marker is not None:
+            self._marker.visible = False  # not recognised: no frame, rather than a stale one
 
-    def _gear(self, gear: Any) -> None:
-        sc = self.server.scene
-        if not gear.detected or gear.center_m is None or gear.direction is None:
+    def gear(self, gear: GearResult | None) -> None:
+        sc = self.scene
+        if gear is None or not gear.detected or gear.center_m is None or gear.direction is None:
+            for key in ("/platform/skids", "/platform/vehicle", "/camera/skids"):
+                if gear is None and key in self.handles:  # a replay before the gear was seen
+                    self.handles[key].visible = False
             return
         spacing = gear.spacing_m or 0.0
         if gear.center_platform_m is not None and gear.yaw_platform_rad is not None:
@@ -204,6 +173,69 @@ class Scene:
                 "/camera/skids", points=segs, colors=(250, 180, 0), thickness=0.006
             )
 
+
+class Scene:
+    """Owns the live viser server and keeps it in step with the hub."""
+
+    def __init__(self, hub: Hub, settings: Settings, port: int) -> None:
+        self.hub = hub
+        self.settings = settings
+        self.port = port
+        self.server: Any = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._seen: dict[str, int] = {}
+        self.camera = camera_model(settings)
+        self.updates = 0
+        self.drawer: SceneDrawer | None = None
+
+    @property
+    def handles(self) -> dict[str, Any]:
+        return {} if self.drawer is None else self.drawer.handles
+
+    @property
+    def camera_pose(self) -> np.ndarray:
+        assert self.drawer is not None
+        return self.drawer.camera_pose
+
+    def start(self) -> int:
+        """Start viser on loopback; returns the port it got."""
+        self.server = start_viser(self.port)
+        self.port = int(self.server.get_port())
+        # the platform is ~0.4 m across: start close, looking at the clamping region
+        self.server.initial_camera.position = INITIAL_CAMERA[0]
+        self.server.initial_camera.look_at = INITIAL_CAMERA[1]
+        self.drawer = SceneDrawer(self.server.scene, self.settings, self.camera)
+        self.drawer.static()
+        self._thread = threading.Thread(target=self._run, name="dashboard-scene", daemon=True)
+        self._thread.start()
+        return self.port
+
+    def _new(self, name: str) -> Any:
+        item = self.hub.latest(name)
+        if item is None or self._seen.get(name) == item.seq:
+            return None
+        self._seen[name] = item.seq
+        return item.msg
+
+    def update(self) -> None:
+        """Redraw what changed since the last call."""
+        d = self.drawer
+        assert d is not None
+        cloud = self._new("cloud")
+        if cloud is not None and cloud.points_m:
+            d.cloud(cloud)
+        gear = self._new("gear")
+        if gear is not None:
+            d.gear(gear)
+        clamp = self._new("clamp")
+        if clamp is not None:
+            d.jaws(clamp.gap_m, clamp.load_n)
+        marker = self._new("marker")
+        if marker is not None:
+            d.marker(marker)
+        self.updates += 1
+
     def _run(self) -> None:
         period = 1.0 / self.settings.dashboard.scene_hz
         while not self._stop.wait(period):
@@ -216,9 +248,28 @@ class Scene:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if self.server is not None:
-            try:
-                self.server.stop()
-            except Exception:
-                pass
-            self.server = None
+        stop_viser(self.server)
+        self.server = None
+
+
+INITIAL_CAMERA = ((0.55, -0.75, 0.55), (0.0, 0.0, 0.03))
+
+
+def start_viser(port: int) -> Any:
+    """A viser server on loopback that cannot be shared around the dashboard."""
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=port, label="Cormorant", verbose=False)
+    # viser can open a public share tunnel on a client's request: the scene must stay behind
+    # the door, so the button is hidden and the request does nothing
+    server.gui.configure_theme(show_share_button=False)
+    server.request_share_url = lambda *a, **k: None
+    return server
+
+
+def stop_viser(server: Any) -> None:
+    if server is not None:
+        try:
+            server.stop()
+        except Exception:
+            pass

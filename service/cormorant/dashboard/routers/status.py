@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Depends, Query, Response
 
 from cormorant.config import redact
 from cormorant.dashboard.context import Dashboard
@@ -17,6 +17,7 @@ from cormorant.dashboard.models import (
     Chart,
     ConfigAnswer,
     DriverInfo,
+    EventsAnswer,
     Health,
     Meta,
     NodeAlive,
@@ -57,10 +58,11 @@ def streams(dash: Dashboard) -> dict[str, StreamInfo]:
 
 
 def live_status(dash: Dashboard) -> dict[str, Any]:
-    """The streams and the lease, as the live WebSocket sends them each second."""
+    """The streams, the lease and the latencies, as the live WebSocket sends them each second."""
     return {
         "streams": {n: s.model_dump() for n, s in streams(dash).items()},
         "lease": dash.lease_info().model_dump(),
+        "latency": dash.latency.as_dict(),
     }
 
 
@@ -117,6 +119,7 @@ def health(dash: Dashboard, live_clients: int) -> Health:
     except Exception:
         n_trials = None
     drivers_ok = all(v.status == "alive" for v in drivers.values() if v.token is not None)
+    recorder = dash.hub.latest("recorder")
     return Health.model_validate(
         {
             "dock": dash.settings.dock,
@@ -133,12 +136,15 @@ def health(dash: Dashboard, live_clients: int) -> Health:
                 "alive": nodes["recorder"].alive,
                 "enabled": dash.settings.record.enabled,
                 "trials": n_trials,
+                "status": None if recorder is None else recorder.msg,
             },
             "streams": by_stream,
             "lease": dash.lease_info(),
             "control": dash.tokens.control_enabled,
             "live_clients": live_clients,
             "processes": processes(dash),
+            "latency": dash.latency.snapshot(),
+            "alarms": sum(a.state != "acknowledged" for a in dash.alarms.alarms()),
         }
     )
 
@@ -171,6 +177,18 @@ def router(dash: Dashboard, live_clients: Any = lambda: 0) -> APIRouter:
     )
     def get_health(_: Any = viewer) -> Health:
         return health(dash, live_clients())
+
+    @api.get(
+        "/api/events",
+        summary="the recent events (decisions with reasons, faults, alarms), oldest first",
+        responses=problem_responses(*VIEWER_PROBLEMS, "invalid-request"),
+    )
+    def get_events(
+        limit: int = Query(50, ge=1, le=500, description="how many, the newest"),
+        _: Any = viewer,
+    ) -> EventsAnswer:
+        items = dash.hub.since("event", 0)[-limit:]
+        return EventsAnswer(events=[i.msg for i in items])
 
     @api.get(
         "/api/state",

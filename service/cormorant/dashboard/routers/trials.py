@@ -97,7 +97,8 @@ def router(dash: Dashboard) -> APIRouter:
     @api.get(
         "/api/trials/{trial_id}/log",
         summary="the trial's MCAP file (supports HTTP Range; a trial still recording gives a "
-        "complete copy of what is recorded so far, X-Cormorant-Partial: recording)",
+        "complete copy of what is recorded so far, X-Cormorant-Partial: recording; a trial with "
+        "bookmarks gives a copy with them as the metadata cormorant.bookmarks)",
         operation_id="get_trial_log",
         response_class=FileResponse,
         responses={
@@ -118,8 +119,10 @@ def router(dash: Dashboard) -> APIRouter:
     )
     def get_trial_log(trial_id: TrialId, _: Any = viewer) -> FileResponse:
         path = trial_path(dash, trial_id)
+        rec = read_index(dash.trials.get, trial_id)
+        marks = rec.bookmarks if rec is not None else []
         try:
-            return trial_log_response(path, trial_id)
+            return trial_log_response(path, trial_id, marks, dash.notes_cache)
         except Exception as exc:  # a file that is not MCAP at all: say so, no 500
             why = f"the log of trial {trial_id} cannot be read: {exc}"
             raise ProblemError("log-unreadable", why) from exc
