@@ -168,12 +168,61 @@ class Browser:
     def click(self, selector: str) -> None:
         self.hold(selector, 0.05)
 
-    def screenshot(self, path: Path) -> Path:
-        self.eval("window.scrollTo(0, 0)")  # the sticky header belongs at the top of the shot
+    def screenshot(self, path: Path, full: bool = True) -> Path:
+        """The page (``full``) or what the viewport shows, as PNG."""
+        if full:
+            self.eval("window.scrollTo(0, 0)")  # the sticky header belongs at the top of the shot
         time.sleep(0.2)
-        r = self.send("Page.captureScreenshot", format="png", captureBeyondViewport=True)
+        r = self.send("Page.captureScreenshot", format="png", captureBeyondViewport=full)
+        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(base64.b64decode(r["data"]))
         return path
+
+    def viewport(self, width: int, height: int, scale: float = 1.0) -> None:
+        """Show the page as a screen of this size (CSS pixels) and pixel ratio would."""
+        self.send(
+            "Emulation.setDeviceMetricsOverride",
+            width=width,
+            height=height,
+            deviceScaleFactor=scale,
+            mobile=width < 600,
+        )
+        time.sleep(0.3)
+
+    _KEYS = {
+        "Enter": ("Enter", 13, "\r"),
+        " ": ("Space", 32, " "),
+        "Tab": ("Tab", 9, ""),
+    }
+
+    def key(self, kind: str, key: str, shift: bool = False) -> None:
+        code, vk, text = self._KEYS[key]
+        params: dict[str, Any] = {
+            "type": kind,
+            "key": key,
+            "code": code,
+            "windowsVirtualKeyCode": vk,
+            "nativeVirtualKeyCode": vk,
+            "modifiers": 8 if shift else 0,
+        }
+        if kind == "keyDown" and text:
+            params["text"] = text
+        self.send("Input.dispatchKeyEvent", **params)
+
+    def press(self, key: str, seconds: float = 0.05, shift: bool = False) -> None:
+        """Press a key, keep it down ``seconds``, let it go (no auto-repeat)."""
+        self.key("keyDown", key, shift)
+        time.sleep(seconds)
+        self.key("keyUp", key, shift)
+
+    def tab_to(self, selector: str, limit: int = 300) -> int:
+        """Press Tab until the element is focused (as a keyboard user would); the presses."""
+        is_it = f"document.activeElement === document.querySelector({json.dumps(selector)})"
+        for i in range(limit):
+            if self.eval(is_it):
+                return i
+            self.press("Tab", 0.01)
+        raise AssertionError(f"{selector} is not reachable with Tab in {limit} presses")
 
     def close(self) -> None:
         try:

@@ -1,46 +1,70 @@
-// Cormorant operator page: plain JS, no build step. Reads the live WebSocket (/api/live) and the
-// REST API; draws traces and overlays on canvases and the statechart as SVG.
-"use strict";
+// @ts-check
+// Cormorant operator page: plain ES modules, no build step. Live, it reads the live WebSocket
+// (/api/live) and the REST API; at /trials/{id} it replays a recorded trial (./replay.js) with the
+// same views. Traces are uPlot (./plots.js), the statechart an SVG of our own (./diagram.js),
+// alarms ./alarms.js, hold-to-confirm ./hold.js. The shapes it reads are the bus's
+// (./types.gen.js, generated from the messages' JSON Schemas).
+import { AlarmView } from "./alarms.js";
+import { drawCamera } from "./camera.js";
+import { Diagram } from "./diagram.js";
+import { holdButton } from "./hold.js";
+import { Traces } from "./plots.js";
+import { Replay } from "./replay.js";
+import { $, announce, api, auth, button, esc, input, n, problem, svg } from "./util.js";
 
-const WINDOW_S = 30;          // pressure / fitness trace window, seconds
-const GAP_S = 0.5;            // samples further apart than this are not joined by a line
-const COLORS = ["#4aa3ff", "#f0a030", "#3cb371", "#d05ce3"];
+/** @typedef {import("./types.gen.js").StateMsg} StateMsg */
+/** @typedef {import("./types.gen.js").Event} Event */
+/** @typedef {import("./types.gen.js").Meta} Meta */
+/** @typedef {import("./types.gen.js").GearResult} GearResult */
+/** @typedef {import("./types.gen.js").MarkerResult} MarkerResult */
+/** @typedef {import("./types.gen.js").ClampStatus} ClampStatus */
+/** @typedef {import("./types.gen.js").TactileResult} TactileResult */
+/** @typedef {import("./types.gen.js").PressureSample} PressureSample */
+/** @typedef {import("./types.gen.js").NodesStatus} NodesStatus */
+/** @typedef {import("./types.gen.js").RecorderStatus} RecorderStatus */
+/** @typedef {import("./types.gen.js").Health} Health */
+/** @typedef {import("./types.gen.js").TrialInfo} TrialInfo */
+/** @typedef {import("./types.gen.js").TrialMoment} TrialMoment */
+/** @typedef {import("./types.gen.js").ChecklistResult} ChecklistResult */
+
+const REPLAY_ID = (location.pathname.match(/^\/trials\/([^/]+)$/) || [])[1];
+
+/**
+ * What the page holds (window.cormorant, for people debugging in the console and the tests).
+ * @typedef {Object} PageState
+ * @property {Meta | null} meta
+ * @property {string} role
+ * @property {Object<string, number>} lastRx when each stream was last heard (performance.now ms)
+ * @property {Array<[number, number[]]>} pressure the live pressure samples: [stamp s, forces N]
+ * @property {HTMLImageElement | null} img
+ * @property {{width: number} | null} imgInfo
+ * @property {MarkerResult | null} marker
+ * @property {GearResult | null} gear
+ * @property {ClampStatus | null} clamp
+ * @property {StateMsg | null} state
+ * @property {{t: number, timers: Object<string, number>}} timers when the timers were heard
+ * @property {WebSocket | null} ws
+ * @property {boolean} wsOpen
+ * @property {number} frames
+ * @property {number} events
+ * @property {string} profile
+ * @property {boolean} ready handlers attached (a test driving the page waits for this)
+ * @property {Replay | null} replay
+ * @property {number} staleS
+ * @property {number} offlineS
+ */
+
+/** @type {PageState} */
 const S = {
-  meta: null, token: sessionStorage.getItem("cormorant.token") || "",
-  name: sessionStorage.getItem("cormorant.name") || "operator", role: "viewer",
-  lastRx: {}, pressure: [], tactile: [], fitness: [], img: null, imgInfo: null,
-  marker: null, gear: null, clamp: null, envelope: null, state: null, chart: null,
-  seenStates: new Map(), ws: null, wsOpen: false, frames: 0, events: 0,
+  meta: null, role: "viewer", lastRx: {}, pressure: [], img: null, imgInfo: null, marker: null,
+  gear: null, clamp: null, state: null, timers: { t: 0, timers: {} }, ws: null, wsOpen: false,
+  frames: 0, events: 0, profile: "", ready: false, replay: null, staleS: 2, offlineS: 5,
 };
-window.cormorant = S;  // for people debugging in the console (and the browser test)
+Object.assign(window, { cormorant: S });
 
-const $ = (id) => document.getElementById(id);
-
-function headers(json) {
-  const h = {};
-  if (S.token) h["Authorization"] = "Bearer " + S.token;
-  if (S.name) h["X-Operator"] = S.name;
-  if (json) h["Content-Type"] = "application/json";
-  return h;
-}
-
-async function api(path, opts = {}) {
-  const r = await fetch(path, {
-    method: opts.method || "GET", headers: headers(opts.body !== undefined),
-    body: opts.body !== undefined ? JSON.stringify(opts.body) : undefined,
-    credentials: "same-origin",
-  });
-  let data = null;
-  try { data = await r.json(); } catch (e) { data = null; }
-  return { ok: r.ok, status: r.status, data };
-}
-
-// Errors come as RFC 9457 problem documents (application/problem+json): `detail` is written for
-// the operator, `title` says the kind when there is no detail, `type` tells kinds apart.
-function problem(r) {
-  const p = r.data || {};
-  return p.detail || p.title || String(r.status);
-}
+const diagram = new Diagram(svg("chart"));
+const traces = new Traces($("plots"));
+const alarms = new AlarmView(() => S.role === "operator");
 
 // ---------------------------------------------------------------- live stream
 function connect() {
@@ -56,344 +80,167 @@ function connect() {
   ws.onmessage = (ev) => { S.frames++; handle(JSON.parse(ev.data)); };
 }
 
+/** @param {string} [reason] */
 function setConn(reason) {
   const c = $("conn");
   c.className = "mark " + (S.wsOpen ? "live" : "offline");
   c.textContent = S.wsOpen ? "live" : ("offline" + (reason ? ": " + reason : ""));
 }
 
+/** @param {string} name */
 function rx(name) { S.lastRx[name] = performance.now(); }
 
+/** One live frame (see cormorant.dashboard.live). In replay only alarms, health and events count. @param {any} f */
 function handle(f) {
+  if (f.alarms) alarms.set(f.alarms);
+  if (f.health) showLive(f.health);
+  if (f.recorder) showRecorder(f.recorder);
+  if (REPLAY_ID) return; // the views follow the playhead, not the bus
   if (f.state) { rx("state"); setState(f.state); }
   if (f.event) {
-    rx("event"); f.event.forEach(addEvent);
-    if (f.event.some((e) => e.kind === "trial")) setTimeout(loadTrials, 1500);  // index updated
+    rx("event"); f.event.forEach((/** @type {Event} */ e) => addEvent(e));
+    if (f.event.some((/** @type {Event} */ e) => e.kind === "trial")) setTimeout(loadTrials, 1500);
   }
-  // operator commands as received (f.operator) are in the record; the log shows the service's
-  // own Event for each, which carries its decision
-  if (f.operator) S.operatorCmds = (S.operatorCmds || 0) + f.operator.length;
   if (f.pressure) {
     rx("pressure");
-    for (const p of f.pressure) S.pressure.push([p.stamp, p.forces_n]);
+    for (const p of /** @type {PressureSample[]} */ (f.pressure)) {
+      S.pressure.push([p.stamp, [...p.forces_n]]);
+      traces.push("pressure", p.stamp, [...p.forces_n]);
+    }
     trim(S.pressure);
   }
   if (f.tactile) {
     rx("tactile");
-    for (const t of f.tactile) {
-      S.tactile.push([t.stamp, t.total_n, t.baseline_n, t.threshold, t.state]);
+    for (const t of /** @type {TactileResult[]} */ (f.tactile)) {
+      const b = t.baseline_n ?? null, th = t.threshold || 0;
+      traces.push("load", t.stamp, [t.total_n, b, b == null ? null : b * (1 + th), b == null ? null : b * (1 - th)]);
       (t.events || []).forEach((e) => addEvent({ kind: "tactile", name: e.type, stamp: e.t,
         reason: Object.keys(e.detail || {}).length ? JSON.stringify(e.detail) : "" }));
     }
-    trim(S.tactile);
-    const last = f.tactile[f.tactile.length - 1];
-    $("tactile").textContent = `${last.state}, total ${last.total_n.toFixed(1)} N, ` +
-      `B ${last.baseline_n == null ? "–" : last.baseline_n.toFixed(1)} N, ` +
-      `eta ${last.eta.toFixed(3)}, theta ${last.threshold.toFixed(3)}`;
+    showTactile(f.tactile[f.tactile.length - 1]);
   }
   if (f.marker) {
     rx("marker"); S.marker = f.marker;
-    S.fitness.push([f.marker.stamp, f.marker.fitness]); trim(S.fitness);
+    traces.push("fitness", f.marker.stamp, [f.marker.fitness]);
     $("fitness").textContent = f.marker.fitness.toFixed(3) + (f.marker.detected ? " recognised" : "");
   }
   if (f.gear) { rx("gear"); S.gear = f.gear; }
-  if (f.clamp) { rx("clamp"); S.clamp = f.clamp; showClamp(); }
-  if (f.nav) rx("nav");
+  if (f.clamp) {
+    rx("clamp"); S.clamp = f.clamp; showClamp(f.clamp);
+    traces.push("clamp", f.clamp.stamp, [f.clamp.gap_m * 1000, f.clamp.load_n]);
+  }
+  if (f.nav) {
+    rx("nav");
+    const p = f.nav.position_m;
+    traces.push("nav", f.nav.stamp, [p[0], p[1], p[2], f.nav.yaw_rad]);
+  }
+  if (f.thrusters) {
+    rx("thrusters");
+    const c = f.thrusters;
+    traces.push("thrusters", c.stamp, [c.surge_mps, c.sway_mps, c.heave_mps, c.yaw_radps]);
+  }
   if (f.nodes) { rx("nodes"); showProcesses(f.nodes); }
-  if (f.envelope) { rx("envelope"); S.envelope = f.envelope; showEnvelope(); }
+  if (f.envelope) { rx("envelope"); showEnvelope(f.envelope); }
   if (f.image) {
     rx("image");
     const im = new Image();
-    im.onload = () => { S.img = im; S.imgInfo = f.image; drawCamera(); };
+    im.onload = () => { S.img = im; S.imgInfo = f.image; camera(); };
     im.src = "data:image/jpeg;base64," + f.image.jpeg_b64;
   }
-  if (f.health) showLease(f.health.lease);
 }
 
+/** Keep the last two minutes of pressure. @param {Array<[number, number[]]>} arr */
 function trim(arr) {
   if (!arr.length) return;
-  const t0 = arr[arr.length - 1][0] - WINDOW_S;
+  const t0 = arr[arr.length - 1][0] - 120;
   let i = 0;
   while (i < arr.length && arr[i][0] < t0) i++;
   if (i) arr.splice(0, i);
 }
 
 // ---------------------------------------------------------------- state, chart, events
+/** @param {StateMsg | {active: string[], leaf: string, profile?: string, trial_id?: string | null, timers_s?: Object<string, number>, last_event?: string | null}} st */
 function setState(st) {
-  S.state = st;
-  if (applyProfile(st.profile) && S.meta) { S.chart = null; loadChart(); }
+  const before = S.state ? S.state.leaf : null;
+  S.state = /** @type {StateMsg} */ (st);
+  if (st.profile && applyProfile(st.profile) && S.meta) loadChart();
   $("leaf").textContent = st.leaf;
   $("active").textContent = st.active.join(" › ");
   $("trial").textContent = st.trial_id ? "trial " + st.trial_id : "";
-  let grew = false;
-  st.active.forEach((name, i) => {
-    if (!S.seenStates.has(name)) { S.seenStates.set(name, i ? st.active[i - 1] : null); grew = true; }
-  });
-  if (!S.chart && grew) drawChart(fallbackChart());
-  lightChart();
+  S.timers = { t: performance.now(), timers: st.timers_s || {} };
+  diagram.setActive(st.active);
+  $("next").innerHTML = diagram.nextHtml();
+  if (before !== null && before !== st.leaf) {
+    announce(`State ${st.leaf}` + (st.last_event ? `, after ${st.last_event}` : "") + `; was ${before}`);
+  }
 }
 
-// show what belongs to the profile being run (the service's state wins over the configuration)
+/** Show what belongs to the profile being run (the service's state wins over the configuration). @param {string} profile */
 function applyProfile(profile) {
   if (S.profile === profile) return false;
   S.profile = profile;
   $("profile").textContent = profile;
   document.querySelectorAll("[data-profile]").forEach((e) => {
-    e.style.display = e.dataset.profile === profile ? "" : "none";
+    const el = /** @type {HTMLElement} */ (e);
+    el.style.display = el.dataset.profile === profile ? "" : "none";
   });
   return true;
 }
 
+/** @param {Partial<Event> & {t?: number}} e */
 function addEvent(e) {
   S.events++;
+  $("nevents").textContent = String(S.events);
+  if (e.kind === "transition" && e.source && e.target) {
+    diagram.setActive(diagram.active, { source: e.source, target: e.target, event: e.name || "" });
+    $("lasttr").textContent = `last transition: ${e.source} → ${e.target} on ${e.name}` + (e.reason ? ` (${e.reason})` : "");
+  }
   const li = document.createElement("li");
   li.className = e.kind || "";
-  li.dataset.kind = e.kind || "";
   li.dataset.name = e.name || "";
-  const t = e.stamp != null ? clock(e.stamp) : "";
-  $("nevents").textContent = String(S.events);
-  const move = e.target ? ` ${esc(e.source || "")} → <b>${esc(e.target)}</b>`
-    : e.source ? ` <span class="muted">in ${esc(e.source)}</span>` : "";
-  li.innerHTML = `<span class="k">${t} ${esc(e.kind || "")}</span>${esc(e.name || "")}${move}` +
-    (e.reason ? ` <span class="muted">— ${esc(e.reason)}</span>` : "");
+  if (e.t != null) li.dataset.t = String(e.t);
+  const when = e.stamp ? new Date(e.stamp * 1000).toLocaleTimeString([], { hour12: false }) : "";
+  const move = e.source || e.target ? ` ${esc(e.source || "")} → <b>${esc(e.target || "")}</b>` : "";
+  li.innerHTML = `<span class="k">${when} ${esc(e.kind)}</span><b>${esc(e.name)}</b>${move}` +
+    (e.reason ? ` — ${esc(e.reason)}` : "");
   const ol = $("events");
   ol.insertBefore(li, ol.firstChild);
-  while (ol.children.length > 300) ol.removeChild(ol.lastChild);
+  while (ol.children.length > 400) ol.removeChild(/** @type {Node} */ (ol.lastChild));
 }
 
-// stamps are seconds: wall time (UTC) when they look like epoch seconds, else seconds as they are
-function clock(stamp) {
-  const v = Number(stamp);
-  if (v > 1e9) return new Date(v * 1000).toISOString().slice(11, 23);
-  return v.toFixed(2) + " s";
+function showTimers() {
+  const t = S.timers, gone = (performance.now() - t.t) / 1000;
+  $("timers").innerHTML = Object.entries(t.timers).map(([name, left]) =>
+    `<li>⏱ ${esc(name)} ${Math.max(0, left - gone).toFixed(1)} s</li>`).join("");
 }
 
-function esc(s) {
-  return String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
-}
-
-// Normalise whatever describe() returns into {states: [{name, parent}], transitions: [{source, target, event}]}
-function normaliseChart(d) {
-  const out = { states: [], transitions: [] };
-  let states = d.states || [];
-  if (!Array.isArray(states)) states = Object.entries(states).map(([k, v]) => ({ name: k, ...v }));
-  for (const s of states) {
-    out.states.push({ name: s.name || s.id, parent: s.parent || null });
-    for (const c of s.children || []) {
-      const cn = typeof c === "string" ? c : c.name;
-      if (!states.some((x) => (x.name || x.id) === cn)) out.states.push({ name: cn, parent: s.name || s.id });
-    }
-  }
-  for (const t of d.transitions || []) {
-    out.transitions.push({ source: t.source || t.from, target: t.target || t.to, event: t.event || "",
-      guard: t.guard || "" });
-  }
-  return out;
-}
-
-function fallbackChart() {
-  return { states: [...S.seenStates.entries()].map(([name, parent]) => ({ name, parent })),
-    transitions: [] };
-}
-
-function drawChart(ch) {
-  const svg = $("chart");
-  const W = svg.clientWidth || 520;
-  const kids = new Map();
-  ch.states.forEach((s) => { const p = s.parent || ""; if (!kids.has(p)) kids.set(p, []); kids.get(p).push(s.name); });
-  // roots: children of "" ; a single root container is unwrapped (its children become columns)
-  let roots = kids.get("") || [];
-  let prefix = [];
-  while (roots.length === 1 && (kids.get(roots[0]) || []).length) { prefix.push(roots[0]); roots = kids.get(roots[0]); }
-  const cols = Math.min(Math.max(roots.length, 1), 4);
-  const colW = (W - 10) / cols;
-  const boxes = {};
-  let html = '<defs><marker id="arrow" viewBox="0 0 10 10" refX="9" refY="5" markerWidth="6" ' +
-    'markerHeight="6" orient="auto"><path d="M0,0L10,5L0,10z" fill="#50606f"/></marker></defs>';
-  let y0 = 4, rowH = 0, maxY = 0;
-  prefix.forEach((p, i) => { boxes[p] = { x: 2, y: 2, w: W - 4, h: 0 }; });
-  roots.forEach((r, i) => {
-    const col = i % cols;
-    if (col === 0 && i) { y0 += rowH + 14; rowH = 0; }
-    const ch2 = flatKids(kids, r);
-    const h = 26 + ch2.length * 22;
-    const x = 5 + col * colW;
-    boxes[r] = { x, y: y0, w: colW - 10, h };
-    html += `<rect class="st" data-state="${esc(r)}" x="${x}" y="${y0}" width="${colW - 10}" height="${h}" rx="6"/>` +
-      `<text x="${x + 6}" y="${y0 + 15}">${esc(r)}</text>`;
-    ch2.forEach(([c, depth], j) => {
-      const cy = y0 + 22 + j * 22;
-      const cx = x + 6 + depth * 8;
-      boxes[c] = { x: cx, y: cy, w: colW - 22 - depth * 8, h: 18 };
-      html += `<rect class="st" data-state="${esc(c)}" x="${cx}" y="${cy}" width="${colW - 22 - depth * 8}" height="18" rx="4"/>` +
-        `<text x="${cx + 5}" y="${cy + 13}">${esc(c)}</text>`;
-    });
-    rowH = Math.max(rowH, h);
-    maxY = Math.max(maxY, y0 + h);
-  });
-  svg.setAttribute("height", String(maxY + 8));
-  svg.innerHTML = html;
-  S.chartBoxes = boxes;
-  lightChart();
-}
-
-function flatKids(kids, name, depth = 0, out = []) {
-  for (const c of kids.get(name) || []) { out.push([c, depth]); flatKids(kids, c, depth + 1, out); }
-  return out;
-}
-
-function lightChart() {
-  if (!S.state) return;
-  const on = new Set(S.state.active);
-  if (S.chart) {  // the transitions the active configuration can take, innermost first
-    const order = S.state.active.slice().reverse();
-    const next = S.chart.transitions.filter((t) => on.has(t.source) && t.target)
-      .sort((a, b) => order.indexOf(a.source) - order.indexOf(b.source));
-    $("next").innerHTML = next.slice(0, 12).map((t) => `<li><b>${esc(t.event || "(auto)")}</b>` +
-      `${t.guard ? ` [${esc(t.guard)}]` : ""} → ${esc(t.target)} <span class="muted">(${esc(t.source)})</span></li>`).join("");
-  }
-  document.querySelectorAll("#chart rect.st").forEach((r) => {
-    const n = r.getAttribute("data-state");
-    r.classList.toggle("on", on.has(n));
-    r.classList.toggle("leafon", n === S.state.leaf);
+// ---------------------------------------------------------------- camera, envelope, clamp
+function camera() {
+  const live = !REPLAY_ID;
+  drawCamera(/** @type {HTMLCanvasElement} */ ($("cam")), {
+    img: S.img,
+    fullWidth: S.imgInfo ? S.imgInfo.width : 0,
+    marker: live && !fresh("marker") ? null : S.marker,
+    gear: live && !fresh("gear") ? null : S.gear,
+    camera: S.meta ? S.meta.camera : null,
+    caption: REPLAY_ID && S.replay ? $("rtime").textContent?.split(" of ")[0] : undefined,
   });
 }
 
-// ---------------------------------------------------------------- camera
-function drawCamera() {
-  const cv = $("cam"), g = cv.getContext("2d");
-  if (!S.img) {
-    g.fillStyle = "#000"; g.fillRect(0, 0, cv.width, cv.height);
-    g.fillStyle = "#8595a6"; g.font = "14px sans-serif"; g.fillText("no image yet", 12, 24);
-    return;
-  }
-  if (cv.width !== S.img.width || cv.height !== S.img.height) { cv.width = S.img.width; cv.height = S.img.height; }
-  g.drawImage(S.img, 0, 0);
-  const full = S.imgInfo ? S.imgInfo.width : cv.width;
-  const k = cv.width / full;          // image pixels -> canvas pixels
-  const m = S.marker;
-  if (m && m.projected_left_px && m.projected_left_px.length && fresh("marker")) {
-    g.lineWidth = 2;
-    g.strokeStyle = m.detected ? "#3cff8a" : "#ff6a5a";
-    for (const [u, v, r] of m.projected_left_px) {
-      g.beginPath(); g.arc(u * k, v * k, Math.max(2, r * k), 0, 2 * Math.PI); g.stroke();
-    }
-    g.fillStyle = g.strokeStyle; g.font = "12px sans-serif";
-    g.fillText(`RM-GA ${m.fitness.toFixed(2)}`, 6, 16);
-  }
-  const gr = S.gear, cam = S.meta && S.meta.camera;
-  if (gr && gr.detected && gr.center_m && gr.direction && cam && fresh("gear")) {
-    const kc = cv.width / cam.width;
-    const R = cam.raw_R_rect || [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
-    const proj = (q) => {
-      const p = [0, 1, 2].map((i) => R[i][0] * q[0] + R[i][1] * q[1] + R[i][2] * q[2]);
-      return [(cam.fx * p[0] / p[2] + cam.cx) * kc, (cam.fy * p[1] / p[2] + cam.cy) * kc];
-    };
-    const c = gr.center_m, d = norm(gr.direction);
-    let a = norm(cross(d, c)); if (!a) a = [1, 0, 0];
-    const s = (gr.spacing_m || 0) / 2, L = 0.15;
-    g.strokeStyle = gr.feasible === false ? "#ff6a5a" : "#ffc400"; g.lineWidth = 3;
-    for (const side of [-1, 1]) {
-      const m0 = add(c, mul(a, side * s));
-      const p0 = proj(add(m0, mul(d, -L))), p1 = proj(add(m0, mul(d, L)));
-      g.beginPath(); g.moveTo(p0[0], p0[1]); g.lineTo(p1[0], p1[1]); g.stroke();
-    }
-    const pc = proj(c);
-    g.beginPath(); g.arc(pc[0], pc[1], 4, 0, 2 * Math.PI); g.fillStyle = g.strokeStyle; g.fill();
-    g.font = "12px sans-serif";
-    g.fillText(`gear ${gr.points} pts, rmse ${gr.fit_rmse_m != null ? (gr.fit_rmse_m * 1000).toFixed(1) + " mm" : "–"}`, 6, cv.height - 8);
-  }
-}
-const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-const add = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
-const mul = (a, s) => [a[0] * s, a[1] * s, a[2] * s];
-function norm(a) { const n = Math.hypot(a[0], a[1], a[2]); return n > 1e-9 ? mul(a, 1 / n) : null; }
-function staleAfter(name) { return (S.meta.stale_after_s || {})[name] ?? S.staleS; }  // seconds
-function fresh(name) { const t = S.lastRx[name]; return t && performance.now() - t < 1000 * staleAfter(name); }
+/** @param {string} name */
+function staleAfter(name) { return ((S.meta && S.meta.stale_after_s) || {})[name] ?? S.staleS; }
+/** @param {string} name */
+function fresh(name) { const t = S.lastRx[name]; return !!t && performance.now() - t < 1000 * staleAfter(name); }
+Object.assign(window, { staleAfter });
 
-// ---------------------------------------------------------------- traces
-function axes(g, W, H, ymin, ymax, label) {
-  g.fillStyle = "#0b1118"; g.fillRect(0, 0, W, H);
-  g.strokeStyle = "#22303d"; g.lineWidth = 1; g.fillStyle = "#6c7c8c"; g.font = "10px sans-serif";
-  for (let i = 0; i <= 4; i++) {
-    const y = H - 12 - (H - 20) * i / 4;
-    g.beginPath(); g.moveTo(30, y); g.lineTo(W, y); g.stroke();
-    g.fillText((ymin + (ymax - ymin) * i / 4).toFixed(ymax - ymin < 5 ? 1 : 0), 2, y + 3);
-  }
-  g.fillText(label, W - 80, 10);
-  return (t, tEnd) => 30 + (W - 32) * (1 - (tEnd - t) / WINDOW_S);
-}
-
-function yscale(H, ymin, ymax) { return (v) => H - 12 - (H - 20) * (v - ymin) / ((ymax - ymin) || 1); }
-
-function drawPressure() {
-  const cv = $("pres"), g = cv.getContext("2d"), W = cv.width, H = cv.height;
-  const P = S.pressure;
-  let hi = 1;
-  for (const [, f] of P) for (const v of f) hi = Math.max(hi, v);
-  hi *= 1.1;
-  const tEnd = P.length ? P[P.length - 1][0] : 0;
-  const X = axes(g, W, H, 0, hi, "sensors, N"), Y = yscale(H, 0, hi);
-  for (let ch = 0; ch < 4; ch++) {
-    g.strokeStyle = COLORS[ch]; g.lineWidth = 1.2; g.beginPath();
-    let prev = null;
-    for (const [t, f] of P) {
-      const x = X(t, tEnd), y = Y(f[ch]);
-      prev !== null && t - prev < GAP_S ? g.lineTo(x, y) : g.moveTo(x, y);  // no line across a gap
-      prev = t;
-    }
-    g.stroke();
-  }
-  const cv2 = $("load"), g2 = cv2.getContext("2d"), W2 = cv2.width, H2 = cv2.height;
-  const T = S.tactile;
-  let hi2 = 1;
-  for (const [, tot, b, th] of T) hi2 = Math.max(hi2, tot, b != null ? b * (1 + th) : 0);
-  hi2 *= 1.1;
-  const tEnd2 = T.length ? T[T.length - 1][0] : tEnd;
-  const X2 = axes(g2, W2, H2, 0, hi2, "aggregate, N"), Y2 = yscale(H2, 0, hi2);
-  // threshold band B(1 +- theta)
-  g2.fillStyle = "rgba(255, 212, 0, 0.18)";
-  for (let i = 1; i < T.length; i++) {
-    const [t0, , b0, th0] = T[i - 1], [t1] = T[i];
-    if (b0 == null) continue;
-    const x0 = X2(t0, tEnd2), x1 = X2(t1, tEnd2);
-    g2.fillRect(x0, Y2(b0 * (1 + th0)), Math.max(1, x1 - x0), Y2(b0 * (1 - th0)) - Y2(b0 * (1 + th0)));
-  }
-  line(g2, T, 2, "#ffd400", X2, Y2, tEnd2);
-  line(g2, T, 1, "#e8e8e8", X2, Y2, tEnd2);
-}
-
-function line(g, arr, idx, color, X, Y, tEnd) {
-  g.strokeStyle = color; g.lineWidth = 1.4; g.beginPath();
-  let pen = false, prev = null;
-  for (const row of arr) {
-    const v = row[idx];
-    if (v == null) { pen = false; continue; }
-    const x = X(row[0], tEnd), y = Y(v);
-    pen && row[0] - prev < GAP_S ? g.lineTo(x, y) : g.moveTo(x, y);
-    pen = true; prev = row[0];
-  }
-  g.stroke();
-}
-
-function drawFitness() {
-  const cv = $("fit"), g = cv.getContext("2d"), W = cv.width, H = cv.height;
-  const F = S.fitness, tEnd = F.length ? F[F.length - 1][0] : 0;
-  const X = axes(g, W, H, 0, 1, "fitness"), Y = yscale(H, 0, 1);
-  g.strokeStyle = "#e3a21a"; g.setLineDash([4, 3]); g.beginPath(); g.moveTo(30, Y(0.3)); g.lineTo(W, Y(0.3)); g.stroke();
-  g.setLineDash([]);
-  line(g, F, 1, "#3cff8a", X, Y, tEnd);
-}
-
-// ---------------------------------------------------------------- envelope, clamp, lease
-function showEnvelope() {
-  const e = S.envelope;
+/** @param {any} e */
+function showEnvelope(e) {
   const go = $("go");
   go.textContent = e.go ? "GO" : "NO-GO";
   go.className = "go " + (e.go ? "ok" : "nogo");
   $("why").textContent = e.why || "";
-  const tb = document.querySelector("#env tbody");
-  tb.innerHTML = (e.rows || []).map((r) => {
+  const tb = /** @type {HTMLElement} */ (document.querySelector("#env tbody"));
+  tb.innerHTML = (e.rows || []).map((/** @type {any} */ r) => {
     const v = typeof r.value === "number" ? fmt(r.value, r.unit) : String(r.value);
     const lim = r.limit != null ? "< " + fmt(r.limit, r.unit) : r.min != null ? "≥ " + r.min : "";
     const ok = r.ok === true ? "ok" : r.ok === false ? "bad" : "";
@@ -402,47 +249,125 @@ function showEnvelope() {
   }).join("");
 }
 
+/** @param {number} v @param {string} unit */
 function fmt(v, unit) {
   if (unit === "m") return (v * 1000).toFixed(1) + " mm";
   if (unit === "deg") return v.toFixed(1) + "°";
   return v.toFixed(3);
 }
 
-function showClamp() {
-  const c = S.clamp;
+/** @param {ClampStatus} c */
+function showClamp(c) {
   $("clampstat").textContent = `gap ${(c.gap_m * 1000).toFixed(1)} mm` +
     (c.target_gap_m != null ? ` → ${(c.target_gap_m * 1000).toFixed(1)} mm` : "") +
-    `, load ${c.load_n.toFixed(1)} N${c.moving ? ", moving" : ""}` +
+    `, load ${(c.load_n ?? 0).toFixed(1)} N${c.moving ? ", moving" : ""}` +
     `${c.limit_open ? ", open limit" : ""}${c.limit_closed ? ", closed limit" : ""}` +
     (c.fault ? `, FAULT ${c.fault}` : "");
 }
 
+/** @param {TactileResult} t */
+function showTactile(t) {
+  $("tactile").textContent = `tactile ${t.state}, total ${t.total_n.toFixed(1)} N, ` +
+    `B ${t.baseline_n == null ? "–" : t.baseline_n.toFixed(1)} N, ` +
+    `η ${(t.eta || 0).toFixed(3)}, θ ${(t.threshold || 0).toFixed(3)}`;
+}
+
+/** @param {any} l */
 function showLease(l) {
   if (!l) return;
   $("lease").textContent = l.holder ? `lease: ${l.holder} (${Math.round(l.expires_in_s)} s)` : "lease: free";
 }
 
+/** @param {RecorderStatus} r */
+function showRecorder(r) {
+  const el = $("rec");
+  const gib = (r.free_bytes / 1024 ** 3).toFixed(1);
+  const on = !!r.trial_id && r.writing !== false;
+  el.className = "mark " + (r.disk_low || r.writing === false ? "offline" : on ? "live" : "never");
+  el.textContent = (on ? "● REC " + r.trial_id : r.writing === false ? "rec stopped" : "rec idle") + ` · ${gib} GiB free`;
+}
+
+// ---------------------------------------------------------------- processes, health, latency
+/** @param {NodesStatus} st */
+function showProcesses(st) {
+  const tb = /** @type {HTMLElement} */ (document.querySelector("#processes tbody"));
+  tb.innerHTML = (st.nodes || []).map((p) => {
+    const cls = ["failed", "backoff", "stopped"].includes(p.state) ? "bad" : p.restarts ? "warn" : "";
+    const st2 = p.state === "backoff" ? "restarting" : p.state;
+    return `<tr class="${cls}" data-node="${esc(p.name)}"><td>${esc(p.name)}</td><td>${esc(st2)}</td>` +
+      `<td class="num">${p.pid ?? "–"}</td><td class="num">${p.restarts || 0}</td>` +
+      `<td>${esc(p.last_exit || "")}</td></tr>`;
+  }).join("");
+  $("procage").textContent = `supervisor pid ${st.supervisor_pid}`;
+}
+
+/** The live health frame: stream ages, the lease, the latencies. @param {any} h */
+function showLive(h) {
+  showLease(h.lease);
+  const lat = h.latency || {};
+  const svc = lat.service, d = svc ? svc.decisions : null;
+  const rows = [
+    `<tr><td>bus round trip</td><td class="num">${n(lat.bus_rtt_ms, 2)} ms` +
+      ` (p50 ${n(lat.bus_rtt_p50_ms, 2)}, p99 ${n(lat.bus_rtt_p99_ms, 2)}; ${lat.probes || 0} queries` +
+      `${lat.unanswered ? `, ${lat.unanswered} unanswered` : ""})</td></tr>`,
+    `<tr><td>service decision</td><td class="num">${d ? `p50 ${n(d.p50_ms, 3)} ms, p99 ${n(d.p99_ms, 3)} ms, max ${n(d.max_ms, 3)} ms over ${d.count}` : "–"}</td></tr>`,
+  ];
+  for (const [name, s] of Object.entries(h.streams || {})) {
+    const st = /** @type {any} */ (s);
+    if (st.status === "never") continue;
+    const cls = st.status === "live" ? "ok" : st.status === "stale" ? "warn" : "bad";
+    rows.push(`<tr><td>${esc(name)} age</td><td class="num ${cls}">${n(st.age_s, 2)} s (stale after ${n(st.stale_after_s, 1)} s)</td></tr>`);
+  }
+  /** @type {HTMLElement} */ ($("latency").querySelector("tbody")).innerHTML = rows.join("");
+}
+
+async function loadHealth() {
+  const r = await api("/api/health");
+  if (!r.ok) return;
+  /** @type {Health} */
+  const h = r.data, rows = [];
+  const cls = (/** @type {string} */ st) => (["alive", "live"].includes(st) ? "ok" : ["unknown", "never"].includes(st) ? "" : "bad");
+  for (const [d, v] of Object.entries(h.drivers)) {
+    const why = v.token === null ? " (no liveliness token)" : "";
+    rows.push(`<tr><td>driver ${esc(d)}</td><td class="${cls(v.status)}">${v.status}${why}</td></tr>`);
+  }
+  for (const [name, v] of Object.entries(h.nodes)) rows.push(`<tr><td>node ${esc(name)}</td><td class="${v.alive ? "ok" : ""}">${v.alive ? "alive" : "absent"}</td></tr>`);
+  const rej = Object.values(h.bus.rejections).reduce((a, b) => a + b.count, 0);
+  rows.push(`<tr><td>bus</td><td>${h.bus.peers.length} peers, ${h.bus.routers.length} routers, ${rej} rejected messages</td></tr>`);
+  const rs = h.recorder.status;
+  rows.push(`<tr><td>recorder</td><td>${h.recorder.alive ? "alive" : "absent"}, ${h.recorder.trials ?? "?"} trials` +
+    (rs ? `, ${(rs.free_bytes / 1024 ** 3).toFixed(1)} GiB free${rs.disk_low ? " (nearly full)" : ""}` : "") + "</td></tr>");
+  /** @type {HTMLElement} */ ($("health").querySelector("tbody")).innerHTML = rows.join("");
+  if (h.processes && !REPLAY_ID) showProcesses({ stamp: 0, supervisor_pid: h.processes.supervisor_pid, nodes: h.processes.nodes });
+  showLease(h.lease);
+}
+
 // ---------------------------------------------------------------- staleness marks
 function marks() {
   const now = performance.now();
-  document.querySelectorAll(".mark[data-stream]").forEach((m) => {
-    const t = S.lastRx[m.dataset.stream];
-    let st = "never", txt = m.dataset.stream + ": no data";
+  document.querySelectorAll(".mark[data-stream]").forEach((e) => {
+    const m = /** @type {HTMLElement} */ (e);
+    const stream = m.dataset.stream || "";
+    if (REPLAY_ID) { m.className = "mark never"; m.textContent = stream + ": recorded"; return; }
+    const t = S.lastRx[stream];
+    let st = "never", txt = stream + ": no data";
     if (t) {
-      const age = (now - t) / 1000, stale = staleAfter(m.dataset.stream);
+      const age = (now - t) / 1000, stale = staleAfter(stream);
       st = age >= Math.max(S.offlineS, stale) ? "offline" : age >= stale ? "stale" : "live";
-      txt = m.dataset.stream + (st === "live" ? "" : ` ${st} ${age.toFixed(age < 10 ? 1 : 0)} s`);
+      txt = stream + (st === "live" ? "" : ` ${st} ${age.toFixed(age < 10 ? 1 : 0)} s`);
     }
     m.className = "mark " + st; m.textContent = txt;
   });
 }
 
 // ---------------------------------------------------------------- commands
+/** @param {string} cmd */
 async function command(cmd) {
   let r;
   if (["open", "close", "stop"].includes(cmd)) {
+    /** @type {{action: string, target_gap_m?: number}} */
     const body = { action: cmd };
-    const gap = $("gap").value;
+    const gap = input("gap").value;
     if (cmd === "close" && gap !== "") body.target_gap_m = Number(gap);
     r = await api("/api/clamp", { method: "POST", body });
   } else {
@@ -455,137 +380,232 @@ async function command(cmd) {
   out.className = r.ok ? "" : "bad";
   return r;
 }
-window.cormorantCommand = command;
+Object.assign(window, { cormorantCommand: command });
 
-function holdButton(b) {
-  const fill = document.createElement("span"); fill.className = "fill"; b.appendChild(fill);
-  let timer = null, t0 = 0, raf = 0;
-  const cancel = () => { clearTimeout(timer); cancelAnimationFrame(raf); timer = null; fill.style.width = "0"; };
-  const anim = () => { fill.style.width = Math.min(100, (performance.now() - t0) / 10) + "%"; raf = requestAnimationFrame(anim); };
-  b.addEventListener("pointerdown", (ev) => {
-    if (b.disabled) return;
-    ev.preventDefault(); t0 = performance.now(); anim();
-    timer = setTimeout(() => { cancel(); command(b.dataset.cmd); }, 1000);
-  });
-  ["pointerup", "pointerleave", "pointercancel"].forEach((n) => b.addEventListener(n, cancel));
-}
-
+/** @param {string} role */
 function setRole(role) {
   S.role = role;
   $("role").textContent = role;
-  const canCommand = role === "operator" && S.meta && S.meta.control;
-  document.querySelectorAll("button.hold, #takelease, #estop").forEach((b) => { b.disabled = !canCommand; });
+  const canCommand = role === "operator" && !!S.meta && S.meta.control;
+  document.querySelectorAll("button.hold, #takelease, #estop").forEach((b) => { /** @type {HTMLButtonElement} */ (b).disabled = !canCommand; });
   $("estop").title = canCommand ? "emergency stop (any operator, any time)" : "sign in as an operator to stop";
+  alarms.render();
+  if (S.replay) S.replay.showBookmarks();
 }
 
 async function login() {
-  S.token = $("token").value.trim() || S.token;
-  S.name = $("opname").value.trim() || "operator";
-  sessionStorage.setItem("cormorant.name", S.name);
-  if (!S.token) return;
-  const r = await api("/api/login", { method: "POST", body: { token: S.token } });
-  if (!r.ok) { $("cmdresult").textContent = "sign in: " + problem(r); S.token = ""; setRole("viewer"); return; }
-  sessionStorage.setItem("cormorant.token", S.token);
-  $("token").value = "";
+  auth.token = input("token").value.trim() || auth.token;
+  auth.name = input("opname").value.trim() || "operator";
+  sessionStorage.setItem("cormorant.name", auth.name);
+  if (!auth.token) return;
+  const r = await api("/api/login", { method: "POST", body: { token: auth.token } });
+  if (!r.ok) { $("cmdresult").textContent = "sign in: " + problem(r); auth.token = ""; setRole("viewer"); return; }
+  sessionStorage.setItem("cormorant.token", auth.token);
+  input("token").value = "";
   await loadMeta();
   setRole(r.data.role);
-  connect(); loadTrials(); loadChart();
+  connect(); loadTrials(); loadChart(); loadAlarms();
+  if (REPLAY_ID && !S.replay) startReplay();
 }
 
-// ---------------------------------------------------------------- trials, health, chart
+// ---------------------------------------------------------------- checklist
+async function runChecklist() {
+  const body = { planned_trials: Number(input("cktrials").value) || undefined, clamp: input("ckclamp").checked };
+  const r = await api("/api/checklist", { method: "POST", body });
+  if (!r.ok) { $("ckstate").textContent = problem(r); return; }
+  showChecklist(r.data);
+  const poll = setInterval(async () => {
+    const g = await api("/api/checklist");
+    if (!g.ok) return;
+    showChecklist(g.data);
+    if (!g.data.running) {
+      clearInterval(poll);
+      announce(g.data.ok ? "checklist passed" : "checklist failed");
+    }
+  }, 1000);
+}
+
+/** @param {ChecklistResult} c */
+function showChecklist(c) {
+  $("ckstate").textContent = c.running ? "running…" : c.ok ? "passed" : "FAILED";
+  $("ckstate").className = "small " + (c.running ? "muted" : c.ok ? "ok" : "bad");
+  $("checks").innerHTML = (c.checks || []).map((k) => {
+    const mark = k.ok === true ? "✓" : k.ok === false ? "✗" : "–";
+    const cls = k.ok === true ? "ok" : k.ok === false ? "bad" : "muted";
+    return `<li data-check="${esc(k.name)}"><span class="${cls}">${mark} ${esc(k.name)}</span> ${esc(k.detail)}</li>`;
+  }).join("");
+}
+
+// ---------------------------------------------------------------- trials, chart, alarms
 async function loadTrials() {
   const r = await api("/api/trials");
   if (!r.ok) return;
-  const tb = document.querySelector("#trials tbody");
-  tb.innerHTML = r.data.map((t) => {
-    const id = t.id || t.trial_id, tm = t.timings || {};
-    const n = (v) => (v == null ? "–" : Number(v).toFixed(1));
-    return `<tr><td>${esc(id)}</td><td>${esc(t.scenario || "")}</td><td>${esc(t.outcome || "")}</td>` +
-      `<td class="num">${n(tm.clamp_time_s)}</td><td class="num">${n(tm.release_time_s)}</td>` +
-      `<td><a href="/api/trials/${encodeURIComponent(id)}/log" download>MCAP</a></td></tr>`;
+  const tb = /** @type {HTMLElement} */ (document.querySelector("#trials tbody"));
+  tb.innerHTML = /** @type {TrialInfo[]} */ (r.data).map((t) => {
+    const id = t.id, tm = t.timings || {};
+    const num = (/** @type {unknown} */ v) => (v == null ? "–" : Number(v).toFixed(1));
+    const marks = (t.bookmarks || []).length;
+    return `<tr data-trial="${esc(id)}"><td>${esc(id)}<div class="small muted">${esc(t.scenario || "")}</div></td>` +
+      `<td>${esc(t.outcome || "")}</td><td class="num">${num(tm.clamp_time_s)}</td><td class="num">${num(tm.release_time_s)}</td>` +
+      `<td class="num">${marks || ""}${t.selftest ? (t.selftest.ok ? " ✓ checklist" : " ✗ checklist") : ""}</td>` +
+      `<td><a href="/trials/${encodeURIComponent(id)}">replay</a> · ` +
+      `<a href="/api/trials/${encodeURIComponent(id)}/log" download>MCAP</a></td></tr>`;
   }).join("");
-}
-
-// The station's processes as the supervisor says them (cormorant/{dock}/nodes): a node that died
-// and was restarted shows its new pid and one more restart; a node waiting to be restarted shows
-// "restarting".
-function showProcesses(st) {
-  const tb = document.querySelector("#processes tbody");
-  tb.innerHTML = (st.nodes || []).map((p) => {
-    const cls = ["failed", "backoff", "stopped"].includes(p.state) ? "bad" : p.restarts ? "warn" : "";
-    const state = p.state === "backoff" ? "restarting" : p.state;
-    return `<tr class="${cls}" data-node="${esc(p.name)}"><td>${esc(p.name)}</td><td>${esc(state)}</td>` +
-      `<td class="num">${p.pid ?? "–"}</td><td class="num">${p.restarts || 0}</td>` +
-      `<td>${esc(p.last_exit || "")}</td></tr>`;
-  }).join("");
-  $("procage").textContent = `supervisor pid ${st.supervisor_pid}`;
-}
-
-async function loadHealth() {
-  const r = await api("/api/health");
-  if (!r.ok) return;
-  const h = r.data, rows = [];
-  const cls = (st) => (["alive", "live"].includes(st) ? "ok" : ["unknown", "never"].includes(st) ? "" : "bad");
-  for (const [d, v] of Object.entries(h.drivers)) {
-    const why = v.token === null ? " (no liveliness token)" : "";
-    rows.push(`<tr><td>driver ${esc(d)}</td><td class="${cls(v.status)}">${v.status}${why}</td></tr>`);
-  }
-  for (const [n, v] of Object.entries(h.nodes)) rows.push(`<tr><td>node ${esc(n)}</td><td class="${v.alive ? "ok" : ""}">${v.alive ? "alive" : "absent"}</td></tr>`);
-  const rej = Object.values(h.bus.rejections).reduce((a, b) => a + b.count, 0);
-  rows.push(`<tr><td>bus</td><td>${h.bus.peers.length} peers, ${h.bus.routers.length} routers, ${rej} rejected messages</td></tr>`);
-  rows.push(`<tr><td>recorder</td><td>${h.recorder.alive ? "alive" : "absent"}, ${h.recorder.trials ?? "?"} trials</td></tr>`);
-  document.querySelector("#health tbody").innerHTML = rows.join("");
-  if (h.processes) showProcesses(h.processes);
-  showLease(h.lease);
 }
 
 async function loadChart() {
-  const prof = S.state ? S.state.profile : S.meta && S.meta.profile;
+  const prof = S.state && S.state.profile ? S.state.profile : S.meta && S.meta.profile;
   const r = await api("/api/chart" + (prof ? "?profile=" + prof : ""));
-  if (r.ok && r.data) { S.chart = normaliseChart(r.data); drawChart(S.chart); }
+  if (r.ok && r.data) {
+    diagram.setChart(r.data);
+    if (S.state) diagram.setActive(S.state.active);
+    $("next").innerHTML = diagram.nextHtml();
+  }
+}
+
+async function loadAlarms() {
+  const r = await api("/api/alarms");
+  if (r.ok) alarms.set(r.data);
+}
+
+// ---------------------------------------------------------------- replay
+/** @param {TrialMoment} m */
+function showMoment(m) {
+  if (m.state) setState({ ...m.state, profile: S.profile || undefined });
+  const tl = S.replay ? S.replay.tl : null;
+  if (tl) { // the last transition taken before the playhead
+    const last = tl.events.filter((e) => e.kind === "transition" && e.t <= m.t && e.source && e.target).pop();
+    diagram.setActive(diagram.active, last ? { source: last.source || "", target: last.target || "", event: last.name } : null);
+    $("lasttr").textContent = last ? `last transition: ${last.source} → ${last.target} on ${last.name}` : "";
+  }
+  S.gear = m.gear || null;
+  S.marker = m.marker || null;
+  if (m.clamp) showClamp(m.clamp);
+  if (m.tactile) showTactile(m.tactile);
+  if (m.marker) $("fitness").textContent = m.marker.fitness.toFixed(3) + (m.marker.detected ? " recognised" : "");
+  if (m.envelope) showEnvelope(m.envelope);
+  if (m.image) {
+    const im = new Image(), info = m.image;
+    im.onload = () => { S.img = im; S.imgInfo = info; camera(); };
+    im.src = "data:image/jpeg;base64," + m.image.jpeg_b64;
+  } else {
+    S.img = null; camera();
+  }
+  // events up to the playhead, the newest one marked
+  const items = [...document.querySelectorAll("#events li")];
+  let marked = false;
+  for (const li of items) {
+    const e = /** @type {HTMLElement} */ (li);
+    const t = Number(e.dataset.t);
+    e.classList.toggle("future", t > m.t);
+    const now = !marked && t <= m.t;
+    e.classList.toggle("now", now);
+    if (now) marked = true;
+  }
+}
+
+async function startReplay() {
+  const id = decodeURIComponent(REPLAY_ID || "");
+  document.body.classList.add("replay");
+  $("mode").hidden = false;
+  $("replaybar").hidden = false;
+  document.title = `Replay ${id} — Cormorant dashboard`;
+  alarms.baseTitle = document.title;
+  const rp = new Replay(id, {
+    onTimeline: (tl) => {
+      if (tl.profile) applyProfile(tl.profile);
+      traces.setRecorded(tl.traces);
+      $("events").innerHTML = "";
+      S.events = 0;
+      tl.events.forEach((e) => addEvent(e));
+      loadChart();
+    },
+    onSeek: (t) => { traces.playhead = t; traces.redraw(); },
+    onMoment: showMoment,
+    canEdit: () => S.role === "operator",
+  });
+  S.replay = rp;
+  if (!(await rp.load())) return;
+  // the replay's 3D view is this viewer's own (its session's scene)
+  showScene(`/viser-replay/${encodeURIComponent(rp.session)}/`);
 }
 
 // ---------------------------------------------------------------- start
 async function loadMeta() {
-  const m = await api("/api/meta");  // 401 until signed in when viewing needs a token
+  const m = await api("/api/meta"); // 401 until signed in when viewing needs a token
   if (m.ok) {
     S.meta = m.data;
     $("dock").textContent = m.data.dock;
     applyProfile(m.data.profile);
   } else if (!S.meta) {
-    S.meta = { stale_s: 2, offline_s: 5, control: false };
+    S.meta = /** @type {Meta} */ (/** @type {unknown} */ ({ stale_s: 2, offline_s: 5, control: false, stale_after_s: {} }));
   }
-  S.staleS = S.meta.stale_s; S.offlineS = S.meta.offline_s;
+  const meta = /** @type {Meta} */ (S.meta);
+  S.staleS = meta.stale_s; S.offlineS = meta.offline_s;
+}
+
+/** @param {string} src */
+function showScene(src) {
+  const w = $("scenewrap"), b = button("showscene");
+  b.dataset.src = src;
+  if (w.firstChild) w.innerHTML = `<iframe src="${src}" title="3D scene"></iframe>`;
+}
+
+function themeButton() {
+  const b = button("theme");
+  const show = () => { b.textContent = document.documentElement.dataset.theme === "light" ? "dark theme" : "light theme"; };
+  show();
+  b.addEventListener("click", () => {
+    const t = document.documentElement.dataset.theme === "light" ? "dark" : "light";
+    document.documentElement.dataset.theme = t;
+    localStorage.setItem("cormorant.theme", t);
+    show();
+    traces.restyle();
+  });
 }
 
 async function main() {
   await loadMeta();
-  $("opname").value = S.name;
-  document.querySelectorAll("button.hold").forEach(holdButton);
-  $("estop").addEventListener("click", () => command("estop"));
-  $("login").addEventListener("click", login);
-  $("token").addEventListener("keydown", (e) => { if (e.key === "Enter") login(); });
-  $("refresh").addEventListener("click", loadTrials);
-  $("takelease").addEventListener("click", async () => {
+  input("opname").value = auth.name;
+  themeButton();
+  document.querySelectorAll("button.hold[data-cmd]").forEach((b) => {
+    const btn = /** @type {HTMLButtonElement} */ (b);
+    holdButton(btn, () => command(btn.dataset.cmd || ""));
+  });
+  holdButton(button("ckrun"), runChecklist);
+  button("estop").addEventListener("click", () => command("estop"));
+  button("login").addEventListener("click", login);
+  input("token").addEventListener("keydown", (e) => { if (e.key === "Enter") login(); });
+  button("refresh").addEventListener("click", loadTrials);
+  button("takelease").addEventListener("click", async () => {
     const r = await api("/api/lease", { method: "POST", body: { force: false } });
     $("cmdresult").textContent = r.ok ? "lease taken" : "lease: " + problem(r);
   });
-  $("showscene").addEventListener("click", () => {
-    const w = $("scenewrap");
-    if (w.firstChild) { w.innerHTML = ""; $("showscene").textContent = "show"; return; }
-    w.innerHTML = '<iframe src="/viser/" title="3D scene"></iframe>'; $("showscene").textContent = "hide";
+  const win = /** @type {HTMLSelectElement} */ ($("window"));
+  win.addEventListener("change", () => { traces.windowS = Number(win.value); traces.redraw(); });
+  const pause = button("pause");
+  traces.onPause = (p) => { pause.textContent = p ? "resume" : "pause"; pause.setAttribute("aria-pressed", String(p)); };
+  pause.addEventListener("click", () => { if (traces.paused) traces.unzoom(); else traces.setPaused(true); });
+  button("showscene").addEventListener("click", () => {
+    const w = $("scenewrap"), b = button("showscene");
+    if (w.firstChild) { w.innerHTML = ""; b.textContent = "show"; b.setAttribute("aria-expanded", "false"); return; }
+    w.innerHTML = `<iframe src="${b.dataset.src || "/viser/"}" title="3D scene"></iframe>`;
+    b.textContent = "hide"; b.setAttribute("aria-expanded", "true");
   });
+  new ResizeObserver(() => diagram.draw()).observe($("p-chart"));
   setRole("viewer");
-  if (S.token) {
+  if (auth.token) {
     const r = await api("/api/whoami");
     if (r.ok) setRole(r.data.role);
   }
   connect();
-  loadTrials(); loadHealth(); loadChart();
+  loadTrials(); loadHealth(); loadChart(); loadAlarms();
+  if (REPLAY_ID) await startReplay();
   setInterval(loadHealth, 2000);
   setInterval(loadTrials, 10000);
   setInterval(marks, 500);
-  S.ready = true;  // handlers attached (a test driving the page waits for this)
-  setInterval(() => { drawPressure(); drawFitness(); drawCamera(); }, 100);
+  setInterval(showTimers, 200);
+  setInterval(() => { if (!REPLAY_ID) { traces.redraw(); camera(); } }, 100);
+  S.ready = true;
 }
 main();

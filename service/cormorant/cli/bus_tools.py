@@ -127,8 +127,16 @@ def register(app: typer.Typer) -> None:
     def config_cmd(
         markdown: bool = typer.Option(False, "--markdown", help="the reference as Markdown"),
         bus_doc: bool = typer.Option(False, "--bus-doc", help="the generated part of docs/bus.md"),
+        web_types: bool = typer.Option(
+            False, "--web-types", help="the page's typedefs (web/types.gen.js)"
+        ),
     ) -> None:
         """Print the effective configuration (secrets redacted) or its reference."""
+        if web_types:
+            from cormorant.dashboard.web_types import web_types_js
+
+            typer.echo(web_types_js(), nl=False)
+            return
         if bus_doc:
             from cormorant.msgs.schema import bus_markdown
 
