@@ -65,6 +65,8 @@ Object.assign(window, { cormorant: S });
 const diagram = new Diagram(svg("chart"));
 const traces = new Traces($("plots"));
 const alarms = new AlarmView(() => S.role === "operator");
+// the views and the freshness deadlines, for the console and the tests
+Object.assign(window, { cormorantView: { alarms, traces, diagram }, staleAfter });
 
 // ---------------------------------------------------------------- live stream
 function connect() {

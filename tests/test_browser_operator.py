@@ -1,0 +1,259 @@
+"""The operator page's second round in headless Chromium, through a real uvicorn server: alarms,
+the keyboard, the aria-live region, replay on a timeline and the layout from phone to wall.
+
+The door runs against bus peers written here (:class:`EstopService`: the browser tests'
+statechart stand-in, which also walks into ``emergency`` on an e-stop), so each check is about
+the page. Screenshots go to ``docs/img/`` (the operator's guide shows them).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+from cormorant.bus.codec import decode, encode
+from cormorant.bus.session import Bus
+from cormorant.clock import WallClock
+from cormorant.config import DashboardConfig, RecordConfig, Settings
+from cormorant.dashboard import DashboardNode
+from cormorant.msgs.types import CommandReply, Event, OperatorCommand
+from cormorant.record.index import TrialIndex
+
+from tests.conftest import (
+    TRIAL_SPAN_S,
+    connect_config,
+    free_port,
+    listen_config,
+    trial_leaf_at,
+    write_trial,
+)
+from tests.test_browser import OP, FakeService, open_page, sign_in
+from tests.test_browser_cdp import Browser, needs_chromium
+
+pytestmark = [pytest.mark.browser, needs_chromium]
+DOCS_IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
+#: the page is wider than the viewport by this much or less: no sideways scrolling
+OVERFLOW = "document.documentElement.scrollWidth - document.documentElement.clientWidth"
+T0 = 1000.0  # the recorded trial's first log time, seconds
+#: every text the aria-live region took, in order (window.said)
+SAID_LOG = """
+(() => { if (window.said) return true; window.said = [];
+  const el = document.getElementById('announce');
+  new MutationObserver(() => { if (el.textContent) window.said.push(el.textContent); })
+    .observe(el, {childList: true, characterData: true, subtree: true});
+  return true; })()
+"""
+
+
+def said(b: Browser, text: str, timeout: float = 10.0) -> bool:
+    """The aria-live region said something with ``text`` in it."""
+    return bool(b.wait_for(f"window.said.some((s) => s.includes({text!r}))", timeout))
+
+
+class EstopService(FakeService):
+    """:class:`FakeService`, and an e-stop takes the chart to ``emergency`` with its event."""
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        cmd = decode(payload, OperatorCommand)
+        if cmd.command != "estop":
+            super()._on_query(query)
+            return
+        self.commands.append(cmd.command)
+        src = self.leaf[-1]
+        self.leaf = ["station", "emergency"]
+        rep = CommandReply(
+            stamp=time.time(), accepted=True, reason="operator e-stop", state="emergency"
+        )
+        query.reply(query.key_expr, encode(rep))
+        ev = Event(
+            stamp=time.time(),
+            kind="emergency",
+            name="op_estop",
+            source=src,
+            target="emergency",
+            reason=f"e-stop by {cmd.operator}",
+        )
+        self.bus.publish("event", ev)
+        self.bus.publish("state", self._state())
+
+
+@pytest.fixture
+def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, EstopService, list[Event]]]:
+    """The door with open viewing, a recorded trial ``t-1`` in its folder, and the events the
+    bus carried."""
+    trials = tmp_path / "trials"
+    trials.mkdir()
+    write_trial(trials / "t-1.mcap", dock="test", t0=T0, trial_id="t-1")
+    index = TrialIndex(trials / "index.sqlite")
+    index.begin("t-1", T0, "t-1.mcap", profile="uaav", scenario="test-replay")
+    size = (trials / "t-1.mcap").stat().st_size
+    index.finish("t-1", T0 + TRIAL_SPAN_S, "released", {}, size, {})
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_enabled=False),
+        record=RecordConfig(directory=trials),
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    peer = Bus(connect_config(zport), dock="test")
+    events: list[Event] = []
+    lock = threading.Lock()
+
+    def keep(e: Event) -> None:
+        with lock:
+            events.append(e)
+
+    peer.subscribe("event", Event, keep)
+    node = DashboardNode(bus, settings, WallClock())
+    node.start()
+    svc = EstopService(peer)
+    yield node, svc, events
+    svc.close()
+    node.close()
+    peer.close()
+    bus.close()
+
+
+def test_an_estop_raises_the_alarm_banner_and_an_operator_acknowledges_it(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    node, svc, events = door
+    b = Browser()
+    try:
+        open_page(b, node.url + "/")
+        sign_in(b, OP, "ana")
+        b.eval(SAID_LOG)
+        assert b.eval("document.getElementById('alarmbar').hidden") is True
+        b.click("#estop")
+        assert b.wait_for("!document.getElementById('alarmbar').hidden", 20), b.console
+        bar = "document.getElementById('alarmbar')"
+        assert b.eval(f"{bar}.getAttribute('role')") == "alert"
+        assert "Emergency" in b.eval(f"{bar}.textContent")
+        assert "e-stop by ana" in b.eval(f"{bar}.textContent")
+        assert b.eval("document.title").startswith("⚠ 1 alarm")
+        assert said(b, "Alarm: Emergency"), b.eval("window.said")
+        # the tone is due every few seconds while unacknowledged, and muting stops it
+        assert b.wait_for("window.cormorantView.alarms.beeps > 0", 10), b.console
+        b.click("#mute")
+        assert b.eval("document.getElementById('mute').getAttribute('aria-pressed')") == "true"
+        beeps = b.eval("window.cormorantView.alarms.beeps")
+        time.sleep(5.0)
+        assert b.eval("window.cormorantView.alarms.beeps") == beeps
+        b.click("#mute")  # the next operator hears it again
+        shot = b.screenshot(DOCS_IMG / "operator-alarm.png", full=False)
+        assert shot.stat().st_size > 10_000
+        # acknowledged: the banner goes while the emergency lasts; who and when is on the bus
+        b.click("#alarmbar [data-ack=emergency]")
+        assert b.wait_for(f"{bar}.hidden", 10), b.eval(f"{bar}.textContent")
+        assert not b.eval("document.title").startswith("⚠")
+        assert b.wait_for(
+            "document.querySelector('#alarms li[data-alarm=emergency]')"
+            ".textContent.includes('acknowledged by ana')",
+            10,
+        )
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not [
+            e for e in list(events) if e.name == "alarm_acknowledged"
+        ]:
+            time.sleep(0.1)
+        ack = next(e for e in list(events) if e.name == "alarm_acknowledged")
+        assert ack.kind == "alarm" and "ana" in str(ack.values), ack
+        assert svc.commands.count("estop") == 1
+    finally:
+        b.close()
+
+
+def test_hold_to_confirm_from_the_keyboard_and_state_changes_announced(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    node, svc, _events = door
+    b = Browser()
+    try:
+        open_page(b, node.url + "/")
+        sign_in(b, OP, "kim")
+        b.eval(SAID_LOG)
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        b.eval("document.body.focus()")
+        presses = b.tab_to("[data-testid=release]")
+        assert presses > 0
+        # a short press of Enter sends nothing and says so; held past the hold it sends
+        b.press("Enter", 0.3)
+        time.sleep(0.5)
+        assert "release" not in svc.commands
+        assert said(b, "let go early, nothing sent"), b.eval("window.said")
+        b.press(" ", 1.4)
+        assert b.wait_for("window.leafLog.includes('approach')", 20), b.eval("window.leafLog")
+        assert svc.commands.count("release") == 1
+        # the aria-live region said the confirmation and each state change as it came
+        assert b.eval("document.getElementById('announce').getAttribute('aria-live')") == "polite"
+        assert said(b, "confirmed"), b.eval("window.said")
+        assert said(b, "State opening"), b.eval("window.said")
+        assert said(b, "State approach"), b.eval("window.said")
+    finally:
+        b.close()
+
+
+@pytest.mark.parametrize(("width", "height"), [(390, 844), (1600, 1000)])
+def test_no_sideways_scrolling_and_the_estop_in_reach(
+    door: tuple[DashboardNode, EstopService, list[Event]], width: int, height: int
+) -> None:
+    node, _svc, _events = door
+    b = Browser()
+    try:
+        b.viewport(width, height, 2.0 if width < 600 else 1.0)
+        open_page(b, node.url + "/")
+        sign_in(b, OP)
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        time.sleep(1.0)  # the plots and the camera have drawn
+        assert b.eval(OVERFLOW) <= 0, b.eval(OVERFLOW)
+        for y in (0, 2000, 10_000):  # the e-stop is on screen wherever the page is scrolled
+            b.eval(f"window.scrollTo(0, {y})")
+            time.sleep(0.2)
+            box = b.eval(
+                "(() => { const r = document.getElementById('estop').getBoundingClientRect();"
+                " return [r.left, r.top, r.right, r.bottom]; })()"
+            )
+            assert box[0] >= 0 and box[1] >= 0 and box[2] <= width and box[3] <= height, box
+        b.screenshot(DOCS_IMG / f"operator-live-{width}.png")
+        open_page(b, node.url + "/trials/t-1")
+        assert b.wait_for("!!window.cormorant.replay && window.cormorant.replay.moments > 0", 30)
+        assert b.eval(OVERFLOW) <= 0, b.eval(OVERFLOW)
+    finally:
+        b.close()
+
+
+def test_a_replay_scrubbed_shows_the_state_recorded_then(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    node, _svc, _events = door
+    b = Browser()
+    try:
+        open_page(b, node.url + "/trials/t-1")
+        rp = "window.cormorant.replay"
+        assert b.wait_for(f"!!{rp} && !!{rp}.tl && {rp}.moments > 0", 30), b.console
+        scrub = "document.getElementById('scrub')"
+        assert b.eval(f"{scrub}.type") == "range"
+        assert float(b.eval(f"{scrub}.min")) == pytest.approx(T0, abs=0.1)
+        assert float(b.eval(f"{scrub}.max")) == pytest.approx(T0 + TRIAL_SPAN_S, abs=0.1)
+        for dt in (4.0, 20.0, 32.0):  # approach, locked, opening
+            before = b.eval(f"{rp}.moments")
+            b.eval(
+                f"(() => {{ const s = {scrub}; s.value = '{T0 + dt}';"
+                " s.dispatchEvent(new Event('input', {bubbles: true})); })()"
+            )
+            want = trial_leaf_at(dt)
+            assert b.wait_for(
+                f"{rp}.moments > {before} && !{rp}.inflight && {rp}.pending === null"
+                f" && document.getElementById('leaf').textContent === '{want}'",
+                20,
+            ), (dt, want, b.eval("document.getElementById('leaf').textContent"))
+            # the recorded camera frame of that moment is the one shown
+            assert b.eval(f"Math.abs({rp}.moment.image.t - {T0 + dt}) <= 0.5")
+            assert b.eval(f"{scrub}.getAttribute('aria-valuetext')").startswith(f"t+{dt:.1f} s")
+        b.screenshot(DOCS_IMG / "operator-replay.png")
+    finally:
+        b.close()
