@@ -42,6 +42,7 @@ _COMMAND_MODULES = [
     "cormorant.cli.dashboard",  # dashboard
     "cormorant.cli.router",  # router
     "cormorant.cli.bench",  # bench
+    "cormorant.cli.operator",  # status, cmd, selftest (through a dashboard)
 ]
 
 
