@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint format bench install system-deps clean
+.PHONY: demo test test-slow lint format bench install system-deps clean web-check
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +25,12 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check service tests bench
 	$(BIN)/ruff format --check service tests bench
+
+## The page's scripts checked by TypeScript (no build step, nothing emitted); its typedefs fresh.
+web-check: $(STAMP)
+	test -x $(VENV)/npm/node_modules/.bin/tsc || npm install --prefix $(VENV)/npm --no-save --silent typescript@5
+	$(BIN)/cormorant config --web-types | diff -q - web/types.gen.js
+	cd web && ../$(VENV)/npm/node_modules/.bin/tsc -p tsconfig.json
 
 format: $(STAMP)
 	$(BIN)/ruff format service tests bench

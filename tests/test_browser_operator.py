@@ -49,6 +49,41 @@ SAID_LOG = """
 """
 
 
+#: every visible text on the page below WCAG 2.2 AA contrast against what is behind it: 4.5:1,
+#: 3:1 for large text (24 px, or 18.66 px bold); disabled controls are exempt (WCAG 1.4.3)
+LOW_CONTRAST = """
+(() => {
+  const rgb = (c) => { const m = c.match(/[\\d.]+/g) || []; return m.map(Number); };
+  const lum = ([r, g, b]) => { const f = (v) => { v /= 255;
+    return v <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4; };
+    return 0.2126 * f(r) + 0.7152 * f(g) + 0.0722 * f(b); };
+  const bgOf = (el) => { for (let e = el; e; e = e.parentElement) {
+      const c = rgb(getComputedStyle(e).backgroundColor);
+      if (c.length === 3 || (c.length === 4 && c[3] > 0.5)) return c.slice(0, 3); }
+    return [255, 255, 255]; };
+  const bad = [];
+  const walk = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+  for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+    const el = n.parentElement;
+    if (!el || !n.textContent.trim()) continue;
+    if (el.closest('[hidden], .sr-only, svg, .skip, iframe')) continue;
+    if (el.closest('button:disabled, input:disabled, select:disabled')) continue;
+    const r = el.getBoundingClientRect();
+    if (!r.width || !r.height) continue;
+    const st = getComputedStyle(el);
+    if (st.visibility === 'hidden' || Number(st.opacity) === 0) continue;
+    const a = lum(rgb(st.color)), b = lum(bgOf(el));
+    const ratio = (Math.max(a, b) + 0.05) / (Math.min(a, b) + 0.05);
+    const px = parseFloat(st.fontSize), bold = Number(st.fontWeight) >= 700;
+    const need = px >= 24 || (bold && px >= 18.66) ? 3 : 4.5;
+    if (ratio < need) bad.push(`${el.tagName}#${el.id}.${el.className}: `
+      + `${n.textContent.trim().slice(0, 30)} ${ratio.toFixed(2)} < ${need}`);
+  }
+  return bad;
+})()
+"""
+
+
 def said(b: Browser, text: str, timeout: float = 10.0) -> bool:
     """The aria-live region said something with ``text`` in it."""
     return bool(b.wait_for(f"window.said.some((s) => s.includes({text!r}))", timeout))
@@ -206,6 +241,14 @@ def test_no_sideways_scrolling_and_the_estop_in_reach(
     try:
         b.viewport(width, height, 2.0 if width < 600 else 1.0)
         open_page(b, node.url + "/")
+        for control in ("token", "login", "estop"):  # nothing covers them
+            hit = b.eval(
+                f"(() => {{ const e = document.getElementById('{control}');"
+                " e.scrollIntoView({block: 'center'}); const r = e.getBoundingClientRect();"
+                " const h = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);"
+                " return h && (h.id || h.tagName); })()"
+            )
+            assert hit == control, (control, hit)
         sign_in(b, OP)
         assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
         time.sleep(1.0)  # the plots and the camera have drawn
@@ -222,6 +265,38 @@ def test_no_sideways_scrolling_and_the_estop_in_reach(
         open_page(b, node.url + "/trials/t-1")
         assert b.wait_for("!!window.cormorant.replay && window.cormorant.replay.moments > 0", 30)
         assert b.eval(OVERFLOW) <= 0, b.eval(OVERFLOW)
+    finally:
+        b.close()
+
+
+def test_text_contrast_meets_wcag_aa_in_both_themes(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    """Every visible text against its background, in the dark and the light theme, with an
+    alarm on the banner and an operator signed in (so the controls are enabled)."""
+    node, _svc, _events = door
+    b = Browser()
+    try:
+        open_page(b, node.url + "/")
+        sign_in(b, OP)
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        b.click("#estop")
+        assert b.wait_for("!document.getElementById('alarmbar').hidden", 20)
+        time.sleep(1.0)
+        # the check itself sees a grey text on grey (2.9:1)
+        b.eval(
+            "(() => { const p = document.createElement('p'); p.id = 'planted';"
+            " p.textContent = 'grey on grey'; p.style.cssText = 'color:#666;background:#bbb';"
+            " document.getElementById('main').prepend(p); })()"
+        )
+        assert [x for x in b.eval(LOW_CONTRAST) if x.startswith("P#planted")]
+        b.eval("document.getElementById('planted').remove()")
+        for theme in ("dark", "light"):
+            if b.eval("document.documentElement.dataset.theme") != theme:
+                b.click("#theme")
+            assert b.wait_for(f"document.documentElement.dataset.theme === '{theme}'", 5)
+            time.sleep(0.5)
+            assert b.eval(LOW_CONTRAST) == [], theme
     finally:
         b.close()
 

@@ -228,3 +228,11 @@ def test_threads_publish_concurrently(bus_pair: tuple[Bus, Bus]) -> None:
     for t in ts:
         t.join()
     assert wait_for(lambda: len(got) == 200)
+
+
+def test_the_pages_typedefs_are_those_of_the_messages() -> None:
+    """web/types.gen.js is what ``cormorant config --web-types`` makes of the messages now."""
+    from cormorant.dashboard.web_types import web_types_js
+
+    on_disk = (Path(__file__).resolve().parents[1] / "web" / "types.gen.js").read_text()
+    assert on_disk == web_types_js(), "web/types.gen.js is stale: cormorant config --web-types"
