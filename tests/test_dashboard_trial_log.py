@@ -1,4 +1,5 @@
-"""Downloading a trial while it is recorded: a complete MCAP of everything recorded so far."""
+"""Downloading a trial while it is recorded: a complete MCAP of everything recorded so far; a
+finished trial with operators' bookmarks: a copy with them written in."""
 
 from __future__ import annotations
 
@@ -95,3 +96,70 @@ def test_log_of_a_trial_being_recorded_is_a_complete_mcap_so_far(
         client.close()
         door.close()
         rec.close()
+
+
+def test_bookmarks_live_in_the_index_and_in_the_downloaded_copy(tmp_path: Path, zport: int) -> None:
+    """An operator's bookmarks through the REST API of a real dashboard: kept in the trial
+    index, listed with the trial, never written into the finished file, and present (metadata
+    ``cormorant.bookmarks``) in the copy a download serves; the copy reads back whole."""
+    import hashlib
+
+    from .conftest import TRIAL_SPAN_S, listen_config, write_trial
+    from .test_browser import OP
+
+    trials = tmp_path / "trials"
+    trials.mkdir()
+    src = write_trial(trials / "t-1.mcap", t0=1000.0, trial_id="t-1")
+    index = TrialIndex(trials / "index.sqlite")
+    index.begin("t-1", 1000.0, "t-1.mcap", profile="uaav")
+    index.finish("t-1", 1000.0 + TRIAL_SPAN_S, "released", {}, src.stat().st_size, {})
+    original = hashlib.sha256(src.read_bytes()).hexdigest()
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_enabled=False),
+        record=RecordConfig(directory=trials),
+    )
+    bus = Bus(listen_config(zport), dock="test")
+    node = DashboardNode(bus, settings, WallClock())
+    node.start()
+    op = {"Authorization": f"Bearer {OP}", "X-Operator": "ana"}
+    try:
+        with httpx.Client(base_url=node.url, timeout=30.0) as c:
+            assert c.post("/api/trials/t-1/bookmarks", json={"t": 1016.5}).status_code == 401
+            bad = c.post("/api/trials/t-1/bookmarks", json={"t": -1}, headers=op)
+            assert bad.status_code == 422
+            for t, note in ((1016.5, "locked, jaws at 130 mm"), (1008.0, "touchdown")):
+                r = c.post("/api/trials/t-1/bookmarks", json={"t": t, "note": note}, headers=op)
+                assert r.status_code == 201, r.text
+            marks = c.get("/api/trials/t-1/bookmarks").json()
+            assert [(m["t"], m["note"], m["author"]) for m in marks] == [
+                (1008.0, "touchdown", "ana"),
+                (1016.5, "locked, jaws at 130 mm", "ana"),
+            ]
+            listed = next(t for t in c.get("/api/trials").json() if t["id"] == "t-1")
+            assert [m["note"] for m in listed["bookmarks"]] == [
+                "touchdown",
+                "locked, jaws at 130 mm",
+            ]
+            r = c.get("/api/trials/t-1/log")
+            assert r.status_code == 200 and r.headers["x-cormorant-bookmarks"] == "2"
+            again = c.get("/api/trials/t-1/log", headers={"Range": "bytes=100-199"})
+            assert again.status_code == 206 and again.content == r.content[100:200]
+        copy = tmp_path / "copy.mcap"
+        copy.write_bytes(r.content)
+        assert hashlib.sha256(src.read_bytes()).hexdigest() == original  # never rewritten
+        with open(copy, "rb") as f:
+            reader = make_reader(f)
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+            n_copy = sum(1 for _ in reader.iter_messages())
+        with open(src, "rb") as f:
+            n_src = sum(1 for _ in make_reader(f).iter_messages())
+        assert n_copy == n_src
+        kept = json.loads(meta["cormorant.bookmarks"]["json"])
+        assert [(b["t"], b["note"]) for b in kept] == [
+            (1008.0, "touchdown"),
+            (1016.5, "locked, jaws at 130 mm"),
+        ]
+    finally:
+        node.close()
+        bus.close()
