@@ -289,3 +289,46 @@ def test_a_stream_that_stops_is_reported_stale_then_fresh_on_the_event_key(
         pressure.close()
         node.close()
         sub.undeclare()
+
+
+def test_the_dashboard_shows_bus_round_trip_and_decision_latency(peers: tuple[Bus, Bus]) -> None:
+    """The dashboard (a real server, on its own bus session) asks the service for its status
+    each ``latency_probe_s``: the round trip and the service's decision latency over the gear
+    results that sent the chart an event reach ``/api/health``."""
+    import httpx
+    from cormorant.config import DashboardConfig
+    from cormorant.dashboard import DashboardNode
+    from cormorant.msgs.types import GearResult
+
+    svc_bus, dev = peers
+    node = ServiceNode(svc_bus, Settings(dock="test"), WallClock(), profile="uaav").start()
+    settings = Settings(
+        dock="test",
+        dashboard=DashboardConfig(port=free_port(), viser_enabled=False, latency_probe_s=0.2),
+    )
+    door = DashboardNode(dev, settings, WallClock())
+    door.start()
+    try:
+        for _ in range(20):  # far from the touchdown zone: the chart hears "gear" and stays
+            g = GearResult(stamp=time.time(), detected=True, center_m=(0.3, 0.0, 1.5), points=50)
+            dev.publish("perception/gear", g)
+            time.sleep(0.05)
+        with httpx.Client(base_url=door.url, timeout=10.0) as c:
+
+            def latency() -> dict[str, Any]:
+                return c.get("/api/health").json()["latency"]
+
+            def measured() -> bool:
+                lat = latency()
+                svc = lat.get("service") or {}
+                return lat["probes"] >= 3 and (svc.get("decisions") or {}).get("count", 0) > 0
+
+            assert wait_for(measured, timeout=20.0), latency()
+            lat = latency()
+        assert lat["bus_rtt_ms"] > 0 and lat["bus_rtt_p50_ms"] <= lat["bus_rtt_p99_ms"]
+        d = lat["service"]["decisions"]
+        assert 0 < d["p50_ms"] <= d["p99_ms"] <= d["max_ms"]
+        assert lat["service"]["leaf"] == node.service.leaf and lat["service"]["profile"] == "uaav"
+    finally:
+        door.close()
+        node.close()
