@@ -228,6 +228,16 @@ def test_hold_to_confirm_from_the_keyboard_and_state_changes_announced(
         assert said(b, "confirmed"), b.eval("window.said")
         assert said(b, "State opening"), b.eval("window.said")
         assert said(b, "State approach"), b.eval("window.said")
+        # the diagram: the chart's transitions drawn, the state lit, the last transition marked
+        assert b.eval("document.querySelectorAll('#chart path.tr').length") >= 20
+        assert b.wait_for(
+            "document.querySelector('#chart rect[data-state=approach]')"
+            ".classList.contains('leafon')",
+            5,
+        )
+        assert b.eval("!!document.querySelector('#chart [data-testid=last-transition]')")
+        last = b.eval("document.getElementById('lasttr').textContent")
+        assert last.startswith("last transition: detaching → approach on detached"), last
     finally:
         b.close()
 
