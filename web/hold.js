@@ -1,6 +1,7 @@
 // @ts-check
 // Hold-to-confirm: a command button acts only after it is held for HOLD_MS, with the pointer or
-// with Enter or Space held while it has the focus; letting go early sends nothing. The bar
+// with Enter or Space held while it has the focus; letting go early, or sliding the pointer off
+// the button, sends nothing. The bar
 // inside the button fills while it is held.
 import { announce } from "./util.js";
 
@@ -44,8 +45,20 @@ export function holdButton(b, confirm) {
       confirm();
     }, HOLD_MS);
   };
-  b.addEventListener("pointerdown", (ev) => { ev.preventDefault(); begin(); });
-  for (const name of ["pointerup", "pointerleave", "pointercancel"]) {
+  // The pointer is captured while held, so the page moving under a still pointer (a list
+  // growing above the button) does not count as leaving it; sliding off the button does.
+  b.addEventListener("pointerdown", (ev) => {
+    ev.preventDefault();
+    try { b.setPointerCapture(ev.pointerId); } catch (e) { /* a pointer already gone */ }
+    begin();
+  });
+  b.addEventListener("pointermove", (ev) => {
+    if (timer === null) return;
+    const r = b.getBoundingClientRect();
+    const off = ev.clientX < r.left || ev.clientX > r.right || ev.clientY < r.top || ev.clientY > r.bottom;
+    if (off) cancel(true);
+  });
+  for (const name of ["pointerup", "pointercancel", "lostpointercapture"]) {
     b.addEventListener(name, () => cancel(true));
   }
   b.addEventListener("keydown", (ev) => {
