@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint format bench install system-deps clean
+.PHONY: demo test test-slow lint format bench install system-deps clean web-check
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -26,6 +26,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check service tests bench
 	$(BIN)/ruff format --check service tests bench
 	$(BIN)/mypy  # the packages and strictness of [tool.mypy] in pyproject.toml
+
+## The page's scripts checked by TypeScript (no build step, nothing emitted); its typedefs fresh.
+web-check: $(STAMP)
+	test -x $(VENV)/npm/node_modules/.bin/tsc || npm install --prefix $(VENV)/npm --no-save --silent typescript@5
+	$(BIN)/cormorant config --web-types | diff -q - service/cormorant/data/web/types.gen.js
+	$(VENV)/npm/node_modules/.bin/tsc -p service/cormorant/data/web/tsconfig.json
 
 format: $(STAMP)
 	$(BIN)/ruff format service tests bench
