@@ -17,6 +17,7 @@ import pytest
 from cormorant.bus.codec import CodecError, decode, encode
 from cormorant.bus.keys import Keys, dock_of
 from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.report import BusReporter, BusReports
 from cormorant.bus.session import Bus
 from cormorant.config import settings_markdown
 from cormorant.msgs.schema import BEGIN, END, bus_markdown, json_schema
@@ -120,6 +121,24 @@ def test_stereo_garbage_rejected(payload: bytes) -> None:
         pass
 
 
+def test_non_finite_numbers_and_deep_nesting_are_rejected() -> None:
+    """A NaN force would poison every window of the tactile detector it entered."""
+    for bad in (
+        b'{"stamp": NaN, "forces_n": [1, 2, 3, 4]}',
+        b'{"stamp": 1.0, "forces_n": [Infinity, 2, 3, 4]}',
+        b'{"stamp": 1e999, "forces_n": [1, 2, 3, 4]}',
+        b"[" * 100_000,
+    ):
+        with pytest.raises(CodecError):
+            decode(bad, PressureSample)
+    head = json.dumps(
+        {"stamp": 0.0, "width": 0, "height": 0, "encoding": "bgr8", "left_len": 0, "right_len": 0}
+    ).encode()
+    empty = b"CST1" + len(head).to_bytes(4, "little") + head  # a pair of no pixels
+    with pytest.raises(StereoDecodeError, match="size"):
+        decode_stereo(empty)
+
+
 def test_truncated_stereo_rejected() -> None:
     img = np.zeros((4, 4, 3), np.uint8)
     good = encode_stereo(StereoPair(0.0, img, img))
@@ -140,6 +159,36 @@ def test_pub_sub_and_rejections(bus_pair: tuple[Bus, Bus]) -> None:
     assert [m.stamp for m in got] == [1.0, 2.0]
     snap = b.rejections.snapshot()["cormorant/test/sensor/pressure"]
     assert snap["count"] == 2 and "JSON" in str(snap["last_reason"])
+
+
+def test_each_process_reports_its_rejections_and_the_reader_sums_them(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    """A process's counts reach another process as its bus report, never by reaching in; a
+    restarted process (another pid) counts from zero, and what it counted before is kept."""
+    a, b = bus_pair
+    b.subscribe("sensor/pressure", PressureSample, lambda m: None)
+    reporter = BusReporter(b, "tactile", period_s=0.3, min_gap_s=0.05).start()
+    reports = BusReports(a)
+    try:
+        time.sleep(0.3)
+        for _ in range(3):
+            a.publish_bytes("sensor/pressure", b"\x00garbage")
+        a.publish_bytes("sensor/pressure", b"x" * (b.cfg.max_message_bytes + 1))
+        key = "cormorant/test/sensor/pressure"
+        assert wait_for(lambda: reports.by_key().get(key, {}).get("count") == 4)
+        row = reports.by_key()[key]
+        assert row["nodes"] == {"tactile": 4} and "max_message_bytes" in row["last_reason"]
+        assert key in reports.subscriptions()["tactile"]
+        # the same node again in another process: its counts of before are kept
+        again = reporter.report().model_copy(update={"pid": 1, "rejections": {}})
+        a.publish("bus/report", again)
+        later = again.model_copy(update={"pid": 2})
+        a.publish("bus/report", later)
+        assert wait_for(lambda: reports.by_key().get(key, {}).get("count") == 4)
+    finally:
+        reporter.close()
+        reports.close()
 
 
 def test_subscriber_exception_does_not_stop_delivery(bus_pair: tuple[Bus, Bus]) -> None:

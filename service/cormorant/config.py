@@ -72,6 +72,19 @@ class BusConfig(BaseModel):
         description="check that the certificate of the end connected to names the host of the "
         "endpoint (its subject alternative names)",
     )
+    max_message_bytes: int = Field(
+        4 * 1024 * 1024,
+        ge=64 * 1024,
+        description="a JSON message longer than this is rejected before it is parsed, bytes "
+        "(the largest the station sends, a gear point cloud, is under 100 kB; stereo pairs are "
+        "binary and checked against their own header instead)",
+    )
+    report_period_s: float = Field(
+        5.0,
+        gt=0,
+        description="each process publishes what it subscribes to and what it rejected "
+        "(bus/report) when that changes, at most once a second, and at least this often",
+    )
     command_publishers: list[str] | None = Field(
         None,
         description="certificate common names that may publish actuator commands "

@@ -38,8 +38,8 @@ def decode(payload: bytes | bytearray | memoryview, msg_type: type[M]) -> M:
         pass  # the slow path below says precisely what is wrong
     try:
         data = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CodecError(f"not JSON: {exc}") from exc
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, or nested too deep
+        raise CodecError(f"not JSON: {str(exc)[:200]}") from exc
     if not isinstance(data, dict):
         raise CodecError(f"not a JSON object but {type(data).__name__}")
     try:

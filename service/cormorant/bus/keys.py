@@ -35,6 +35,8 @@ WORLD_COMMAND = "sim/world/command"
 WORLD_FAULT = "sim/world/fault"
 WORLD_ASSET = "sim/world/asset"
 NODES = "nodes"
+#: each process's subscriptions and rejected payloads (bus.report)
+BUS_REPORT = "bus/report"
 ALIVE = "alive"
 
 #: keys that move the station: only the statechart service publishes them (bus.command_publishers)

@@ -123,6 +123,8 @@ class Bus:
         self._own_session = session is None
         self.session = session if session is not None else open_session(self.cfg)
         self.rejections = Rejections()
+        #: the node this process runs, once it reports on the bus (bus.report.BusReporter)
+        self.node_name: str | None = None
         self.audit = (
             access.LinkAudit(self.session, self.cfg)
             if self.cfg.command_publishers is not None
@@ -130,6 +132,7 @@ class Bus:
         )
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
+        self._subscribed: list[str] = []  # key expressions subscribed to or answered (bus.report)
         self._lock = threading.Lock()
         self._closed = False
         self._shm: Any = None
@@ -208,10 +211,21 @@ class Bus:
             if "*" in key:  # a put on a wildcard reaches past the access control (bus.access)
                 self.rejections.reject(key, "a sample on a wildcard key expression")
                 return
+            payload = sample.payload.to_bytes()
+            if len(payload) > self.cfg.max_message_bytes:  # never parsed: bus.max_message_bytes
+                self.rejections.reject(
+                    key,
+                    f"{len(payload)} bytes, over bus.max_message_bytes"
+                    f" ({self.cfg.max_message_bytes})",
+                )
+                return
             try:
-                msg = decode(sample.payload.to_bytes(), msg_type)
+                msg = decode(payload, msg_type)
             except CodecError as exc:
                 self.rejections.reject(key, str(exc))
+                return
+            except Exception as exc:  # a payload no codec foresaw is still only a rejection
+                self.rejections.reject(key, f"undecodable: {type(exc).__name__}: {exc}"[:300])
                 return
             self._call(callback, msg, key)
 
@@ -228,6 +242,9 @@ class Bus:
             except StereoDecodeError as exc:
                 self.rejections.reject(key_expr, str(exc))
                 return
+            except Exception as exc:  # a payload no codec foresaw is still only a rejection
+                self.rejections.reject(key_expr, f"undecodable: {type(exc).__name__}: {exc}"[:300])
+                return
             self._call(callback, pair, key_expr)
 
         return self._declare(key_expr, handler)
@@ -242,11 +259,27 @@ class Bus:
 
         return self._declare(key_expr, handler)
 
+    def subscribe_payload(self, key_expr: str, callback: Callable[[Any], None]) -> Any:
+        """Every sample's payload under ``key_expr`` as Zenoh holds it (``ZBytes``, not copied),
+        unvalidated: for a receiver that reads only some of what arrives (the dashboard's
+        images) and counts what it rejects then, in :attr:`rejections`."""
+
+        def handler(sample: zenoh.Sample) -> None:
+            self._call(callback, sample.payload, key_expr)
+
+        return self._declare(key_expr, handler)
+
     def _declare(self, key_expr: str, handler: Callable[[zenoh.Sample], None]) -> Any:
         sub = self.session.declare_subscriber(key_expr, handler)
         with self._lock:
             self._handles.append(sub)
+            self._subscribed.append(key_expr)
         return sub
+
+    def subscriptions(self) -> list[str]:
+        """The key expressions this bus subscribes to or answers queries on, each once."""
+        with self._lock:
+            return list(dict.fromkeys(self._subscribed))
 
     @staticmethod
     def _call(callback: Callable[..., None], arg: Any, key: str, star: bool = False) -> None:
@@ -263,17 +296,27 @@ class Bus:
         def handler(query: zenoh.Query) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             key = str(query.key_expr)
+            if "*" in key:  # a query over a wildcard names no one thing to answer for
+                self.rejections.reject(key, "a query on a wildcard key expression")
+                return
+            if len(payload) > self.cfg.max_message_bytes:
+                self.rejections.reject(key, f"a query of {len(payload)} bytes, too long")
+                return
             try:
                 reply = answer(key, payload)
             except Exception:
                 log.exception("queryable %s failed", key_expr)
                 return
             if reply is not None:
-                query.reply(key, reply)
+                try:
+                    query.reply(key, reply)
+                except Exception as exc:  # the querier gone, or a key it may not be answered on
+                    log.debug("reply on %s not sent: %s", key, exc)
 
         q = self.session.declare_queryable(key_expr, handler)
         with self._lock:
             self._handles.append(q)
+            self._subscribed.append(key_expr)
         return q
 
     def query(self, key_expr: str, payload: bytes = b"", timeout_s: float = 3.0) -> list[bytes]:

@@ -14,8 +14,6 @@ import logging
 import threading
 from typing import Any
 
-import zenoh
-
 from cormorant.bus import keys as K
 from cormorant.bus.codec import CodecError, decode, encode
 from cormorant.bus.liveliness import AliveWatcher
@@ -89,7 +87,7 @@ class ServiceNode:
         b, svc = self.bus, self.service
         for msg_type in svc.logic.consumes.values():
             self._handles.append(b.subscribe(msg_type.key, msg_type, svc.handle))
-        self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
+        self._handles.append(b.queryable(b.keys.service_command, self._answer))
         self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
         self._handles.append(b.declare_alive("service"))
         self._thread = threading.Thread(target=self._loop, name="cormorant-service", daemon=True)
@@ -104,11 +102,13 @@ class ServiceNode:
             except Exception:  # keep deciding; the error is logged once per occurrence
                 log.exception("service tick failed")
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
+    def _answer(self, key: str, payload: bytes) -> bytes:
+        """One operator command (a query): the chart's reply, or a refusal of a bad payload,
+        which is counted with the bus's other rejections."""
         try:
             cmd = decode(payload, OperatorCommand)
         except CodecError as exc:
+            self.bus.rejections.reject(key, str(exc))
             reply = CommandReply(
                 stamp=self.clock.now(),
                 accepted=False,
@@ -121,7 +121,7 @@ class ServiceNode:
             except Exception:
                 log.exception("cannot record the operator command")
             reply = self.service.command(cmd)
-        query.reply(self.bus.keys.service_command, encode(reply))
+        return encode(reply)
 
     def close(self) -> None:
         if self._closed:

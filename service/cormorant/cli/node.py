@@ -64,12 +64,17 @@ def register(app: typer.Typer) -> None:
         except ValueError as exc:
             fail(str(exc))
         bus, session = _open_bus(settings)
+        from cormorant.bus.report import BusReporter
+
+        reporter = BusReporter(bus, name, period_s=settings.bus.report_period_s)
         nodes = []
         try:
             nodes = build_node(name, chosen, bus, settings, clock)
             for n in nodes:
                 n.start()
+            reporter.start()
         except Exception as exc:  # a node that cannot start: one line, then the supervisor retries
+            reporter.close()
             for n in reversed(nodes):
                 _close(n)
             bus.close()
@@ -83,6 +88,7 @@ def register(app: typer.Typer) -> None:
         )
         while not stop.wait(0.5):
             pass
+        reporter.close()
         for n in reversed(nodes):
             _close(n)
         bus.close()

@@ -23,6 +23,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.report import BusReports
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
 from cormorant.config import Settings
@@ -77,11 +78,14 @@ def create_app(
         alive=AliveWatcher(bus, clock=door_clock),
         camera=camera_model(settings),
         viser_port=viser_port,
+        reports=BusReports(bus, door_clock),
     )
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
+        if dash.reports is not None:
+            dash.reports.close()
         if own_hub:
             dash.hub.close()
 

@@ -16,6 +16,7 @@ from fastapi import Depends, Header, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
 from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.report import BusReports
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import DashboardConfig, Settings
@@ -67,6 +68,7 @@ class Dashboard:
     sessions: Sessions
     alive: AliveWatcher
     camera: dict[str, Any]
+    reports: BusReports | None = None  # every process's rejections (bus/report)
     viser_port: int | None = None
     counters: dict[str, int] = field(default_factory=lambda: {"live": 0, "dropped": 0})
     viewer: Callable[..., Principal] = field(init=False)

@@ -122,6 +122,7 @@ class Hub:
         self._raw_stereo: tuple[int, Any] | None = None
         self._jpeg: tuple[int, float, str] | None = None  # (stereo seq, encoded at, json)
         self._jpeg_lock = threading.Lock()
+        self._bad_seq = -1
         self._subs: list[Any] = []
 
     def start(self) -> None:
@@ -131,9 +132,7 @@ class Hub:
             self._subs.append(self.bus.subscribe(suffix, msg_type, self._make_cb(name)))
         # stereo pairs are big (up to ~2 MB at 30 Hz): keep a reference to Zenoh's buffer and copy
         # it only when a client wants an image (a few per second), not every frame
-        self._subs.append(
-            self.bus.session.declare_subscriber(self.bus.keys.stereo, self._on_stereo_sample)
-        )
+        self._subs.append(self.bus.subscribe_payload(self.bus.keys.stereo, self._on_stereo))
 
     def _make_cb(self, name: str) -> Any:
         def cb(msg: Message) -> None:
@@ -171,12 +170,6 @@ class Hub:
         except Exception as exc:  # a bad value must not stop the stream it came with
             env = {"go": False, "why": f"envelope not computable: {exc}", "rows": []}
         self.push("envelope", json.dumps(env), env)
-
-    def _on_stereo_sample(self, sample: Any) -> None:
-        try:
-            self._on_stereo(sample.payload)
-        except Exception:  # never raise into Zenoh's callback thread
-            log.exception("stereo sample not kept")
 
     def _on_stereo(self, payload: Any) -> None:
         """Keep the newest pair's payload (bytes or ZBytes); decoded lazily, when asked for."""
@@ -239,13 +232,16 @@ class Hub:
         if not isinstance(payload, bytes | bytearray):
             payload = payload.to_bytes()
         with self._jpeg_lock:
-            now = self.clock.now()
+            now = self.clock.monotonic()
             cached = self._jpeg
             if cached is not None and (cached[0] == seq or now - cached[1] < min_period_s):
                 return self._jpeg_bytes
+            if seq == self._bad_seq:  # rejected (and counted) already
+                return None
             try:
                 pair = decode_stereo(payload)
             except StereoDecodeError as exc:
+                self._bad_seq = seq
                 self.bus.rejections.reject(self.bus.keys.stereo, str(exc))
                 return None
             left = pair.left

@@ -88,15 +88,24 @@ class NodeInfo(BaseModel):
 
 
 class Rejection(BaseModel):
-    count: int
+    count: int = Field(description="payloads rejected on this key, every process of the dock")
     last_reason: str
+    nodes: dict[str, int] = Field(
+        default_factory=dict, description="of which each process (node name) rejected"
+    )
 
 
 class BusInfo(BaseModel):
     zid: str
     peers: list[str]
     routers: list[str]
-    rejections: dict[str, Rejection] = Field(description="malformed messages per key")
+    rejections: dict[str, Rejection] = Field(
+        description="malformed messages per key, as each process reports them (bus/report)"
+    )
+    reports: dict[str, float] = Field(
+        default_factory=dict,
+        description="the processes whose bus report the dashboard has, and its age, seconds",
+    )
 
 
 class RecorderInfo(BaseModel):

@@ -18,6 +18,7 @@ rectify them.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -26,6 +27,8 @@ import cv2
 import numpy as np
 
 MAGIC = b"CST1"
+#: the largest image side a pair may declare, pixels (a 16k sensor is far beyond any dock camera)
+MAX_SIDE_PX = 16384
 Encoding = Literal["bgr8", "mono8", "jpeg", "png"]
 
 
@@ -102,8 +105,10 @@ def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict[str, Any], i
         raise StereoDecodeError("stereo header length out of range")
     try:
         header = json.loads(bytes(buf[8 : 8 + hlen]))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, or nested too deep
         raise StereoDecodeError(f"stereo header is not JSON: {exc}") from exc
+    if not isinstance(header, dict):
+        raise StereoDecodeError(f"stereo header is not a JSON object but {type(header).__name__}")
     for f, typ in (
         ("stamp", (int, float)),
         ("width", int),
@@ -114,6 +119,15 @@ def decode_stereo_header(payload: bytes | memoryview) -> tuple[dict[str, Any], i
     ):
         if not isinstance(header.get(f), typ) or isinstance(header.get(f), bool):
             raise StereoDecodeError(f"stereo header field {f!r} missing or of the wrong type")
+    if not (0 < header["width"] <= MAX_SIDE_PX and 0 < header["height"] <= MAX_SIDE_PX):
+        raise StereoDecodeError(
+            f"stereo image size {header['width']}x{header['height']} out of range"
+            f" (1 to {MAX_SIDE_PX} px a side)"
+        )
+    if header["left_len"] < 0 or header["right_len"] < 0:
+        raise StereoDecodeError("stereo image length negative")
+    if not math.isfinite(header["stamp"]):
+        raise StereoDecodeError("stereo stamp is not a finite number")
     if header["encoding"] not in ("bgr8", "mono8", "jpeg", "png"):
         raise StereoDecodeError(f"unknown stereo encoding {header['encoding']!r}")
     if 8 + hlen + header["left_len"] + header["right_len"] != len(buf):

@@ -3,7 +3,9 @@
 Every non-image message is a JSON object with a ``stamp`` (seconds since the epoch, or since the
 start of a virtual clock) and the fields below, in SI units and REP-103 / OpenCV optical frames.
 Field names carry their unit (``_m``, ``_n``, ``_rad``, ``_s``, ``_mps``). Unknown extra fields are
-ignored so that messages may grow; a missing or wrongly typed field makes the message invalid.
+ignored so that messages may grow; a missing or wrongly typed field makes the message invalid, and
+so does a number that is not finite (``NaN``, ``Infinity``: a NaN force would poison every window
+of the tactile detector it entered).
 
 The camera frame is the left camera's optical frame (x right, y down, z forward). The platform
 frame (``platform``) has its origin at the centre of the clamping region on the platform surface,
@@ -23,7 +25,7 @@ Quat = tuple[float, float, float, float]
 class Message(BaseModel):
     """Base of every JSON message: a stamp in seconds."""
 
-    model_config = ConfigDict(extra="ignore", frozen=False)
+    model_config = ConfigDict(extra="ignore", frozen=False, allow_inf_nan=False)
     #: the key suffix after ``cormorant/{dock}/`` this type travels on (documentation and lookup)
     key: ClassVar[str] = ""
     rate: ClassVar[str] = ""
@@ -182,7 +184,7 @@ class MarkerResult(Message):
 class TactileEvent(BaseModel):
     """One event of the tactile detector (seed 000 Sec. II.D-E), at the sample that completed it."""
 
-    model_config = ConfigDict(extra="ignore")
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
     t: float = Field(description="time of the event, seconds")
     type: Literal["contact", "settled", "release_intent", "detached", "static_load"]
     detail: dict[str, Any] = Field(default_factory=dict)
@@ -363,6 +365,8 @@ class WorldFault(Message):
 class NodeInfo(BaseModel):
     """One supervised process of the station."""
 
+    model_config = ConfigDict(allow_inf_nan=False)
+
     name: str = Field(description="node name, e.g. gear, esp32, service")
     pid: int | None = Field(None, description="process id while running")
     state: Literal["starting", "running", "backoff", "stopping", "stopped", "failed"]
@@ -380,6 +384,34 @@ class NodesStatus(Message):
     rate: ClassVar[str] = "on change + 1 Hz"
     supervisor_pid: int
     nodes: list[NodeInfo] = Field(default_factory=list)
+
+
+class KeyRejections(BaseModel):
+    """The payloads one process rejected on one key."""
+
+    model_config = ConfigDict(allow_inf_nan=False)
+    count: int = Field(ge=0, description="payloads rejected since the process started")
+    last_reason: str = Field("", description="why the last one was rejected")
+
+
+class BusReport(Message):
+    """What one process of the station subscribes to, and what it rejected there.
+
+    Each process counts the malformed payloads its subscribers reject, per key; the dashboard
+    reads these reports (``/api/health`` ``bus.rejections``) instead of reaching into another
+    process. Sent when the counts change (at most once per ``bus.report_period_s``) and every
+    ``bus.report_period_s`` besides, so a dashboard that starts late has them soon."""
+
+    key: ClassVar[str] = "bus/report"
+    rate: ClassVar[str] = "on change (at most 1 Hz) + every 5 s"
+    node: str = Field(description="the process: its node name (cormorant node NAME)")
+    pid: int = Field(description="its process id (a restarted node counts from zero again)")
+    subscriptions: list[str] = Field(
+        default_factory=list, description="key expressions it subscribes to or answers queries on"
+    )
+    rejections: dict[str, KeyRejections] = Field(
+        default_factory=dict, description="rejected payloads per key"
+    )
 
 
 #: every JSON message type, by the key suffix it travels on
@@ -405,5 +437,6 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         WorldCommand,
         WorldFault,
         NodesStatus,
+        BusReport,
     )
 }

@@ -49,6 +49,7 @@ from cormorant.sim.scene_codec import (
     SceneDecodeError,
     SceneDecoder,
     SceneFrame,
+    check_frame,
     encode_asset,
     encode_frame,
 )
@@ -132,6 +133,7 @@ class RemoteWorld:
         self._frame_n = 0
         self._drawn_n = 0
         self._decoder = SceneDecoder(self._fetch_asset)
+        self._good: SceneFrame | None = None  # the newest frame that decoded
         self._renderers: dict[int, tuple[RenderSetup, StereoRenderer]] = {}
         self.on_sample: list[Callable[[WorldSample], None]] = []
         self.on_fault: list[Callable[[WorldFault], None]] = []
@@ -176,7 +178,12 @@ class RemoteWorld:
         for cb in list(self.on_fault):
             cb(f)
 
-    def _on_frame(self, _key: str, payload: bytes) -> None:
+    def _on_frame(self, key: str, payload: bytes) -> None:
+        try:  # a payload that is no scene frame never replaces the last one
+            check_frame(payload)
+        except SceneDecodeError as exc:
+            self.bus.rejections.reject(key, str(exc))
+            return
         with self._lock:
             self._frame_bytes, self._frame_at = payload, self.clock.monotonic()
             self._frame_n += 1
@@ -238,9 +245,14 @@ class RemoteWorld:
         if age > self.stale_s:
             raise WorldUnavailable(f"no scene from the simulated world for {age:.1f} s")
         try:
-            return self._decoder.decode(payload)
-        except SceneDecodeError as exc:
-            raise WorldUnavailable(f"scene frame unusable: {exc}") from exc
+            frame = self._decoder.decode(payload)
+        except SceneDecodeError as exc:  # framed, but not a scene: counted, the last one kept
+            self.bus.rejections.reject(self.bus.keys.key(K.WORLD_SCENE), str(exc))
+            if self._good is None:
+                raise WorldUnavailable(f"scene frame unusable: {exc}") from exc
+            return self._good
+        self._good = frame
+        return frame
 
     def renderer(self, setup: RenderSetup) -> StereoRenderer:
         """One renderer per setup (a new world of another seed or camera gets a new one)."""

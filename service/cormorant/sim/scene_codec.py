@@ -395,6 +395,12 @@ class SceneDecoder:
         return Lines(polys, float(d["radius_m"]), tuple(d["color_bgr"]))  # type: ignore[arg-type]
 
 
+def check_frame(payload: bytes | memoryview) -> None:
+    """Raise :class:`SceneDecodeError` unless ``payload`` is framed as a scene frame (magic,
+    header, array table within the payload): the cheap check made as each frame arrives."""
+    _split(payload)
+
+
 def _split(payload: bytes | memoryview) -> tuple[dict[str, Any], list[np.ndarray]]:
     buf = memoryview(payload)
     if len(buf) < 8 or bytes(buf[:4]) != MAGIC:
@@ -404,7 +410,7 @@ def _split(payload: bytes | memoryview) -> tuple[dict[str, Any], list[np.ndarray
         raise SceneDecodeError("scene header length out of range")
     try:
         header = json.loads(bytes(buf[8 : 8 + hlen]))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, or nested too deep
         raise SceneDecodeError(f"scene header is not JSON: {exc}") from exc
     if not isinstance(header, dict) or not isinstance(header.get("arrays"), list):
         raise SceneDecodeError("scene header lacks its array table")

@@ -80,6 +80,15 @@ def _driver(tok: dict[str, Any] | None, st: StreamInfo | None) -> DriverInfo:
     )
 
 
+def rejections(dash: Dashboard) -> dict[str, Any]:
+    """Rejected payloads per key over every process of the dock: their reports, with this
+    process's own counts as they are now."""
+    own = dash.bus.rejections.snapshot()
+    if dash.reports is None:
+        return {k: {**v, "nodes": {}} for k, v in own.items()}
+    return dash.reports.by_key(own=dash.bus.node_name or "dashboard", own_counts=own)
+
+
 def health(dash: Dashboard, live_clients: int) -> Health:
     tokens_alive = dash.alive.snapshot()
     by_stream = streams(dash)
@@ -113,7 +122,10 @@ def health(dash: Dashboard, live_clients: int) -> Health:
                 "zid": zid,
                 "peers": peers,
                 "routers": routers,
-                "rejections": bus.rejections.snapshot(),
+                "rejections": rejections(dash),
+                "reports": {}
+                if dash.reports is None
+                else {n: round(a, 3) for n, a in sorted(dash.reports.ages().items())},
             },
             "recorder": {
                 "alive": nodes["recorder"].alive,
