@@ -288,7 +288,7 @@ def test_auv_servo_advance_dock_reset_launch() -> None:
     run_auv(svc, clk, out, veh, 60, until=lambda: svc.logic.dockings >= 1)
     assert svc.leaf == "locked"
     seen = [e.target for e in out.events if e.kind == "transition"]
-    assert seen[:4] == ["visual_servo", "advance", "touchdown", "locked"]
+    assert seen[:5] == ["approach", "visual_servo", "advance", "touchdown", "locked"]
     adv = next(e for e in out.events if e.target == "advance")
     assert adv.values["held_s"] == pytest.approx(0.165)
     assert out.resets
@@ -508,3 +508,31 @@ def test_uaav_a_fresh_contact_after_a_release_is_a_new_landing(uaav) -> None:  #
     feed.send(tactile("contact", state="contact"))  # a new vehicle landed
     feed.run(0.3)
     assert svc.leaf == "clamping"  # in the zone, touched, feasible, sweep clear
+def test_a_restarted_service_with_the_clamp_closed_holds_and_never_opens() -> None:
+    """A service (re)started while a vehicle is held commands nothing before it hears the
+    clamp; the jaws are closed, so it resumes the hold (a trial of its own, an alarm), and the
+    vehicle is released only as from any hold: here its release intent."""
+    clk, out = VirtualClock(1000.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "uaav")
+    feed = Feed(svc, clk)
+    assert svc.leaf == "starting" and not out.clamps  # nothing commanded yet
+    feed.send(PressureSample(stamp=0.0, forces_n=(5.0, 5.0, 5.0, 5.0)))
+    feed.send(tactile(state="stable", total=20.0))
+    feed.send(clamp(0.215, load=22.0))
+    assert svc.leaf == "locked"
+    feed.run(2.0)
+    assert not out.clamps, out.clamps  # no open, no close: the jaws stay as they are
+    start = next(e for e in out.events if e.kind == "trial" and e.name == "start")
+    assert start.values["resumed"] is True
+    alarm = next(e for e in out.events if e.name == "holding")
+    assert alarm.kind == "alarm" and alarm.values["input"] == "restart"
+    feed.send(tactile("release_intent", state="interaction", total=30.0))
+    assert svc.leaf == "opening" and out.clamps[-1].action == "open"
+    assert any(e.name == "hold_cleared" and e.values["input"] == "restart" for e in out.events)
+
+
+def test_a_started_service_with_the_clamp_open_goes_to_approach() -> None:
+    clk, out = VirtualClock(1000.0), ListOutputs()
+    svc = ChartService(Settings(), clk, out, "uaav")
+    svc.handle(clamp(0.36, limit_open=True))
+    assert svc.leaf == "approach" and not out.clamps  # open already: nothing to command

@@ -207,7 +207,7 @@ def test_touchdown_goes_back_to_approach_on_a_stale_input_and_never_clamps(  # t
     assert svc.leaf == "touchdown"
     feed.stop(stream)
     assert feed.run(DL[stream] + 0.5, until=lambda: svc.leaf == "approach")
-    back = next(e for e in out.events if e.kind == "transition" and e.target == "approach")
+    back = [e for e in out.events if e.kind == "transition" and e.target == "approach"][-1]
     assert back.name == "sensor_stale" and f"{stream} stale" in back.reason
     if stream != "tactile":
         feed.send(tactile("contact", state="contact"))

@@ -197,13 +197,13 @@ class AuvLogic(ChartLogic):
         self.backoff_until = self.mono() + self.cfg.backoff_s
         self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
 
-    def begin_trial(self) -> None:
+    def begin_trial(self, **values: Any) -> None:
         if self.trial_id is None:
             self.setpoint.restart()
             self.ins_error_before_m = None
             self.ins_error_after_m = None
             self.fallbacks = 0
-        super().begin_trial()
+        super().begin_trial(**values)
 
     def trial_values(self) -> dict[str, Any]:
         return {

@@ -263,7 +263,7 @@ class ChartLogic:
         return False
 
     # -- trials -----------------------------------------------------------------------------------
-    def begin_trial(self) -> None:
+    def begin_trial(self, **values: Any) -> None:
         if self.trial_id is not None:
             return
         now = self.now()
@@ -278,7 +278,7 @@ class ChartLogic:
                 kind="trial",
                 name="start",
                 trial_id=self.trial_id,
-                values={"profile": self.profile, "scenario": self.scenario},
+                values={"profile": self.profile, "scenario": self.scenario, **values},
             )
         )
 

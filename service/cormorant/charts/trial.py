@@ -141,6 +141,9 @@ class TrialRunner:
         )
         self.dead: set[str] = set()
         self._lost_pending: list[tuple[float, str]] = []
+        self.summary = TrialSummary(
+            profile, scenario, seed, vision
+        )  # before the chart's first step
         self.svc = ChartService(s, self.clock, self.out, profile, scenario=scenario)
         for d in self.svc.logic.watched:
             self.svc.driver_alive(d, True)
@@ -152,7 +155,6 @@ class TrialRunner:
             default_rate = 10.0
             self._setup_auv()
         self.vision_rate_hz = vision_rate_hz or default_rate
-        self.summary = TrialSummary(profile, scenario, seed, vision)
         self._trials_ended = 0
         self.ins_errors: list[dict[str, Any]] = []
         self._ins_after_at: float | None = None

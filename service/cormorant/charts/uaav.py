@@ -56,6 +56,8 @@ class UaavLogic(ChartLogic):
         "why_blocked",
         "await_departure",
         "zone_left_since_release",
+        "clamp_closed",
+        "resume_hold",
     )
     consumes = {
         "pressure": PressureSample,
@@ -137,6 +139,8 @@ class UaavLogic(ChartLogic):
     def on_clamp_status(self, st: ClampStatus) -> list[str]:
         self.clamp_status = st
         events: list[str] = []
+        if self.active("starting"):
+            events.append("clamp_heard")  # what a (re)started service waits for
         if st.fault and st.fault != self._fault:
             self._fault = st.fault
             self.decide(fault=st.fault, load_n=st.load_n, gap_m=st.gap_m)
@@ -313,6 +317,14 @@ class UaavLogic(ChartLogic):
             return False
         self.awaiting_departure = False
         return True
+    def clamp_closed(self) -> bool:
+        """Guard (starting): the jaws are not at their open limit, so a vehicle may be held."""
+        st = self.clamp_status
+        closed = st is not None and not self._is_open(st)
+        self.decide(
+            gap_m=None if st is None else round(st.gap_m, 4), load_n=st.load_n if st else None
+        )
+        return closed
 
     def in_fast_phase(self) -> bool:
         return self.phase == "fast"
@@ -444,6 +456,17 @@ class UaavLogic(ChartLogic):
         due = since + t_v if since is not None and since + t_v > now else now + t_v
         self.timers.start("vision_timeout", due)
 
+    def resume_hold(self) -> None:
+        """Starting with the jaws closed (the service restarted while a vehicle was held, or
+        while the jaws were closing): hold as locked does, in a trial of its own, and say so.
+        The vehicle is released as from any hold: its release intent (the tactile detector kept
+        its baseline if only the service restarted), an operator, or T_v without the gear."""
+        self.begin_trial(resumed=True)
+        self.reason = "the service started with the clamp closed: holding, not opening"
+        self.hold_vehicle(
+            "restart", "the service (re)started with the clamp closed: a vehicle may be held"
+        )
+
     def hold_fault(self) -> None:
         """Locked: the clamp reports a fault; the jaws stay as they are."""
         self.hold_vehicle("clamp_fault", f"clamp fault {self._fault or '?'}")
@@ -483,12 +506,12 @@ class UaavLogic(ChartLogic):
             "open", source="emergency", reason=why, speed_mps=self.settings.clamp.speed_max_mps
         )
 
-    def begin_trial(self) -> None:
+    def begin_trial(self, **values: object) -> None:
         if self.trial_id is None:
             self.detached_flag = False
             self.target_gap_m = None
             self.baseline_n = None
-        super().begin_trial()
+        super().begin_trial(**values)
 
     def trial_values(self) -> dict[str, Any]:
         return {

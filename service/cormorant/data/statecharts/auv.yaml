@@ -14,7 +14,7 @@ statechart:
     initial: operating
     states:
       - name: operating
-        initial: approach
+        initial: starting
         transitions:
           - event: driver_lost
             target: emergency
@@ -26,6 +26,11 @@ statechart:
             target: emergency
             action: declare_emergency('operator stop')
         states:
+          - name: starting
+            # shared with uaav (a restarted service resumes a held vehicle there); the auv
+            # station has no clamp to hear: on to approach at once
+            transitions:
+              - target: approach
           - name: approach
             on entry: |
               begin_trial()

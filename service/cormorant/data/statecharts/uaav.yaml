@@ -5,7 +5,9 @@
 # sensor_stale / sensor_fresh (event.stream names the stream) come from the service's freshness
 # deadlines. While locked, only an operator, the vehicle's release intent, a static load or
 # T_v of processed frames without the gear open the clamp: a stale input, a lost driver, a clamp
-# fault or a slow station hold the vehicle and raise the alarm.
+# fault or a slow station hold the vehicle and raise the alarm. A (re)started service commands
+# nothing until it has heard the clamp: jaws that are not open mean a vehicle may be held, so it
+# resumes the hold (starting -> locked) rather than opening them.
 statechart:
   name: uaav
   description: |
@@ -18,7 +20,7 @@ statechart:
     initial: operating
     states:
       - name: operating
-        initial: approach
+        initial: starting
         transitions:
           - event: driver_lost
             target: emergency
@@ -33,6 +35,17 @@ statechart:
             target: emergency
             action: declare_emergency('operator e-stop')
         states:
+          - name: starting
+            # the service has just started (or restarted): nothing is commanded before the
+            # clamp's status is heard
+            transitions:
+              - event: clamp_heard
+                guard: clamp_closed()
+                target: locked
+                action: resume_hold()
+              - event: clamp_heard
+                guard: not clamp_closed()
+                target: approach
           - name: approach
             on entry: |
               begin_trial()
@@ -236,7 +249,7 @@ statechart:
             action: ensure_open()
           - event: op_reset
             guard: reset_allowed()
-            target: operating
+            target: approach
             action: note('operator reset')
           - event: op_reset
             guard: not reset_allowed()
