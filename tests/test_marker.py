@@ -259,6 +259,9 @@ def test_time_box_on_a_given_clock() -> None:
             self.t = 0.0
 
         def now(self) -> float:
+            return 1e9 + self.t  # wall time: a stamp, never the budget
+
+        def monotonic(self) -> float:
             self.t += 0.005
             return self.t
 

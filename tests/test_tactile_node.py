@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
 from cormorant.bus.keys import PRESSURE, STATE, TACTILE
 from cormorant.bus.session import Bus
 from cormorant.clock import VirtualClock
@@ -122,5 +123,42 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
         publish(b, traces.empty_noise(1, 2.0))
         assert wait_for(lambda: node.resets == 1, 5.0)
         assert wait_for(lambda: node.last is not None and node.last.phase == "empty", 5.0)
+    finally:
+        node.close()
+
+
+@pytest.mark.parametrize("step_s", [-3600.0, 3600.0])
+def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
+    bus_pair: tuple[Bus, Bus], step_s: float
+) -> None:
+    """The stamps step by an hour while the vehicle is held, the board's counter unbroken: the
+    detector carries its time across the step, keeps its baseline, and still sees the release
+    intent and the detachment (before, a step back reset it, with the vehicle on the deck)."""
+    a, b = bus_pair
+    node = TactileNode(a, Settings(dock="test"), VirtualClock())
+    col = Collector(b)
+    node.start()
+    try:
+        time.sleep(0.3)
+        tr = traces.landing_takeoff(21)
+        state = dict(profile="uaav", since=0.0)
+        b.publish(STATE, StateMsg(stamp=0.0, active=["uaav", "locked"], leaf="locked", **state))
+        assert wait_for(lambda: node.states_seen == 1, 5.0)
+        i_step = int((tr.truth_time("contact") + 6.0) * 200)
+        publish(b, tr, 0, i_step)
+        assert wait_for(lambda: node.samples == i_step)
+        assert [e.type for e in col.events()] == ["contact", "settled"]
+        shifted = traces.Trace(t=tr.t + step_s, forces=tr.forces, truth=tr.truth)
+        publish(b, shifted, i_step)
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert [e.type for e in col.events()] == [
+            "contact",
+            "settled",
+            "release_intent",
+            "detached",
+        ]
+        assert node.resets == 0 and node.clock_steps == 1
+        # results keep the samples' own (stepped) stamps
+        assert node.last is not None and abs(node.last.stamp - (tr.t[-1] + step_s)) < 1.0
     finally:
         node.close()

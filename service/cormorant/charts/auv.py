@@ -71,12 +71,12 @@ class AuvLogic(ChartLogic):
         if msg.fitness >= self.cfg.fitness_threshold and msg.position_m and msg.quaternion_xyzw:
             self.est = marker_rel_pose(msg.position_m, msg.quaternion_xyzw)
             self.check = check_conditions(self.est, self.cfg)
-            self.held = self.hold.update(self.check.ok, self.now())
+            self.held = self.hold.update(self.check.ok, self.mono())
         return ["marker"]
 
     def on_nav(self, msg: NavPose) -> list[str]:
         self.nav = msg
-        if self._reset_at is not None and self.now() - self._reset_at >= 0.2:
+        if self._reset_at is not None and self.mono() - self._reset_at >= 0.2:
             self.ins_error_after_m = self._ins_error()
             self._reset_at = None
         return []
@@ -109,7 +109,7 @@ class AuvLogic(ChartLogic):
         return ok
 
     def setpoint_at_d_f(self) -> bool:
-        self.setpoint.update(self.now())
+        self.setpoint.update(self.mono())
         self.decide(x_d_m=round(self.setpoint.x_d_m, 4))
         return self.setpoint.at_d_f
 
@@ -119,7 +119,7 @@ class AuvLogic(ChartLogic):
         return ok
 
     def setpoint_at_d_s(self) -> bool:
-        self.setpoint.update(self.now())
+        self.setpoint.update(self.mono())
         return self.setpoint.at_d_s
 
     def launched(self) -> bool:
@@ -136,16 +136,16 @@ class AuvLogic(ChartLogic):
         self.held = False
 
     def freeze_setpoint(self) -> None:
-        self.setpoint.freeze(self.now())
+        self.setpoint.freeze(self.mono())
 
     def start_advance(self) -> None:
-        self.trial_marks.setdefault("advance", self.now())
-        self.setpoint.advance(self.now())
+        self.trial_marks.setdefault("advance", self.mono())
+        self.setpoint.advance(self.mono())
         self.reason = f"docking conditions held {self.cfg.hold_s * 1000:.0f} ms: advance"
 
     def note_conditions_broken(self) -> None:
         self.fallbacks += 1
-        self.setpoint.freeze(self.now())
+        self.setpoint.freeze(self.mono())
         c = self.check
         self.reason = "docking condition broken: x_d frozen, back to servo" + (
             f" ({c.why()})" if c else ""
@@ -170,20 +170,20 @@ class AuvLogic(ChartLogic):
                 reason=f"docked at d_f = {self.cfg.d_f_m * 1000:.0f} mm (docking {self.dockings})",
             )
         )
-        self._reset_at = self.now()
+        self._reset_at = self.mono()
         self.decide(ins_error_before_m=self.ins_error_before_m, dockings=self.dockings)
         self.reason = "docked: INS error reset to the known dock pose"
 
     def start_launch(self) -> None:
         self.end_holds("launching")
-        self.setpoint.launch(self.now())
+        self.setpoint.launch(self.mono())
 
     def back_off(self, stream: str) -> None:
         """Docking, an input went stale: back straight off for ``backoff_s`` (then zero thrust
         until the inputs are fresh), x_d frozen, as when the docking conditions break."""
         self.fallbacks += 1
         self.retreat_until = self.mono() + self.cfg.backoff_s
-        self.setpoint.freeze(self.now())
+        self.setpoint.freeze(self.mono())
         self.reason = f"{stream} stale during the docking: stop and back off"
 
     def operator_release(self) -> None:
@@ -236,7 +236,7 @@ class AuvLogic(ChartLogic):
     def control_tick(self, now: float) -> None:
         """One thruster command (30 Hz): mode 30 on the nav pose, 32 on the marker, 0 stopped."""
         mono = self.mono()
-        if self._reset_at is not None and self.nav is not None and now - self._reset_at >= 0.5:
+        if self._reset_at is not None and self.nav is not None and mono - self._reset_at >= 0.5:
             self.ins_error_after_m = self._ins_error()
         if self.active("emergency"):
             if self.backoff_until is not None and mono < self.backoff_until:
@@ -269,5 +269,5 @@ class AuvLogic(ChartLogic):
         if self.est is None or not fresh or self.not_fresh():
             self._thrust(Velocity(), 32)  # stop servoing until every input is fresh
             return
-        x_d = self.setpoint.update(now)
+        x_d = self.setpoint.update(mono)
         self._thrust(p_control(self.est, x_d, self.cfg), 32)

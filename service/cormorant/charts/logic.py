@@ -96,7 +96,7 @@ class ChartLogic:
         return {name: getattr(self, name) for name in self.exported}
 
     def now(self) -> float:
-        """Wall time: the stamps of messages and trial marks."""
+        """Wall time: the stamps of messages and events."""
         return self.clock.now()
 
     def mono(self) -> float:
@@ -135,7 +135,7 @@ class ChartLogic:
     def refuse(self, reason: str) -> None:
         """Record a refusal (the service replies with it); publish it at most 1 Hz per reason."""
         self.refusal = reason
-        now = self.now()
+        now = self.mono()
         if self._last_refusal and self._last_refusal[0] == reason:
             if now - self._last_refusal[1] < 1.0:
                 return
@@ -184,7 +184,7 @@ class ChartLogic:
     def operator_release(self) -> None:
         self.by_operator = True
         self.outcome = "operator_release"
-        self.trial_marks.setdefault("intent", self.now())
+        self.trial_marks.setdefault("intent", self.mono())
         self.reason = "operator command"
 
     # -- freshness and holding --------------------------------------------------------------------
@@ -299,7 +299,8 @@ class ChartLogic:
         self.outcome = None
 
     def mark(self, name: str) -> None:
-        self.trial_marks[name] = self.now()
+        """A trial's instant, on the monotonic clock: its timings are spans between marks."""
+        self.trial_marks[name] = self.mono()
 
     def span(self, a: str, b: str) -> float | None:
         if a in self.trial_marks and b in self.trial_marks:

@@ -25,14 +25,15 @@ log = logging.getLogger("cormorant.charts")
 
 
 class _SismicClock(sismic.clock.Clock):
-    """Sismic reads time from this; it is our clock, so ``after()`` would agree with our timers."""
+    """Sismic reads time from this: our monotonic clock, so ``after()`` would agree with our
+    timers (and a wall clock step would move neither)."""
 
     def __init__(self, clock: Clock) -> None:
         self._clock = clock
 
     @property
     def time(self) -> float:
-        return self._clock.now()
+        return self._clock.monotonic()
 
 
 @dataclass

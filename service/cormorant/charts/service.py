@@ -67,7 +67,7 @@ class ChartService:
             self.runtime = ChartRuntime(self.logic, clock, charts_dir or settings.charts.charts_dir)
         self._last_state_t = float("-inf")
         self._last_leaf: str | None = None
-        self._next_control = clock.now()
+        self._next_control = clock.monotonic()
         self.events_sent = 0
         self.publish_state(force=True)
 
@@ -191,13 +191,13 @@ class ChartService:
             for name in self.logic.timers.due(mono):
                 self._send(name)
             period = 1.0 / self.settings.control.thruster_rate_hz
-            if self.profile == "auv" and now >= self._next_control:
+            if self.profile == "auv" and mono >= self._next_control:
                 self.logic.control_tick(now)
-                self._next_control = max(self._next_control + period, now - period)
+                self._next_control = max(self._next_control + period, mono - period)
             self.publish_state()
 
     def publish_state(self, force: bool = False) -> None:
-        now = self.clock.now()
+        now = self.clock.monotonic()
         leaf = self.runtime.leaf
         if (
             force

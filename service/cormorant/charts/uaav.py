@@ -76,7 +76,7 @@ class UaavLogic(ChartLogic):
         self.no_gear_since: float | None = None
         self.last_negative_t: float | None = None  # the newest result without the gear
         self.tactile: TactileResult | None = None
-        self.contact_t: float | None = None
+        self.contact_t: float | None = None  # monotonic s
         self.clamp_status: ClampStatus | None = None
         self.phase = "idle"  # idle | fast | slow | holding | opening | open
         self.cmd_gap: float | None = None
@@ -129,7 +129,7 @@ class UaavLogic(ChartLogic):
         events = []
         for ev in msg.events:
             if ev.type == "contact":
-                self.contact_t = self.now()
+                self.contact_t = self.mono()
                 self.awaiting_departure = False  # a fresh landing
             elif ev.type == "detached":
                 self.contact_t = None
@@ -390,7 +390,7 @@ class UaavLogic(ChartLogic):
         """Fast to target + margin (still clear of the skids), then :meth:`close_gradually`."""
         if "contact" not in self.trial_marks:
             self.trial_marks["contact"] = (
-                self.contact_t if self.contact_t is not None else self.now()
+                self.contact_t if self.contact_t is not None else self.mono()
             )
         if self.target_gap_m is None:
             self.plan_closure()
@@ -497,7 +497,7 @@ class UaavLogic(ChartLogic):
 
     def note_detached(self) -> None:
         self.detached_flag = True
-        self.trial_marks.setdefault("detached", self.now())
+        self.trial_marks.setdefault("detached", self.mono())
 
     def actuate_safe(self, why: str) -> None:
         self.confirmed = False

@@ -75,7 +75,8 @@ class Tokens:
 
 
 class Sessions:
-    """Viewing sessions of browsers that signed in: random id -> role, for ``max_age_s``."""
+    """Viewing sessions of browsers that signed in: random id -> role, for ``max_age_s`` on the
+    monotonic clock (a wall clock step neither ends them nor stretches them)."""
 
     def __init__(self, clock: Clock, max_age_s: float = 12 * 3600.0) -> None:
         self._clock = clock
@@ -86,7 +87,7 @@ class Sessions:
     def open(self, role: Role) -> str:
         sid = secrets.token_urlsafe(24)
         with self._lock:
-            now = self._clock.now()
+            now = self._clock.monotonic()
             self._by_id = {k: v for k, v in self._by_id.items() if v[1] > now}
             self._by_id[sid] = (role, now + self.max_age_s)
         return sid
@@ -96,7 +97,7 @@ class Sessions:
             return None
         with self._lock:
             got = self._by_id.get(sid)
-            if got is None or got[1] <= self._clock.now():
+            if got is None or got[1] <= self._clock.monotonic():
                 return None
             return got[0]
 
@@ -147,7 +148,8 @@ def authorize(
 
 
 class Lease:
-    """One operator holds control at a time; the lease lapses ``lease_s`` after its last use.
+    """One operator holds control at a time; the lease lapses ``lease_s`` after its last use,
+    measured on the monotonic clock (a wall clock step neither ends nor stretches it).
 
     E-stop is not gated by the lease (any operator may stop the station); every other command
     takes the lease when it is free and renews it when it is the holder's.
@@ -161,16 +163,16 @@ class Lease:
         self._until = 0.0
 
     def holder(self) -> tuple[str | None, float | None]:
-        """(who holds it, until when in clock seconds), or (None, None)."""
+        """(who holds it, until when in monotonic seconds of the clock), or (None, None)."""
         with self._lock:
-            if self._holder is not None and self._clock.now() >= self._until:
+            if self._holder is not None and self._clock.monotonic() >= self._until:
                 self._holder = None
             return self._holder, (self._until if self._holder else None)
 
     def acquire(self, name: str, force: bool = False) -> tuple[bool, str]:
         """Take or renew the lease for ``name``; (False, reason) when another holds it."""
         with self._lock:
-            now = self._clock.now()
+            now = self._clock.monotonic()
             if self._holder is not None and now >= self._until:
                 self._holder = None
             if self._holder not in (None, name) and not force:

@@ -91,7 +91,7 @@ class Dashboard:
 
     def lease_info(self) -> LeaseInfo:
         holder, until = self.lease.holder()
-        left = None if until is None else max(0.0, until - self.door_clock.now())
+        left = None if until is None else max(0.0, until - self.door_clock.monotonic())
         return LeaseInfo(holder=holder, expires_in_s=left, lease_s=self.cfg.lease_s)
 
     def _decide(self, request: Request, token: str | None, need: Role, name: str) -> Principal:

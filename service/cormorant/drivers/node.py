@@ -36,7 +36,8 @@ class Rate:
 
     A caller a few periods late (scheduling jitter on a loaded machine) catches up one tick a
     poll, so the average rate holds; one more than ``CATCH_UP`` periods behind skips ahead
-    instead of bursting stale readings."""
+    instead of bursting stale readings; time that goes back more than that starts the instants
+    again from there, rather than waiting for the old ones."""
 
     CATCH_UP = 5
 
@@ -46,8 +47,8 @@ class Rate:
         self._k = 0
 
     def due(self, now: float) -> bool:
-        if self._t0 is None:
-            self._t0, self._k = now, 0
+        if self._t0 is None or now < self._t0 + (self._k - self.CATCH_UP) * self.period:
+            self._t0, self._k = now, 0  # first call, or time went back (a stamp of a stepped clock)
         if now + 1e-9 < self._t0 + self._k * self.period:
             return False
         self._k += 1
@@ -117,19 +118,21 @@ class DeviceNode:
         """Declare command subscriptions (subclasses)."""
 
     def _run(self) -> None:
+        """Ticks paced on the monotonic clock: a wall clock stepped back an hour must not
+        stall the driver for that hour (stamps are the devices' own, in wall time)."""
         period = 1.0 / self.poll_hz
-        next_t = self.clock.now()
+        next_t = self.clock.monotonic()
         last_bug = ""
         while not self._stop.is_set():
             try:
-                self.tick(self.clock.now())
+                self.tick(self.clock.monotonic())
             except Exception as exc:  # a bug in one tick must not end the node silently
                 self.stats["bugs"] = self.stats.get("bugs", 0) + 1
                 if repr(exc) != last_bug:  # the traceback once, not 100 times a second
                     last_bug = repr(exc)
                     log.exception("%s node tick failed", self.name)
             next_t += period
-            now = self.clock.now()
+            now = self.clock.monotonic()
             if next_t < now - period:
                 next_t = now
             self.clock.sleep(next_t - now)
@@ -218,7 +221,8 @@ class DeviceNode:
         self._backoff = min(self._backoff * 2, self.settings.drivers.retry_backoff_max_s)
 
     def tick(self, now: float) -> None:
-        """Everything due at ``now``: open or reopen the device, poll it, publish."""
+        """Everything due at ``now`` (monotonic seconds: rates, retries and timeouts are
+        intervals): open or reopen the device, poll it, publish."""
         if self._closed or self.ended:
             return
         if self.device is None:
@@ -440,7 +444,7 @@ class ThrusterNode(DeviceNode):
             except DeviceError as exc:
                 self.stats["last_error"] = str(exc)
                 return
-            self._last_cmd_at = self.clock.now()
+            self._last_cmd_at = self.clock.monotonic()
             self._zeroed = cmd.mode == 0 and not (
                 cmd.surge_mps or cmd.sway_mps or cmd.heave_mps or cmd.yaw_radps
             )
@@ -456,7 +460,7 @@ class ThrusterNode(DeviceNode):
             and now - self._last_cmd_at > self.timeout_s
         ):
             with self._dev_lock:
-                self.device.command(zero_command(now))
+                self.device.command(zero_command(self.clock.now()))
             self._zeroed = True
             self.timeouts += 1
             log.warning("%s: no command for %.2f s: zero thrust", self.name, self.timeout_s)

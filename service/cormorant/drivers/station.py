@@ -247,7 +247,7 @@ class SimStation:
             return
         self._started = True
         self._token = self.bus.declare_alive("sim")
-        self._t_start = self.clock.now()
+        self._m_start = self.clock.monotonic()
         self._world_t0 = self.world.t
         for node in self.nodes.values():
             node.start(threaded=self.threaded)
@@ -284,7 +284,11 @@ class SimStation:
         several a step, because on a loaded machine every contended lock costs a GIL hand-off.
         What the batch produced (truth, the link's samples and scene) is published after."""
         while not self._stop.is_set():
-            target = self.clock.now() - self._t_start
+            # the world keeps to the monotonic clock (a wall clock step neither freezes it nor
+            # makes it race); its stamps are wall time, the offset read once a batch
+            mono = self.clock.monotonic()
+            wall = self.clock.now() - mono
+            target = mono - self._m_start
             with self.world.lock:
                 done = self.world.t - self._world_t0
                 n = 0
@@ -293,17 +297,18 @@ class SimStation:
                     self.steps += 1
                     done += self.dt
                     n += 1
-                    self._pump(self._t_start + done)
-                    self._capture_truth(self._t_start + done)
-                    self._capture_link(self._t_start + done)
+                    stamp = wall + self._m_start + done
+                    self._pump(stamp)
+                    self._capture_truth(stamp)
+                    self._capture_link(stamp)
             # publishing and faults outside the lock: a bus callback may want the world
-            self._after_step(self._t_start + done, tick_nodes=False)
+            self._after_step(wall + self._m_start + done, tick_nodes=False)
             if target - done > 1.0:  # the machine cannot keep up: drop time rather than lag
                 self.skipped_s += target - done
                 log_once = log.warning if not self._skip_logged else log.debug
                 self._skip_logged = True
                 log_once("sim station %.1f s behind the clock: skipping ahead", target - done)
-                self._t_start += target - done
+                self._m_start += target - done
             self.clock.sleep(self.dt)
 
     def step_until(self, t: float) -> None:
@@ -441,7 +446,7 @@ class SimStation:
         with self.world.lock:
             self.world.world = new
             self.world._held.clear()
-            self._t_start = self.clock.now()
+            self._m_start = self.clock.monotonic()
             self._world_t0 = new.t
             self._faults = self._load_faults()
             self._finished_reported = False

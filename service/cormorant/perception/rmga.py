@@ -248,7 +248,7 @@ class RMGA:
         ``budget_s`` overrides the configured time box (the node subtracts the preparation time).
         """
         cfg = self.cfg
-        t0 = self.clock.now()
+        t0 = self.clock.monotonic()
         wall0 = time.perf_counter()
         reseeded = False
         if self.lost >= cfg.lost_frames:
@@ -263,7 +263,7 @@ class RMGA:
             if cfg.generations_per_frame is not None:
                 if gens >= cfg.generations_per_frame:
                     break
-            elif gens >= 1 and self.clock.now() - t0 >= box:
+            elif gens >= 1 and self.clock.monotonic() - t0 >= box:
                 break
             if gens >= cfg.max_generations:
                 break

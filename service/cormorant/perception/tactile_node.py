@@ -8,7 +8,13 @@ shows it (the clamp's latency), and on a busy one the batches grow and the cost 
 it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp is
 locked (``locked`` among the active states), so "settled" waits for the lock and a release intent is
 only recognised while locked; until a state message arrives the detector infers "settled" itself.
-Stamps that go backwards (a restarted source, a replay) reset the detector.
+
+The detector runs on the samples' stamps, which are wall time. A wall clock stepped by an hour
+(NTP, an operator) is not an hour of the platform: when the board's sample counter (``seq``) runs
+on unbroken but the stamps go back, or jump ahead by more than ``STEP_S`` beyond the time that
+passed between the samples' arrivals (monotonic), the detector's time is carried on across the
+step instead, and it keeps its state (the held vehicle's baseline among it). Stamps that go back
+with the counter broken (a restarted source, a replay) reset the detector.
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ from cormorant.perception.tactile import PHASE_NAMES, STATE_NAMES, TactileDetect
 log = logging.getLogger("cormorant.perception.tactile")
 
 ALIVE_NAME = "perception-tactile"
+#: stamps that jump ahead by more than this beyond the samples' arrivals are a clock step, s
+STEP_S = 1.0
+_SEQ_MOD = 2**32
 
 
 class TactileNode:
@@ -51,14 +60,18 @@ class TactileNode:
         self.detector = detector or TactileDetector(self.cfg)
         self._period = 1.0 / self.cfg.publish_rate_hz
         self._max_batch = max_batch
-        self._queue: deque[tuple[float, tuple[float, float, float, float]]] = deque()
+        # (stamp, forces, board counter, arrival on the monotonic clock)
+        self._queue: deque[tuple[float, tuple[float, float, float, float], int, float]] = deque()
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
         self._handles: list[Any] = []
         self._closed = False
         self._started = False
-        self._last_stamp = -math.inf
+        self._last_stamp = -math.inf  # of the detector's time (stamps carried across clock steps)
         self._last_slot = -math.inf
+        self._offset = 0.0  # detector time minus stamp, grown at each clock step
+        self._prev: tuple[float, int, float] | None = None  # last sample: stamp, seq, arrival
+        self.clock_steps = 0
         self.published = 0
         self.samples = 0  # samples fed to the detector
         self.last_stamp = -math.inf  # stamp of the last sample fed
@@ -97,7 +110,7 @@ class TactileNode:
     # -- inputs -------------------------------------------------------------------------------
     def _on_sample(self, msg: PressureSample) -> None:
         with self._cv:
-            self._queue.append((msg.stamp, msg.forces_n))
+            self._queue.append((msg.stamp, msg.forces_n, msg.seq, self.clock.monotonic()))
             self._cv.notify()
 
     def _on_state(self, msg: StateMsg) -> None:
@@ -124,29 +137,60 @@ class TactileNode:
                 self.resets += 1
                 self._last_stamp = -math.inf
                 self._last_slot = -math.inf
+                self._offset, self._prev = 0.0, None
 
-    def _process(self, batch: list[tuple[float, tuple[float, float, float, float]]]) -> None:
-        t = np.fromiter((b[0] for b in batch), float, len(batch))
+    def _detector_time(self, stamp: np.ndarray, seq: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        """The stamps on the detector's time: carried across clock steps (see the module doc)."""
+        prev = self._prev if self._prev is not None else (-math.inf, -2, -math.inf)
+        d_t = np.diff(np.concatenate([[prev[0]], stamp]))
+        d_q = np.diff(np.concatenate([[prev[1]], seq])) % _SEQ_MOD
+        d_a = np.diff(np.concatenate([[prev[2]], arrival]))
+        with np.errstate(invalid="ignore"):
+            step = (d_q == 1) & np.isfinite(d_t) & ((d_t < 0) | (d_t - d_a > STEP_S))
+            corr = np.where(step, np.maximum(d_a, 1e-3) - d_t, 0.0)
+        n = int(step.sum())
+        if n:
+            self.clock_steps += n
+            log.warning(
+                "pressure stamps stepped by %.3f s with the sample counter unbroken: a clock "
+                "step, the tactile detector's time carried across it",
+                float(-corr[step][0]),
+            )
+        offsets = self._offset + np.cumsum(corr)
+        self._offset = float(offsets[-1])
+        self._prev = (float(stamp[-1]), int(seq[-1]), float(arrival[-1]))
+        return stamp + offsets
+
+    def _process(
+        self, batch: list[tuple[float, tuple[float, float, float, float], int, float]]
+    ) -> None:
+        raw = np.fromiter((b[0] for b in batch), float, len(batch))
         f = np.array([b[1] for b in batch], float).reshape(-1, 4)
+        seq = np.fromiter((b[2] for b in batch), np.int64, len(batch))
+        arrival = np.fromiter((b[3] for b in batch), float, len(batch))
+        t = self._detector_time(raw, seq, arrival)
         # stamps going backwards: feed what is in order, reset, continue with the rest
         back = np.flatnonzero(np.diff(np.concatenate([[self._last_stamp], t])) < 0)
         start = 0
         for cut in [*back.tolist(), t.size]:
             if cut > start:
-                self._feed(t[start:cut], f[start:cut])
+                self._feed(t[start:cut], f[start:cut], raw[start:cut])
             if cut < t.size:
                 log.warning(
-                    "pressure stamps went backwards at %.3f s; tactile detector reset", t[cut]
+                    "pressure stamps went backwards at %.3f s; tactile detector reset", raw[cut]
                 )
                 self.detector.reset()
                 self.resets += 1
                 self._last_slot = -math.inf
+                self._offset = 0.0
+                t[cut:] = raw[cut:]  # a new source: its own time from here
             start = cut
         self._last_stamp = float(t[-1])
         self.samples += int(t.size)
         self.last_stamp = self._last_stamp
 
-    def _feed(self, t: np.ndarray, f: np.ndarray) -> None:
+    def _feed(self, t: np.ndarray, f: np.ndarray, stamp: np.ndarray) -> None:
+        """Feed the detector on its time ``t``; results are stamped with the samples' ``stamp``."""
         events = self.detector.feed(t, f, trace=True)
         tr = self.detector.trace
         assert tr is not None
@@ -164,7 +208,7 @@ class TactileNode:
             base = float(tr.baseline_n[i])
             mu_r = float(tr.mu_ref_n[i])
             res = TactileResult(
-                stamp=float(t[i]),
+                stamp=float(stamp[i]),
                 state=STATE_NAMES[int(tr.state[i])],  # type: ignore[arg-type]
                 total_n=_finite(tr.load_n[i]),
                 eta=_finite(tr.eta[i]),

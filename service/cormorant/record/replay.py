@@ -115,7 +115,7 @@ class Replayer:
     # -- playing ------------------------------------------------------------------------------
     def run(self) -> ReplayStats:
         status = ReadStatus()
-        t_wall0 = self.clock.now()
+        t_wall0 = self.clock.monotonic()  # the pace is an interval: never the wall clock
         log0: int | None = None
         pending: dict[str, tuple[LoggedMessage, float, str, str, bytes]] = {}
         try:
@@ -131,7 +131,7 @@ class Replayer:
                     log0 = m.log_time_ns
                 if self.speed > 0:
                     due = t_wall0 + (m.log_time_ns - log0) * 1e-9 / self.speed
-                    wait = due - self.clock.now()
+                    wait = due - self.clock.monotonic()
                     if wait > 0:
                         self._sleep(wait)
                 if kind == "json":
@@ -145,7 +145,7 @@ class Replayer:
                 self._stereo_half(key, kind, m, pending)
         finally:
             self.stats.truncated = status.truncated
-            self.stats.duration_s = self.clock.now() - t_wall0
+            self.stats.duration_s = self.clock.monotonic() - t_wall0
             for h in self._publishers.values():
                 try:
                     h.undeclare()
