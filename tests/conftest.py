@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 from cormorant.bus.session import Bus
+from cormorant.clock import VirtualClock
 from cormorant.config import BusConfig
 
 
@@ -53,6 +54,21 @@ def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
             return True
         time.sleep(every)
     return bool(pred())  # type: ignore[operator]
+
+
+class SteppedClock(VirtualClock):
+    """A virtual clock whose wall time can be stepped (NTP, an operator setting the date)
+    while its monotonic time runs on."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        super().__init__(start)
+        self.wall_offset = 0.0
+
+    def now(self) -> float:
+        return super().now() + self.wall_offset
+
+    def monotonic(self) -> float:
+        return super().now()
 
 
 class Demo:

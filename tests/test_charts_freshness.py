@@ -28,7 +28,7 @@ from cormorant.msgs.types import (
     TactileResult,
 )
 
-from .conftest import Feed
+from .conftest import Feed, SteppedClock
 
 S = Settings()
 DEADLINE_S = S.freshness.floor_s  # the drivers' streams' deadline with the shipped rates
@@ -72,21 +72,6 @@ def named(out: ListOutputs, name: str, **values: object) -> list[Event]:
         for e in out.events
         if e.name == name and all(e.values.get(k) == v for k, v in values.items())
     ]
-
-
-class SteppedClock(VirtualClock):
-    """A virtual clock whose wall time can be stepped (NTP, an operator setting the date)
-    while its monotonic time runs on."""
-
-    def __init__(self, start: float = 0.0) -> None:
-        super().__init__(start)
-        self.wall_offset = 0.0
-
-    def now(self) -> float:
-        return super().now() + self.wall_offset
-
-    def monotonic(self) -> float:
-        return super().now()
 
 
 @pytest.fixture
