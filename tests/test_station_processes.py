@@ -7,112 +7,19 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import pytest
-from cormorant.bus.session import Bus
-from cormorant.msgs.types import (
-    ClampCmd,
-    Event,
-    GearResult,
-    NodesStatus,
-    PressureSample,
-    StateMsg,
-)
 
-from .conftest import Demo, connect_config, wait_for
-
-# a landing whose vehicle stays on the platform long enough to be stopped under
-LONG_HOLD = """\
-name: test-long-hold
-profile: uaav
-description: nominal landing held long enough for fault drills
-duration_s: 90
-uaav:
-  object: gear
-  offset_x_m: 0.03
-  offset_y_m: 0.02
-  angle_deg: 6
-  hold_s: 25
-expect: {outcome: released}
-"""
-
-
-@dataclass
-class Watch:
-    """Everything the outside client saw, with arrival times (monotonic)."""
-
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    events: list[tuple[float, Event]] = field(default_factory=list)
-    states: list[tuple[float, StateMsg]] = field(default_factory=list)
-    nodes: list[NodesStatus] = field(default_factory=list)
-    gear: list[float] = field(default_factory=list)
-    pressure: list[float] = field(default_factory=list)
-    clamp_cmds: list[tuple[float, ClampCmd]] = field(default_factory=list)
-    alive: list[tuple[float, str, bool]] = field(default_factory=list)
-
-    def node(self, name: str):  # type: ignore[no-untyped-def]
-        with self.lock:
-            last = self.nodes[-1] if self.nodes else None
-        return None if last is None else next((n for n in last.nodes if n.name == name), None)
-
-    def leaf(self) -> str | None:
-        with self.lock:
-            return self.states[-1][1].leaf if self.states else None
-
-    def events_since(self, t0: float) -> list[Event]:
-        with self.lock:
-            return [e for t, e in self.events if t >= t0]
-
-
-@dataclass
-class Station:
-    proc: subprocess.Popen[bytes]
-    bus: Bus
-    watch: Watch
-    out: Path
+from .conftest import wait_for
+from .station import Station, watched_station
 
 
 @pytest.fixture(scope="module")
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
-    tmp = tmp_path_factory.mktemp("station")
-    (tmp / "scenarios").mkdir()
-    (tmp / "scenarios" / "test-long-hold.yaml").write_text(LONG_HOLD)
-    demo = Demo(
-        tmp,
-        ["--scenario", "test-long-hold"],
-        {"CORMORANT_SIM__SCENARIOS_DIR": str(tmp / "scenarios")},
-    )
-    w = Watch()
-    bus = Bus(connect_config(demo.zport), dock="dock1")
-
-    def keep(lst: list, wrap=lambda m: m):  # type: ignore[no-untyped-def]
-        def add(m: object) -> None:
-            with w.lock:
-                lst.append(wrap(m))
-
-        return add
-
-    now = time.monotonic
-    bus.subscribe("event", Event, keep(w.events, lambda m: (now(), m)))
-    bus.subscribe("state", StateMsg, keep(w.states, lambda m: (now(), m)))
-    bus.subscribe("nodes", NodesStatus, keep(w.nodes))
-    bus.subscribe("perception/gear", GearResult, keep(w.gear, lambda m: now()))
-    bus.subscribe("sensor/pressure", PressureSample, keep(w.pressure, lambda m: now()))
-    bus.subscribe("actuator/clamp/cmd", ClampCmd, keep(w.clamp_cmds, lambda m: (now(), m)))
-    bus.watch_alive(lambda d, a: w.alive.append((now(), d, a)))
-    try:
-        demo.wait_up()
-        assert wait_for(lambda: bool(w.gear) and bool(w.pressure) and w.leaf() is not None, 60)
-        yield Station(demo.proc, bus, w, demo.out)
-    finally:
-        bus.close()
-        demo.stop()
+    with watched_station(tmp_path_factory.mktemp("station")) as s:
+        yield s
 
 
 def test_a_killed_gear_process_runs_again_with_its_token(station: Station) -> None:
@@ -144,44 +51,31 @@ def test_a_killed_gear_process_runs_again_with_its_token(station: Station) -> No
     assert "gear" in text and "restarting gear" in text
 
 
-def _leaves_since(w: Watch, t0: float) -> list[str]:
-    with w.lock:
-        return [s.leaf for t, s in w.states if t >= t0]
-
-
-def _named(w: Watch, t0: float, name: str, **values: object) -> list[Event]:
-    return [
-        e
-        for e in w.events_since(t0)
-        if e.name == name and all(e.values.get(k) == v for k, v in values.items())
-    ]
-
-
 def test_a_stopped_driver_while_locked_holds_the_vehicle(station: Station) -> None:
     """SIGSTOP of the ESP32 node (pressure and clamp) while a vehicle is held: its streams go
     stale and its tokens go, the chart holds the vehicle and says so; SIGCONT: they come back,
     the alarm clears, and the trial ends with the vehicle's own release."""
     w = station.watch
-    assert wait_for(lambda: w.leaf() == "locked", 150), _leaves_since(w, 0)
+    assert wait_for(lambda: w.leaf() == "locked", 150), w.leaves_since(0)
     esp32 = w.node("esp32")
     assert esp32 is not None and esp32.pid
     t0 = time.monotonic()
     os.kill(esp32.pid, signal.SIGSTOP)
     try:
-        assert wait_for(lambda: _named(w, t0, "sensor_stale", stream="pressure"), 5)
+        assert wait_for(lambda: w.named(t0, "sensor_stale", stream="pressure"), 5)
         time.sleep(2.0)  # past the Zenoh link lease: the driver's tokens go too
     finally:
         os.kill(esp32.pid, signal.SIGCONT)
     t_cont = time.monotonic()
-    stale = _named(w, t0, "sensor_stale", stream="pressure")[0]
+    stale = w.named(t0, "sensor_stale", stream="pressure")[0]
     assert stale.kind == "fault" and stale.values["key"] == "sensor/pressure"
-    assert _named(w, t0, "sensor_stale", stream="clamp")
-    assert wait_for(lambda: _named(w, t0, "sensor_fresh", stream="pressure"), 20)
-    assert wait_for(lambda: _named(w, t0, "hold_cleared"), 20)
-    holding = _named(w, t0, "holding")
+    assert w.named(t0, "sensor_stale", stream="clamp")
+    assert wait_for(lambda: w.named(t0, "sensor_fresh", stream="pressure"), 20)
+    assert wait_for(lambda: w.named(t0, "hold_cleared"), 20)
+    holding = w.named(t0, "holding")
     assert holding and all(h.kind == "alarm" for h in holding)
     # held all along: still locked, no command to open the jaws, no emergency
-    assert set(_leaves_since(w, t0)) == {"locked"}
+    assert set(w.leaves_since(t0)) == {"locked"}
     with w.lock:
         opens = [c for t, c in w.clamp_cmds if t0 <= t <= t_cont + 1.0 and c.action == "open"]
     assert not opens
@@ -204,15 +98,15 @@ def test_a_stopped_driver_in_approach_closes_nothing(station: Station) -> None:
     t0 = time.monotonic()
     os.kill(esp32.pid, signal.SIGSTOP)
     try:
-        assert wait_for(lambda: _named(w, t0, "sensor_stale", stream="pressure"), 5)
+        assert wait_for(lambda: w.named(t0, "sensor_stale", stream="pressure"), 5)
         time.sleep(2.0)
     finally:
         os.kill(esp32.pid, signal.SIGCONT)
-    assert wait_for(lambda: _named(w, t0, "sensor_fresh", stream="pressure"), 20)
+    assert wait_for(lambda: w.named(t0, "sensor_fresh", stream="pressure"), 20)
     with w.lock:
         closes = [c for t, c in w.clamp_cmds if t >= t0 and c.action in ("close", "move")]
     assert not closes
-    leaves = set(_leaves_since(w, t0))
+    leaves = set(w.leaves_since(t0))
     assert leaves <= {"approach", "emergency"}, leaves
     for e in w.events_since(t0):
         if e.kind == "emergency":
