@@ -21,11 +21,10 @@ Not part of ``python -m bench`` (an hour): run it by hand, record its figures in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -137,33 +136,19 @@ def soak(speed: float, sim_s: float, every_s: float, out: Path | None, keep: boo
     from cormorant.config import BusConfig
     from cormorant.msgs.types import Event, NodesStatus, PressureSample, StateMsg
 
-    from bench._util import free_port
+    from bench._station import demo_station
 
     tmp = Path(tempfile.mkdtemp(prefix="cormorant-soak-"))
-    zport, hport = free_port(), free_port()
-    env = dict(os.environ)
-    env.pop("CORMORANT_OPERATOR_TOKEN", None)
-    env.update(
-        CORMORANT_RECORD__DIRECTORY=str(tmp / "trials"),
-        CORMORANT_DASHBOARD__VISER_PORT=str(free_port()),
-    )
-    log_path = tmp / "demo.out"
-    argv = [sys.executable, "-c", "from cormorant.cli import main; main()", "demo"]
-    argv += ["--speed", repr(speed), "--port", str(hport), "--endpoint", f"tcp/127.0.0.1:{zport}"]
-    with log_path.open("w") as fh:
-        proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=tmp)
     w = Watch()
     bus = None
     samples: dict[str, dict[str, list[tuple[float, int]]]] = {}
     t0_wall = time.monotonic()
     sim_at_start: float | None = None
+    station = contextlib.ExitStack()
     try:
-        end = time.monotonic() + 300
-        while "Ctrl-C" not in log_path.read_text() and time.monotonic() < end:
-            if proc.poll() is not None:
-                raise SystemExit("the demo ended before it was up:\n" + log_path.read_text())
-            time.sleep(1.0)
-        bus = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{zport}"]), dock="dock1")
+        st = station.enter_context(demo_station(tmp, ["--speed", repr(speed)]))
+        proc, log_path = st.proc, st.log
+        bus = Bus(BusConfig(connect=[st.endpoint]), dock="dock1")
         bus.subscribe("nodes", NodesStatus, w.on_nodes)
         bus.subscribe("event", Event, w.on_event)
         bus.subscribe("state", StateMsg, w.on_state)
@@ -197,12 +182,7 @@ def soak(speed: float, sim_s: float, every_s: float, out: Path | None, keep: boo
     finally:
         if bus is not None:
             bus.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=90)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        station.close()  # SIGINT, as Ctrl-C: the station stops in order
     text = log_path.read_text()
     t_end = sim_s
     procs = {}
