@@ -128,7 +128,9 @@ class BusReports:
         with self._lock:
             return {n: max(0.0, now - t) for n, (t, _) in self._latest.items()}
 
-    def by_key(self, own: str | None = None, own_counts: dict[str, Any] | None = None) -> dict:
+    def by_key(
+        self, own: str | None = None, own_counts: dict[str, Any] | None = None
+    ) -> dict[str, dict[str, Any]]:
         """key -> {count, last_reason, nodes: {node: count}}, every process summed. ``own`` and
         ``own_counts``: the reading process's name and its live counts (fresher than its report)."""
         nodes = self.per_node()
