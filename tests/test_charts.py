@@ -508,6 +508,8 @@ def test_uaav_a_fresh_contact_after_a_release_is_a_new_landing(uaav) -> None:  #
     feed.send(tactile("contact", state="contact"))  # a new vehicle landed
     feed.run(0.3)
     assert svc.leaf == "clamping"  # in the zone, touched, feasible, sweep clear
+
+
 def test_a_restarted_service_with_the_clamp_closed_holds_and_never_opens() -> None:
     """A service (re)started while a vehicle is held commands nothing before it hears the
     clamp; the jaws are closed, so it resumes the hold (a trial of its own, an alarm), and the

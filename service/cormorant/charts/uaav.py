@@ -317,6 +317,7 @@ class UaavLogic(ChartLogic):
             return False
         self.awaiting_departure = False
         return True
+
     def clamp_closed(self) -> bool:
         """Guard (starting): the jaws are not at their open limit, so a vehicle may be held."""
         st = self.clamp_status
