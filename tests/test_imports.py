@@ -54,6 +54,7 @@ KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     # the configuration reference (settings_markdown) prints the deadlines the defaults give
     ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
     ("cormorant.charts.trial", "cormorant.drivers.clamp"): _HARNESS,
+    ("cormorant.charts.trial", "cormorant.sim.clutter"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.drivers.pressure"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.gear_pipeline"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.marker_fitness"): _HARNESS,

@@ -22,8 +22,6 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-import zenoh
-
 from cormorant.bus import keys as K
 from cormorant.bus.codec import CodecError, decode, encode
 from cormorant.bus.liveliness import AliveWatcher
@@ -126,7 +124,7 @@ class ServiceNode:
         b, svc = self.bus, self.service
         for msg_type in svc.logic.consumes.values():
             self._handles.append(b.subscribe(msg_type.key, msg_type, self._timed(svc.handle)))
-        self._handles.append(b.session.declare_queryable(b.keys.service_command, self._on_query))
+        self._handles.append(b.queryable(b.keys.service_command, self._answer))
         self._handles.append(b.queryable(b.keys.service_status, self._on_status))
         self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
         self._handles.append(b.declare_alive("service"))
@@ -163,14 +161,20 @@ class ServiceNode:
             timers_s=timers,
         )
 
-    def _on_status(self, _key: str, _payload: bytes) -> bytes:
+    def _on_status(self, key: str, payload: bytes) -> bytes:
+        """The status; a query that carries a payload is counted as a rejection (it asks
+        nothing this query answers) and gets the status all the same."""
+        if payload:
+            self.bus.rejections.reject(key, "a status query carries no payload")
         return encode(self.status())
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
+    def _answer(self, key: str, payload: bytes) -> bytes:
+        """One operator command (a query): the chart's reply, or a refusal of a bad payload,
+        which is counted with the bus's other rejections."""
         try:
             cmd = decode(payload, OperatorCommand)
         except CodecError as exc:
+            self.bus.rejections.reject(key, str(exc))
             reply = CommandReply(
                 stamp=self.clock.now(),
                 accepted=False,
@@ -183,7 +187,7 @@ class ServiceNode:
             except Exception:
                 log.exception("cannot record the operator command")
             reply = self.service.command(cmd)
-        query.reply(self.bus.keys.service_command, encode(reply))
+        return encode(reply)
 
     def close(self) -> None:
         if self._closed:

@@ -68,7 +68,7 @@ class ChartService:
         self._last_state_t = float("-inf")
         self._last_leaf: str | None = None
         self._last_timers: tuple[str, ...] = ()
-        self._next_control = clock.now()
+        self._next_control = clock.monotonic()
         self.events_sent = 0
         self.publish_state(force=True)
 
@@ -192,14 +192,14 @@ class ChartService:
             for name in self.logic.timers.due(mono):
                 self._send(name)
             period = 1.0 / self.settings.control.thruster_rate_hz
-            if self.profile == "auv" and now >= self._next_control:
+            if self.profile == "auv" and mono >= self._next_control:
                 self.logic.control_tick(now)
-                self._next_control = max(self._next_control + period, now - period)
+                self._next_control = max(self._next_control + period, mono - period)
             self.publish_state()
 
     def publish_state(self, force: bool = False) -> None:
         """On a change of the leaf or of the pending timeouts, and every ``state_period_s``."""
-        now = self.clock.now()
+        now = self.clock.monotonic()
         leaf = self.runtime.leaf
         timers = tuple(sorted(self.logic.timers.pending()))
         if (

@@ -24,6 +24,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.report import BusReports
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock, WallClock
 from cormorant.config import Settings
@@ -97,6 +98,7 @@ def create_app(
         latency=LatencyProbe(bus, cfg.latency_probe_s),
         viser_port=viser_port,
         replay_scenes=replay_scenes,
+        reports=BusReports(bus, door_clock),
     )
 
     @contextlib.asynccontextmanager

@@ -18,6 +18,7 @@ from fastapi import Depends, Header, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
 from cormorant.bus.liveliness import AliveWatcher
+from cormorant.bus.report import BusReports
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
 from cormorant.config import DashboardConfig, Settings
@@ -74,6 +75,7 @@ class Dashboard:
     camera: dict[str, Any]
     alarms: AlarmBoard
     latency: LatencyProbe
+    reports: BusReports | None = None  # every process's rejections (bus/report)
     viser_port: int | None = None
     replay_scenes: Any = None  # ReplayScenes, when the 3D scene is served
     counters: dict[str, int] = field(default_factory=lambda: {"live": 0, "dropped": 0})
@@ -119,6 +121,8 @@ class Dashboard:
         self.timelines.close()
         if self.replay_scenes is not None:
             self.replay_scenes.close()
+        if self.reports is not None:
+            self.reports.close()
 
     @property
     def notes_cache(self) -> Path:
@@ -136,7 +140,7 @@ class Dashboard:
 
     def lease_info(self) -> LeaseInfo:
         holder, until = self.lease.holder()
-        left = None if until is None else max(0.0, until - self.door_clock.now())
+        left = None if until is None else max(0.0, until - self.door_clock.monotonic())
         return LeaseInfo(holder=holder, expires_in_s=left, lease_s=self.cfg.lease_s)
 
     def _decide(self, request: Request, token: str | None, need: Role, name: str) -> Principal:

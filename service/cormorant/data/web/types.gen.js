@@ -36,7 +36,18 @@
  * @property {string} zid
  * @property {Array<string>} peers
  * @property {Array<string>} routers
- * @property {Object<string, Rejection>} rejections - malformed messages per key
+ * @property {Object<string, Rejection>} rejections - malformed messages per key, as each process reports them (bus/report)
+ * @property {Object<string, number>} [reports] - the processes whose bus report the dashboard has, and its age, seconds
+ */
+
+/**
+ * @typedef {Object} BusReport
+ * What one process of the station subscribes to, and what it rejected there.
+ * @property {number} stamp - time of the measurement or decision, seconds
+ * @property {string} node - the process: its node name (cormorant node NAME)
+ * @property {number} pid - its process id (a restarted node counts from zero again)
+ * @property {Array<string>} [subscriptions] - key expressions it subscribes to or answers queries on
+ * @property {Object<string, KeyRejections>} [rejections] - rejected payloads per key
  */
 
 /**
@@ -211,6 +222,13 @@
  */
 
 /**
+ * @typedef {Object} KeyRejections
+ * The payloads one process rejected on one key.
+ * @property {number} count - payloads rejected since the process started
+ * @property {string} [last_reason] - why the last one was rejected
+ */
+
+/**
  * @typedef {Object} LaneEntry
  * @property {number} t - when the chart entered this configuration, seconds (log time)
  * @property {string} leaf
@@ -380,8 +398,9 @@
 
 /**
  * @typedef {Object} Rejection
- * @property {number} count
+ * @property {number} count - payloads rejected on this key, every process of the dock
  * @property {string} last_reason
+ * @property {Object<string, number>} [nodes] - of which each process (node name) rejected
  */
 
 /**
