@@ -588,3 +588,29 @@ def test_emulator_survives_garbage_and_keeps_answering(esp32) -> None:
         assert wait_for(lambda: link.hello is not None)
     finally:
         link.close()
+
+
+def test_the_simulated_board_counts_the_periods_it_skipped_after_a_stall() -> None:
+    """A pressure twin whose caller stalled does not backfill, and its counter shows the
+    samples it never took, as a board's would: the stamps' jump comes with a gap in ``seq``,
+    which the tactile node reads as lost samples, never as a wall-clock step (an unbroken
+    counter with stamps 3 s apart would be one)."""
+    from cormorant.drivers.pressure import SimPressureArray
+
+    class Deck:
+        def pressure_forces_n(self) -> tuple[float, float, float, float]:
+            return (1.0, 2.0, 3.0, 4.0)
+
+    arr = SimPressureArray(Deck(), 200.0, VirtualClock(), external_pump=True)  # type: ignore[arg-type]
+    arr.pump(10.0)
+    arr.pump(10.1)
+    before = arr.read()
+    assert [s.seq for s in before] == list(range(21))
+    arr.pump(13.1)  # three seconds later: the caller stalled
+    after = arr.read()
+    assert after[0].stamp == pytest.approx(13.1)
+    gap = after[0].seq - before[-1].seq
+    assert gap == pytest.approx((13.1 - 10.1) * 200, abs=1), gap
+    arr.pump(13.2)
+    steady = arr.read()
+    assert [s.seq for s in steady] == list(range(after[-1].seq + 1, after[-1].seq + 1 + 20))

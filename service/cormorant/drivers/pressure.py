@@ -74,8 +74,15 @@ class SimPressureArray:
         outside this object's lock, so a reader draining the buffer never waits for it."""
         due: list[tuple[float, int]] = []
         with self._lock:
-            if self._t0 is None or now - (self._t0 + self._k * self.period) > 1.0:
-                self._t0, self._k = now, 0  # first call, or the caller stalled: do not backfill
+            behind = None if self._t0 is None else now - (self._t0 + self._k * self.period)
+            if behind is None or behind > 1.0:
+                # first call, or the caller stalled: do not backfill. The board's counter counts
+                # the periods it did not send, as a real one would: a gap in the counter is lost
+                # samples, where an unbroken counter with the stamps jumping would read as a
+                # clock step
+                if behind is not None:
+                    self._seq = (self._seq + int(behind / self.period)) % 2**32
+                self._t0, self._k = now, 0
             while self._t0 + self._k * self.period <= now + 1e-9:
                 due.append((self._t0 + self._k * self.period, self._seq))
                 self._seq = (self._seq + 1) % 2**32
