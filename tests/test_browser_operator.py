@@ -8,6 +8,8 @@ the page. Screenshots go to ``docs/img/`` (the operator's guide shows them).
 
 from __future__ import annotations
 
+import os
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -35,7 +37,13 @@ from tests.test_browser import OP, FakeService, open_page, sign_in
 from tests.test_browser_cdp import Browser, needs_chromium
 
 pytestmark = [pytest.mark.browser, needs_chromium]
-DOCS_IMG = Path(__file__).resolve().parents[1] / "docs" / "img"
+#: the screenshots docs/operator.md shows: refreshed there with CORMORANT_DOCS_SCREENSHOTS=1,
+#: else written to a scratch folder, so a test run leaves the checkout as it was
+DOCS_IMG = (
+    Path(__file__).resolve().parents[1] / "docs" / "img"
+    if os.environ.get("CORMORANT_DOCS_SCREENSHOTS") == "1"
+    else Path(tempfile.mkdtemp(prefix="cormorant-shots-"))
+)
 #: the page is wider than the viewport by this much or less: no sideways scrolling
 OVERFLOW = "document.documentElement.scrollWidth - document.documentElement.clientWidth"
 T0 = 1000.0  # the recorded trial's first log time, seconds
