@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from cormorant.config import ClampConfig
-from cormorant.perception.clamp_geometry import (
+from cormorant.control.clamp import (
     ClampGeometry,
     feasibility,
     lateral_occupation,
@@ -49,14 +49,14 @@ def test_eq3_phi_and_feasibility_by_hand() -> None:
     p = float(phi(SHOVEL, 0.05, 0.02, th))
     # max(0.027316 - 0.08, 0.349066 - 0.524560) = max(-0.052684, -0.175494)
     assert p == pytest.approx(-0.052684, abs=1e-5)
-    f = feasibility(SHOVEL, 0.05, 0.02, th)
+    f = feasibility(0.05, 0.02, th, SHOVEL)
     assert f.feasible and f.theta_max_rad == pytest.approx(0.524560, abs=1e-5)
     # 35 deg at the same offset: the angle term is positive -> infeasible
-    f = feasibility(SHOVEL, 0.05, 0.02, math.radians(35))
-    assert not f.feasible and f.phi == pytest.approx(math.radians(35) - 0.524560, abs=1e-5)
+    f = feasibility(0.05, 0.02, math.radians(35), SHOVEL)
+    assert not f.feasible and f.phi_m == pytest.approx(math.radians(35) - 0.524560, abs=1e-5)
     # the flat clamper at the centre takes 25 deg but not 30 deg (theta_max 28.07 deg)
-    assert feasibility(FLAT, 0, 0, math.radians(25)).feasible
-    assert not feasibility(FLAT, 0, 0, math.radians(30)).feasible
+    assert feasibility(0, 0, math.radians(25), FLAT).feasible
+    assert not feasibility(0, 0, math.radians(30), FLAT).feasible
 
 
 def test_flat_design_wins_only_beyond_l() -> None:

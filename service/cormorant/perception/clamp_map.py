@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from cormorant.config import ClampConfig
-from cormorant.perception.clamp_geometry import ClampGeometry, max_clampable_angle
+from cormorant.control.clamp import ClampGeometry, max_clampable_angle
 
 PANEL = 360
 MARGIN = 56

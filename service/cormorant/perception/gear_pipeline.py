@@ -33,11 +33,16 @@ import cv2
 import numpy as np
 
 from cormorant.config import ClampConfig, GearConfig
-from cormorant.control.clamp import JawSweep, in_touchdown_zone
+from cormorant.control.clamp import (
+    ClampGeometry,
+    JawSweep,
+    feasibility,
+    in_touchdown_zone,
+    target_gap,
+)
 from cormorant.msgs.types import GearResult
 from cormorant.perception import gear_kernels
 from cormorant.perception.calibration import StereoCalibration
-from cormorant.perception.clamp_geometry import ClampGeometry, feasibility, target_gap
 from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
 from cormorant.perception.gear import GearFit, grid_sor, reconstruct
 from cormorant.perception.gear_clutter import find_obstructions
@@ -490,12 +495,12 @@ class GearPipeline:
             up = T[:3, :3] @ u
             yaw = float(np.arctan2(-up[0], up[1]))
             yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2  # skids have no front: (-90, 90] deg
-            f = feasibility(self.geometry, float(cp[0]), float(cp[1]), yaw)
+            f = feasibility(float(cp[0]), float(cp[1]), yaw, self.geometry)
             gap, _outer = target_gap(fit.spacing_m, fit.radius_m, self.clamp)
             res.center_platform_m = tuple(float(t) for t in cp)
             res.yaw_platform_rad = yaw
             res.feasible = f.feasible
-            res.phi_m = f.phi
+            res.phi_m = f.phi_m
             res.theta_max_rad = f.theta_max_rad
             res.target_gap_m = gap
             res.in_touchdown_zone = in_touchdown_zone(res.center_platform_m, self.cfg)

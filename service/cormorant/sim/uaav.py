@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 from cormorant.config import ClampConfig, Settings
+from cormorant.control.clamp import feasibility
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
 from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim import geometry as g
@@ -112,18 +113,6 @@ class BandNoise:
         return float(np.sum(self.a * np.sin(2 * np.pi * self.f * t + self.ph)))
 
 
-class Feasibility:
-    """Eqs 1-3 of seed 000 for a landing at (x, y) in the platform frame, angle theta."""
-
-    def __init__(self, x: float, y: float, theta: float, cfg: ClampConfig) -> None:
-        tb = math.tan(math.radians(cfg.beta_deg))
-        chamfer = (cfg.l_m - abs(x)) * tb
-        self.delta_m = chamfer + cfg.w_m * abs(math.sin(theta)) - abs(y)  # eq 1
-        self.theta_max_rad = max(0.0, math.atan((cfg.d_eff_m - abs(y) + chamfer) / cfg.l_m))
-        self.phi = max(self.delta_m - cfg.d_eff_m, abs(theta) - self.theta_max_rad)  # eq 3
-        self.feasible = self.phi <= 0.0
-
-
 def _smoothstep(x: float) -> float:
     x = min(max(x, 0.0), 1.0)
     return x * x * (3 - 2 * x)
@@ -158,7 +147,7 @@ class UaavWorld:
         self.phase_t0 = 0.0
         self.theta_land = math.radians(u.angle_deg)
         self.landing = (u.offset_x_m, u.offset_y_m, self.theta_land)
-        self.feas = Feasibility(u.offset_x_m, u.offset_y_m, self.theta_land, self.cfg)
+        self.feas = feasibility(u.offset_x_m, u.offset_y_m, self.theta_land, self.cfg)
         radius = u.gear.radius_m if u.object == "gear" else u.debris_size_m[2] / 2
         self.z_rest = radius
         self.x, self.y = u.offset_x_m - 0.04, u.offset_y_m - 0.05
@@ -521,7 +510,7 @@ class UaavWorld:
             "load_n": self.load_n,
             "object": self.object,
             "feasible": self.feas.feasible,
-            "phi": self.feas.phi,
+            "phi": self.feas.phi_m,
             "theta_max_rad": self.feas.theta_max_rad,
             "landing_platform": list(self.landing),
             "jammed": self.jammed,
