@@ -141,11 +141,15 @@ def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
     try:
         time.sleep(0.3)
         tr = traces.landing_takeoff(21)
-        state = dict(profile="uaav", since=0.0)
+        state = dict(profile="uaav", since=float(tr.truth_time("contact") + 0.05))  # type: ignore[operator]
+        # the chart locks after the contact, as it does at a landing (a node that hears "locked"
+        # before its first sample takes the load on the deck for a held vehicle)
+        i_lock = int((tr.truth_time("contact") + 0.05) * 200)  # type: ignore[operator]
+        publish(b, tr, 0, i_lock)
         b.publish(STATE, StateMsg(stamp=0.0, active=["uaav", "locked"], leaf="locked", **state))
         assert wait_for(lambda: node.states_seen == 1, 5.0)
         i_step = int((tr.truth_time("contact") + 6.0) * 200)
-        publish(b, tr, 0, i_step)
+        publish(b, tr, i_lock, i_step)
         assert wait_for(lambda: node.samples == i_step)
         assert [e.type for e in col.events()] == ["contact", "settled"]
         shifted = traces.Trace(t=tr.t + step_s, forces=tr.forces, truth=tr.truth)
@@ -160,5 +164,37 @@ def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
         assert node.resets == 0 and node.clock_steps == 1
         # results keep the samples' own (stepped) stamps
         assert node.last is not None and abs(node.last.stamp - (tr.t[-1] + step_s)) < 1.0
+    finally:
+        node.close()
+
+
+def test_a_node_started_under_a_held_vehicle_still_sees_the_release(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    """The tactile node restarted while the clamp is locked: the chart's state says so before
+    the first sample, so the held load is the vehicle, not the empty platform's tare, and the
+    vehicle's release intent and the detachment are still seen (before, they never were, and
+    the vehicle stayed clamped until vision-lost called an emergency)."""
+    a, b = bus_pair
+    node = TactileNode(a, Settings(dock="test"), VirtualClock())
+    col = Collector(b)
+    node.start()
+    try:
+        time.sleep(0.3)
+        tr = traces.landing_takeoff(21)
+        settled = tr.truth_time("settled") or tr.truth_time("contact") + 3.0  # type: ignore[operator]
+        i0 = int((settled + 1.0) * 200)
+        b.publish(
+            STATE,
+            StateMsg(
+                stamp=0.0, profile="uaav", active=["uaav", "locked"], leaf="locked", since=0.0
+            ),
+        )
+        assert wait_for(lambda: node.states_seen == 1, 5.0)
+        publish(b, tr, i0)
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 30.0), col.events()
+        kinds = [e.type for e in col.events()]
+        assert "release_intent" in kinds and "static_load" not in kinds, kinds
+        assert node.started_under_hold and node.resets == 0
     finally:
         node.close()

@@ -8,6 +8,9 @@ shows it (the clamp's latency), and on a busy one the batches grow and the cost 
 it: an event is never dropped. The chart's ``state`` messages tell the detector whether the clamp is
 locked (``locked`` among the active states), so "settled" waits for the lock and a release intent is
 only recognised while locked; until a state message arrives the detector infers "settled" itself.
+A node that starts (or is restarted by its supervisor) while the chart holds a vehicle learns so
+from the first state message and starts as loaded, instead of taking the held load for the empty
+platform's tare.
 
 The detector runs on the samples' stamps, which are wall time. A wall clock stepped by an hour
 (NTP, an operator) is not an hour of the platform: when the board's sample counter (``seq``) runs
@@ -39,6 +42,12 @@ log = logging.getLogger("cormorant.perception.tactile")
 ALIVE_NAME = "perception-tactile"
 #: stamps that jump ahead by more than this beyond the samples' arrivals are a clock step, s
 STEP_S = 1.0
+#: how long a starting node waits for the chart's state before its first sample, s (the state
+#: comes at least once a second)
+STATE_WAIT_S = 1.5
+#: a vehicle held on the deck presses at least this much on it, newtons (a small UAAV weighs
+#: kilograms: tens of newtons)
+HELD_MIN_N = 1.0
 _SEQ_MOD = 2**32
 
 
@@ -79,6 +88,10 @@ class TactileNode:
         self.resets = 0
         self.states_seen = 0  # chart state messages taken (for the locked flag)
         self.last: TactileResult | None = None
+        self._first_state = threading.Event()
+        self._locked_at_first_state = False
+        self._locked_since = math.inf  # stamp the first state says the lock began, s
+        self.started_under_hold = False
 
     # -- lifetime -----------------------------------------------------------------------------
     def start(self) -> None:
@@ -116,8 +129,13 @@ class TactileNode:
     def _on_state(self, msg: StateMsg) -> None:
         if msg.profile != "uaav":
             return
-        self.detector.set_locked("locked" in msg.active or msg.leaf == "locked")
+        locked = "locked" in msg.active or msg.leaf == "locked"
+        self.detector.set_locked(locked)
         self.states_seen += 1
+        if not self._first_state.is_set():
+            self._locked_at_first_state = locked
+            self._locked_since = msg.since if locked else math.inf
+            self._first_state.set()
 
     # -- work ---------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -130,6 +148,9 @@ class TactileNode:
                 n = min(len(self._queue), self._max_batch)
                 batch = [self._queue.popleft() for _ in range(n)]
             try:
+                if self.samples == 0 and not self.started_under_hold:
+                    load = float(np.mean([sum(b[1]) for b in batch]))
+                    self._start_under_a_hold(load, batch[0][0])
                 self._process(batch)
             except Exception:  # a bad batch must not kill the node
                 log.exception("tactile batch failed; detector reset")
@@ -138,6 +159,32 @@ class TactileNode:
                 self._last_stamp = -math.inf
                 self._last_slot = -math.inf
                 self._offset, self._prev = 0.0, None
+
+    def _start_under_a_hold(self, load_n: float, first_stamp: float) -> None:
+        """Before the first sample: a node (re)started while the chart holds a vehicle must not
+        take the held load for the empty platform's tare, or it would never see the release
+        intent. It waits for the chart's state (published at least once a second) and, when the
+        clamp is locked, starts as loaded on a zero tare (the board's calibrated newtons), so the
+        baseline is taken from the held load and the release intent and detachment come as for
+        any landing. The lock must have begun before the first sample (``first_stamp``; a lock
+        that came later was decided on samples this node saw), and ``load_n``, the aggregate
+        load of the first samples, be at least ``HELD_MIN_N``."""
+        if not self.cfg.use_chart_lock:
+            return
+        self._first_state.wait(timeout=STATE_WAIT_S)
+        held = (
+            self._locked_at_first_state
+            and self._locked_since <= first_stamp
+            and load_n >= HELD_MIN_N
+        )
+        if held and self.detector.phase == "empty":
+            self.detector.start_loaded(np.zeros(4))
+            self.detector.set_locked(True)
+            self.started_under_hold = True
+            log.warning(
+                "tactile node started while the clamp is locked: the load on the deck is the "
+                "held vehicle, not the empty platform's tare (tare taken as zero)"
+            )
 
     def _detector_time(self, stamp: np.ndarray, seq: np.ndarray, arrival: np.ndarray) -> np.ndarray:
         """The stamps on the detector's time: carried across clock steps (see the module doc)."""
