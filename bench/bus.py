@@ -326,7 +326,9 @@ def bench_end_to_end(
                 break
             time.sleep(0.01)
         dt = time.perf_counter() - t0
-        received = rec.tap.received - 2  # minus the start and end events
+        sent_keys = {a.keys.key(suffix) for sec in traffic for suffix, _, _ in sec}
+        # what was sent: the start and end events and the recorder's own status are not
+        received = sum(n for k, n in rec.tap.received_per_key.items() if k in sent_keys)
         dropped = rec.tap.dropped_total
         rec.close()
         info = idx.get("bench")

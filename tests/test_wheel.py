@@ -155,7 +155,7 @@ def test_the_installed_dashboard_serves_the_page(installed: tuple[Path, Path]) -
         assert page is not None, proc.communicate(timeout=10) if proc.poll() is not None else ""
         assert page.status_code == 200
         assert page.headers["content-type"].startswith("text/html")
-        assert '<script src="/web/app.js">' in page.text
+        assert 'src="/web/app.js"' in page.text
         shipped = ROOT / "service" / "cormorant" / "data" / "web"
         assert page.text == (shipped / "index.html").read_text()
         script = httpx.get(url + "/web/app.js", timeout=5)

@@ -110,6 +110,7 @@ class BusTap:
         self._decimators: dict[str, Decimator] = {}
         self._image_rate_hz = image_rate_hz
         self.received = 0
+        self.received_per_key: Counter[str] = Counter()
         self.decimated = 0
         self.dropped: Counter[str] = Counter()
         self._handles: list[Any] = []
@@ -124,6 +125,7 @@ class BusTap:
         t = self.clock.now()
         with self._lock:
             self.received += 1
+            self.received_per_key[key] += 1
             parsed = split_key(key)
             if parsed is not None and parsed[1] == STEREO:
                 dec = self._decimators.get(key)
