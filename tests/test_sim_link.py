@@ -143,3 +143,32 @@ def test_a_twin_without_a_world_keeps_its_token_down(bus_pair: tuple[Bus, Bus]) 
         assert "not been heard" in (twins.nodes["pressure"].stats["last_error"] or "")
     finally:
         twins.close()
+
+
+def test_the_decoder_keeps_the_textures_of_the_latest_worlds_only() -> None:
+    """Each trial's world brings textures of its own (a new seed): the camera twin's decoder
+    keeps the most recently used ones and lets the older worlds' go, so its memory stays flat
+    over trials back to back, and a world in use is never fetched again."""
+    assets = AssetTable()
+    payloads = []
+    for seed in range(1, 7):  # six trials
+        world = make_world("uaav-nominal", seed=seed)
+        world.step(0.005)
+        frame = SceneFrame(1.0, world.scene_T_camera(), world.scene(), world.render_setup)
+        payloads.append(encode_frame(frame, assets))
+    fetched: list[str] = []
+
+    def fetch(aid: str) -> bytes | None:
+        fetched.append(aid)
+        arr = assets.get(aid)
+        return None if arr is None else encode_asset(arr)
+
+    dec = SceneDecoder(fetch, keep=12)
+    for p in payloads:
+        dec.decode(p)
+    n = len(fetched)
+    assert len(dec._assets) <= 12 and len(dec._planes) <= 12 and len(dec._setups) <= 12
+    dec.decode(payloads[-1])  # the world in use: everything still kept
+    assert len(fetched) == n
+    dec.decode(payloads[0])  # the oldest world's textures were let go: fetched again
+    assert len(fetched) > n

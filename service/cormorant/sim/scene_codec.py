@@ -24,6 +24,7 @@ import hashlib
 import json
 import struct
 import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -273,6 +274,10 @@ def encode_frame(frame: SceneFrame, assets: AssetTable) -> bytes:
 # -- decoding -----------------------------------------------------------------------------------
 
 
+#: textures, planes and render setups a decoder keeps (a world uses about ten)
+KEEP = 32
+
+
 class SceneDecoder:
     """The camera twin's side: frames back into scenes, textures fetched once and kept.
 
@@ -281,14 +286,30 @@ class SceneDecoder:
     Planes are kept as objects across frames, so the renderer's background cache holds.
     """
 
-    def __init__(self, fetch: Callable[[str], bytes | None]) -> None:
+    def __init__(self, fetch: Callable[[str], bytes | None], keep: int = KEEP) -> None:
         self._fetch = fetch
-        self._assets: dict[str, np.ndarray] = {}
-        self._planes: dict[str, Plane] = {}
-        self._setups: dict[str, RenderSetup] = {}
+        self._keep = keep
+        self._assets: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._planes: OrderedDict[str, Plane] = OrderedDict()
+        self._setups: OrderedDict[str, RenderSetup] = OrderedDict()
+
+    def _kept(self, cache: OrderedDict[str, Any], key: str) -> Any:
+        """The cached item, now the most recently used; the least recently used beyond
+        ``keep`` go (each trial's world brings textures of its own, so a cache that only grows
+        grew the camera twin's memory by tens of MB a trial)."""
+        item = cache.get(key)
+        if item is not None:
+            cache.move_to_end(key)
+        return item
+
+    def _put(self, cache: OrderedDict[str, Any], key: str, item: Any) -> Any:
+        cache[key] = item
+        while len(cache) > self._keep:
+            cache.popitem(last=False)
+        return item
 
     def asset(self, aid: str) -> np.ndarray:
-        arr = self._assets.get(aid)
+        arr = self._kept(self._assets, aid)
         if arr is None:
             payload = self._fetch(aid)
             if payload is None:
@@ -296,7 +317,7 @@ class SceneDecoder:
             arr = decode_asset(payload)
             if asset_id(arr) != aid:
                 raise SceneDecodeError(f"texture {aid} arrived with other content")
-            self._assets[aid] = arr
+            self._put(self._assets, aid, arr)
         return arr
 
     def decode(self, payload: bytes | memoryview) -> SceneFrame:
@@ -357,9 +378,9 @@ class SceneDecoder:
             lines=[self._lines(ln, arr(ln["points"])) for ln in h["lines"]],
         )
         key = json.dumps(h["setup"], sort_keys=True)
-        setup = self._setups.get(key)
+        setup = self._kept(self._setups, key)
         if setup is None:
-            setup = self._setups[key] = setup_from_dict(h["setup"])
+            setup = self._put(self._setups, key, setup_from_dict(h["setup"]))
         return SceneFrame(
             stamp=float(h["stamp"]),
             scene_T_camera=np.array(h["scene_T_camera"]).reshape(4, 4),
@@ -370,7 +391,7 @@ class SceneDecoder:
 
     def _plane(self, p: dict[str, Any]) -> Plane:
         key = json.dumps(p, sort_keys=True)
-        plane = self._planes.get(key)
+        plane = self._kept(self._planes, key)
         if plane is None:
             plane = Plane(
                 np.array(p["scene_T_plane"]).reshape(4, 4),
@@ -380,7 +401,7 @@ class SceneDecoder:
                 float(p["y0_m"]),
                 key=str(p["key"]),
             )
-            self._planes[key] = plane
+            self._put(self._planes, key, plane)
         return plane
 
     @staticmethod
