@@ -73,13 +73,15 @@ def sign_in(b: Browser, token: str, name: str = "tester") -> None:
     )
 
 
-def pressure_moves(b: Browser) -> bool:
-    """The trace's data advances: its newest sample is newer a moment later."""
-    t0 = b.eval("(window.cormorant.pressure.at(-1) || [null])[0]")
-    time.sleep(0.6)
-    t1 = b.eval("(window.cormorant.pressure.at(-1) || [null])[0]")
-    n = b.eval("window.cormorant.pressure.length")
-    return t0 is not None and t1 is not None and t1 > t0 and n > 20
+def pressure_moves(b: Browser, timeout: float = 15.0) -> bool:
+    """The trace's data advances: a newer sample comes after the newest one now (the dashboard
+    runs at a low priority, so on a loaded machine its updates come in larger batches)."""
+    newest = "(window.cormorant.pressure.at(-1) || [null])[0]"
+    t0 = b.wait_for(f"{newest} !== null", timeout) and b.eval(newest)
+    if t0 is None or t0 is False:
+        return False
+    moved = b.wait_for(f"{newest} > {float(t0)!r}", timeout)
+    return bool(moved) and b.eval("window.cormorant.pressure.length") > 20
 
 
 class FakeService:

@@ -5,6 +5,8 @@ The world's side and the twins' side run here on two real Zenoh sessions on loop
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from cormorant.bus import keys as K
@@ -172,3 +174,48 @@ def test_the_decoder_keeps_the_textures_of_the_latest_worlds_only() -> None:
     assert len(fetched) == n
     dec.decode(payloads[0])  # the oldest world's textures were let go: fetched again
     assert len(fetched) > n
+
+
+def test_the_camera_twin_opens_on_the_first_scene_not_on_the_first_sample(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    """The world's samples come before its first scene frame. A camera twin that opened on a
+    sample failed its first read and dropped its token at once, which the chart took for a lost
+    driver (an emergency at a trial's start): it waits for a scene, and its token never flaps."""
+    from cormorant.msgs.types import NavPose, WorldSample
+
+    world_bus, twin_bus = bus_pair
+    settings = Settings()
+    settings.sim.scenario = "uaav-nominal"
+    clock = WallClock()
+    twins = TwinDrivers(twin_bus, settings, clock, ["stereo"])
+    alive: list[bool] = []
+    world_bus.watch_alive(lambda d, a: alive.append(a) if d == "stereo" else None)
+    twins.start()
+    station = None
+    try:
+        status = ClampStatus(stamp=clock.now(), gap_m=0.36, limit_open=True)
+        nav = NavPose(stamp=clock.now(), position_m=(0.0, 0.0, 0.0), yaw_rad=0.0)
+        for i in range(200):  # a second of samples, no scene
+            sample = WorldSample(
+                stamp=clock.now(),
+                world=0,
+                t_s=i * 0.005,
+                forces_n=(0.0,) * 4,
+                clamp=status,
+                nav=nav,
+            )
+            world_bus.publish(K.WORLD_SAMPLE, sample)
+            time.sleep(0.005)
+        assert twins.nodes["stereo"].device is None and True not in alive
+        station = SimStation(
+            world_bus, settings, clock, devices=(), serve_link=True, loop_trials=False
+        )
+        station.start()
+        assert wait_for(lambda: True in alive, 30)
+        time.sleep(1.0)
+        assert alive[alive.index(True) :] == [True], alive  # up, and it stayed up
+    finally:
+        if station is not None:
+            station.close()
+        twins.close()

@@ -200,6 +200,11 @@ class TwinDrivers:
                 self.world.latest()
             except WorldUnavailable as exc:
                 raise DeviceError(str(exc)) from exc
+            if name == "stereo" and not self.world.scene_heard():
+                # the world's samples come before its first scene frame: a camera opened on the
+                # samples alone failed its first read and dropped its token at once, and the
+                # chart took that for a lost driver
+                raise DeviceError("no scene from the simulated world yet")
             twin = make_twin(name, self.world, self.settings, self.clock, self.settings.sim.seed)
             self.twins[name] = twin
             return twin

@@ -195,6 +195,11 @@ class RemoteWorld:
         return got[0] if got else None
 
     # -- what the twins read --------------------------------------------------------------------
+    def scene_heard(self) -> bool:
+        """A scene frame has come (the camera twin draws nothing before one)."""
+        with self._lock:
+            return self._frame_bytes is not None
+
     def latest(self) -> WorldSample:
         """The newest sample, or :class:`WorldUnavailable` when there is none fresh."""
         with self._lock:
