@@ -291,14 +291,14 @@ SCENARIO = """
 name: uaav-browser
 profile: uaav
 description: nominal landing held long enough for an operator to release it; the vehicle lifts
-  off when it presses 30 s after touchdown and finds the jaws open
-duration_s: 90
+  off when it presses 60 s after touchdown and finds the jaws open
+duration_s: 150
 uaav:
   object: gear
   offset_x_m: 0.02
   offset_y_m: 0.01
   angle_deg: 4
-  hold_s: 30
+  hold_s: 60
 expect: {outcome: released}
 """
 
