@@ -40,6 +40,16 @@ NODES = "nodes"
 #: each process's subscriptions and rejected payloads (bus.report)
 BUS_REPORT = "bus/report"
 ALIVE = "alive"
+#: liveliness tokens of the station's processes that are not drivers (``alive/{name}``)
+NODE_TOKENS = (
+    "service",
+    "dashboard",
+    "recorder",
+    "perception-gear",
+    "perception-marker",
+    "perception-tactile",
+    "sim",
+)
 
 #: keys that move the station: only the statechart service publishes them (bus.command_publishers)
 COMMAND_KEYS = (CLAMP_CMD, THRUSTERS_CMD, NAV_RESET)

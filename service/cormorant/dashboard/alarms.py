@@ -62,18 +62,6 @@ PRIORITY: dict[str, Priority] = {
     "sensor_stale": "medium",
     "disk_low": "medium",
 }
-#: processes that are not drivers (their tokens are nodes of the station)
-NODE_TOKENS = frozenset(
-    {
-        "service",
-        "dashboard",
-        "recorder",
-        "perception-gear",
-        "perception-marker",
-        "perception-tactile",
-        "sim",
-    }
-)
 
 
 class Alarm(BaseModel):
@@ -320,7 +308,7 @@ class AlarmBoard:
             else:
                 self._recorder_check("the recorder is back")
             return
-        if name in NODE_TOKENS:
+        if name in K.NODE_TOKENS:
             return
         if alive:
             self.clear(f"driver_lost:{name}", f"{name} is back (liveliness)")

@@ -11,6 +11,7 @@ from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
 
+from cormorant.bus import keys as K
 from cormorant.config import redact
 from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.models import (
@@ -29,15 +30,7 @@ from cormorant.dashboard.models import (
 from cormorant.dashboard.problems import ProblemError, problem_responses
 
 DRIVERS = ("stereo", "pressure", "clamp", "nav", "thrusters")
-NODES = (
-    "service",
-    "dashboard",
-    "recorder",
-    "perception-gear",
-    "perception-marker",
-    "perception-tactile",
-    "sim",
-)
+NODES = K.NODE_TOKENS  # the tokens of processes that are not drivers
 #: which stream tells whether a driver is talking
 DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "nav": "nav"}
 VIEWER_PROBLEMS = ("unauthenticated",)
