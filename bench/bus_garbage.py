@@ -20,32 +20,6 @@ from pathlib import Path
 PREFIX = "cormorant/dock1/"
 
 
-def draw(keys: list[str], n: int, seed: int = 17) -> list[tuple[str, bytes]]:
-    """``n`` (key, garbage) pairs, reproducible (hypothesis, derandomized)."""
-    from hypothesis import HealthCheck, given, settings
-    from hypothesis import strategies as st
-
-    from tests.garbage import payloads
-
-    out: list[tuple[str, bytes]] = []
-
-    @settings(
-        max_examples=n,
-        deadline=None,
-        database=None,
-        derandomize=True,
-        suppress_health_check=list(HealthCheck),
-    )
-    @given(
-        st.sampled_from(keys).flatmap(lambda k: st.tuples(st.just(k), payloads(k[len(PREFIX) :])))
-    )
-    def collect(kp: tuple[str, bytes]) -> None:
-        out.append(kp)
-
-    collect()
-    return out
-
-
 def window(arrivals: list[float], lock: threading.Lock, t0: float, t1: float) -> dict[str, float]:
     with lock:
         ts = [t for t in arrivals if t0 <= t <= t1]
@@ -61,7 +35,7 @@ def main(argv: list[str] | None = None) -> None:
     from cormorant.msgs.types import PressureSample
 
     from bench._station import demo_station
-    from tests.garbage import QUERY_KEYS
+    from tests.garbage import QUERY_KEYS, draw
 
     argv = sys.argv[1:] if argv is None else argv
     span = 8.0 if "--quick" in argv else 30.0
@@ -89,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
                         if "*" not in k and k.startswith(PREFIX)
                     }
                 )
-                garbage = draw(keys, 400)
+                garbage = draw(keys, 400, PREFIX)
                 time.sleep(5.0)  # the streams settled since the client joined
                 t0 = time.monotonic()
                 time.sleep(span)

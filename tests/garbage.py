@@ -145,3 +145,27 @@ def payloads(suffix: str) -> st.SearchStrategy[bytes]:
     else:
         base = st.one_of(_wrong_schema, _wrong_schema, _malformed, _oversized)
     return base.filter(lambda p: rejected(suffix, p))
+
+
+def draw(keys: list[str], n: int, prefix: str) -> list[tuple[str, bytes]]:
+    """``n`` (key, garbage) pairs over full ``keys`` under the dock's ``prefix``, reproducible
+    (hypothesis, derandomized): what the garbage test and bench/bus_garbage.py send."""
+    from hypothesis import HealthCheck, given, settings
+
+    out: list[tuple[str, bytes]] = []
+
+    @settings(
+        max_examples=n,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(
+        st.sampled_from(keys).flatmap(lambda k: st.tuples(st.just(k), payloads(k[len(prefix) :])))
+    )
+    def collect(kp: tuple[str, bytes]) -> None:
+        out.append(kp)
+
+    collect()
+    return out

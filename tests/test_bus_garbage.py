@@ -19,11 +19,9 @@ import zenoh
 from cormorant.bus.report import BusReports
 from cormorant.bus.session import Bus
 from cormorant.msgs.types import Event, NodesStatus, PressureSample, StateMsg
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from .conftest import Demo, connect_config, wait_for
-from .garbage import QUERY_KEYS, payloads
+from .garbage import QUERY_KEYS, draw
 
 PREFIX = "cormorant/dock1/"
 #: receivers that do not decode every sample as it comes, so cannot count each one: the
@@ -137,20 +135,8 @@ def test_garbage_on_every_key_is_counted_and_nothing_dies(station: Station) -> N
 
     keys = sorted(targets)
 
-    @settings(
-        max_examples=EXAMPLES,
-        deadline=None,
-        database=None,
-        derandomize=True,
-        suppress_health_check=list(HealthCheck),
-    )
-    @given(
-        st.sampled_from(keys).flatmap(lambda k: st.tuples(st.just(k), payloads(k[len(PREFIX) :])))
-    )
-    def flood(kp: tuple[str, bytes]) -> None:
+    for kp in draw(keys, EXAMPLES, PREFIX):
         send(*kp)
-
-    flood()
     for key in keys:  # at least one on every key, whatever hypothesis drew
         if not sent[key]:
             send(key, b"\xffnot a message")
