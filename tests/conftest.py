@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import socket
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -44,16 +45,26 @@ def bus_pair(zport: int) -> Iterator[tuple[Bus, Bus]]:
     a.close()
 
 
-def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
-    """Poll ``pred()`` until it is true or ``timeout`` seconds pass; the last answer."""
-    import time
+def wait_for(
+    pred: Callable[[], Any],
+    timeout: float = 10.0,
+    poll: float = 0.02,
+    poke: Callable[[], object] | None = None,
+) -> Any:
+    """Poll ``pred()`` until it gives something true or ``timeout`` seconds pass; its last answer.
 
+    The one wait of the suite: a test waits for exactly what it then asserts (a result that has
+    crossed the bus, not a counter that moved before it was sent). ``poke`` is repeated meanwhile,
+    for a first sample that may find nobody listening yet (a subscriber's declaration reaches the
+    other peer asynchronously)."""
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():  # type: ignore[operator]
-            return True
-        time.sleep(every)
-    return bool(pred())  # type: ignore[operator]
+    while True:
+        if poke is not None:
+            poke()
+        got = pred()
+        if got or time.monotonic() > end:
+            return got
+        time.sleep(poll)
 
 
 class SteppedClock(VirtualClock):

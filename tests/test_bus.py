@@ -26,18 +26,9 @@ from cormorant.msgs.types import MESSAGE_TYPES, ClampCmd, PressureSample
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from .conftest import connect_config
+from .conftest import connect_config, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def wait_for(pred, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def test_bus_doc_matches_types() -> None:

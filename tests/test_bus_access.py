@@ -14,7 +14,7 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ from cormorant.clock import WallClock
 from cormorant.config import BusConfig, Settings
 from cormorant.msgs.types import ClampCmd, ClampStatus
 
-from tests.conftest import free_port, make_pki
+from tests.conftest import free_port, make_pki, wait_for
 
 CLI = str(Path(sys.executable).with_name("cormorant"))
 SERVICE = "cormorant-service"
@@ -47,16 +47,6 @@ def tls_bus(pki: Path, cn: str, ca: str = "station-ca", **fields: Any) -> BusCon
         tls_private_key=pki / f"{cn}.key",
         **fields,
     )
-
-
-def wait_for(pred: Callable[[], Any], timeout: float = 10.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        got = pred()
-        if got:
-            return got
-        time.sleep(0.05)
-    return pred()
 
 
 def client(cfg: BusConfig, port: int) -> Bus:

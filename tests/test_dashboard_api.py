@@ -32,7 +32,7 @@ from cormorant.record.index import TrialIndex
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from tests.conftest import connect_config, free_port, listen_config, make_pki
+from tests.conftest import connect_config, free_port, listen_config, make_pki, wait_for
 
 OP = "op-secret-3141"
 VIEW = "view-secret-2718"
@@ -119,16 +119,6 @@ def op(name: str = "alice") -> dict[str, str]:
 
 
 VIEWER = {"Authorization": f"Bearer {VIEW}"}
-
-
-def wait_for(pred: Any, timeout: float = 5.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    return pred()
 
 
 def test_viewing_needs_a_token_and_control_needs_an_operator(door: dict[str, Any]) -> None:

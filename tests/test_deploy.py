@@ -13,13 +13,12 @@ import subprocess
 import sys
 import time
 import urllib.request
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from .conftest import free_port, make_pki
+from .conftest import free_port, make_pki, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = str(Path(sys.executable).with_name("cormorant"))
@@ -32,15 +31,6 @@ def env_of(**extra: str) -> dict[str, str]:
     )
     env.update(extra)
     return env
-
-
-def wait_for(pred: Callable[[], Any], timeout: float, poll: float = 0.1) -> Any:
-    end = time.monotonic() + timeout
-    while True:
-        got = pred()
-        if got or time.monotonic() > end:
-            return got
-        time.sleep(poll)
 
 
 def assert_one_line(res: subprocess.CompletedProcess, *needles: str) -> None:

@@ -48,15 +48,7 @@ from cormorant.perception.calibration import StereoCalibration
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-
-def wait_for(pred, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
-
+from tests.conftest import wait_for
 
 # -- framing ---------------------------------------------------------------------------------------
 field_text = st.text(

@@ -24,18 +24,9 @@ from cormorant.drivers.serial_line import open_serial
 from cormorant.msgs.types import ClampCmd, PressureSample
 from cormorant.perception.calibration import StereoCalibration
 
-from .conftest import free_port, listen_config
+from .conftest import free_port, listen_config, wait_for
 
 CLI = [str(Path(sys.executable).with_name("cormorant"))]
-
-
-def wait_for(pred, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def cli_env(**extra: str) -> dict[str, str]:

@@ -22,16 +22,7 @@ from cormorant.drivers.station import DEVICES, SimStation
 from cormorant.msgs.stereo import decode_stereo
 from cormorant.msgs.types import ClampCmd, ClampStatus, Event, PressureSample, SimTruth
 
-from .conftest import connect_config, listen_config
-
-
-def wait_for(pred, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+from .conftest import connect_config, listen_config, wait_for
 
 
 class Tap:

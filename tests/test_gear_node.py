@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -14,16 +13,9 @@ from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import GearResult, PointCloud
 from cormorant.perception.gear_node import GearNode, decimate
 
+from tests.conftest import wait_for
+
 from .test_gear_synth import Scene
-
-
-def wait_for(pred, timeout: float = 60.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +52,7 @@ def test_node_publishes_gear_drops_stale_frames_and_rate_limits_the_cloud(
     node.start()  # idempotent
     try:
         assert wait_for(lambda: ("perception-gear", True) in alive, 10)
-        assert wait_for(lambda: any(r.frame_stamp == 2.0 for r in results))
+        assert wait_for(lambda: any(r.frame_stamp == 2.0 for r in results), 60)
         assert not any(r.frame_stamp in (0.0, 1.0) for r in results)
         # and over the bus (re-sent if the transport drops a large sample under load)
         for _ in range(10):

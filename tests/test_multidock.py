@@ -27,7 +27,7 @@ from cormorant.bus.session import Bus, BusError
 from cormorant.config import BusConfig
 from cormorant.msgs.types import CommandReply, Event, OperatorCommand, StateMsg
 
-from .conftest import free_port
+from .conftest import free_port, wait_for
 
 CLI = str(Path(sys.executable).with_name("cormorant"))
 TOKEN = "multidock-operator-token"
@@ -94,15 +94,6 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
         yield ps
     finally:
         ps.close()
-
-
-def wait_for(pred: Callable[[], Any], timeout: float, poll: float = 0.1) -> Any:
-    end = time.monotonic() + timeout
-    while True:
-        got = pred()
-        if got or time.monotonic() > end:
-            return got
-        time.sleep(poll)
 
 
 def http(port: int, path: str, method: str = "GET", token: str = "") -> tuple[int, Any]:

@@ -30,11 +30,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from tests.conftest import wait_for
 
 pytestmark = pytest.mark.netns
 
@@ -199,15 +201,6 @@ def get_json(
         return json.loads(text)
     except json.JSONDecodeError:
         return {"error": text.strip() or "no answer"}
-
-
-def wait_for(pred: Callable[[], Any], timeout: float, poll: float = 0.3) -> Any:
-    end = time.monotonic() + timeout
-    while True:
-        got = pred()
-        if got or time.monotonic() > end:
-            return got
-        time.sleep(poll)
 
 
 def echo_lines(path: Path) -> list[dict[str, Any]]:

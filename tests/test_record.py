@@ -41,19 +41,10 @@ from cormorant.record.replay import Replayer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from .conftest import free_port, listen_config, validate_foxglove
+from .conftest import free_port, listen_config, validate_foxglove, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 PFX = "cormorant/test"
-
-
-def wait_for(pred, timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def _settings(tmp: Path, **record: object) -> Settings:

@@ -14,7 +14,7 @@ from cormorant.bus.session import Bus, BusError
 from cormorant.config import BusConfig
 from cormorant.msgs.types import PressureSample
 
-from .conftest import free_port
+from .conftest import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 CORMORANT = str(Path(sys.executable).parent / "cormorant")
@@ -30,15 +30,6 @@ def _client(port: int, dock: str) -> Bus:
             if time.monotonic() > end:
                 raise
             time.sleep(0.2)
-
-
-def _wait(pred, timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 @pytest.fixture
@@ -81,16 +72,16 @@ def test_router_relays_between_two_clients_and_keeps_docks_apart(router_port: in
                 "sensor/pressure", PressureSample(stamp=i, forces_n=(0, 0, 0, 0), seq=1000 + i)
             )
             time.sleep(0.01)
-        assert _wait(lambda: len(got) >= 20)
+        assert wait_for(lambda: len(got) >= 20)
         time.sleep(0.2)
         assert got == list(range(20)) and not wrong  # dock2's samples never reach dock1's keys
         # liveliness crosses the router too
         seen: list[tuple[str, bool]] = []
         shore.watch_alive(lambda d, a: seen.append((d, a)))
         tok = station.declare_alive("clamp")
-        assert _wait(lambda: ("clamp", True) in seen)
+        assert wait_for(lambda: ("clamp", True) in seen)
         tok.undeclare()
-        assert _wait(lambda: ("clamp", False) in seen)
+        assert wait_for(lambda: ("clamp", False) in seen)
     finally:
         for b in (other_dock, shore, station):
             b.close()

@@ -18,16 +18,7 @@ from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.types import ClampCmd, Event, NavReset, StateMsg, ThrusterCmd
 
-from .conftest import connect_config, free_port, listen_config
-
-
-def wait_for(pred: Callable[[], object], timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.002)
-    return bool(pred())
+from .conftest import connect_config, free_port, listen_config, wait_for
 
 
 class Tap:

@@ -33,22 +33,7 @@ from cormorant.msgs.types import (
     ThrusterCmd,
 )
 
-from .conftest import connect_config, free_port, listen_config
-
-
-def wait_for(
-    pred: Callable[[], object], timeout: float = 5.0, poke: Callable[[], object] | None = None
-) -> bool:
-    """Wait until ``pred``; ``poke`` is repeated meanwhile (a subscriber's declaration reaches
-    the other peer asynchronously, so the very first sample may find nobody listening)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if poke is not None:
-            poke()
-        if pred():
-            return True
-        time.sleep(0.05 if poke else 0.01)
-    return bool(pred())
+from .conftest import connect_config, free_port, listen_config, wait_for
 
 
 class Tap:
@@ -117,7 +102,9 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
             sweep_checked=True,  # and nothing but the gear in the jaws' sweep
         )
         assert wait_for(
-            lambda: tap.leaf() == "touchdown", poke=lambda: (inputs(), dev.publish(K.GEAR, gear))
+            lambda: tap.leaf() == "touchdown",
+            poke=lambda: (inputs(), dev.publish(K.GEAR, gear)),
+            poll=0.05,
         )
         reply = send_command(
             dev, OperatorCommand(stamp=clk.now(), command="close", request_id="r1")
@@ -139,7 +126,9 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
         assert close.target_gap_m == pytest.approx(0.13 + Settings().charts.preclose_margin_m)
         held = ClampStatus(stamp=clk.now(), gap_m=0.14, load_n=25.0)
         assert wait_for(
-            lambda: tap.leaf() == "locked", poke=lambda: dev.publish(K.CLAMP_STATUS, held)
+            lambda: tap.leaf() == "locked",
+            poke=lambda: dev.publish(K.CLAMP_STATUS, held),
+            poll=0.05,
         )
         ev = next(e for e in tap.events if e.target == "locked")
         assert ev.values["load_n"] == pytest.approx(25.0) and ev.trial_id
@@ -191,7 +180,9 @@ def test_auv_service_servos_over_the_bus(peers: tuple[Bus, Bus]) -> None:
     try:
         nav = NavPose(stamp=clk.now(), position_m=(-0.9, 0.0, 0.0), yaw_rad=0.0)
         assert wait_for(
-            lambda: node.service.logic.stream_fresh("nav"), poke=lambda: dev.publish(K.NAV, nav)
+            lambda: node.service.logic.stream_fresh("nav"),
+            poke=lambda: dev.publish(K.NAV, nav),
+            poll=0.05,
         )
         yaw = math.radians(3)
         q = (0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2))
@@ -206,7 +197,9 @@ def test_auv_service_servos_over_the_bus(peers: tuple[Bus, Bus]) -> None:
             )
 
         assert wait_for(
-            lambda: tap.leaf() == "visual_servo", poke=lambda: dev.publish(K.MARKER, marker(0.9))
+            lambda: tap.leaf() == "visual_servo",
+            poke=lambda: dev.publish(K.MARKER, marker(0.9)),
+            poll=0.05,
         )
         clk.advance(0.05)
         assert wait_for(lambda: tap.thrusters and tap.thrusters[-1].mode == 32)

@@ -15,14 +15,7 @@ from cormorant.perception.tactile import TactileDetector
 from cormorant.perception.tactile_node import TactileNode
 from cormorant.sim import traces
 
-
-def wait_for(cond, timeout: float = 20.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return cond()
+from tests.conftest import wait_for
 
 
 def publish(bus: Bus, tr: traces.Trace, start: int = 0, stop: int | None = None) -> None:
@@ -66,7 +59,7 @@ def test_node_publishes_every_event_at_50_hz(bus_pair: tuple[Bus, Bus]) -> None:
         time.sleep(0.3)
         tr = traces.fig6(2)
         publish(b, tr)
-        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
         assert wait_for(lambda: node.samples == tr.t.size, 5.0)  # nothing lost on the way
         offline = TactileDetector(settings.tactile).feed(tr.t, tr.forces)
         got = col.events()
@@ -105,12 +98,12 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
         assert wait_for(lambda: node.states_seen == 1, 5.0)
         i_lock = int((tr.truth_time("contact") + 3.0) * 200)
         publish(b, tr, 0, i_lock)
-        assert wait_for(lambda: node.samples == i_lock)
+        assert wait_for(lambda: node.samples == i_lock, 20.0)
         assert [e.type for e in col.events()] == ["contact"]  # no lock yet: not settled
         b.publish(STATE, StateMsg(stamp=1.0, active=["uaav", "locked"], leaf="locked", **state))
         assert wait_for(lambda: node.states_seen == 2, 5.0)
         publish(b, tr, i_lock)
-        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
         assert [e.type for e in col.events()] == [
             "contact",
             "settled",
@@ -150,11 +143,11 @@ def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
         assert wait_for(lambda: node.states_seen == 1, 5.0)
         i_step = int((tr.truth_time("contact") + 6.0) * 200)
         publish(b, tr, i_lock, i_step)
-        assert wait_for(lambda: node.samples == i_step)
+        assert wait_for(lambda: node.samples == i_step, 20.0)
         assert [e.type for e in col.events()] == ["contact", "settled"]
         shifted = traces.Trace(t=tr.t + step_s, forces=tr.forces, truth=tr.truth)
         publish(b, shifted, i_step)
-        assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
+        assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
         assert [e.type for e in col.events()] == [
             "contact",
             "settled",
