@@ -13,6 +13,7 @@ import os
 import re
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import zenoh
@@ -105,6 +106,23 @@ def open_session(cfg: BusConfig) -> zenoh.Session:
         raise BusError(f"cannot open the Zenoh session ({cfg.mode} at {where}): {first}") from exc
 
 
+@dataclass(frozen=True)
+class QueryReply:
+    """One reply to a query: its payload, or the error the queryable answered with."""
+
+    payload: bytes | None = None
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class BusLinks:
+    """A session's id and the ids of the peers and routers it is linked to (Zenoh ZIDs)."""
+
+    zid: str
+    peers: list[str]
+    routers: list[str]
+
+
 class Bus:
     """One dock's view of the bus: typed, validated publish and subscribe, liveliness tokens.
 
@@ -143,7 +161,9 @@ class Bus:
             pub = self._publishers.get(key)
             if pub is None:
                 qos = (
-                    publisher_qos(self.keys.suffix(key)) if key.startswith(self.keys.prefix) else {}
+                    publisher_qos(self.keys.suffix(key))
+                    if key.startswith(self.keys.prefix + "/")
+                    else {}
                 )
                 pub = self.session.declare_publisher(key, encoding=encoding, **qos)
                 self._publishers[key] = pub
@@ -162,6 +182,25 @@ class Bus:
     ) -> None:
         key = self.keys.key(suffix)
         self._publisher(key, encoding).put(payload)
+
+    def publish_raw(
+        self,
+        key: str,
+        payload: bytes,
+        encoding: zenoh.Encoding = zenoh.Encoding.APPLICATION_OCTET_STREAM,
+    ) -> None:
+        """Publish ``payload`` on a whole key expression, which may belong to another dock (a
+        replay played back under a chosen dock name); the publisher is declared once per key."""
+        self._publisher(key, encoding).put(payload)
+
+    def links(self) -> BusLinks:
+        """Who this session has met: its own id, and the peers and routers it is linked to."""
+        info = self.session.info
+        return BusLinks(
+            zid=str(self.session.zid()),
+            peers=[str(z) for z in info.peers_zid()],
+            routers=[str(z) for z in info.routers_zid()],
+        )
 
     def publish_stereo(self, pair: StereoPair, encoding: Encoding = "bgr8") -> None:
         """One pair on ``sensor/stereo``; raw pairs go through shared memory (see below)."""
@@ -321,8 +360,35 @@ class Bus:
 
     def query(self, key_expr: str, payload: bytes = b"", timeout_s: float = 3.0) -> list[bytes]:
         """The payloads of every reply to one query (empty: nobody answered in time)."""
-        replies = self.session.get(key_expr, payload=payload, timeout=timeout_s)
-        return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
+        return [r.payload for r in self.ask(key_expr, payload, timeout_s) if r.payload is not None]
+
+    def ask(
+        self,
+        key_expr: str,
+        payload: bytes = b"",
+        timeout_s: float = 3.0,
+        json_payload: bool = False,
+        every_queryable: bool = False,
+    ) -> list[QueryReply]:
+        """Every reply to one query, the error replies included (a command's sender reports
+        them). ``every_queryable`` asks all that match, not only the nearest complete one."""
+        kwargs: dict[str, Any] = {"payload": payload, "timeout": timeout_s}
+        if json_payload:
+            kwargs["encoding"] = zenoh.Encoding.APPLICATION_JSON
+        if every_queryable:
+            kwargs["target"] = zenoh.QueryTarget.ALL
+        out: list[QueryReply] = []
+        for r in self.session.get(key_expr, **kwargs):
+            if r.ok is not None:
+                out.append(QueryReply(payload=r.ok.payload.to_bytes()))
+            else:
+                out.append(QueryReply(error=r.err.payload.to_string() if r.err else "error reply"))
+        return out
+
+    @property
+    def closed(self) -> bool:
+        """True once the session is closed (by :meth:`close` or by Zenoh)."""
+        return bool(self.session.is_closed())
 
     # -- liveliness ---------------------------------------------------------------------------
     def declare_alive(self, driver: str) -> Any:

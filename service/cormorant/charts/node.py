@@ -206,11 +206,9 @@ class ServiceNode:
 
 def send_command(bus: Bus, cmd: OperatorCommand, timeout_s: float = 3.0) -> CommandReply | None:
     """Send an operator command as a query and return the service's reply (None: no service)."""
-    replies = bus.session.get(bus.keys.service_command, payload=encode(cmd), timeout=timeout_s)
-    for r in replies:
-        if r.ok is not None:
-            try:
-                return decode(r.ok.payload.to_bytes(), CommandReply)
-            except CodecError:
-                return None
+    for payload in bus.query(bus.keys.service_command, encode(cmd), timeout_s):
+        try:
+            return decode(payload, CommandReply)
+        except CodecError:
+            return None
     return None

@@ -28,8 +28,8 @@ def wait_for_peer(bus: Bus, timeout_s: float) -> bool:
     """True when the session has met at least one peer or router within ``timeout_s``."""
     end = time.monotonic() + timeout_s
     while True:
-        info = bus.session.info
-        if list(info.peers_zid()) or list(info.routers_zid()):
+        links = bus.links()
+        if links.peers or links.routers:
             return True
         if time.monotonic() >= end:
             return False

@@ -48,20 +48,20 @@ def send_command(
         request_id=req_id,
     )
     try:
-        replies = bus.session.get(
+        replies = bus.ask(
             bus.keys.service_command,
-            payload=encode(msg),
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            timeout=timeout_s,
-            target=zenoh.QueryTarget.ALL,
+            encode(msg),
+            timeout_s,
+            json_payload=True,
+            every_queryable=True,
         )
         errors: list[str] = []
         for reply in replies:
-            if reply.ok is None:
-                errors.append(reply.err.payload.to_string() if reply.err else "error reply")
+            if reply.payload is None:
+                errors.append(reply.error or "error reply")
                 continue
             try:
-                rep = decode(reply.ok.payload.to_bytes(), CommandReply)
+                rep = decode(reply.payload, CommandReply)
             except CodecError as exc:
                 errors.append(str(exc))
                 continue

@@ -19,7 +19,6 @@ import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import zenoh
 
@@ -82,7 +81,6 @@ class Replayer:
         self._on_publish = on_publish
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._publishers: dict[str, Any] = {}
         self._decode = ProtobufDecoder()
 
     # -- keys ---------------------------------------------------------------------------------
@@ -104,10 +102,7 @@ class Replayer:
         return f"{ROOT}/{self.dock or dock}/{suffix}", kind
 
     def _put(self, key: str, payload: bytes, encoding: zenoh.Encoding) -> None:
-        pub = self._publishers.get(key)
-        if pub is None:
-            pub = self._publishers[key] = self.bus.session.declare_publisher(key, encoding=encoding)
-        pub.put(payload)
+        self.bus.publish_raw(key, payload, encoding)
         self.stats.published += 1
         self.stats.per_key[key] = self.stats.per_key.get(key, 0) + 1
         if self._on_publish is not None:
@@ -147,12 +142,6 @@ class Replayer:
         finally:
             self.stats.truncated = status.truncated
             self.stats.duration_s = self.clock.monotonic() - t_wall0
-            for h in self._publishers.values():
-                try:
-                    h.undeclare()
-                except Exception:
-                    pass
-            self._publishers.clear()
         return self.stats
 
     def _sleep(self, seconds: float) -> None:

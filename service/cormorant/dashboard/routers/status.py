@@ -111,9 +111,8 @@ def health(dash: Dashboard, live_clients: int) -> Health:
     }
     bus = dash.bus
     try:
-        peers = [str(z) for z in bus.session.info.peers_zid()]
-        routers = [str(z) for z in bus.session.info.routers_zid()]
-        zid = str(bus.session.zid())
+        links = bus.links()
+        peers, routers, zid = links.peers, links.routers, links.zid
     except Exception:  # a closing session: report it empty rather than fail the page
         peers, routers, zid = [], [], "?"
     try:
@@ -169,7 +168,7 @@ def router(dash: Dashboard, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses("not-ready"),
     )
     def readyz() -> Probe:
-        if dash.bus.session.is_closed():
+        if dash.bus.closed:
             raise ProblemError("not-ready", "the bus session is closed")
         if not dash.alive.is_alive("service"):
             raise ProblemError("not-ready", "the statechart service is not reachable on the bus")
