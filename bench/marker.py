@@ -30,11 +30,11 @@ import sys
 import time
 
 import numpy as np
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import MarkerModel, load_marker_model
 from cormorant.config import MarkerConfig
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_baseline import BlobBaseline
 from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
-from cormorant.perception.marker_model import MarkerModel, load_marker_model
 from cormorant.perception.marker_node import FINISH_RESERVE_S
 from cormorant.perception.marker_pose import (
     quat_angle_rad,

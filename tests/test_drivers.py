@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.clock import VirtualClock, WallClock
 from cormorant.config import Settings
 from cormorant.drivers.base import (
@@ -44,7 +45,6 @@ from cormorant.drivers.pressure import Esp32PressureArray
 from cormorant.drivers.serial_line import open_serial
 from cormorant.drivers.thrusters import SerialThrusters, ThrusterEmulator
 from cormorant.msgs.types import ClampCmd, NavReset, ThrusterCmd
-from cormorant.perception.calibration import StereoCalibration
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.clock import WallClock
 from cormorant.config import Settings
 from cormorant.drivers.esp32_emulator import BallScrewModel, Esp32Emulator
 from cormorant.drivers.nav import NavEmulator
 from cormorant.drivers.serial_line import open_serial
 from cormorant.msgs.types import ClampCmd, PressureSample
-from cormorant.perception.calibration import StereoCalibration
 
 from .conftest import free_port, listen_config
 

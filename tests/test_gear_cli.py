@@ -7,8 +7,8 @@ import json
 import cv2
 import numpy as np
 import pytest
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.cli import app
-from cormorant.perception.calibration import StereoCalibration
 from typer.testing import CliRunner
 
 from .test_gear_synth import Scene

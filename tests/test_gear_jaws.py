@@ -49,7 +49,7 @@ def test_held_gear_is_seen_once_the_jaws_are_left_out(held) -> None:
 
 
 def test_jaws_are_not_guessed_without_the_platform_pose(held) -> None:
-    from cormorant.perception.calibration import StereoCalibration
+    from cormorant.camera.calibration import StereoCalibration
 
     w, left, right, gap = held
     c = w.calibration

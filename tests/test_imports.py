@@ -21,6 +21,9 @@ SERVICE = Path(__file__).resolve().parents[1] / "service"
 LAYERS: tuple[frozenset[str], ...] = (
     frozenset({"cormorant", "clock", "frames", "config", "freshness", "msgs", "jit"}),
     frozenset({"bus", "control"}),
+    # the stereo camera as its driver describes it (calibration, the marker it looks for), and
+    # how that description travels on the bus: below everything that films or looks
+    frozenset({"camera"}),
     # the simulated world, the pipelines, the devices and the statecharts know only the bus
     # contract of each other; a driver module also holds the device's twin, which drives the world
     frozenset({"sim", "perception", "drivers", "charts"}),
@@ -58,19 +61,11 @@ KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     ("cormorant.charts.trial", "cormorant.drivers.pressure"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.gear_pipeline"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.marker_fitness"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_model"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.marker_node"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.rmga"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.perception.tactile"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.sim"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.sim.scenarios"): _HARNESS,
-    ("cormorant.drivers.camera", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
-    ("cormorant.drivers.hardware", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
-    ("cormorant.sim.auv", "cormorant.perception.marker_model"): _CALIBRATION_DOWN,
-    ("cormorant.sim.interface", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
-    ("cormorant.sim.render", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
-    ("cormorant.sim.scene_codec", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
-    ("cormorant.sim.uaav", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
     # the gear node's calibration_for falls back to the simulator's camera and scene
     ("cormorant.perception.gear_node", "cormorant.sim.geometry"): _CALIBRATION_DOWN,
     ("cormorant.perception.gear_node", "cormorant.sim.scenarios"): _CALIBRATION_DOWN,

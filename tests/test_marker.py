@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import (
+    MarkerModelError,
+    load_marker_model,
+    parse_marker_model,
+)
 from cormorant.config import MarkerConfig
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_baseline import BlobBaseline, kabsch
 from cormorant.perception.marker_fitness import (
     Fitness,
@@ -15,11 +20,6 @@ from cormorant.perception.marker_fitness import (
     outer_pattern,
     prepare_frame,
     project_model,
-)
-from cormorant.perception.marker_model import (
-    MarkerModelError,
-    load_marker_model,
-    parse_marker_model,
 )
 from cormorant.perception.marker_pose import (
     nlerp,

@@ -9,13 +9,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import load_marker_model
 from cormorant.cli import app
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import MarkerResult
-from cormorant.perception.calibration import StereoCalibration
-from cormorant.perception.marker_model import load_marker_model
 from cormorant.perception.marker_node import MarkerNode
 from cormorant.perception.marker_pose import quat_angle_rad, quat_from_rotvec
 from cormorant.perception.marker_synth import render_marker_pair

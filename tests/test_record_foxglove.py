@@ -9,6 +9,7 @@ from collections import Counter
 from pathlib import Path
 
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.clock import WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.msgs.types import (
@@ -21,7 +22,6 @@ from cormorant.msgs.types import (
     PressureSample,
     StateMsg,
 )
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.record import context
 from cormorant.record.index import TrialIndex
 from cormorant.record.recorder import RecorderNode

@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 import pytest
+from cormorant.camera.calibration import CalibrationError, StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.calibration import CalibrationError, StereoCalibration
 from cormorant.perception.stereo import (
     StereoDepth,
     back_project,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline, _calibrated_deck
 from cormorant.perception.stereo import StereoDepth
 

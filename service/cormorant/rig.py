@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from cormorant import frames
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import Settings
-from cormorant.perception.calibration import StereoCalibration
 
 log = logging.getLogger("cormorant.rig")
 

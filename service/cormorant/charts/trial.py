@@ -174,8 +174,8 @@ class TrialRunner:
     def _setup_auv(self) -> None:
         self.marker_tracker = None
         if self.vision == "pipeline":
+            from cormorant.camera.marker_model import load_marker_model
             from cormorant.perception.marker_fitness import HueGates, StereoGeometry
-            from cormorant.perception.marker_model import load_marker_model
             from cormorant.perception.rmga import RMGA
 
             s = self.settings

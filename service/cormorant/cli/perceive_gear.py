@@ -44,9 +44,9 @@ def gear_command(
     ),
 ) -> None:
     """Landing gear from one stereo pair: prints detected, center_m, direction, spacing_m, ..."""
+    from cormorant.camera.calibration import CalibrationError, StereoCalibration
     from cormorant.cli import fail
     from cormorant.config import ConfigError, load_settings
-    from cormorant.perception.calibration import CalibrationError, StereoCalibration
     from cormorant.perception.gear_pipeline import GearPipeline
     from cormorant.perception.masks.onnx_seg import OnnxModelError
 

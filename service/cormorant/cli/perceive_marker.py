@@ -56,7 +56,7 @@ def measure_hue(
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     hue = hsv[..., 0].astype(np.float64) * 2
     gate = (hsv[..., 1] >= min_s * 255) & (hsv[..., 2] >= min_v * 255)
-    from cormorant.perception.marker_model import hue_in_range
+    from cormorant.camera.marker_model import hue_in_range
 
     near = hue_in_range(hue, (lo - search_deg) % 360, (hi + search_deg) % 360) & gate
     n, labels, stats, _ = cv2.connectedComponentsWithStats(near.astype(np.uint8), connectivity=8)
@@ -85,12 +85,12 @@ def register(app: typer.Typer) -> None:
         baseline: bool = typer.Option(False, "--baseline", help="colour-blob baseline instead"),
     ) -> None:
         """Estimate the marker's pose (marker frame in the left camera frame) and print JSON."""
+        from cormorant.camera.calibration import CalibrationError, StereoCalibration
+        from cormorant.camera.marker_model import MarkerModelError, load_marker_model
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
-        from cormorant.perception.calibration import CalibrationError, StereoCalibration
         from cormorant.perception.marker_baseline import BlobBaseline
         from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
-        from cormorant.perception.marker_model import MarkerModelError, load_marker_model
         from cormorant.perception.rmga import RMGA
 
         try:
@@ -153,8 +153,8 @@ def register(app: typer.Typer) -> None:
         out: Path | None = typer.Option(None, "--out", help="write the model YAML here"),
     ) -> None:
         """Measure per-camera hue ranges of the marker's balls; print a marker model YAML."""
+        from cormorant.camera.marker_model import MarkerModelError, load_marker_model
         from cormorant.cli import fail
-        from cormorant.perception.marker_model import MarkerModelError, load_marker_model
 
         try:
             model = load_marker_model(marker)

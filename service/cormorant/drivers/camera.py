@@ -14,10 +14,10 @@ import os
 import cv2
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.clock import Clock, WallClock
 from cormorant.drivers.base import DeviceError
 from cormorant.msgs.stereo import StereoPair
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim.interface import WorldPort
 from cormorant.sim.link import WorldUnavailable
 

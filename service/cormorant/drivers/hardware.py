@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from cormorant.camera.calibration import CalibrationError, StereoCalibration
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.drivers.base import DeviceError
-from cormorant.perception.calibration import CalibrationError, StereoCalibration
 
 HARDWARE_DEVICES = ("stereo", "pressure", "clamp", "nav", "thrusters")
 

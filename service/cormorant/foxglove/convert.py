@@ -44,8 +44,8 @@ from foxglove.messages import (
 )
 
 from cormorant import frames
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.msgs.types import ClampStatus, Event, GearResult, MarkerResult, NavPose
-from cormorant.perception.calibration import StereoCalibration
 
 GEAR_COLOR = Color(r=1.0, g=0.77, b=0.0, a=1.0)
 INFEASIBLE_COLOR = Color(r=1.0, g=0.42, b=0.35, a=1.0)

@@ -30,10 +30,10 @@ from pydantic import ValidationError
 
 from cormorant import rig
 from cormorant.bus.keys import CLAMP_STATUS, EVENT, GEAR, GEAR_CLOUD, MARKER, NAV
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import Settings
 from cormorant.foxglove import convert
 from cormorant.msgs.types import ClampStatus, Event, GearResult, MarkerResult, NavPose, PointCloud
-from cormorant.perception.calibration import StereoCalibration
 
 log = logging.getLogger("cormorant.foxglove")
 
@@ -76,7 +76,7 @@ class FoxgloveView:
         self._marker_model: Any = None
         if profile == "auv":
             try:
-                from cormorant.perception.marker_model import load_marker_model
+                from cormorant.camera.marker_model import load_marker_model
 
                 self._marker_model = load_marker_model(settings.marker.model)
             except Exception as exc:  # the scene then shows the marker frame without spheres

@@ -21,11 +21,11 @@ import numpy as np
 
 from cormorant.bus.keys import CLAMP_STATUS, GEAR, GEAR_CLOUD
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import CalibrationError, StereoCalibration
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import ClampStatus, GearResult, PointCloud
-from cormorant.perception.calibration import CalibrationError, StereoCalibration
 from cormorant.perception.gear_pipeline import GearPipeline
 from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 

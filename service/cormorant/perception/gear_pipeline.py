@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import ClampConfig, GearConfig
 from cormorant.control.clamp import (
     ClampGeometry,
@@ -42,7 +43,6 @@ from cormorant.control.clamp import (
 )
 from cormorant.msgs.types import GearResult
 from cormorant.perception import gear_kernels
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
 from cormorant.perception.gear import GearFit, grid_sor, reconstruct
 from cormorant.perception.gear_clutter import find_obstructions

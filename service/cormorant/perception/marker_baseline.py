@@ -18,6 +18,7 @@ import time
 import cv2
 import numpy as np
 
+from cormorant.camera.marker_model import MarkerModel
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
     HUE,
@@ -26,7 +27,6 @@ from cormorant.perception.marker_fitness import (
     StereoGeometry,
     project_model,
 )
-from cormorant.perception.marker_model import MarkerModel
 from cormorant.perception.marker_pose import rot_to_quat
 from cormorant.perception.rmga import MarkerEstimate
 

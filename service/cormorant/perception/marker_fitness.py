@@ -39,8 +39,8 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from cormorant.perception.calibration import StereoCalibration
-from cormorant.perception.marker_model import MarkerModel, hue_in_range
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import MarkerModel, hue_in_range
 from cormorant.perception.marker_pose import transform_points
 
 CAMERAS = ("left", "right")

@@ -20,13 +20,13 @@ from pathlib import Path
 
 from cormorant.bus.keys import EVENT, MARKER
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import MarkerModel, load_marker_model
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import Event, MarkerResult
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.marker_fitness import HueGates, StereoGeometry
-from cormorant.perception.marker_model import MarkerModel, load_marker_model
 from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 from cormorant.perception.rmga import RMGA, MarkerEstimate
 

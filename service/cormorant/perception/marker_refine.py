@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cormorant.camera.marker_model import MarkerModel
 from cormorant.perception.marker_fitness import (
     CAMERAS,
     GLARE,
@@ -51,7 +52,6 @@ from cormorant.perception.marker_fitness import (
     project_model,
     silhouette_axes,
 )
-from cormorant.perception.marker_model import MarkerModel
 from cormorant.perception.marker_pose import (
     normalize_quat,
     quat_from_rotvec,

@@ -11,8 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from cormorant.perception.calibration import StereoCalibration
-from cormorant.perception.marker_model import MarkerModel
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.marker_model import MarkerModel
 from cormorant.perception.marker_pose import transform_points
 
 BACKGROUND_BGR = (38, 26, 8)  # dark blue-green water

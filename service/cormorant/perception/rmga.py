@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cormorant.camera.marker_model import MarkerModel
 from cormorant.clock import Clock
 from cormorant.config import MarkerConfig
 from cormorant.perception.marker_fitness import (
@@ -41,7 +42,6 @@ from cormorant.perception.marker_fitness import (
     prepare_frame,
     project_model,
 )
-from cormorant.perception.marker_model import MarkerModel
 from cormorant.perception.marker_pose import (
     nlerp,
     normalize_quat,

@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.calibration import StereoCalibration
 
 
 @dataclass

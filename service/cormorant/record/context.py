@@ -24,9 +24,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.charts.loader import ChartError, chart_path
 from cormorant.config import Settings, redact
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.record.mcap_writer import Attachment
 
 CALIBRATION = "calibration/stereo.yaml"

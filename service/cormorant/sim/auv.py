@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 
+from cormorant.camera.marker_model import load_marker_model
 from cormorant.config import Settings
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
-from cormorant.perception.marker_model import load_marker_model
 from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism

@@ -17,8 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim.render import RenderSetup, Scene, StereoRenderer
 
 

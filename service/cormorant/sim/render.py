@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from cormorant.perception.calibration import StereoCalibration
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.sim import geometry as g
 from cormorant.sim import render_kernels
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from cormorant.perception.calibration import StereoCalibration
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.sim.render import (
     Box,
     Capsule,

@@ -25,10 +25,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import ClampConfig, Settings
 from cormorant.control.clamp import feasibility
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
