@@ -101,10 +101,12 @@ def write(path: Path, seconds_of: list[list[tuple[str, bytes, float]]], foxglove
     kwargs = {}
     if foxglove:
         from cormorant.foxglove.view import FoxgloveView
-        from cormorant.rig import rig_calibration
+        from cormorant.sim.scenarios import load_scenario
+        from cormorant.sim.uaav import camera_calibration
 
         settings = Settings(dock=DOCK)
-        cal, source = rig_calibration(settings, "uaav")
+        cal = camera_calibration(load_scenario("uaav-nominal"))  # the camera's twin's
+        source = cal.source
         kwargs["view"] = FoxgloveView(settings, cal, "uaav", cfg.image_rate_hz, source)
     mlog = McapLog(
         path,

@@ -406,10 +406,12 @@ def write_trial(path: Path, dock: str = "test", t0: float = 1000.0, trial_id: st
         ThrusterCmd,
     )
     from cormorant.record.mcap_writer import McapLog
-    from cormorant.rig import rig_calibration
+    from cormorant.sim.scenarios import load_scenario
+    from cormorant.sim.uaav import camera_calibration
 
     settings = Settings(dock=dock)
-    cal, source = rig_calibration(settings, "uaav")
+    cal = camera_calibration(load_scenario("uaav-nominal"))  # what the camera's twin publishes
+    source = cal.source
     view = FoxgloveView(settings, cal, "uaav", 5.0, source)
     log = McapLog(path, metadata={"trial_id": trial_id, "dock": dock}, view=view, created_s=t0)
     key = f"cormorant/{dock}/"

@@ -27,7 +27,11 @@ PREFIX = "cormorant/dock1/"
 #: receivers that do not decode every sample as it comes, so cannot count each one: the
 #: recorder (it records the raw bytes of every key, garbage included) and the dashboard's image
 #: (decoded, and a bad pair counted, only when someone asks for the picture)
-NOT_COUNTED = {("dashboard", PREFIX + "sensor/stereo")}
+#: (the stereo driver answers queries on its calibration's key, it does not subscribe to it)
+NOT_COUNTED = {
+    ("dashboard", PREFIX + "sensor/stereo"),
+    ("stereo", PREFIX + "sensor/stereo/calibration"),
+}
 EXAMPLES = 120
 
 

@@ -9,13 +9,15 @@ from typing import Any
 import numpy as np
 import pytest
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.link import CalibrationServer
 from cormorant.clock import WallClock
 from cormorant.config import Settings
 from cormorant.dashboard.hub import Hub
 from cormorant.dashboard.scene import Scene, default_camera_pose, skid_segments, wxyz_of
 from cormorant.msgs.types import ClampStatus, GearResult, MarkerResult, PointCloud
 
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_for
 
 
 def wait_heard(hub: Hub, name: str, timeout: float = 5.0) -> None:
@@ -94,6 +96,30 @@ def test_scene_draws_what_the_pipelines_report(scene: Scene, bus_pair: tuple[Bus
         time.sleep(0.02)
     scene.update()
     assert h["/camera/marker"].visible is False
+
+
+def test_the_scene_takes_the_camera_from_its_driver(
+    scene: Scene, bus_pair: tuple[Bus, Bus]
+) -> None:
+    """No camera on the bus: the scene and the page say so; the driver's calibration then moves
+    the camera frame to where the calibration mounts it, and the page's camera is its."""
+    _, peer = bus_pair
+    assert scene.camera["heard"] is False and "no calibration heard" in scene.camera["source"]
+    ptc = np.eye(4)
+    ptc[:3, 3] = (0.02, -0.03, 0.12)
+    cal = StereoCalibration.ideal(800, 600, 700.0, 0.08, platform_T_camera=ptc)
+    cal.source = "calibration file stereo.yaml"
+    server = CalibrationServer(peer, WallClock())
+    handle = server.start()
+    try:
+        server.publish(cal)
+        assert wait_for(lambda: np.allclose(scene.handles["/camera"].position, (0.02, -0.03, 0.12)))
+        cam = scene.camera
+        assert cam["heard"] is True and cam["source"] == "calibration file stereo.yaml"
+        assert (cam["width"], cam["height"], cam["fx"]) == (800, 600, 700.0)
+        assert cam is scene.hub.rig.camera  # the page's meta holds this same dict
+    finally:
+        handle.undeclare()
 
 
 def test_the_scene_cannot_be_shared_around_the_door(scene: Scene) -> None:

@@ -76,9 +76,11 @@ def test_node_publishes_gear_drops_stale_frames_and_rate_limits_the_cloud(
         # the virtual clock stood still: one cloud only (<= 5 Hz), at most 2000 points
         assert wait_for(lambda: len(clouds) >= 1, 10)
         assert len(clouds) == 1 and 100 < len(clouds[0].points_m) <= 2000
-        # a frame of the wrong size is counted, never raised
-        node.process(StereoPair(stamp=9.0, left=left[:240], right=right[:240]))
-        assert node.errors == 1
+        # a frame of the wrong size is a counted rejection, never raised, nothing published
+        assert node.process(StereoPair(stamp=9.0, left=left[:240], right=right[:240])) is None
+        assert node.size_rejected == 1 and node.errors == 0
+        reason = a.rejections.snapshot()[a.keys.stereo]["last_reason"]
+        assert "640x240 px" in str(reason) and "for 640x480 px" in str(reason)
     finally:
         node.close()
         node.close()

@@ -48,7 +48,6 @@ HARDWARE = {
     "cormorant.drivers.serial_line",
 }
 
-_CALIBRATION_DOWN = "the stereo calibration and the marker model move to a low layer (issue 15, 2)"
 _HARNESS = "the whole-trial harness moves to a package above the charts (issue 15, 4)"
 _DEADLINE_TABLE = "the configuration reference's table of deadlines is printed outside config"
 _ONE_PATH = "one import path per class (issue 15, 4)"
@@ -66,10 +65,6 @@ KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     ("cormorant.charts.trial", "cormorant.perception.tactile"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.sim"): _HARNESS,
     ("cormorant.charts.trial", "cormorant.sim.scenarios"): _HARNESS,
-    # the gear node's calibration_for falls back to the simulator's camera and scene
-    ("cormorant.perception.gear_node", "cormorant.sim.geometry"): _CALIBRATION_DOWN,
-    ("cormorant.perception.gear_node", "cormorant.sim.scenarios"): _CALIBRATION_DOWN,
-    ("cormorant.perception.gear_node", "cormorant.sim.uaav"): _CALIBRATION_DOWN,
 }
 #: import cycles (as sorted module lists) still there, and why
 KNOWN_CYCLES: dict[tuple[str, ...], str] = {

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cormorant.bus.session import Bus
 from cormorant.camera.calibration import StereoCalibration
+from cormorant.camera.link import CalibrationServer
 from cormorant.clock import WallClock
 from cormorant.config import DashboardConfig, RecordConfig, Settings
 from cormorant.msgs.types import (
@@ -25,7 +26,8 @@ from cormorant.msgs.types import (
 from cormorant.record import context
 from cormorant.record.index import TrialIndex
 from cormorant.record.recorder import RecorderNode
-from cormorant.rig import rig_calibration
+from cormorant.sim.scenarios import load_scenario
+from cormorant.sim.uaav import camera_calibration
 from mcap.reader import make_reader
 from pydantic import SecretStr
 
@@ -140,14 +142,21 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     a, b = bus_pair
     settings = _settings(tmp_path)
     rec = RecorderNode(b, settings, WallClock())
+    # the camera's driver, which tells its calibration (the simulated camera of the scenario)
+    used = camera_calibration(load_scenario("uaav-nominal"))
+    camera = CalibrationServer(a, WallClock())
+    handle = camera.start()
+    camera.hold(used)
     rec.start()
     try:
+        assert wait_for(lambda: rec.rig.heard)
         time.sleep(0.3)
         sent = _publish_uaav_trial(a, time.time())
         idx = TrialIndex(tmp_path)
         assert wait_for(lambda: getattr(idx.get("fx-1"), "outcome", None) == "locked")
     finally:
         rec.close()
+        handle.undeclare()
     path = idx.path_of("fx-1")
     assert path is not None
 
@@ -182,8 +191,9 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     cal_file = tmp_path / "cal.yaml"
     cal_file.write_bytes(attachments[context.CALIBRATION].data)
     cal = StereoCalibration.load(cal_file)
-    used, source = rig_calibration(settings, "uaav")
+    source = used.source
     assert cal.size == used.size and abs(cal.K_l - used.K_l).max() < 1e-9
+    assert abs(cal.platform_T_camera - used.platform_T_camera).max() < 1e-9
     chart = attachments["statecharts/uaav.yaml"]
     assert chart.data == (ROOT / "service/cormorant/data/statecharts/uaav.yaml").read_bytes()
     config = attachments[context.CONFIG]

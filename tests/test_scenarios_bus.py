@@ -73,7 +73,10 @@ def run_lockstep(
     end = clk.now() + seconds
     while clk.now() < end and tap.trial_end() is None:
         station.run_for(chunk)
-        wait_for(lambda: node.frames + node.dropped + node.errors >= node.received, 20.0)
+        wait_for(
+            lambda: node.frames + node.dropped + node.errors + node.unusable >= node.received,
+            20.0,
+        )
         time.sleep(0.004)
 
 

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
+from cormorant.camera.link import calibration_of
 from cormorant.clock import WallClock
 from cormorant.config import Settings
 from cormorant.drivers.station import SimStation
 from cormorant.drivers.twins import TwinDrivers
 from cormorant.msgs.stereo import StereoPair
-from cormorant.msgs.types import ClampCmd, ClampStatus, PressureSample, SimTruth
+from cormorant.msgs.types import ClampCmd, ClampStatus, PressureSample, SimTruth, StereoCameraInfo
 from cormorant.sim import make_world
 from cormorant.sim.scene_codec import (
     AssetTable,
@@ -99,6 +100,8 @@ def test_twins_in_another_session_sense_and_act_on_the_world(
     world_bus.subscribe_stereo(pairs.append)
     world_bus.subscribe(K.CLAMP_STATUS, ClampStatus, status.append)
     world_bus.subscribe(K.SIM_TRUTH, SimTruth, truths.append)
+    infos: list[StereoCameraInfo] = []
+    world_bus.subscribe(K.STEREO_CALIBRATION, StereoCameraInfo, infos.append)
     world_bus.watch_alive(lambda d, a: alive.__setitem__(d, a))
     station.start()
     twins.start()
@@ -111,6 +114,12 @@ def test_twins_in_another_session_sense_and_act_on_the_world(
         # the camera twin renders the world's scene, at the calibration's size
         cal = station.world.world.calibration
         assert pairs[-1].size == cal.size and pairs[-1].left.std() > 5
+        # and publishes the camera it draws with, the mounting on the platform included
+        assert wait_for(lambda: infos)
+        told = calibration_of(infos[-1])
+        assert told.size == cal.size and np.array_equal(told.K_r, cal.K_r)
+        assert np.array_equal(told.platform_T_camera, cal.platform_T_camera)
+        assert told.source == cal.source
         assert wait_for(
             lambda: alive.get("stereo") and alive.get("pressure") and alive.get("clamp")
         )

@@ -104,7 +104,11 @@ class DriversConfig(BaseModel):
     thrusters: Literal["sim", "hardware"] = "sim"
     camera_left: str = Field("0", description="cv2.VideoCapture source of the left (or SBS) camera")
     camera_right: str | None = Field(None, description="right camera; None = side-by-side frame")
-    calibration: Path | None = Field(None, description="stereo calibration FileStorage YAML")
+    calibration: Path | None = Field(
+        None,
+        description="stereo calibration FileStorage YAML; the stereo driver loads it and "
+        "publishes it on sensor/stereo/calibration",
+    )
     serial_port: str = Field("/dev/ttyUSB0", description="ESP32 serial device (pressure + clamp)")
     serial_baud: int = Field(921600, description="ESP32 line speed, bit/s")
     stereo_rate_hz: float = Field(30.0, gt=0, description="stereo pairs published per second")
@@ -290,7 +294,8 @@ class MarkerConfig(BaseModel):
     )
     calibration: Path | None = Field(
         None,
-        description="stereo calibration; None = drivers.calibration, else the simulator's camera",
+        description="a stereo calibration file for the marker pipeline alone; None = the camera "
+        "driver's (sensor/stereo/calibration)",
     )
     threshold: float = Field(0.3, description="fitness at or above which the marker is recognised")
     population: int = Field(60, ge=8, description="assumed models (individuals) in the GA")

@@ -1,37 +1,71 @@
-"""The station's stereo rig as every view of it sees it: which calibration, and the left camera.
+"""The station's stereo rig as every view of it sees it: the camera's calibration, and the left
+camera the views project with.
 
-The pipelines decide which calibration they use (``calibration_for`` of the gear and marker
-nodes: a file, else the simulator's camera, else an ideal rig); the dashboard's page and scene,
-the trial logs and their exports must show that same camera, so they all ask here.
+The calibration is the camera driver's, from the bus (``sensor/stereo/calibration``,
+:mod:`cormorant.camera.link`): the dashboard's page and scene, the trial logs and their exports
+show the camera the pipelines use because they all take it from the same place. Until the driver
+is heard (no camera on the bus yet) a view shows an ideal camera and says so in ``source``.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
+import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from cormorant import frames
+from cormorant.bus.session import Bus
 from cormorant.camera.calibration import StereoCalibration
-from cormorant.config import Settings
+from cormorant.camera.link import CalibrationFollower
 
 log = logging.getLogger("cormorant.rig")
+#: the ``source`` of the placeholder shown until the camera's driver is heard
+NOT_HEARD = "ideal camera (no calibration heard from the camera yet)"
 
 
-def rig_calibration(
-    settings: Settings, profile: str | None = None
-) -> tuple[StereoCalibration, str]:
-    """(calibration, where it came from) of the profile's pipeline."""
-    profile = profile or settings.sim.profile
-    module = "gear_node" if profile == "uaav" else "marker_node"
-    try:
-        cal = importlib.import_module(f"cormorant.perception.{module}").calibration_for(settings)
-        return cal, f"as cormorant.perception.{module}"
-    except Exception as exc:
-        log.warning("camera model of the %s pipeline unavailable (%s)", module, exc)
-    return StereoCalibration.ideal(), "ideal camera (no calibration available)"
+class RigCalibration:
+    """The camera driver's calibration for a view, and :func:`camera_model` of it.
+
+    :attr:`camera` is one dict updated in place when a calibration arrives (the page's meta and
+    the scenes hold it); :attr:`version` counts the changes, and ``on_change`` is called after
+    each one (from a bus thread)."""
+
+    def __init__(
+        self, bus: Bus, on_change: Callable[[StereoCalibration, str], None] | None = None
+    ) -> None:
+        self._lock = threading.Lock()
+        self._on_change = on_change
+        self._cal = StereoCalibration.ideal()
+        self._source = NOT_HEARD
+        self.heard = False
+        self.version = 0
+        self.camera: dict[str, Any] = camera_model(self._cal, self._source)
+        self.follower = CalibrationFollower(bus, self._take)
+
+    def start(self) -> None:
+        self.follower.start()
+
+    def current(self) -> tuple[StereoCalibration, str]:
+        """(calibration, where it came from)."""
+        with self._lock:
+            return self._cal, self._source
+
+    def _take(self, cal: StereoCalibration) -> None:
+        source = cal.source or "the camera's driver"
+        model = camera_model(cal, source)
+        with self._lock:
+            self._cal, self._source, self.heard = cal, source, True
+            self.camera.clear()
+            self.camera.update(model)
+            self.version += 1
+        if self._on_change is not None:
+            self._on_change(cal, source)
+
+    def close(self) -> None:
+        self.follower.close()
 
 
 def platform_T_camera(cal: StereoCalibration, profile: str) -> np.ndarray:
@@ -59,4 +93,5 @@ def camera_model(cal: StereoCalibration, source: str) -> dict[str, Any]:
         "height": int(cal.size[1]),
         "platform_T_camera": None if ptc is None else np.asarray(ptc, dtype=float).tolist(),
         "source": source,
+        "heard": source != NOT_HEARD,
     }

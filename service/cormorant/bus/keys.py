@@ -13,6 +13,8 @@ ROOT = "cormorant"
 _DOCK_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 STEREO = "sensor/stereo"
+#: the stereo driver's calibration (StereoCameraInfo): published on open, answered on query
+STEREO_CALIBRATION = "sensor/stereo/calibration"
 PRESSURE = "sensor/pressure"
 NAV = "sensor/nav"
 NAV_RESET = "sensor/nav/reset"
@@ -90,6 +92,7 @@ class Keys:
         return f"{self.prefix}/**"
 
     stereo = property(lambda self: self.key(STEREO))
+    stereo_calibration = property(lambda self: self.key(STEREO_CALIBRATION))
     pressure = property(lambda self: self.key(PRESSURE))
     nav = property(lambda self: self.key(NAV))
     nav_reset = property(lambda self: self.key(NAV_RESET))

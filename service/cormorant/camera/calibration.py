@@ -4,7 +4,8 @@ The file holds ``image_width``, ``image_height``, ``K_l``, ``D_l``, ``K_r``, ``D
 (metres; ``X_r = R @ X_l + T``, the ``cv2.stereoCalibrate`` convention) and, optionally,
 ``platform_T_camera``: the 4x4 pose of the left camera optical frame in the platform frame (see
 ``docs/bus.md``), which lets perception express results on the platform. Rectification maps are
-computed once per calibration and cached.
+computed once per calibration and cached. The camera's driver loads the file and publishes it on
+the bus (:mod:`cormorant.camera.link`); everything else takes it from there.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ class StereoCalibration:
     R: np.ndarray
     T: np.ndarray
     platform_T_camera: np.ndarray | None = field(default=None)
+    #: where it came from (the file, the simulated camera), for the people reading a log
+    source: str = field(default="", compare=False)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -143,6 +146,7 @@ class StereoCalibration:
                 R=mat("R", (3, 3)),
                 T=mat("T", (3, 1)),
                 platform_T_camera=ptc,
+                source=f"calibration file {p}",
             )
         finally:
             fs.release()
@@ -178,4 +182,5 @@ class StereoCalibration:
             np.eye(3),
             np.array([[-baseline_m], [0.0], [0.0]]),
             platform_T_camera,
+            f"ideal {width}x{height} camera",
         )

@@ -37,7 +37,6 @@ from cormorant.dashboard.live import LiveClient
 from cormorant.dashboard.openapi import honest_openapi
 from cormorant.dashboard.problems import PROBLEMS, ProblemError, problem_response
 from cormorant.dashboard.routers import access, alarms, checklist, control, replay, status, trials
-from cormorant.dashboard.scene import camera_model
 from cormorant.dashboard.trials import TRIAL_ID_PATTERN, TrialSource, open_trials
 
 log = logging.getLogger("cormorant.dashboard")
@@ -76,7 +75,7 @@ def create_app(
         if item is not None:
             board.on_message(name, item.msg)
     hub.listen(board.on_message)
-    camera = camera_model(settings)
+    camera = hub.rig.camera  # updated in place when the camera's driver tells another
     replay_scenes = None
     if viser_port is not None:
         from cormorant.dashboard.replay_scene import ReplayScenes

@@ -6,7 +6,8 @@ few seconds (the clamp check a few more). It checks, in order:
 
 1. **drivers**: every driver the profile watches holds its liveliness token and its stream is
    fresh (within the freshness deadline the charts use);
-2. **calibration**: the rig's calibration is for the image size the camera sends;
+2. **calibration**: the camera's driver has told its calibration, and it is for the image size
+   the camera sends;
 3. **pressure tare**: the tactile pipeline reads an empty platform with every channel healthy, an
    aggregate that is valid and an empty-platform offset within ``selftest.tare_max_n``;
 4. **disk**: the recorder's disk has room for the planned trials (the largest trial of the index,
@@ -183,6 +184,9 @@ class Checklist:
         cam = self.dash.camera
         got = self.dash.hub.jpeg(0.0)
         want = {"width": cam["width"], "height": cam["height"]}
+        if not cam.get("heard", True):
+            detail = "no calibration heard from the camera's driver (sensor/stereo/calibration)"
+            return Check(name="calibration", ok=False, detail=detail, values=want)
         if got is None:
             return Check(name="calibration", ok=False, detail="no camera image heard", values=want)
         info = got[2]

@@ -51,6 +51,7 @@ from cormorant.msgs.types import (
     TactileResult,
     ThrusterCmd,
 )
+from cormorant.rig import RigCalibration
 
 Policy = Literal["all", "batch", "latest"]
 log = logging.getLogger("cormorant.dashboard")
@@ -151,6 +152,8 @@ class Hub:
         self._bad_seq = -1
         self._subs: list[Any] = []
         self._listeners: list[Callable[[str, Any], None]] = []
+        #: the camera's calibration, from its driver (the page's and the scene's camera)
+        self.rig = RigCalibration(bus)
 
     def listen(self, listener: Callable[[str, Any], None]) -> None:
         """Call ``listener(stream, message)`` for every message the hub keeps from now on."""
@@ -164,6 +167,7 @@ class Hub:
         # stereo pairs are big (up to ~2 MB at 30 Hz): keep a reference to Zenoh's buffer and copy
         # it only when a client wants an image (a few per second), not every frame
         self._subs.append(self.bus.subscribe_payload(self.bus.keys.stereo, self._on_stereo))
+        self.rig.start()
 
     def _make_cb(self, name: str) -> Any:
         def cb(msg: Message) -> None:
@@ -302,6 +306,7 @@ class Hub:
         return self._jpeg[0], self._jpeg[2]
 
     def close(self) -> None:
+        self.rig.close()
         for s in self._subs:
             try:
                 s.undeclare()

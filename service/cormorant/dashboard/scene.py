@@ -2,8 +2,9 @@
 
 The world of the scene is the platform frame (x along the clamp axis, y along the skids' nominal
 direction, z up). The camera node ``/camera`` carries the left camera's optical frame at
-``platform_T_camera`` (from the calibration, else a default looking up from the platform centre
-for ``uaav`` or forward for ``auv``); everything measured in the camera frame hangs under it, so
+``platform_T_camera`` (from the camera driver's calibration, :class:`cormorant.rig.RigCalibration`,
+else a default looking up from the platform centre for ``uaav`` or forward for ``auv``), and is
+moved when the driver tells another; everything measured in the camera frame hangs under it, so
 the scene shows exactly what the pipelines report in their own frames.
 
 viser is bound to 127.0.0.1 and reached only through the door's proxy (:mod:`.proxy`). A thread
@@ -19,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from cormorant import rig
 from cormorant.config import Settings
 from cormorant.dashboard.hub import Hub
 from cormorant.frames import (
@@ -29,7 +29,6 @@ from cormorant.frames import (
     skid_segments,
 )
 from cormorant.msgs.types import GearResult, MarkerResult, PointCloud
-from cormorant.rig import rig_calibration
 
 log = logging.getLogger("cormorant.dashboard")
 
@@ -40,11 +39,6 @@ def wxyz_of(r: np.ndarray) -> tuple[float, float, float, float]:
 
     q = vtf.SO3.from_matrix(np.asarray(r, dtype=float)).wxyz
     return float(q[0]), float(q[1]), float(q[2]), float(q[3])
-
-
-def camera_model(settings: Settings) -> dict[str, Any]:
-    """The left camera the page projects with (:func:`cormorant.rig.camera_model`)."""
-    return rig.camera_model(*rig_calibration(settings))
 
 
 class SceneDrawer:
@@ -185,7 +179,8 @@ class Scene:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._seen: dict[str, int] = {}
-        self.camera = camera_model(settings)
+        self.camera = hub.rig.camera
+        self._camera_version = hub.rig.version
         self.updates = 0
         self.drawer: SceneDrawer | None = None
 
@@ -222,6 +217,11 @@ class Scene:
         """Redraw what changed since the last call."""
         d = self.drawer
         assert d is not None
+        version = self.hub.rig.version
+        if version != self._camera_version:  # the camera's driver told another calibration
+            self._camera_version = version
+            d.camera_pose = d._camera_pose()
+            d.static()
         cloud = self._new("cloud")
         if cloud is not None and cloud.points_m:
             d.cloud(cloud)

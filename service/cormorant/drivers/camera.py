@@ -66,6 +66,8 @@ class VideoStereoCamera:
                 raise
         self._seq = 0
         self._first: StereoPair | None = None
+        #: the calibration the images were checked against (the driver publishes it)
+        self.calibration: StereoCalibration | None = None
 
     @property
     def side_by_side(self) -> bool:
@@ -127,6 +129,7 @@ class VideoStereoCamera:
                 f"{calib.image_width}x{calib.image_height}"
             )
         self._first = pair  # not lost: the next read returns it
+        self.calibration = calib
 
     def close(self) -> None:
         for c in self._caps:
@@ -152,6 +155,11 @@ class SimStereoCamera:
         self.frame_id = frame_id
         self.frame_timeout_s = frame_timeout_s
         self._seq = 0
+
+    @property
+    def calibration(self) -> StereoCalibration | None:
+        """The world's camera (the driver publishes it; None before a remote world's scene)."""
+        return self.world.calibration
 
     def read(self) -> StereoPair | None:
         now = self.clock.now()

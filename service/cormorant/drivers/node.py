@@ -21,6 +21,7 @@ from typing import Any
 
 from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
+from cormorant.camera.link import CalibrationServer
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.drivers.base import DeviceError
@@ -283,7 +284,10 @@ class DeviceNode:
 
 
 class StereoNode(DeviceNode):
-    """``sensor/stereo`` at ``drivers.stereo_rate_hz``."""
+    """``sensor/stereo`` at ``drivers.stereo_rate_hz``, and the camera's calibration on
+    ``sensor/stereo/calibration`` (:mod:`cormorant.camera.link`): published before the first pair
+    after each open and whenever the device's calibration changes (a twin's new world), and
+    answered to every query."""
 
     name = "stereo"
 
@@ -293,17 +297,30 @@ class StereoNode(DeviceNode):
         super().__init__(bus, settings, clock, device_factory)
         self.rate = Rate(settings.drivers.stereo_rate_hz)
         self.poll_hz = max(2 * settings.drivers.stereo_rate_hz, 60.0)
+        self.calibration_server = CalibrationServer(bus, clock)
+        self._calibration_sent: Any = None
+
+    def _subscribe(self) -> None:
+        self._subs.append(self.calibration_server.start())
+
+    def on_open(self, now: float) -> None:
+        self._calibration_sent = None  # a reopened camera tells its calibration again
 
     def poll(self, now: float) -> None:
         if self.suspended is not None or not self.rate.due(now):
             return
         with self._dev_lock:
             pair = self.device.read()
+            # the calibration the device's images are of (a twin's is its world's camera)
+            cal = getattr(self.device, "calibration", None)
         if pair is None:
             self.ended = True
             self._drop_token()
             log.warning("%s: end of the video stream", self.name)
             return
+        if cal is not None and cal is not self._calibration_sent:
+            self.calibration_server.publish(cal, pair.frame_id)
+            self._calibration_sent = cal
         self.bus.publish_stereo(pair, self.settings.drivers.stereo_encoding)
         self.stats["published"] += 1
 

@@ -28,7 +28,7 @@ from cormorant.config import Settings
 from cormorant.foxglove.view import FoxgloveView
 from cormorant.record.channels import Record, Translator, split_key, to_ns
 from cormorant.record.tap import BusTap, Item
-from cormorant.rig import rig_calibration
+from cormorant.rig import RigCalibration
 
 log = logging.getLogger("cormorant.foxglove")
 QUEUE_BYTES = 64 * 1024 * 1024
@@ -42,9 +42,10 @@ class FoxgloveNode:
         self.clock = clock
         self.dock = bus.keys.dock
         profile = settings.sim.profile
-        self._calibration, source = rig_calibration(settings, profile)
-        self._source = source
-        view = FoxgloveView(settings, self._calibration, profile, self.cfg.image_rate_hz, source)
+        # the camera driver's calibration, repeated with the rig's frames every period
+        self.rig = RigCalibration(bus)
+        cal, source = self.rig.current()
+        view = FoxgloveView(settings, cal, profile, self.cfg.image_rate_hz, source)
         self.translator = Translator(settings.record.jpeg_quality, view)
         self.context = foxglove.Context()
         self.server: Any = None
@@ -76,6 +77,7 @@ class FoxgloveNode:
         with self._lock:
             self._log(self.translator.begin(self.dock, self.clock.now()))
         self.tap.start()
+        self.rig.start()
         log.info("foxglove WebSocket on 127.0.0.1:%d", self.port)
 
     # -- writer thread ----------------------------------------------------------------------
@@ -119,13 +121,15 @@ class FoxgloveNode:
         if view is None:
             return
         with self._lock:
-            out = view.set_calibration(self._calibration, now, self._source)
+            cal, source = self.rig.current()
+            out = view.set_calibration(cal, now, source)
             self._log(self.translator.derived(self.dock, out, to_ns(now)))
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
+        self.rig.close()
         self.tap.stop()
         if self.server is not None:
             try:

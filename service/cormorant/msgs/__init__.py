@@ -16,6 +16,7 @@ from cormorant.msgs.types import (
     PressureSample,
     SimTruth,
     StateMsg,
+    StereoCameraInfo,
     TactileResult,
     ThrusterCmd,
 )
@@ -36,6 +37,7 @@ __all__ = [
     "PressureSample",
     "SimTruth",
     "StateMsg",
+    "StereoCameraInfo",
     "TactileResult",
     "ThrusterCmd",
 ]

@@ -67,6 +67,64 @@ class NavReset(Message):
     reason: str = ""
 
 
+class CameraIntrinsics(BaseModel):
+    """One camera of the stereo pair, as ROS's ``sensor_msgs/CameraInfo`` holds it (pixels)."""
+
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+    distortion_model: str = Field(
+        "plumb_bob", description="plumb_bob (5 coefficients) or rational_polynomial (8 or more)"
+    )
+    k: list[float] = Field(
+        min_length=9, max_length=9, description="intrinsics K, row-major 3x3, pixels"
+    )
+    d: list[float] = Field(
+        min_length=4, max_length=14, description="distortion, OpenCV order (k1 k2 p1 p2 k3 ...)"
+    )
+    r: list[float] = Field(
+        min_length=9,
+        max_length=9,
+        description="rectification rotation (raw camera to rectified), row-major 3x3",
+    )
+    p: list[float] = Field(
+        min_length=12,
+        max_length=12,
+        description="projection of the rectified camera, row-major 3x4, pixels (the right "
+        "camera's p[3] = -focal_px * baseline_m)",
+    )
+
+
+class StereoCameraInfo(Message):
+    """The stereo camera's calibration, from its driver: what every pair on ``sensor/stereo`` is.
+
+    The stereo driver (or its twin) publishes it when the camera opens and whenever it changes,
+    and answers a query on the same key with the newest one, so a node that starts later, or
+    whose camera driver restarted, asks instead of waiting (ROS's ``camera_info``, latched).
+    Poses follow ``cv2.stereoCalibrate``: ``X_r = right_R_left @ X_l + right_t_left_m``."""
+
+    key: ClassVar[str] = "sensor/stereo/calibration"
+    rate: ClassVar[str] = "on open, on change, on query"
+    frame_id: str = Field("camera", description="the frame_id of the stereo pairs it describes")
+    width_px: int = Field(gt=0, description="image width of both cameras, pixels")
+    height_px: int = Field(gt=0, description="image height of both cameras, pixels")
+    left: CameraIntrinsics = Field(description="the left camera")
+    right: CameraIntrinsics = Field(description="the right camera")
+    right_R_left: list[float] = Field(
+        min_length=9, max_length=9, description="rotation left -> right camera, row-major 3x3"
+    )
+    right_t_left_m: Vec3 = Field(description="translation left -> right camera, metres")
+    baseline_m: float = Field(gt=0, description="distance between the optical centres, metres")
+    platform_T_camera: list[float] | None = Field(
+        None,
+        min_length=16,
+        max_length=16,
+        description="pose of the left camera in the platform frame, row-major 4x4 (metres), "
+        "None when the rig's mounting is not calibrated",
+    )
+    source: str = Field(
+        "", description="where the driver got it: the calibration file, or the simulated camera"
+    )
+
+
 class ClampCmd(Message):
     """Clamp target. The two jaws move symmetrically; ``gap_m`` is the distance between them."""
 
@@ -472,6 +530,7 @@ class BusReport(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     t.key: t
     for t in (
+        StereoCameraInfo,
         PressureSample,
         NavPose,
         NavReset,

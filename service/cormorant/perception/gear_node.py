@@ -8,14 +8,14 @@ on ``perception/gear/cloud`` at most ``GearConfig.cloud_rate_hz`` times a second
 also follows ``actuator/clamp/status``: the measured jaw gap lets the pipeline leave the jaws'
 own points out of the fit (otherwise a held gear merges with the jaws holding it).
 
-Calibration: the one given, else ``drivers.calibration``, else (simulated camera) the
-simulator's camera of the configured scenario, else an ideal 640x480 rig.
+Calibration: the one given (tests, tools), else the camera driver's, from the bus
+(``sensor/stereo/calibration``): the node waits for it, and takes a new one when the driver comes
+back with another (see :class:`~cormorant.perception.newest_frame.NewestFrameNode`).
 """
 
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 
@@ -31,27 +31,6 @@ from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 
 log = logging.getLogger("cormorant.perception.gear")
 LIVELINESS = "perception-gear"
-
-
-def calibration_for(settings: Settings) -> StereoCalibration:
-    """The gear camera's calibration (see the module doc)."""
-    path: Path | None = settings.drivers.calibration
-    if path is not None:
-        return StereoCalibration.load(path)
-    if settings.drivers.stereo == "sim":
-        try:
-            from cormorant.sim import geometry as g
-            from cormorant.sim.scenarios import load_scenario
-            from cormorant.sim.uaav import make_calibration
-
-            sc = load_scenario(settings.sim.scenario, [settings.sim.scenarios_dir])
-            if sc.profile == "uaav":
-                cam = sc.camera
-                T = g.look_at(np.array(cam.position_m), np.array(cam.look_at_m))
-                return make_calibration(cam, T)
-        except Exception as exc:  # no simulator scene to copy: fall back to the ideal rig
-            log.warning("simulated camera calibration unavailable (%s); using an ideal rig", exc)
-    return StereoCalibration.ideal()
 
 
 def decimate(points: np.ndarray, n: int) -> np.ndarray:
@@ -75,29 +54,46 @@ class GearNode(NewestFrameNode):
         self.bus = bus
         self.settings = settings
         self.clock = clock
-        self.calibration = calibration or calibration_for(settings)
-        self.pipeline = GearPipeline(self.calibration, settings.gear, settings.clamp)
+        self.pipeline: GearPipeline | None = None
+        self._jaw_gap_m: float | None = None
         self._worker = NewestFrameWorker("gear-node", self._on_frame)
         self._last_cloud: float | None = None
         self.frames = 0
         self.errors = 0
         self.last: GearResult | None = None
+        self._init_calibration(calibration)
+
+    def _use_calibration(self, cal: StereoCalibration) -> None:
+        old, self.pipeline = (
+            self.pipeline,
+            GearPipeline(cal, self.settings.gear, self.settings.clamp),
+        )
+        if self._jaw_gap_m is not None:
+            self.pipeline.set_jaw_gap(self._jaw_gap_m)
+        if old is not None:
+            old.close()
 
     def start(self) -> None:
         self._worker.start(
             lambda: [
                 self.bus.subscribe(CLAMP_STATUS, ClampStatus, self._on_clamp),
+                *self._follow(),
                 self.bus.subscribe_stereo(self._on_pair),
                 self.bus.declare_alive(LIVELINESS),
             ]
         )
 
     def _on_clamp(self, st: ClampStatus) -> None:
-        self.pipeline.set_jaw_gap(st.gap_m)
+        self._jaw_gap_m = st.gap_m
+        pipeline = self.pipeline
+        if pipeline is not None:
+            pipeline.set_jaw_gap(st.gap_m)
 
     def close(self) -> None:
         self._worker.close(timeout_s=5.0)
-        self.pipeline.close()
+        self._stop_following()
+        if self.pipeline is not None:
+            self.pipeline.close()
 
     def _on_frame(self, pair: StereoPair) -> None:
         try:
@@ -107,7 +103,10 @@ class GearNode(NewestFrameNode):
             log.exception("gear pipeline failed on the frame of %.3f s", pair.stamp)
 
     def process(self, pair: StereoPair) -> GearResult | None:
-        """Run one pair and publish its result (also usable without the worker)."""
+        """Run one pair and publish its result (also usable without the worker); None when no
+        calibration is known yet or the pair is not of its size (counted, see the module doc)."""
+        if self._calibrated(pair) is None or self.pipeline is None:
+            return None
         try:
             frame = self.pipeline.process(pair.left, pair.right, pair.stamp)
         except CalibrationError as exc:

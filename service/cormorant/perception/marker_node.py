@@ -9,6 +9,10 @@ the finish, unless ``marker.generations_per_frame`` fixes the budget) and publis
 :class:`~cormorant.msgs.types.MarkerResult` with the pose, the fitness and the projected model
 (u, v, radius per ball in both rectified images) for the dashboard's overlay. It holds the
 liveliness token ``perception-marker``. The population is re-seeded when a trial starts.
+
+Calibration: the one given (tests, tools), else ``marker.calibration`` when set, else the camera
+driver's from the bus (``sensor/stereo/calibration``), waited for at start and taken anew when the
+driver comes back with another (:class:`~cormorant.perception.newest_frame.NewestFrameNode`).
 """
 
 from __future__ import annotations
@@ -16,7 +20,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from pathlib import Path
 
 from cormorant.bus.keys import EVENT, MARKER
 from cormorant.bus.session import Bus
@@ -35,14 +38,6 @@ FRAME_PERIOD_S = 1.0 / 30.0
 LIVELINESS = "perception-marker"
 #: time kept free in each frame for the sub-pixel finish and publishing, seconds
 FINISH_RESERVE_S = 0.009
-
-
-def calibration_for(settings: Settings) -> StereoCalibration:
-    """The marker's calibration: its own, the drivers', or the simulator's ideal camera."""
-    path: Path | None = settings.marker.calibration or settings.drivers.calibration
-    if path is None:
-        return StereoCalibration.ideal()
-    return StereoCalibration.load(path)
 
 
 def estimate_to_result(est: MarkerEstimate, stamp: float, frame_stamp: float) -> MarkerResult:
@@ -76,15 +71,22 @@ class MarkerNode(NewestFrameNode):
         self.clock = clock
         cfg = settings.marker
         self.model = model or load_marker_model(cfg.model)
-        self.calibration = calibration or calibration_for(settings)
-        self.geom = StereoGeometry(self.calibration)
         self.gates = HueGates.of(cfg)
-        self.tracker = RMGA(self.model, self.geom, cfg)  # time box on the wall clock
+        self.geom: StereoGeometry | None = None
+        self.tracker: RMGA | None = None
         self._worker = NewestFrameWorker("marker-node", self._on_frame)
         self.frames = 0
         self.errors = 0
         self._reset = threading.Event()  # a new trial: forget the last pose before the next frame
         self.last: MarkerResult | None = None
+        if calibration is None and cfg.calibration is not None:
+            calibration = StereoCalibration.load(cfg.calibration)
+        self._init_calibration(calibration)
+
+    def _use_calibration(self, cal: StereoCalibration) -> None:
+        self.geom = StereoGeometry(cal)
+        # time box on the wall clock; a new camera starts the search afresh
+        self.tracker = RMGA(self.model, self.geom, self.settings.marker)
 
     # -- bus side ----------------------------------------------------------------------------
     @property
@@ -98,6 +100,7 @@ class MarkerNode(NewestFrameNode):
     def start(self) -> None:
         self._worker.start(
             lambda: [
+                *self._follow(),
                 self.bus.subscribe_stereo(self._on_pair),
                 self.bus.subscribe(EVENT, Event, self._on_event),
                 self.bus.declare_alive(LIVELINESS),
@@ -106,10 +109,11 @@ class MarkerNode(NewestFrameNode):
 
     def close(self) -> None:
         self._worker.close(timeout_s=2.0)
+        self._stop_following()
 
     # -- worker ------------------------------------------------------------------------------
     def _on_frame(self, pair: StereoPair) -> None:
-        if self._reset.is_set():
+        if self._reset.is_set() and self.tracker is not None:
             self._reset.clear()
             self.tracker.reset()
         try:
@@ -121,12 +125,14 @@ class MarkerNode(NewestFrameNode):
     @property
     def idle(self) -> bool:
         """No frame waiting and none being processed (tests, tools)."""
-        return not self._worker.waiting and self.frames + self.dropped + self.errors == (
-            self.received
-        )
+        done = self.frames + self.dropped + self.errors + self.unusable
+        return not self._worker.waiting and done == self.received
 
-    def process(self, pair: StereoPair) -> MarkerResult:
-        """Track one pair and publish the result (also used directly by tests and tools)."""
+    def process(self, pair: StereoPair) -> MarkerResult | None:
+        """Track one pair and publish the result (also used directly by tests and tools); None
+        when no calibration is known yet or the pair is not of its size (counted)."""
+        if self._calibrated(pair) is None or self.tracker is None:
+            return None
         t0 = time.perf_counter()
         # the masks only around the marker while it is held (the whole image otherwise)
         frame = self.tracker.prepare(pair.left, pair.right, self.gates, pair.stamp)

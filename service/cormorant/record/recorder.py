@@ -52,6 +52,7 @@ from cormorant.record.reader import LogReadError, count_messages
 from cormorant.record.recover import recover_in_place
 from cormorant.record.retention import apply_policy
 from cormorant.record.tap import BusTap, Item
+from cormorant.rig import RigCalibration
 
 log = logging.getLogger("cormorant.record")
 
@@ -153,7 +154,8 @@ class RecorderNode:
         self._state_key = bus.keys.state
         self._operator_key = bus.keys.operator_cmd
         self._lease_holder: str | None = None
-        self._rigs: dict[str, Any] = {}
+        #: the camera driver's calibration, attached to each trial's file
+        self.rig = RigCalibration(bus)
         #: trials whose file the disk could not take; messages of it are counted, not written
         self.lost_to_disk = 0
         self.alarms: list[Event] = []
@@ -195,9 +197,7 @@ class RecorderNode:
             log.warning("trials left open by an earlier recorder: %s", ", ".join(stale))
         self._reserve()
         self._apply_retention()
-        # the rig's calibration (the pipeline's lookup imports it, ~1 s) before the first trial
-        # rather than in it, where the writer would fall behind the bus for that long
-        self._rig(self.settings.sim.profile)
+        self.rig.start()
         self.tap.start()
         self._token = self.bus.declare_alive("recorder")
 
@@ -249,6 +249,7 @@ class RecorderNode:
             return
         self._closed = True
         self.tap.stop()
+        self.rig.close()
         with self._lock:
             if self._trial is not None:
                 self._finish(self._trial, self.clock.now(), INTERRUPTED, {})
@@ -537,7 +538,7 @@ class RecorderNode:
             n += 1
         profile = _text(values.get("profile")) or self.settings.sim.profile
         scenario = _text(values.get("scenario"))
-        cal, source = self._rig(profile)
+        cal, source = self.rig.current()
         meta = context.trial_metadata(
             self.settings,
             trial_id,
@@ -603,15 +604,6 @@ class RecorderNode:
         if self._trial is trial:
             self._keep_selftest(trial)
         log.info("recording trial %s to %s", index_id, file)
-
-    def _rig(self, profile: str) -> Any:
-        """(calibration, source) of the profile's pipeline, looked up once per profile."""
-        got = self._rigs.get(profile)
-        if got is None:
-            from cormorant.rig import rig_calibration
-
-            got = self._rigs[profile] = rig_calibration(self.settings, profile)
-        return got
 
     def _finish(self, trial: _Trial, end: float, outcome: str | None, timings: dict) -> None:
         try:

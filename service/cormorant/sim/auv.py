@@ -107,7 +107,9 @@ class AuvWorld:
         self.b = cam.baseline_m
         self.body_T_camera = g.pose(R_BODY_OPTICAL, (0.0, self.b / 2, 0.0))
         self.world_T_marker = g.pose(R_WORLD_MARKER, (0.0, 0.0, 0.0))
-        self.calibration = make_calibration(cam, None)
+        self.calibration = make_calibration(
+            cam, None, f"simulated camera of scenario {scenario.name}"
+        )
         self.clamp = ClampMechanism(settings.clamp)
         self._t = 0.0
         self.stamp_offset = 0.0

@@ -78,6 +78,10 @@ class WorldPort(Protocol):
     :class:`cormorant.sim.link.WorldUnavailable`.
     """
 
+    @property
+    def calibration(self) -> StereoCalibration | None:
+        """The camera's calibration the pairs are drawn with (None: no scene heard yet)."""
+
     def render_frame(self, timeout_s: float) -> tuple[float | None, np.ndarray, np.ndarray]:
         """(stamp or None for "now", left, right): the next unrectified BGR pair."""
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from cormorant.bus import keys as K
 from cormorant.bus.session import Bus
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.clock import Clock
 from cormorant.msgs.types import (
     ClampCmd,
@@ -266,6 +267,12 @@ class RemoteWorld:
             self._renderers = {id(setup): (setup, setup.make())}  # the old world's goes
             hit = self._renderers[id(setup)]
         return hit[1]
+
+    @property
+    def calibration(self) -> StereoCalibration | None:
+        """The camera of the newest scene frame drawn (None before the first)."""
+        good = self._good
+        return None if good is None else good.setup.calibration
 
     def render_frame(self, timeout_s: float) -> tuple[float | None, np.ndarray, np.ndarray]:
         """(stamp, left, right) of the next scene frame: the exposure is the world's instant."""

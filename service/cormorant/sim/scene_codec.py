@@ -181,6 +181,11 @@ def setup_to_dict(setup: RenderSetup) -> dict[str, Any]:
             "image_width": int(c.image_width),
             "image_height": int(c.image_height),
             **{n: _floats(getattr(c, n)) for n in ("K_l", "D_l", "K_r", "D_r", "R", "T")},
+            # the camera twin publishes the calibration it draws with: all of it travels
+            "platform_T_camera": None
+            if c.platform_T_camera is None
+            else _floats(c.platform_T_camera),
+            "source": c.source,
         },
         "optics": {
             "attenuation_per_m": list(o.attenuation_per_m),
@@ -205,6 +210,10 @@ def setup_from_dict(d: dict[str, Any]) -> RenderSetup:
         D_r=np.array(c["D_r"], np.float64),
         R=np.array(c["R"], np.float64).reshape(3, 3),
         T=np.array(c["T"], np.float64).reshape(3, 1),
+        platform_T_camera=None
+        if c.get("platform_T_camera") is None
+        else np.array(c["platform_T_camera"], np.float64).reshape(4, 4),
+        source=str(c.get("source", "")),
     )
     optics = WaterOptics(
         tuple(o["attenuation_per_m"]),  # type: ignore[arg-type]

@@ -61,10 +61,22 @@ def substep(dt: float, step: Callable[[float], None], max_dt: float = MAX_DT_S) 
         step(dt / n)
 
 
-def make_calibration(cam: CameraConfig, platform_T_camera: np.ndarray | None) -> StereoCalibration:
+def camera_calibration(scenario: Scenario) -> StereoCalibration:
+    """The simulated camera of a uaav scenario, mounted where the scenario puts it (what the
+    camera's twin publishes)."""
+    cam = scenario.camera
+    ptc = g.look_at(np.array(cam.position_m), np.array(cam.look_at_m))
+    return make_calibration(cam, ptc, f"simulated camera of scenario {scenario.name}")
+
+
+def make_calibration(
+    cam: CameraConfig, platform_T_camera: np.ndarray | None, source: str = "simulated camera"
+) -> StereoCalibration:
+    """The simulated camera's calibration: what its twin publishes for perception to use."""
     calib = StereoCalibration.ideal(
         cam.width, cam.height, cam.focal_px, cam.baseline_m, platform_T_camera
     )
+    calib.source = source
     calib.D_l = np.asarray(cam.distortion, np.float64)
     calib.D_r = np.asarray(cam.distortion, np.float64)
     rx, ry, rz = (math.radians(v) for v in cam.right_rotation_deg)
@@ -133,10 +145,11 @@ class UaavWorld:
         r_phys, r_press, _r_render, _r_tex, r_fx, r_net, r_clutter = streams
         self.rng = r_phys
         self.rng_press = r_press
-        cam = scenario.camera
-        self.platform_T_camera = g.look_at(np.array(cam.position_m), np.array(cam.look_at_m))
+        self.calibration = camera_calibration(scenario)
+        ptc = self.calibration.platform_T_camera
+        assert ptc is not None  # a uaav scenario's camera is always mounted
+        self.platform_T_camera: np.ndarray = ptc
         self.camera_T_platform = g.inv(self.platform_T_camera)
-        self.calibration = make_calibration(cam, self.platform_T_camera)
         self.clamp = ClampMechanism(self.cfg)
         self._t = 0.0
         self.stamp_offset = 0.0

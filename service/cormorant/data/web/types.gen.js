@@ -51,6 +51,16 @@
  */
 
 /**
+ * @typedef {Object} CameraIntrinsics
+ * One camera of the stereo pair, as ROS's ``sensor_msgs/CameraInfo`` holds it (pixels).
+ * @property {string} [distortion_model] - plumb_bob (5 coefficients) or rational_polynomial (8 or more)
+ * @property {Array<number>} k - intrinsics K, row-major 3x3, pixels
+ * @property {Array<number>} d - distortion, OpenCV order (k1 k2 p1 p2 k3 ...)
+ * @property {Array<number>} r - rectification rotation (raw camera to rectified), row-major 3x3
+ * @property {Array<number>} p - projection of the rectified camera, row-major 3x4, pixels (the right camera's p[3] = -focal_px * baseline_m)
+ */
+
+/**
  * @typedef {Object} CameraModel
  * @property {Array<Array<number>>} raw_R_rect - rectified to raw left camera rotation
  * @property {number} fx
@@ -468,6 +478,22 @@
  * @property {(string|null)} [trial_id]
  * @property {(string|null)} [lease_holder] - operator holding the control lease
  * @property {Object<string, number>} [timers_s] - the chart's pending named timeouts: seconds left at stamp, by name
+ */
+
+/**
+ * @typedef {Object} StereoCameraInfo
+ * The stereo camera's calibration, from its driver: what every pair on ``sensor/stereo`` is.
+ * @property {number} stamp - time of the measurement or decision, seconds
+ * @property {string} [frame_id] - the frame_id of the stereo pairs it describes
+ * @property {number} width_px - image width of both cameras, pixels
+ * @property {number} height_px - image height of both cameras, pixels
+ * @property {CameraIntrinsics} left - the left camera
+ * @property {CameraIntrinsics} right - the right camera
+ * @property {Array<number>} right_R_left - rotation left -> right camera, row-major 3x3
+ * @property {[number, number, number]} right_t_left_m - translation left -> right camera, metres
+ * @property {number} baseline_m - distance between the optical centres, metres
+ * @property {(Array<number>|null)} [platform_T_camera] - pose of the left camera in the platform frame, row-major 4x4 (metres), None when the rig's mounting is not calibrated
+ * @property {string} [source] - where the driver got it: the calibration file, or the simulated camera
  */
 
 /**
