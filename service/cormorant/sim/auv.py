@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 
+from cormorant.camera.marker_model import load_marker_model
 from cormorant.config import Settings
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
-from cormorant.perception.marker_model import load_marker_model
 from cormorant.sim import geometry as g
 from cormorant.sim import textures
 from cormorant.sim.clamp import ClampMechanism
@@ -107,7 +107,9 @@ class AuvWorld:
         self.b = cam.baseline_m
         self.body_T_camera = g.pose(R_BODY_OPTICAL, (0.0, self.b / 2, 0.0))
         self.world_T_marker = g.pose(R_WORLD_MARKER, (0.0, 0.0, 0.0))
-        self.calibration = make_calibration(cam, None)
+        self.calibration = make_calibration(
+            cam, None, f"simulated camera of scenario {scenario.name}"
+        )
         self.clamp = ClampMechanism(settings.clamp)
         self._t = 0.0
         self.stamp_offset = 0.0

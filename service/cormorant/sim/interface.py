@@ -17,8 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.msgs.types import ClampCmd, ClampStatus, NavPose, NavReset, SimTruth, ThrusterCmd
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.sim.render import RenderSetup, Scene, StereoRenderer
 
 
@@ -77,6 +77,10 @@ class WorldPort(Protocol):
     another process, over the bus). A reading that cannot be had raises
     :class:`cormorant.sim.link.WorldUnavailable`.
     """
+
+    @property
+    def calibration(self) -> StereoCalibration | None:
+        """The camera's calibration the pairs are drawn with (None: no scene heard yet)."""
 
     def render_frame(self, timeout_s: float) -> tuple[float | None, np.ndarray, np.ndarray]:
         """(stamp or None for "now", left, right): the next unrectified BGR pair."""
