@@ -223,7 +223,7 @@ def latency(n: int) -> None:
 
 # -- 3. scenarios -------------------------------------------------------------------------------
 def scenarios(quick: bool) -> None:
-    from cormorant.charts.trial import run_trial
+    from cormorant.harness.trial import run_trial
 
     print("3. scenario timings (virtual clock, real perception; paper figures beside)")
     s = run_trial("uaav", "uaav-nominal", vision="pipeline")

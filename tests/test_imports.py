@@ -25,6 +25,8 @@ LAYERS: tuple[frozenset[str], ...] = (
     # contract of each other; a driver module also holds the device's twin, which drives the world
     frozenset({"sim", "perception", "drivers", "charts"}),
     frozenset({"rig"}),  # the stereo camera as every view of it sees it
+    # whole trials in one process: the world, the twins, perception and the chart together
+    frozenset({"harness"}),
     frozenset({"record", "foxglove", "dashboard"}),
     frozenset({"supervisor", "cli"}),
 )
@@ -46,24 +48,12 @@ HARDWARE = {
 }
 
 _CALIBRATION_DOWN = "the stereo calibration and the marker model move to a low layer (issue 15, 2)"
-_HARNESS = "the whole-trial harness moves to a package above the charts (issue 15, 4)"
 _DEADLINE_TABLE = "the configuration reference's table of deadlines is printed outside config"
 _ONE_PATH = "one import path per class (issue 15, 4)"
 #: (importer, imported): why the import is still there
 KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     # the configuration reference (settings_markdown) prints the deadlines the defaults give
     ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
-    ("cormorant.charts.trial", "cormorant.drivers.clamp"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim.clutter"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.drivers.pressure"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.gear_pipeline"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_fitness"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_model"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_node"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.rmga"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.tactile"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim.scenarios"): _HARNESS,
     ("cormorant.drivers.camera", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
     ("cormorant.drivers.hardware", "cormorant.perception.calibration"): _CALIBRATION_DOWN,
     ("cormorant.sim.auv", "cormorant.perception.marker_model"): _CALIBRATION_DOWN,

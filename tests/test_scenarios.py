@@ -11,10 +11,10 @@ from __future__ import annotations
 import math
 
 import pytest
-from cormorant.charts.trial import TrialSummary, run_trial
 from cormorant.config import ClampConfig, Settings
 from cormorant.control.clamp import feasibility
 from cormorant.freshness import deadlines
+from cormorant.harness.trial import TrialSummary, run_trial
 
 
 def closes(s: TrialSummary) -> list[dict]:  # type: ignore[type-arg]

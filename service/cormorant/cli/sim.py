@@ -78,7 +78,7 @@ def register(app: typer.Typer) -> None:
         if vision_rate is not None and vision_rate <= 0:
             fail("--vision-rate must be > 0")
         if until_done:
-            from cormorant.charts.trial import TrialRunner
+            from cormorant.harness.trial import TrialRunner
 
             try:
                 runner = TrialRunner(
