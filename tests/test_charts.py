@@ -6,8 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
-from cormorant.charts import describe
-from cormorant.charts.diagram import to_mermaid
+from cormorant.charts.diagram import describe, to_mermaid
 from cormorant.charts.loader import ChartError, load_chart
 from cormorant.charts.outputs import ListOutputs
 from cormorant.charts.service import ChartService

@@ -49,7 +49,6 @@ HARDWARE = {
 
 _CALIBRATION_DOWN = "the stereo calibration and the marker model move to a low layer (issue 15, 2)"
 _DEADLINE_TABLE = "the configuration reference's table of deadlines is printed outside config"
-_ONE_PATH = "one import path per class (issue 15, 4)"
 #: (importer, imported): why the import is still there
 KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     # the configuration reference (settings_markdown) prints the deadlines the defaults give
@@ -68,8 +67,6 @@ KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
 }
 #: import cycles (as sorted module lists) still there, and why
 KNOWN_CYCLES: dict[tuple[str, ...], str] = {
-    # charts.service's lazy __getattr__ hands out ServiceNode, which is built on ChartService
-    ("cormorant.charts.node", "cormorant.charts.service"): _ONE_PATH,
     ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
 }
 
@@ -217,9 +214,10 @@ def test_the_reader_sees_the_imports_it_should() -> None:
     """The reader itself: relative, aliased, function-level and from-a-package imports count."""
     assert "cormorant.bus.keys" in imports_of("cormorant.bus.session")  # in a function, too
     assert "cormorant.sim.geometry" in imports_of("cormorant.sim.render")  # from cormorant.sim
-    assert "cormorant.charts.loader" in imports_of("cormorant.charts")  # the package's __init__
+    assert "cormorant.bus.codec" in imports_of("cormorant.bus")  # the package's __init__
     assert "cormorant.sim" not in imports_of("cormorant.sim.render")  # a submodule, not the init
-    assert "cormorant.charts.service" not in imports_of("cormorant.charts.logic")  # TYPE_CHECKING
+    checklist = "cormorant.dashboard.checklist"
+    assert "cormorant.dashboard.context" not in imports_of(checklist)  # under TYPE_CHECKING
 
 
 def test_no_import_cycles_between_modules() -> None:

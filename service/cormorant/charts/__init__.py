@@ -1,21 +1,7 @@
-"""The statechart runtime: loads ``statecharts/*.yaml`` with sismic, binds the profile's guards and
-actions (plain Python in :mod:`cormorant.charts.uaav` / :mod:`cormorant.charts.auv`), fires the
-named timeouts on the clock it is given, and runs on the bus as :class:`ServiceNode`.
+"""The statechart runtime: loads the chart files (``cormorant/data/statecharts/*.yaml``) with
+sismic (:mod:`~cormorant.charts.loader`), binds the profile's guards and actions (plain Python in
+:mod:`cormorant.charts.uaav` / :mod:`cormorant.charts.auv`), fires the named timeouts on the clock
+it is given (:mod:`~cormorant.charts.service`), and runs on the bus as
+:class:`~cormorant.charts.node.ServiceNode`. Each class is imported from the module that defines
+it; this package's ``__init__`` re-exports nothing.
 """
-
-from __future__ import annotations
-
-from typing import Any
-
-from cormorant.charts.loader import PROFILES, ChartError, load_chart
-
-
-def describe(profile: str) -> dict[str, Any]:
-    """The chart of ``profile`` as JSON-able data: states with parent/children/initial,
-    transitions with event/guard/target (what the dashboard draws)."""
-    from cormorant.charts.diagram import describe as _describe
-
-    return _describe(profile)
-
-
-__all__ = ["PROFILES", "ChartError", "describe", "load_chart"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import itertools
 import logging
 import uuid
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.timers import Timers
@@ -22,11 +22,19 @@ from cormorant.config import Settings
 from cormorant.freshness import Change, FreshnessMonitor, deadlines
 from cormorant.msgs.types import Event, Message
 
-if TYPE_CHECKING:
-    from cormorant.charts.runtime import ChartRuntime
-
 log = logging.getLogger("cormorant.charts")
 _counter = itertools.count(1)
+
+
+class ChartView(Protocol):
+    """What the logic reads of the chart that runs it (:class:`~cormorant.charts.runtime.
+    ChartRuntime`, which imports this module): the active states, and the innermost one."""
+
+    @property
+    def configuration(self) -> list[str]: ...
+
+    @property
+    def leaf(self) -> str: ...
 
 
 class ChartLogic:
@@ -59,7 +67,7 @@ class ChartLogic:
         self.clock = clock
         self.out = outputs
         self.timers = Timers()
-        self.runtime: ChartRuntime | None = None
+        self.runtime: ChartView | None = None  # set by the runtime that runs this logic
         self.scenario: str | None = None
         # decision bookkeeping of the current step
         self.reason: str | None = None

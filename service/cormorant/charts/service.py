@@ -26,7 +26,6 @@ from cormorant.freshness import Change
 from cormorant.msgs.types import (
     ClampStatus,
     CommandReply,
-    Event,
     GearResult,
     MarkerResult,
     Message,
@@ -240,14 +239,4 @@ class ChartService:
             }
 
 
-__all__ = ["ChartService", "make_logic", "Event"]
-
-
-def __getattr__(name: str) -> object:
-    """``ServiceNode`` lives in :mod:`cormorant.charts.node` (it needs the bus); importable from
-    here too, lazily, so that this module stays free of Zenoh."""
-    if name == "ServiceNode":
-        from cormorant.charts.node import ServiceNode
-
-        return ServiceNode
-    raise AttributeError(name)
+__all__ = ["ChartService", "make_logic"]

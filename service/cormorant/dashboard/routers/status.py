@@ -224,7 +224,7 @@ def router(dash: Dashboard, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses(*VIEWER_PROBLEMS, "invalid-request", "chart-unavailable"),
     )
     def get_chart(profile: Literal["uaav", "auv"] | None = None, _: Any = viewer) -> Chart:
-        from cormorant.charts import describe
+        from cormorant.charts.diagram import describe
 
         try:
             return Chart.model_validate(describe(profile or dash.settings.sim.profile))
