@@ -265,7 +265,7 @@ class Feed:
 
     def __init__(self, svc: Any, clk: Any, dt: float = 0.01) -> None:
         self.svc, self.clk, self.dt = svc, clk, dt
-        self.stream_of = {t: name for name, t in svc.logic.consumes.items()}
+        self.stream_of = svc.spec.stream_of()
         self.last: dict[str, Any] = {}
         self.due: dict[str, float] = {}
         self.stopped: set[str] = set()

@@ -14,6 +14,7 @@ from typing import Any
 
 from cormorant.charts.logic import ChartLogic
 from cormorant.charts.outputs import Outputs
+from cormorant.charts.profile import Profile
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.control.docking import ConditionCheck, HoldTimer, check_conditions, make_setpoint
@@ -22,7 +23,6 @@ from cormorant.msgs.types import MarkerResult, NavPose, NavReset, ThrusterCmd
 
 
 class AuvLogic(ChartLogic):
-    profile = "auv"
     exported = ChartLogic.exported + (
         "set_mode",
         "marker_recognised",
@@ -40,12 +40,12 @@ class AuvLogic(ChartLogic):
         "note_conditions_broken",
         "back_off",
     )
-    consumes = {"marker": MarkerResult, "nav": NavPose}
 
-    def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
-        super().__init__(settings, clock, outputs)
+    def __init__(
+        self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[AuvLogic]
+    ) -> None:
+        super().__init__(settings, clock, outputs, profile)
         self.cfg = settings.control
-        self.watched = list(settings.charts.watched_auv)
         self.mode = 30
         self.marker: MarkerResult | None = None
         self.marker_t: float | None = None  # arrival of the last marker result, monotonic s
@@ -271,3 +271,18 @@ class AuvLogic(ChartLogic):
             return
         x_d = self.setpoint.update(mono)
         self._thrust(p_control(self.est, x_d, self.cfg), 32)
+
+
+#: the underwater dock: marker results steer and decide, the nav pose steers in mode 30; the
+#: thrusters are commanded at the thruster rate (the control tick), never by a chart action
+AUV: Profile[AuvLogic] = Profile(
+    name="auv",
+    logic=AuvLogic,
+    streams={"marker": MarkerResult, "nav": NavPose},
+    inputs={MarkerResult: AuvLogic.on_marker, NavPose: AuvLogic.on_nav},
+    watched=lambda s: s.charts.watched_auv,
+    devices=("stereo", "nav", "thrusters"),
+    perception=("marker",),
+    scenario="auv-iterative",
+    control_period_s=lambda s: 1.0 / s.control.thruster_rate_hz,
+)

@@ -9,11 +9,15 @@ from __future__ import annotations
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
+from typing import get_args
 
 from sismic.io import import_from_yaml
 from sismic.model import Statechart
 
-PROFILES = ("uaav", "auv")
+from cormorant.msgs.types import ProfileName
+
+#: the profiles that have a chart file, ``{profile}.yaml``
+PROFILES: tuple[str, ...] = get_args(ProfileName)
 
 
 def shipped_charts() -> Traversable:

@@ -13,14 +13,15 @@ from __future__ import annotations
 import itertools
 import logging
 import uuid
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 from cormorant.charts.outputs import Outputs
+from cormorant.charts.profile import Profile
 from cormorant.charts.timers import Timers
 from cormorant.clock import Clock
 from cormorant.config import Settings
-from cormorant.freshness import Change, FreshnessMonitor, deadlines
-from cormorant.msgs.types import Event, Message
+from cormorant.freshness import Change, FreshnessMonitor
+from cormorant.msgs.types import Event, OperatorCommand, ProfileName
 
 log = logging.getLogger("cormorant.charts")
 _counter = itertools.count(1)
@@ -38,7 +39,9 @@ class ChartView(Protocol):
 
 
 class ChartLogic:
-    profile = ""
+    """The guards and actions common to the profiles, built by their :class:`Profile`
+    (``profile.make``), which says what the logic decides on and whom it watches."""
+
     #: names the chart may call (guards and actions); everything else is hidden from the chart
     exported: tuple[str, ...] = (
         "begin_trial",
@@ -58,11 +61,12 @@ class ChartLogic:
         "hold_stale_inputs",
         "hold_lost",
     )
-    #: the streams the chart decides on: name -> message type (its key is the type's ``key``);
-    #: each is watched for freshness
-    consumes: ClassVar[dict[str, type[Message]]] = {}
 
-    def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
+    def __init__(
+        self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[Any]
+    ) -> None:
+        self.spec = profile
+        self.profile: ProfileName = profile.name
         self.settings = settings
         self.clock = clock
         self.out = outputs
@@ -74,7 +78,7 @@ class ChartLogic:
         self.values: dict[str, Any] = {}
         self.refusal: str | None = None
         # drivers
-        self.watched: list[str] = []
+        self.watched: list[str] = list(profile.watched(settings))
         self.alive: dict[str, bool] = {}
         self.lost: list[str] = []
         # emergency
@@ -89,10 +93,9 @@ class ChartLogic:
         self.trials_done: list[dict[str, Any]] = []
         self._last_refusal: tuple[str, float] | None = None
         # freshness of the consumed streams, and what the vehicle is held for (input -> why)
-        table = deadlines(settings)
         fcfg = settings.freshness
         self.freshness = FreshnessMonitor(
-            {s: table[s].deadline_s for s in self.consumes},
+            profile.deadlines_s(settings),
             clock.monotonic(),
             grace_s=fcfg.startup_grace_s,
             stall_s=fcfg.self_stall_s,
@@ -189,6 +192,10 @@ class ChartLogic:
         down = [d for d in self.watched if d in self.alive and not self.alive[d]]
         return f"cannot reset: {', '.join(down)} still lost" if down else ""
 
+    def operator_command(self, cmd: OperatorCommand) -> None:
+        """An operator command, before the chart hears it: what the profile takes from its
+        fields (nothing by default)."""
+
     def operator_release(self) -> None:
         self.by_operator = True
         self.outcome = "operator_release"
@@ -203,7 +210,7 @@ class ChartLogic:
     def not_fresh(self) -> list[str]:
         """The consumed streams not heard within their deadlines."""
         now = self.mono()
-        return [s for s in self.consumes if not self.freshness.fresh(s, now)]
+        return [s for s in self.freshness.streams if not self.freshness.fresh(s, now)]
 
     def inputs_fresh(self) -> bool:
         """Guard: every stream the chart decides on is fresh (a decision never rests on a stream

@@ -1,6 +1,6 @@
 """The statechart service on the bus: ``ServiceNode(bus, settings, clock, profile=...)``.
 
-Subscribes to what the profile consumes (``ChartLogic.consumes``: perception outputs, pressure,
+Subscribes to the streams the profile declares (``Profile.streams``: perception outputs, pressure,
 clamp status, navigation), watches the drivers' liveliness, answers operator commands on the
 ``service/command`` queryable, and publishes state, events and actuator commands. All decisions
 are made by :class:`ChartService`; this class only moves messages. A tick thread paced by wall
@@ -122,7 +122,7 @@ class ServiceNode:
             return self
         self._started = True
         b, svc = self.bus, self.service
-        for msg_type in svc.logic.consumes.values():
+        for msg_type in svc.spec.streams.values():
             self._handles.append(b.subscribe(msg_type.key, msg_type, self._timed(svc.handle)))
         self._handles.append(b.queryable(b.keys.service_command, self._answer))
         self._handles.append(b.queryable(b.keys.service_status, self._on_status))

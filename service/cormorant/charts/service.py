@@ -15,33 +15,14 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from cormorant.charts.auv import AuvLogic
 from cormorant.charts.logic import ChartLogic
 from cormorant.charts.outputs import Outputs
+from cormorant.charts.profiles import profile_of
 from cormorant.charts.runtime import ChartRuntime, StepOutcome
-from cormorant.charts.uaav import UaavLogic
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.freshness import Change
-from cormorant.msgs.types import (
-    ClampStatus,
-    CommandReply,
-    GearResult,
-    MarkerResult,
-    Message,
-    NavPose,
-    OperatorCommand,
-    TactileResult,
-)
-
-_LOGIC: dict[str, type[ChartLogic]] = {"uaav": UaavLogic, "auv": AuvLogic}
-
-
-def make_logic(profile: str, settings: Settings, clock: Clock, outputs: Outputs) -> ChartLogic:
-    try:
-        return _LOGIC[profile](settings, clock, outputs)
-    except KeyError:
-        raise ValueError(f"unknown profile {profile!r} (choose from uaav, auv)") from None
+from cormorant.msgs.types import CommandReply, Message, OperatorCommand
 
 
 class ChartService:
@@ -58,10 +39,15 @@ class ChartService:
         self.clock = clock
         self.out = outputs
         self.profile = profile
+        #: the profile's declaration: its streams, input handlers, control tick
+        self.spec = profile_of(profile)
         self._lock = threading.RLock()
-        self.logic = make_logic(profile, settings, clock, outputs)
+        self.logic: ChartLogic = self.spec.make(settings, clock, outputs)
         self.logic.scenario = scenario
-        self._stream_of = {t: name for name, t in self.logic.consumes.items()}
+        self._stream_of = self.spec.stream_of()
+        self._handlers = self.spec.handlers(self.logic)
+        period = self.spec.control_period_s
+        self._control_period_s = None if period is None else period(settings)
         with self._lock:
             self.runtime = ChartRuntime(self.logic, clock, charts_dir or settings.charts.charts_dir)
         self._last_state_t = float("-inf")
@@ -76,28 +62,17 @@ class ChartService:
         """One bus message: note its arrival, update the logic's view, send the chart events it
         implies."""
         with self._lock:
-            names: list[str] = []
-            lg = self.logic
             outs: list[StepOutcome] = []
             stream = self._stream_of.get(type(msg))
             if stream is not None:
-                back = lg.freshness.note(stream, self.clock.monotonic())
+                back = self.logic.freshness.note(stream, self.clock.monotonic())
                 step = None if back is None else self._freshness(back)
                 if step is not None:
                     outs.append(step)
-            if isinstance(msg, GearResult) and isinstance(lg, UaavLogic):
-                names = lg.on_gear(msg)
-            elif isinstance(msg, TactileResult) and isinstance(lg, UaavLogic):
-                names = lg.on_tactile(msg)
-            elif isinstance(msg, ClampStatus) and isinstance(lg, UaavLogic):
-                names = lg.on_clamp_status(msg)
-            elif isinstance(msg, MarkerResult) and isinstance(lg, AuvLogic):
-                names = lg.on_marker(msg)
-            elif isinstance(msg, NavPose) and isinstance(lg, AuvLogic):
-                names = lg.on_nav(msg)
-            else:  # only its arrival counts (the 200 Hz pressure samples): the tick thread checks
+            handler = self._handlers.get(type(msg))
+            if handler is None:  # only its arrival counts (the 200 Hz pressure samples)
                 return outs
-            outs += [self._send(n) for n in names]
+            outs += [self._send(n) for n in handler(msg)]
             self.tick()
             return outs
 
@@ -124,7 +99,7 @@ class ChartService:
             change.name,
             change.reason,
             stream=change.stream,
-            key=lg.consumes[change.stream].key,
+            key=self.spec.streams[change.stream].key,
             age_s=None if change.age_s is None else round(change.age_s, 3),
             deadline_s=change.deadline_s,
         )
@@ -154,12 +129,7 @@ class ChartService:
                 request_id=cmd.request_id,
                 target_gap_m=cmd.target_gap_m,
             )
-            if (
-                cmd.command == "close"
-                and cmd.target_gap_m is not None
-                and isinstance(lg, UaavLogic)
-            ):
-                lg.operator_target(cmd.target_gap_m)
+            lg.operator_command(cmd)
             before = self.runtime.leaf
             out = self._send(f"op_{cmd.command}")
             if out.error:
@@ -190,8 +160,8 @@ class ChartService:
                 self._freshness(change)
             for name in self.logic.timers.due(mono):
                 self._send(name)
-            period = 1.0 / self.settings.control.thruster_rate_hz
-            if self.profile == "auv" and mono >= self._next_control:
+            period = self._control_period_s
+            if period is not None and mono >= self._next_control:
                 self.logic.control_tick(now)
                 self._next_control = max(self._next_control + period, mono - period)
             self.publish_state()
@@ -239,4 +209,4 @@ class ChartService:
             }
 
 
-__all__ = ["ChartService", "make_logic"]
+__all__ = ["ChartService"]

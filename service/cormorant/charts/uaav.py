@@ -16,18 +16,25 @@ from typing import Any
 
 from cormorant.charts.logic import ChartLogic
 from cormorant.charts.outputs import Outputs
+from cormorant.charts.profile import Profile
 from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.control.clamp import closure_target_m, feasibility
 from cormorant.freshness import Change
-from cormorant.msgs.types import ClampCmd, ClampStatus, GearResult, PressureSample, TactileResult
+from cormorant.msgs.types import (
+    ClampCmd,
+    ClampStatus,
+    GearResult,
+    OperatorCommand,
+    PressureSample,
+    TactileResult,
+)
 
 _REACH_TOL_M = 0.003
 _OPEN_TOL_M = 0.005
 
 
 class UaavLogic(ChartLogic):
-    profile = "uaav"
     exported = ChartLogic.exported + (
         "gear_in_touchdown_zone",
         "clamp_feasible",
@@ -63,16 +70,11 @@ class UaavLogic(ChartLogic):
         "clamp_closed",
         "resume_hold",
     )
-    consumes = {
-        "pressure": PressureSample,
-        "tactile": TactileResult,
-        "clamp": ClampStatus,
-        "gear": GearResult,
-    }
 
-    def __init__(self, settings: Settings, clock: Clock, outputs: Outputs) -> None:
-        super().__init__(settings, clock, outputs)
-        self.watched = list(settings.charts.watched_uaav)
+    def __init__(
+        self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[UaavLogic]
+    ) -> None:
+        super().__init__(settings, clock, outputs, profile)
         self.gear: GearResult | None = None
         self.gear_t: float | None = None  # arrival of the last detected gear, monotonic s
         # since when gear results have kept arriving without a gear (monotonic s); None after
@@ -569,9 +571,35 @@ class UaavLogic(ChartLogic):
             "target_gap_m": self.target_gap_m,
         }
 
-    def operator_target(self, gap_m: float) -> None:
-        """An operator's closure target, never below the computed constriction (no over-squeeze)."""
+    def operator_command(self, cmd: OperatorCommand) -> None:
+        """A ``close`` may carry the operator's closure target: taken, never below the computed
+        constriction (no over-squeeze)."""
+        if cmd.command != "close" or cmd.target_gap_m is None:
+            return
         floor = (
             self.target_gap_m if self.target_gap_m is not None else self.settings.clamp.gap_min_m
         )
-        self.target_gap_m = min(self.settings.clamp.gap_open_m, max(floor, gap_m))
+        self.target_gap_m = min(self.settings.clamp.gap_open_m, max(floor, cmd.target_gap_m))
+
+
+#: the clamp platform: gear and tactile results confirm, the clamp closes and opens. The pressure
+#: samples count by their arrival only (the tactile results are what the chart decides on).
+UAAV: Profile[UaavLogic] = Profile(
+    name="uaav",
+    logic=UaavLogic,
+    streams={
+        "pressure": PressureSample,
+        "tactile": TactileResult,
+        "clamp": ClampStatus,
+        "gear": GearResult,
+    },
+    inputs={
+        GearResult: UaavLogic.on_gear,
+        TactileResult: UaavLogic.on_tactile,
+        ClampStatus: UaavLogic.on_clamp_status,
+    },
+    watched=lambda s: s.charts.watched_uaav,
+    devices=("stereo", "pressure", "clamp"),
+    perception=("tactile", "gear"),
+    scenario="uaav-nominal",
+)

@@ -32,17 +32,18 @@ def _station_options(
     host: str | None,
     port: int | None,
 ) -> None:
+    from cormorant.charts.profiles import PROFILES
     from cormorant.cli import fail
 
     if profile is not None:
-        if profile not in ("uaav", "auv"):
-            fail("--profile must be uaav or auv")
-        settings.sim.profile = profile
+        if profile not in PROFILES:
+            fail(f"--profile must be {' or '.join(PROFILES)}")
+        settings.sim.profile = PROFILES[profile].name
     profile = settings.sim.profile
     if scenario:
         settings.sim.scenario = scenario
     elif not settings.sim.scenario.startswith(profile):
-        settings.sim.scenario = "uaav-nominal" if profile == "uaav" else "auv-iterative"
+        settings.sim.scenario = PROFILES[profile].scenario
     if seed is not None:
         settings.sim.seed = seed
     if speed is not None:

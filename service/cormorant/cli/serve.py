@@ -21,14 +21,15 @@ DEVICES = ("stereo", "pressure", "clamp", "nav", "thrusters")
 
 
 def _perception_nodes(bus: Any, settings: Any, clock: Any, profile: str) -> list[Any]:
-    if profile == "uaav":
-        from cormorant.perception.gear_node import GearNode
-        from cormorant.perception.tactile_node import TactileNode
+    """The perception nodes the profile declares, built as ``cormorant node NAME`` builds them."""
+    from cormorant.charts.profiles import profile_of
+    from cormorant.supervisor.nodes import KINDS, build_node
 
-        return [GearNode(bus, settings, clock), TactileNode(bus, settings, clock)]
-    from cormorant.perception.marker_node import MarkerNode
-
-    return [MarkerNode(bus, settings, clock)]
+    return [
+        node
+        for name in profile_of(profile).perception
+        for node in build_node(name, KINDS[name].streams, bus, settings, clock)
+    ]
 
 
 def parse_devices(text: str | None) -> list[str]:
@@ -100,14 +101,16 @@ def register(app: typer.Typer) -> None:
             settings = load_settings()
         except (ConfigError, ValueError) as exc:
             fail(str(exc).splitlines()[0])
+        from cormorant.charts.profiles import PROFILES
+
         profile = profile or settings.sim.profile
-        if profile not in ("uaav", "auv"):
-            fail("--profile must be uaav or auv")
+        if profile not in PROFILES:
+            fail(f"--profile must be {' or '.join(PROFILES)}")
         devices = parse_devices(sim)
         if scenario:
             settings.sim.scenario = scenario
         elif not settings.sim.scenario.startswith(profile):
-            settings.sim.scenario = "uaav-nominal" if profile == "uaav" else "auv-iterative"
+            settings.sim.scenario = PROFILES[profile].scenario
         if speed <= 0:
             fail("--speed must be > 0")
         clock = WallClock() if speed == 1.0 else ScaledClock(speed)

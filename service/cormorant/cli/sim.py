@@ -62,8 +62,11 @@ def register(app: typer.Typer) -> None:
             settings = load_settings()
         except (ConfigError, ValueError) as exc:
             fail(str(exc).splitlines()[0])
-        scenario = scenario or (f"{profile}-nominal" if profile == "uaav" else None)
-        scenario = scenario or ("auv-iterative" if profile == "auv" else settings.sim.scenario)
+        from cormorant.charts.profiles import PROFILES
+
+        if not scenario:
+            known = PROFILES.get(profile) if profile else None
+            scenario = known.scenario if known is not None else settings.sim.scenario
         try:
             from cormorant.sim.scenarios import ScenarioError, load_scenario
 

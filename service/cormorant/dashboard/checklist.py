@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import BaseModel, Field
 
 from cormorant.bus import keys as K
+from cormorant.charts.profiles import profile_of
 from cormorant.msgs.types import ClampStatus, Event, RecorderStatus, TactileResult
 
 if TYPE_CHECKING:
@@ -157,8 +158,8 @@ class Checklist:
 
     # -- the checks ---------------------------------------------------------------------------
     def _watched(self) -> list[str]:
-        c = self.dash.settings.charts
-        return list(c.watched_uaav if self.dash.settings.sim.profile == "uaav" else c.watched_auv)
+        s = self.dash.settings
+        return list(profile_of(s.sim.profile).watched(s))
 
     def check_drivers(self) -> Check:
         dash = self.dash
@@ -260,8 +261,9 @@ class Checklist:
     def check_clamp(self, operator: str) -> Check:
         dash = self.dash
         s = dash.settings
-        if s.sim.profile != "uaav":
-            return Check(name="clamp", ok=None, detail="the auv profile has no clamp")
+        if "clamp" not in profile_of(s.sim.profile).devices:
+            why = f"the {s.sim.profile} profile has no clamp"
+            return Check(name="clamp", ok=None, detail=why)
         from cormorant.dashboard.commands import send_command
 
         c = s.clamp

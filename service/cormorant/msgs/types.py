@@ -20,6 +20,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
+#: the station's profiles: ``uaav`` (the clamp platform a multicopter lands on), ``auv`` (the dock
+#: an underwater vehicle swims into); each has its chart (``cormorant.charts.uaav`` / ``.auv``)
+ProfileName = Literal["uaav", "auv"]
 
 
 class Message(BaseModel):
@@ -234,7 +237,7 @@ class StateMsg(Message):
 
     key: ClassVar[str] = "state"
     rate: ClassVar[str] = "on change + 1 Hz"
-    profile: Literal["uaav", "auv"]
+    profile: ProfileName
     active: list[str] = Field(description="active states, outermost first")
     leaf: str = Field(description="the innermost active state")
     last_event: str | None = None
@@ -317,7 +320,7 @@ class ServiceStatus(Message):
 
     key: ClassVar[str] = "service/status"
     rate: ClassVar[str] = "query reply"
-    profile: Literal["uaav", "auv"]
+    profile: ProfileName
     leaf: str = Field(description="the innermost active state")
     decisions: DecisionLatency = Field(description="decision latency over the recent decisions")
     timers_s: dict[str, float] = Field(
@@ -348,7 +351,7 @@ class SimTruth(Message):
     key: ClassVar[str] = "sim/truth"
     rate: ClassVar[str] = "per step"
     scenario: str
-    profile: Literal["uaav", "auv"]
+    profile: ProfileName
     gear_center_m: Vec3 | None = Field(None, description="gear centre, camera frame")
     gear_direction: Vec3 | None = Field(None, description="along the skids, camera frame")
     gear_spacing_m: float | None = None

@@ -31,8 +31,10 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
+from cormorant.charts.profiles import profile_of
 from cormorant.config import Settings
 from cormorant.supervisor.process import ProcessSpec
 
@@ -51,12 +53,19 @@ NICE = {
     "service": 0,
     "dashboard": 10,
 }
-#: the driver processes of each profile: what its charts and perception read
-DRIVERS = {
-    "uaav": (("stereo", "stereo"), ("esp32", "pressure,clamp")),
-    "auv": (("stereo", "stereo"), ("nav", "nav"), ("thrusters", "thrusters")),
-}
-PERCEPTION = {"uaav": ("tactile", "gear"), "auv": ("marker",)}
+#: the driver process of a device that does not run under its own name: the ESP32 board carries
+#: the pressure array and the clamp (the devices of a profile are in its declaration,
+#: ``cormorant.charts.profile.Profile.devices``)
+BOARD = {"pressure": "esp32", "clamp": "esp32"}
+
+
+def driver_processes(devices: Sequence[str]) -> list[tuple[str, str]]:
+    """(process, its devices comma-separated) of ``devices``, in their order: ``stereo,
+    pressure, clamp`` -> ``[("stereo", "stereo"), ("esp32", "pressure,clamp")]``."""
+    procs: dict[str, list[str]] = {}
+    for d in devices:
+        procs.setdefault(BOARD.get(d, d), []).append(d)
+    return [(name, ",".join(ds)) for name, ds in procs.items()]
 
 
 def cormorant_exe() -> str:
@@ -96,7 +105,7 @@ def station_plan(settings: Settings, router: str, exe: str | None = None) -> lis
     ``router`` is the endpoint the station's router listens on (and outside clients reach).
     The world (``sim``) runs when any device of the profile is simulated."""
     exe = exe or cormorant_exe()
-    profile = settings.sim.profile
+    profile = profile_of(settings.sim.profile)
     router_spec = ProcessSpec(
         "router", [exe, "router", "--listen", router], NICE["router"], ready_line='"router"'
     )
@@ -106,9 +115,9 @@ def station_plan(settings: Settings, router: str, exe: str | None = None) -> lis
     specs = [router_spec]
     if settings.record.enabled:
         specs.append(_node(exe, "recorder", None, first))
-    drivers = DRIVERS[profile]
+    drivers = driver_processes(profile.devices)
     specs += [_node(exe, name, streams, first) for name, streams in drivers]
-    specs += [_node(exe, name, None, first) for name in PERCEPTION[profile]]
+    specs += [_node(exe, name, None, first) for name in profile.perception]
     specs.append(_node(exe, "service", None, first))
     # the simulated world starts once the station watches and records: its scenario's vehicle
     # arrives then, not while the perception is still starting (a twin waits for the world,
