@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
 from cormorant.charts.diagram import describe, to_mermaid
-from cormorant.charts.loader import ChartError, load_chart
+from cormorant.charts.loader import ChartError, chart_path, load_chart
+from cormorant.charts.logic import ChartLogic, chart_calls
 from cormorant.charts.outputs import ListOutputs
+from cormorant.charts.profiles import profile_of
 from cormorant.charts.service import ChartService
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
@@ -390,6 +393,24 @@ def test_both_profiles_share_the_vocabulary_and_emergency_is_everywhere(profile:
     )
     docking = next(s for s in d["states"] if s["name"] == "docking")
     assert docking["children"] == ["advance", "touchdown", "clamping"]
+
+
+@pytest.mark.parametrize("profile", ["uaav", "auv"])
+def test_the_chart_sees_the_marked_guards_and_actions_only(profile: str) -> None:
+    """What a chart may call is marked where it is defined (@guard, @action): its own profile's
+    marks are all named in its chart file, the common ones in one chart file at least, and no
+    other method (an input handler, a helper) is in the chart's context."""
+    spec = profile_of(profile)
+    own = set(chart_calls(spec.logic)) - set(chart_calls(ChartLogic))
+    text = chart_path(profile).read_text()
+    assert own and not [n for n in own if not re.search(rf"\b{n}\b", text)]
+    both = chart_path("uaav").read_text() + chart_path("auv").read_text()
+    assert not [n for n in chart_calls(ChartLogic) if not re.search(rf"\b{n}\b", both)]
+    svc = ChartService(Settings(), VirtualClock(0.0), ListOutputs(), profile)
+    context = svc.logic.context()
+    assert set(context) == set(chart_calls(spec.logic))
+    assert "clear_hold" not in context and "control_tick" not in context
+    assert not any(name.startswith("on_") for name in context)
 
 
 def test_bad_chart_files_give_one_line_errors(tmp_path: Path) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cormorant.charts.logic import ChartLogic
+from cormorant.charts.logic import ChartLogic, action, guard
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.profile import Profile
 from cormorant.clock import Clock
@@ -23,24 +23,6 @@ from cormorant.msgs.types import MarkerResult, NavPose, NavReset, ThrusterCmd
 
 
 class AuvLogic(ChartLogic):
-    exported = ChartLogic.exported + (
-        "set_mode",
-        "marker_recognised",
-        "docking_conditions",
-        "docking_conditions_held",
-        "restart_hold",
-        "freeze_setpoint",
-        "start_advance",
-        "setpoint_at_d_f",
-        "seated",
-        "docked",
-        "start_launch",
-        "setpoint_at_d_s",
-        "launched",
-        "note_conditions_broken",
-        "back_off",
-    )
-
     def __init__(
         self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[AuvLogic]
     ) -> None:
@@ -88,6 +70,7 @@ class AuvLogic(ChartLogic):
         return math.dist(self.nav.position_m, self.reset_position_m)
 
     # -- guards ------------------------------------------------------------------------------------
+    @guard
     def marker_recognised(self) -> bool:
         m = self.marker
         fresh = self.marker_t is not None and self.mono() - self.marker_t <= self.cfg.marker_lost_s
@@ -95,6 +78,7 @@ class AuvLogic(ChartLogic):
         self.decide(fitness=round(m.fitness, 3) if m else None)
         return ok
 
+    @guard
     def docking_conditions(self) -> bool:
         c = self.check
         if c is None:
@@ -102,47 +86,57 @@ class AuvLogic(ChartLogic):
         self.decide(**c.values())
         return c.ok
 
+    @guard
     def docking_conditions_held(self) -> bool:
         ok = self.docking_conditions() and self.held
         if ok:
             self.decide(held_s=self.cfg.hold_s)
         return ok
 
+    @guard
     def setpoint_at_d_f(self) -> bool:
         self.setpoint.update(self.mono())
         self.decide(x_d_m=round(self.setpoint.x_d_m, 4))
         return self.setpoint.at_d_f
 
+    @guard
     def seated(self) -> bool:
         ok = self.est is not None and self.est.x <= self.cfg.d_f_m + self.cfg.seated_tol_m
         self.decide(x_m=round(self.est.x, 4) if self.est else None, d_f_m=self.cfg.d_f_m)
         return ok
 
+    @guard
     def setpoint_at_d_s(self) -> bool:
         self.setpoint.update(self.mono())
         return self.setpoint.at_d_s
 
+    @guard
     def launched(self) -> bool:
         ok = self.est is not None and self.est.x >= self.cfg.d_s_m - self.cfg.launch_tol_m
         self.decide(x_m=round(self.est.x, 4) if self.est else None, d_s_m=self.cfg.d_s_m)
         return ok
 
     # -- actions -----------------------------------------------------------------------------------
+    @action
     def set_mode(self, mode: int) -> None:
         self.mode = int(mode)
 
+    @action
     def restart_hold(self) -> None:
         self.hold.reset()
         self.held = False
 
+    @action
     def freeze_setpoint(self) -> None:
         self.setpoint.freeze(self.mono())
 
+    @action
     def start_advance(self) -> None:
         self.trial_marks.setdefault("advance", self.mono())
         self.setpoint.advance(self.mono())
         self.reason = f"docking conditions held {self.cfg.hold_s * 1000:.0f} ms: advance"
 
+    @action
     def note_conditions_broken(self) -> None:
         self.fallbacks += 1
         self.setpoint.freeze(self.mono())
@@ -151,6 +145,7 @@ class AuvLogic(ChartLogic):
             f" ({c.why()})" if c else ""
         )
 
+    @action
     def docked(self) -> None:
         """Docked at d_f: the vehicle is at the known dock pose, so the INS error is reset."""
         self.dockings += 1
@@ -174,10 +169,12 @@ class AuvLogic(ChartLogic):
         self.decide(ins_error_before_m=self.ins_error_before_m, dockings=self.dockings)
         self.reason = "docked: INS error reset to the known dock pose"
 
+    @action
     def start_launch(self) -> None:
         self.end_holds("launching")
         self.setpoint.launch(self.mono())
 
+    @action
     def back_off(self, stream: str) -> None:
         """Docking, an input went stale: back straight off for ``backoff_s`` (then zero thrust
         until the inputs are fresh), x_d frozen, as when the docking conditions break."""
@@ -186,6 +183,7 @@ class AuvLogic(ChartLogic):
         self.setpoint.freeze(self.mono())
         self.reason = f"{stream} stale during the docking: stop and back off"
 
+    @action
     def operator_release(self) -> None:
         docked = self.outcome == "docked"
         super().operator_release()
@@ -197,6 +195,7 @@ class AuvLogic(ChartLogic):
         self.backoff_until = self.mono() + self.cfg.backoff_s
         self._thrust(Velocity(surge_mps=-self.cfg.backoff_mps), 30)
 
+    @action
     def begin_trial(self, **values: Any) -> None:
         if self.trial_id is None:
             self.setpoint.restart()

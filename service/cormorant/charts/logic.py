@@ -13,7 +13,8 @@ from __future__ import annotations
 import itertools
 import logging
 import uuid
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol, TypeVar
 
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.profile import Profile
@@ -25,6 +26,35 @@ from cormorant.msgs.types import Event, OperatorCommand, ProfileName
 
 log = logging.getLogger("cormorant.charts")
 _counter = itertools.count(1)
+_F = TypeVar("_F", bound=Callable[..., Any])
+#: the attribute that marks a method the chart may call: "guard" or "action"
+_CHART_CALL = "_chart_call"
+
+
+def guard(fn: _F) -> _F:
+    """Marks a condition the chart reads by its name: a guard, or the reason one does not hold.
+    It never raises and never acts; it may record the values that decided it (``decide``)."""
+    setattr(fn, _CHART_CALL, "guard")
+    return fn
+
+
+def action(fn: _F) -> _F:
+    """Marks something the chart does by its name (on a transition, entering or leaving a
+    state): it changes the logic's state or sends commands."""
+    setattr(fn, _CHART_CALL, "action")
+    return fn
+
+
+def chart_calls(cls: type) -> dict[str, str]:
+    """The guards and actions of ``cls`` (name -> "guard" / "action"), its bases' included: what
+    the chart may call; every other name is hidden from it."""
+    calls: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        for name, value in vars(klass).items():
+            kind = getattr(value, _CHART_CALL, None)
+            if isinstance(kind, str):
+                calls[name] = kind
+    return calls
 
 
 class ChartView(Protocol):
@@ -41,26 +71,6 @@ class ChartView(Protocol):
 class ChartLogic:
     """The guards and actions common to the profiles, built by their :class:`Profile`
     (``profile.make``), which says what the logic decides on and whom it watches."""
-
-    #: names the chart may call (guards and actions); everything else is hidden from the chart
-    exported: tuple[str, ...] = (
-        "begin_trial",
-        "end_trial",
-        "refuse",
-        "note",
-        "declare_emergency",
-        "safe_state",
-        "reset_allowed",
-        "why_not_reset",
-        "start_timer",
-        "cancel_timer",
-        "operator_release",
-        "inputs_fresh",
-        "stream_fresh",
-        "hold_stale",
-        "hold_stale_inputs",
-        "hold_lost",
-    )
 
     def __init__(
         self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[Any]
@@ -104,7 +114,8 @@ class ChartLogic:
 
     # -- wiring --------------------------------------------------------------------------------
     def context(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self.exported}
+        """The names the chart's guards and actions call, bound to this logic."""
+        return {name: getattr(self, name) for name in chart_calls(type(self))}
 
     def now(self) -> float:
         """Wall time: the stamps of messages and events."""
@@ -140,9 +151,11 @@ class ChartLogic:
         )
 
     # -- common guards and actions ----------------------------------------------------------------
+    @action
     def note(self, text: str) -> None:
         self.reason = text
 
+    @action
     def refuse(self, reason: str) -> None:
         """Record a refusal (the service replies with it); publish it at most 1 Hz per reason."""
         self.refusal = reason
@@ -153,6 +166,7 @@ class ChartLogic:
         self._last_refusal = (reason, now)
         self.publish_event("refusal", "refusal", reason, **self.values)
 
+    @action
     def start_timer(self, name: str, setting: str) -> None:
         """Start the named timeout; its duration is the setting ``setting`` (seconds)."""
         self.timers.start(name, self.mono() + self.duration(setting))
@@ -163,9 +177,11 @@ class ChartLogic:
                 return float(getattr(section, setting))
         raise KeyError(f"no timeout setting {setting!r}")
 
+    @action
     def cancel_timer(self, name: str) -> None:
         self.timers.cancel(name)
 
+    @action
     def declare_emergency(self, reason: str) -> None:
         detail = f" ({', '.join(self.lost)})" if self.lost and "liveliness" in reason else ""
         self.emergency_reason = reason + detail
@@ -174,6 +190,7 @@ class ChartLogic:
             self.emergency_values["lost"] = list(self.lost)
         self.reason = self.emergency_reason
 
+    @action
     def safe_state(self) -> None:
         """Entry of ``emergency``: the profile's safe actuator state, then say why."""
         why = self.emergency_reason or "emergency"
@@ -185,9 +202,11 @@ class ChartLogic:
     def actuate_safe(self, why: str) -> None:  # pragma: no cover - profiles override
         raise NotImplementedError
 
+    @guard
     def reset_allowed(self) -> bool:
         return not self.why_not_reset()
 
+    @guard
     def why_not_reset(self) -> str:
         down = [d for d in self.watched if d in self.alive and not self.alive[d]]
         return f"cannot reset: {', '.join(down)} still lost" if down else ""
@@ -196,6 +215,7 @@ class ChartLogic:
         """An operator command, before the chart hears it: what the profile takes from its
         fields (nothing by default)."""
 
+    @action
     def operator_release(self) -> None:
         self.by_operator = True
         self.outcome = "operator_release"
@@ -203,6 +223,7 @@ class ChartLogic:
         self.reason = "operator command"
 
     # -- freshness and holding --------------------------------------------------------------------
+    @guard
     def stream_fresh(self, stream: str) -> bool:
         """Guard: the stream's last message arrived within its freshness deadline."""
         return self.freshness.fresh(stream, self.mono())
@@ -212,6 +233,7 @@ class ChartLogic:
         now = self.mono()
         return [s for s in self.freshness.streams if not self.freshness.fresh(s, now)]
 
+    @guard
     def inputs_fresh(self) -> bool:
         """Guard: every stream the chart decides on is fresh (a decision never rests on a stream
         that has stopped, or that has not been heard yet)."""
@@ -244,15 +266,18 @@ class ChartLogic:
         for what in list(self.holds):
             self.clear_hold(what, f"{what}: {why}")
 
+    @action
     def hold_stale(self, stream: str) -> None:
         """Chart action: a stream went stale while the vehicle is held."""
         self.hold_vehicle(stream, f"{stream} stale")
 
+    @action
     def hold_stale_inputs(self) -> None:
         """Chart action: hold for every consumed stream that is stale (or never heard)."""
         for stream in self.not_fresh():
             self.hold_stale(stream)
 
+    @action
     def hold_lost(self) -> None:
         """Chart action: a watched driver's liveliness token went while the vehicle is held."""
         for driver in self.lost:
@@ -278,6 +303,7 @@ class ChartLogic:
         return False
 
     # -- trials -----------------------------------------------------------------------------------
+    @action
     def begin_trial(self, **values: Any) -> None:
         if self.trial_id is not None:
             return
@@ -300,6 +326,7 @@ class ChartLogic:
     def trial_values(self) -> dict[str, Any]:  # profiles add their timings
         return {}
 
+    @action
     def end_trial(self, outcome: str | None = None) -> None:
         if self.trial_id is None:
             return

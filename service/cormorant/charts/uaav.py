@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cormorant.charts.logic import ChartLogic
+from cormorant.charts.logic import ChartLogic, action, guard
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.profile import Profile
 from cormorant.clock import Clock
@@ -35,42 +35,6 @@ _OPEN_TOL_M = 0.005
 
 
 class UaavLogic(ChartLogic):
-    exported = ChartLogic.exported + (
-        "gear_in_touchdown_zone",
-        "clamp_feasible",
-        "vision_confirms",
-        "tactile_confirms",
-        "vision_and_tactile_confirm",
-        "why_not_confirmed",
-        "refuse_infeasible",
-        "ensure_open",
-        "plan_closure",
-        "close_fast",
-        "close_gradually",
-        "in_fast_phase",
-        "stop_clamp",
-        "take_baseline",
-        "note_release_intent",
-        "open_fast",
-        "note_detached",
-        "detached_seen",
-        "vision_negative",
-        "hold_vision",
-        "hold_fault",
-        "hold_closing",
-        "sweep_clear",
-        "obstruction_seen",
-        "why_blocked",
-        "await_departure",
-        "zone_left_since_release",
-        "platform_empty",
-        "why_not_empty",
-        "close_for_test",
-        "open_after_test",
-        "clamp_closed",
-        "resume_hold",
-    )
-
     def __init__(
         self, settings: Settings, clock: Clock, outputs: Outputs, profile: Profile[UaavLogic]
     ) -> None:
@@ -184,6 +148,7 @@ class UaavLogic(ChartLogic):
             and self.mono() - self.gear_t <= self.settings.charts.vision_confirm_age_s
         )
 
+    @guard
     def gear_in_touchdown_zone(self) -> bool:
         ok = self._gear_fresh() and bool(self.gear and self.gear.in_touchdown_zone)
         self.decide(in_touchdown_zone=ok)
@@ -214,14 +179,17 @@ class UaavLogic(ChartLogic):
             "theta_deg": round(math.degrees(g.yaw_platform_rad), 1),
         }
 
+    @guard
     def clamp_feasible(self) -> bool:
         ok, vals = self._feasibility()
         self.decide(**vals)
         return ok
 
+    @guard
     def vision_confirms(self) -> bool:
         return self.gear_in_touchdown_zone() and self.clamp_feasible()
 
+    @guard
     def tactile_confirms(self) -> bool:
         """A contact not yet followed by a detachment, and a load now: the tactile state is of
         a result within its freshness deadline, not the last word of a stopped detector."""
@@ -235,6 +203,7 @@ class UaavLogic(ChartLogic):
         self.decide(tactile_contact=ok, total_n=round(t.total_n, 2) if t else None)
         return ok
 
+    @guard
     def vision_and_tactile_confirm(self) -> bool:
         v = self.vision_confirms()
         t = self.tactile_confirms()
@@ -242,6 +211,7 @@ class UaavLogic(ChartLogic):
             self.confirmed = True
         return v and t
 
+    @guard
     def why_not_confirmed(self) -> str:
         missing = []
         if not self.vision_confirms():
@@ -253,6 +223,7 @@ class UaavLogic(ChartLogic):
             missing.append(f"fresh inputs ({', '.join(stale)} not fresh)")
         return "cannot close without " + " and ".join(missing)
 
+    @guard
     def vision_negative(self, record: bool = True) -> bool:
         """T_v of processed frames without the gear: results kept arriving (no silence of the
         gear stream longer than its deadline) and none saw the gear, from the last frame that
@@ -273,6 +244,7 @@ class UaavLogic(ChartLogic):
         msg, t = self._obstruction
         return msg if self.mono() - t <= self.settings.charts.sweep_clear_s else None
 
+    @guard
     def sweep_clear(self) -> bool:
         """The latest gear result looked at the jaws' sweep, and nothing but the gear has been
         reported in it for ``sweep_clear_s``: the jaws would trap a net strand or a shell."""
@@ -281,12 +253,14 @@ class UaavLogic(ChartLogic):
         self.decide(sweep_clear=ok)
         return ok
 
+    @guard
     def obstruction_seen(self) -> bool:
         """A gear result reported something in the jaws' sweep within ``sweep_clear_s``."""
         seen = self._recent_obstruction() is not None
         self.decide(obstruction_seen=seen)
         return seen
 
+    @guard
     def why_blocked(self) -> str:
         g = self.gear
         if g is None or not g.sweep_checked:
@@ -307,11 +281,13 @@ class UaavLogic(ChartLogic):
             f"sweep at x {x} mm, y {y} mm, {z} mm above the deck{more}"
         )
 
+    @action
     def await_departure(self) -> None:
         """After a release: the gear still seen in the touchdown zone is the one leaving."""
         self.awaiting_departure = True
         self._zone_seen_t = self.mono()
 
+    @guard
     def zone_left_since_release(self) -> bool:
         """No release waits for its gear to leave: the released gear was seen out of the zone,
         a fresh contact came, or the zone has shown no gear for ``vision_confirm_age_s``."""
@@ -324,6 +300,7 @@ class UaavLogic(ChartLogic):
         self.awaiting_departure = False
         return True
 
+    @guard
     def why_not_empty(self) -> str:
         """Why the platform does not count as empty ('' when it does): a clamp test needs the
         tactile pipeline to read an empty platform now, and no gear seen in the touchdown zone."""
@@ -336,11 +313,13 @@ class UaavLogic(ChartLogic):
             return "clamp test refused: a gear is in the touchdown zone"
         return ""
 
+    @guard
     def platform_empty(self) -> bool:
         why = self.why_not_empty()
         self.decide(platform_empty=not why)
         return not why
 
+    @guard
     def clamp_closed(self) -> bool:
         """Guard (starting): the jaws are not at their open limit, so a vehicle may be held."""
         st = self.clamp_status
@@ -350,9 +329,11 @@ class UaavLogic(ChartLogic):
         )
         return closed
 
+    @guard
     def in_fast_phase(self) -> bool:
         return self.phase == "fast"
 
+    @guard
     def detached_seen(self) -> bool:
         return self.detached_flag
 
@@ -376,6 +357,7 @@ class UaavLogic(ChartLogic):
         # closes on a vehicle, and the clamp test on an empty platform (checked on entering it)
         return (self.active("docking") and self.confirmed) or self.active("clamp_test")
 
+    @action
     def refuse_infeasible(self) -> None:
         vals = self._feasibility()[1]
         self.decide(**vals)
@@ -385,6 +367,7 @@ class UaavLogic(ChartLogic):
             why = f"clamp infeasible: Phi = {vals['phi']:.4f} > 0 (eqs 1-3)"
         self.refuse(why)
 
+    @action
     def ensure_open(self) -> None:
         st = self.clamp_status
         if st is not None and self._is_open(st) and not st.moving:
@@ -394,6 +377,7 @@ class UaavLogic(ChartLogic):
         self.phase = "opening"
         self._send("open", reason="clamp to the open limit, ready for a landing")
 
+    @action
     def plan_closure(self) -> None:
         self.confirmed = False
         g = self.gear
@@ -411,6 +395,7 @@ class UaavLogic(ChartLogic):
         self.target_gap_m = min(c.gap_open_m, max(c.gap_min_m, target))
         self.decide(target_gap_m=round(self.target_gap_m, 4), spacing_m=g.spacing_m)
 
+    @action
     def close_fast(self) -> None:
         """Fast to target + margin (still clear of the skids), then :meth:`close_gradually`."""
         if "contact" not in self.trial_marks:
@@ -437,6 +422,7 @@ class UaavLogic(ChartLogic):
             max_load_n=c.hold_load_n,
         )
 
+    @action
     def close_gradually(self) -> None:
         c = self.settings.clamp
         target = self.target_gap_m if self.target_gap_m is not None else c.gap_min_m
@@ -449,6 +435,7 @@ class UaavLogic(ChartLogic):
             max_load_n=c.hold_load_n,
         )
 
+    @action
     def stop_clamp(self, reason: str) -> None:
         if not self.active("clamping"):
             self.confirmed = False
@@ -456,6 +443,7 @@ class UaavLogic(ChartLogic):
         self.reason = reason
         self._send("stop", reason=reason)
 
+    @action
     def take_baseline(self) -> None:
         """Locked: the baseline B of eq 11 is the tactile detector's, else the load now."""
         self.phase = "holding"
@@ -465,6 +453,7 @@ class UaavLogic(ChartLogic):
         self.outcome = "locked"
         self.decide(baseline_n=self.baseline_n, target_gap_m=self.target_gap_m)
 
+    @action
     def hold_vision(self) -> None:
         """Locked, T_v without a detected gear but not of processed frames: hold, say why, and
         look again when the frames arriving now would make T_v."""
@@ -481,6 +470,7 @@ class UaavLogic(ChartLogic):
         due = since + t_v if since is not None and since + t_v > now else now + t_v
         self.timers.start("vision_timeout", due)
 
+    @action
     def resume_hold(self) -> None:
         """Starting with the jaws closed (the service restarted while a vehicle was held, or
         while the jaws were closing): hold as locked does, in a trial of its own, and say so.
@@ -492,10 +482,12 @@ class UaavLogic(ChartLogic):
             "restart", "the service (re)started with the clamp closed: a vehicle may be held"
         )
 
+    @action
     def hold_fault(self) -> None:
         """Locked: the clamp reports a fault; the jaws stay as they are."""
         self.hold_vehicle("clamp_fault", f"clamp fault {self._fault or '?'}")
 
+    @action
     def hold_closing(self) -> None:
         """Clamping, its timeout passed with the clamp status stale: the last close command
         stands (the driver runs it to its target or load limit); the jaws are not opened on
@@ -503,6 +495,7 @@ class UaavLogic(ChartLogic):
         self.hold_vehicle("clamp", "clamp status stale while closing: the last command stands")
         self.start_timer("clamp_timeout", "clamp_timeout_s")
 
+    @action
     def close_for_test(self) -> None:
         """Clamp test: close to the closed limit at full speed, stopping at the holding load
         (anything between the jaws stops them, and the chart opens them again)."""
@@ -518,6 +511,7 @@ class UaavLogic(ChartLogic):
             max_load_n=c.hold_load_n,
         )
 
+    @action
     def open_after_test(self) -> None:
         self.phase = "opening"
         self._send(
@@ -527,11 +521,13 @@ class UaavLogic(ChartLogic):
             speed_mps=self.settings.clamp.speed_max_mps,
         )
 
+    @action
     def note_release_intent(self) -> None:
         self.mark("intent")
         self.outcome = "released"
         self.reason = "release intent (sustained downward thrust)"
 
+    @action
     def open_fast(self) -> None:
         self.confirmed = False
         self.end_holds("released, the clamp opens")
@@ -544,6 +540,7 @@ class UaavLogic(ChartLogic):
             speed_mps=self.settings.clamp.speed_max_mps,
         )
 
+    @action
     def note_detached(self) -> None:
         self.detached_flag = True
         self.trial_marks.setdefault("detached", self.mono())
@@ -555,6 +552,7 @@ class UaavLogic(ChartLogic):
             "open", source="emergency", reason=why, speed_mps=self.settings.clamp.speed_max_mps
         )
 
+    @action
     def begin_trial(self, **values: object) -> None:
         if self.trial_id is None:
             self.detached_flag = False
