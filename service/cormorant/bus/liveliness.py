@@ -19,7 +19,7 @@ class AliveWatcher:
     def __init__(
         self,
         bus: Bus,
-        on_change: Callable[[str, bool], None] | None = None,
+        on_change: Callable[[str, bool], object] | None = None,  # its return is not read
         clock: Clock | None = None,
     ) -> None:
         self._clock = clock or WallClock()

@@ -155,7 +155,7 @@ class ServiceNode:
         leaf, timers = self.service.leaf_and_timers()
         return ServiceStatus(
             stamp=self.clock.now(),
-            profile=self.profile,  # type: ignore[arg-type]
+            profile=self.profile,
             leaf=leaf,
             decisions=self.decisions.summary(),
             timers_s=timers,

@@ -88,7 +88,7 @@ class ChartRuntime:
     def state_msg(self) -> StateMsg:
         return StateMsg(
             stamp=self.clock.now(),
-            profile=self.profile,  # type: ignore[arg-type]
+            profile=self.profile,
             active=self.configuration,
             leaf=self.leaf,
             last_event=self.last_event,

@@ -96,7 +96,7 @@ class UaavLogic(ChartLogic):
 
     def on_tactile(self, msg: TactileResult) -> list[str]:
         self.tactile = msg
-        events = []
+        events: list[str] = []
         for ev in msg.events:
             if ev.type == "contact":
                 self.contact_t = self.mono()
@@ -349,7 +349,7 @@ class UaavLogic(ChartLogic):
         self._reached_sent = action not in ("close", "move")
         self._load_sent = False
         self.out.clamp(
-            ClampCmd(stamp=self.now(), action=action, source=source, reason=reason, **kw)  # type: ignore[arg-type]
+            ClampCmd(stamp=self.now(), action=action, source=source, reason=reason, **kw)
         )
 
     def _closing_allowed(self) -> bool:
