@@ -867,6 +867,8 @@ def settings_markdown() -> str:
             if isinstance(ann, type) and issubclass(ann, BaseModel):
                 subs.append((name, ann))
                 continue
+            # the ignore below: pydantic types a default factory as taking the validated data or
+            # nothing; ours take nothing
             default = f.default_factory() if f.default_factory else f.default  # type: ignore[call-arg]
             if isinstance(default, SecretStr):
                 default = "(secret)"

@@ -19,9 +19,9 @@ from numba import njit
 def jit(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``fn`` compiled without the GIL, cached on disk when some cache directory is writable."""
     try:
-        return njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+        return njit(cache=True, nogil=True)(fn)
     except RuntimeError:  # numba found no writable cache location
-        return njit(nogil=True)(fn)  # type: ignore[no-any-return]
+        return njit(nogil=True)(fn)
 
 
 def cache_report(kernels: dict[str, Any]) -> dict[str, object]:

@@ -46,6 +46,8 @@ class BusReporter:
             pid=os.getpid(),
             subscriptions=self.bus.subscriptions(),
             rejections={
+                # the ignore below: the snapshot's values are typed object; count is the int
+                # Rejections keeps
                 k: KeyRejections(count=int(v["count"]), last_reason=str(v["last_reason"]))  # type: ignore[call-overload]
                 for k, v in self.bus.rejections.snapshot().items()
             },

@@ -117,6 +117,8 @@ def _warmup() -> None:
 
 def _close(node: object) -> None:
     try:
+        # the ignore below: the node is typed object here; every node keeps the bus-node contract (a
+        # close())
         node.close()  # type: ignore[attr-defined]
     except Exception as exc:
         typer.echo(f"cormorant: warning: {type(node).__name__} did not close: {exc}", err=True)

@@ -101,6 +101,8 @@ def register(app: typer.Typer) -> None:
 
 def _locators(session: object) -> list[object]:
     try:
+        # the ignore below: the session is a zenoh.Session, passed as object since not every zenoh
+        # 1.x has info.locators
         return list(session.info.locators())  # type: ignore[attr-defined]
     except Exception:  # not every zenoh-python 1.x exposes the locators
         return []

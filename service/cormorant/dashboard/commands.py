@@ -42,7 +42,7 @@ def send_command(
     req_id = uuid.uuid4().hex[:12]
     msg = OperatorCommand(
         stamp=clock.now(),
-        command=command,  # type: ignore[arg-type]
+        command=command,
         target_gap_m=target_gap_m,
         operator=operator,
         request_id=req_id,

@@ -51,6 +51,8 @@ def honest_openapi(app: FastAPI) -> None:
         app.openapi_schema = schema
         return schema
 
+    # the ignore below: FastAPI's documented way to replace the schema generator is assigning
+    # app.openapi
     app.openapi = openapi  # type: ignore[method-assign]
 
 

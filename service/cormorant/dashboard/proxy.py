@@ -120,6 +120,7 @@ async def bridge(
     try:
         up = await websockets.connect(
             f"ws://127.0.0.1:{port}",
+            # the ignore below: websockets types the subprotocols as its Subprotocol NewType of str
             subprotocols=asked or None,  # type: ignore[arg-type]
             max_size=50 * 1024 * 1024,
             compression=None,

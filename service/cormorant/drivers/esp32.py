@@ -378,6 +378,8 @@ def acquire_link(
             if link is not None:  # a failed line: free the port before opening it again
                 _links.pop(port, None)
                 link.close()
+            # the ignore below: kw are Esp32Link's keyword options, passed through untyped by the
+            # callers' drivers
             link = Esp32Link(port, baud, clock, **kw)  # type: ignore[arg-type]
             _links[port] = link
         link.refs += 1

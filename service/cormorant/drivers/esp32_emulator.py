@@ -148,9 +148,12 @@ class LineEmulator:
         self._owned_fds.extend(fds)
 
     @classmethod
+    # the ignore below: returns (cls instance, str) for any subclass; the constructor's arguments
+    # pass through
     def on_pty(cls, *args: object, **kw: object):  # type: ignore[no-untyped-def]
         """Build the emulator on a fresh pty; returns (emulator, slave path). Not started."""
         master, slave, path = open_pty()
+        # the ignore below: the constructor's arguments, passed through from on_pty
         emu = cls(master, *args, **kw)  # type: ignore[arg-type]
         emu.adopt(master, slave)
         return emu, path
@@ -233,14 +236,15 @@ class BallScrewModel:
         d = self.target_gap_m - before
         new = before + np.sign(d) * min(abs(d), self.rate_mps * dt)
         done = abs(self.target_gap_m - new) <= 1e-7
-        if new < before:  # closing: the gear pushes back; the load grows as the gap shrinks,
-            load = self.load_at(new)  # so of the two limits the lower one is met first
-            hold = self.max_load_n is not None and self.max_load_n < self.stall_load_n
-            if hold and load >= self.max_load_n:  # type: ignore[operator]
-                new = self.gear_width_m - self.max_load_n / self.stiffness  # type: ignore[operator]
+        width = self.gear_width_m  # None: no gear between the jaws, nothing pushes back
+        if new < before and width is not None:  # closing: the gear pushes back; the load grows
+            load = self.load_at(new)  # as the gap shrinks, so of the two limits the lower one
+            limit = self.max_load_n  # is met first (the holding load, when below the stall)
+            if limit is not None and limit < self.stall_load_n and load >= limit:
+                new = width - limit / self.stiffness
                 done = True
             elif load >= self.stall_load_n:
-                new = self.gear_width_m - self.stall_load_n / self.stiffness  # type: ignore[operator]
+                new = width - self.stall_load_n / self.stiffness
                 self.trip("stall")
         new = min(max(new, self.gap_min_m), self.gap_open_m)
         if new <= self.gap_min_m or new >= self.gap_open_m:
@@ -275,7 +279,7 @@ class WorldMechanism:
 
     def _cmd(self, action: str, **kw: object) -> None:
         self.world.clamp_command(
-            ClampCmd(stamp=self.clock.now(), action=action, source="esp32", **kw)  # type: ignore[arg-type]
+            ClampCmd(stamp=self.clock.now(), action=action, source="esp32", **kw)
         )
 
     def move(self, target_m: float, speed_mps: float, max_load_n: float | None) -> None:
@@ -353,12 +357,14 @@ class Esp32Emulator(LineEmulator):
     @classmethod
     def for_world(
         cls, fd: int, world: SimWorld, clock: Clock, gap_open_m: float, gap_min_m: float, **kw
-    ) -> Esp32Emulator:  # type: ignore[no-untyped-def]
+    ) -> Esp32Emulator:
         mech = WorldMechanism(world, clock, gap_open_m, gap_min_m)
         return cls(fd, mech, clock, pressure_fn=world.pressure_forces_n, **kw)
 
     def _default_pressure(self) -> tuple[float, float, float, float]:
         noise = self._rng.normal(0.0, 0.02, 4)
+        # the ignore below: a tuple from a generator has no length for mypy; load_n has the four
+        # channels
         return tuple(float(v + n) for v, n in zip(self.load_n, noise, strict=True))  # type: ignore[return-value]
 
     def _ms(self, now: float) -> int:

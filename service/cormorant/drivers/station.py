@@ -213,7 +213,7 @@ class SimStation:
     # -- twins -----------------------------------------------------------------------------------
     def _factory(self, name: str) -> Callable[[], Any]:
         def make() -> Any:
-            twin = make_twin(name, self.world, self.settings, self.clock, self.seed)  # type: ignore[arg-type]
+            twin = make_twin(name, self.world, self.settings, self.clock, self.seed)
             self._twins[name] = twin
             return twin
 

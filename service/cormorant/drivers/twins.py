@@ -88,6 +88,8 @@ class FaultyDevice:
 
     def status(self) -> ClampStatus:
         try:
+            # the ignore below: inner is the wrapped twin (typed Any: any device); _filter returns
+            # what it is given
             return self._filter(self.inner.status())  # type: ignore[no-any-return]
         except WorldUnavailable as exc:
             raise DeviceError(str(exc)) from exc

@@ -316,7 +316,7 @@ class TrialRunner:
         snap = self.tactile.snapshot
         msg = TactileResult(
             stamp=now,
-            state=snap.state,  # type: ignore[arg-type]
+            state=snap.state,
             total_n=float(snap.total_n),
             eta=float(snap.eta),
             baseline_n=snap.baseline_n,
@@ -396,7 +396,7 @@ class TrialRunner:
         sm.release_time_s = first.get("release_time_s")
         if self.profile == "auv":
             docked = [t for t in sm.trials if t.get("outcome") == "docked"]
-            sm.dockings = lg.dockings  # type: ignore[attr-defined]
+            sm.dockings = getattr(lg, "dockings", 0)
             sm.docking_times_s = [t["docking_time_s"] for t in docked if t.get("docking_time_s")]
             sm.docking_time_s = (
                 round(sum(sm.docking_times_s) / len(sm.docking_times_s), 3)
@@ -446,8 +446,8 @@ def gear_from_truth(
     obstructions = [
         Obstruction(
             kind="debris",
-            center_m=tuple(float(v) for v in cTp[:3, :3] @ item["center_platform_m"] + cTp[:3, 3]),  # type: ignore[arg-type]
-            center_platform_m=tuple(item["center_platform_m"]),  # type: ignore[arg-type]
+            center_m=tuple(float(v) for v in cTp[:3, :3] @ item["center_platform_m"] + cTp[:3, 3]),
+            center_platform_m=tuple(item["center_platform_m"]),
             length_m=2.0 * item["footprint_m"],
             width_m=2.0 * item["footprint_m"],
             height_m=item["height_m"],

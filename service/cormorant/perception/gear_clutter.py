@@ -117,9 +117,9 @@ def _judge(
         return None
     mid = np.median(P, axis=0)
     return Obstruction(
-        kind=kind,  # type: ignore[arg-type]
-        center_m=tuple(float(t) for t in cam_R_rect @ mid),  # type: ignore[arg-type]
-        center_platform_m=tuple(float(t) for t in np.median(Pp, axis=0)),  # type: ignore[arg-type]
+        kind=kind,
+        center_m=tuple(float(t) for t in cam_R_rect @ mid),
+        center_platform_m=tuple(float(t) for t in np.median(Pp, axis=0)),
         length_m=length,
         width_m=width,
         height_m=float(np.quantile(Pp[:, 2], 0.95)),

@@ -124,6 +124,8 @@ class HueGates:
     @classmethod
     def of(cls, cfg: object) -> HueGates:
         """The gates of a :class:`~cormorant.config.MarkerConfig`."""
+        # the ignore below: cfg is a MarkerConfig, taken as object so that perception's kernels do
+        # not import the configuration
         return cls(cfg.min_saturation, cfg.min_value, cfg.glare_value)  # type: ignore[attr-defined]
 
 
@@ -211,6 +213,7 @@ class MarkerFrame:
     @property
     def stack_flat(self) -> np.ndarray:
         """:attr:`stack` flattened (a view)."""
+        # the ignore below: stack is set in __post_init__ and never None after it
         return self.stack.reshape(-1)  # type: ignore[union-attr]
 
     def hue_pixels(self, camera: str, ball: int) -> np.ndarray:
@@ -399,6 +402,7 @@ class Fitness:
         """
         w, h = frame.size
         stack = frame.stack
+        # the ignore below: a prepared frame's stack is set in its __post_init__, never None
         _, nb, hp, wp = stack.shape  # type: ignore[union-attr]
         c = np.stack([proj.centres[cam] for cam in CAMERAS])  # (2, N, B, 2)
         r = np.stack([proj.radius[cam] for cam in CAMERAS])[..., None]  # (2, N, B, 1)

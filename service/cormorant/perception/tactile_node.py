@@ -256,7 +256,7 @@ class TactileNode:
             mu_r = float(tr.mu_ref_n[i])
             res = TactileResult(
                 stamp=float(stamp[i]),
-                state=STATE_NAMES[int(tr.state[i])],  # type: ignore[arg-type]
+                state=STATE_NAMES[int(tr.state[i])],
                 total_n=_finite(tr.load_n[i]),
                 eta=_finite(tr.eta[i]),
                 baseline_n=base if math.isfinite(base) else None,

@@ -213,6 +213,7 @@ class AuvWorld:
 
     def pressure_forces_n(self) -> tuple[float, float, float, float]:
         """No platform on the AUV station: the sensors read noise around zero."""
+        # the ignore below: a tuple from a generator has no length for mypy; four channels drawn
         return tuple(float(v) for v in self.rng_press.normal(0.0, 0.02, 4))  # type: ignore[return-value]
 
     def clamp_command(self, cmd: ClampCmd) -> None:
@@ -229,9 +230,9 @@ class AuvWorld:
         nu_meas = self.nu[:3] + self.ins_bias + self.rng_nav.normal(0, self.a.dvl_noise_mps, 3)
         return NavPose(
             stamp=self._t + self.stamp_offset,
-            position_m=tuple(float(v) for v in est),  # type: ignore[arg-type]
+            position_m=tuple(float(v) for v in est),
             yaw_rad=g.wrap_angle(self.yaw + self.ins_err_yaw),
-            velocity_mps=tuple(float(v) for v in nu_meas),  # type: ignore[arg-type]
+            velocity_mps=tuple(float(v) for v in nu_meas),
             yaw_rate_radps=float(self.nu[3]),
             mode=self.cmd.mode,
             resets=self.resets,
@@ -413,9 +414,9 @@ class AuvWorld:
             stamp=self._t + self.stamp_offset,
             scenario=self.scenario,
             profile="auv",
-            marker_position_m=tuple(float(v) for v in cTm[:3, 3]),  # type: ignore[arg-type]
+            marker_position_m=tuple(float(v) for v in cTm[:3, 3]),
             marker_quaternion_xyzw=g.quat_xyzw(cTm[:3, :3]),
-            vehicle_position_m=tuple(float(v) for v in self.pos),  # type: ignore[arg-type]
+            vehicle_position_m=tuple(float(v) for v in self.pos),
             vehicle_yaw_rad=float(self.yaw),
             ins_error_m=float(np.linalg.norm(self.ins_err)),
             clamp_gap_m=self.clamp.gap_m,

@@ -96,7 +96,7 @@ class WorldServer:
         self.frames += 1
 
     def publish_fault(self, stamp: float, device: str, kind: str) -> None:
-        self.bus.publish(K.WORLD_FAULT, WorldFault(stamp=stamp, device=device, kind=kind))  # type: ignore[arg-type]
+        self.bus.publish(K.WORLD_FAULT, WorldFault(stamp=stamp, device=device, kind=kind))
 
     def new_world(self) -> None:
         """A new world's textures replace the old ones (kept only while frames refer to them)."""

@@ -553,6 +553,8 @@ class StereoRenderer:
     def _attenuate(self, colour: np.ndarray, rng_m: float) -> tuple[float, float, float]:
         T = np.exp(-rng_m * self.c)
         c = self.A + (np.asarray(colour, np.float32) - self.A) * T
+        # the ignore below: a tuple from a generator has no length for mypy; the colour has three
+        # channels
         return tuple(float(v) for v in np.clip(c, 0, 255))  # type: ignore[return-value]
 
     def _particles(

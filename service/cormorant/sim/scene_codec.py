@@ -207,8 +207,8 @@ def setup_from_dict(d: dict[str, Any]) -> RenderSetup:
         T=np.array(c["T"], np.float64).reshape(3, 1),
     )
     optics = WaterOptics(
-        tuple(o["attenuation_per_m"]),  # type: ignore[arg-type]
-        tuple(o["backscatter_bgr"]),  # type: ignore[arg-type]
+        tuple(o["attenuation_per_m"]),
+        tuple(o["backscatter_bgr"]),
         float(o["noise_dn"]),
         float(o["blur_px"]),
     )
@@ -340,7 +340,7 @@ class SceneDecoder:
                     np.array(d["a"]),
                     np.array(d["b"]),
                     float(d["radius_m"]),
-                    tuple(d["color_bgr"]),  # type: ignore[arg-type]
+                    tuple(d["color_bgr"]),
                     self.asset(d["detail"]),
                     float(d["texel_m"]),
                     float(d["contrast"]),
@@ -348,8 +348,8 @@ class SceneDecoder:
             if t == "box":
                 return Box(
                     np.array(d["scene_T_box"]).reshape(4, 4),
-                    tuple(d["half_m"]),  # type: ignore[arg-type]
-                    tuple(d["color_bgr"]),  # type: ignore[arg-type]
+                    tuple(d["half_m"]),
+                    tuple(d["color_bgr"]),
                     self.asset(d["detail"]),
                     float(d["texel_m"]),
                     float(d["contrast"]),
@@ -358,7 +358,7 @@ class SceneDecoder:
                 return Sphere(
                     np.array(d["center"]),
                     float(d["radius_m"]),
-                    tuple(d["emission_bgr"]),  # type: ignore[arg-type]
+                    tuple(d["emission_bgr"]),
                 )
             raise SceneDecodeError(f"unknown solid type {t!r}")
 
@@ -413,7 +413,7 @@ class SceneDecoder:
         for n in lengths:
             polys.append(points[i : i + n])
             i += n
-        return Lines(polys, float(d["radius_m"]), tuple(d["color_bgr"]))  # type: ignore[arg-type]
+        return Lines(polys, float(d["radius_m"]), tuple(d["color_bgr"]))
 
 
 def check_frame(payload: bytes | memoryview) -> None:

@@ -408,6 +408,7 @@ class UaavWorld:
             y += 0.006 * self.cop_y(t)
         noise = self.rng_press.normal(0.0, u.sensor_noise_n, 4)
         f = self.load_n * self._shares(x, y) + self.tare + noise
+        # the ignore below: a tuple from a generator has no length for mypy; f has the four channels
         self.forces = tuple(float(v) for v in f)  # type: ignore[assignment]
 
     def _shares(self, x: float, y: float) -> np.ndarray:
@@ -469,6 +470,8 @@ class UaavWorld:
             sc.solids.append(
                 Box(
                     g.pose(g.rot_z(self.theta), (self.x, self.y, self.z)),
+                    # the ignore below: half is built from the three-element debris_size_m; mypy
+                    # sees a tuple of any length
                     half,  # type: ignore[arg-type]
                     (70.0, 105.0, 120.0),
                     self.debris_detail,

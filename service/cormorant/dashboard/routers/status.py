@@ -216,6 +216,7 @@ def router(dash: Dashboard, live_clients: Any = lambda: 0) -> APIRouter:
         responses=problem_responses(*VIEWER_PROBLEMS),
     )
     def get_config(_: Any = viewer) -> ConfigAnswer:
+        # the ignore below: redact walks JSON of any shape (Any); the settings dump is a dict
         return redact(dash.settings.model_dump(mode="json"))  # type: ignore[no-any-return]
 
     @api.get(

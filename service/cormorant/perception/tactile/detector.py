@@ -232,6 +232,8 @@ class TactileDetector:
 
     @property
     def channels_ok(self) -> tuple[bool, bool, bool, bool]:
+        # the ignore below: a tuple from a generator has no length for mypy; _ok has the four
+        # channels
         return tuple(bool(x) for x in self._ok)  # type: ignore[return-value]
 
     def feed_one(self, t: float, forces: Any) -> list[TactileEvent]:
@@ -522,7 +524,7 @@ class TactileDetector:
     # -- the phase machine ----------------------------------------------------------------------
     def _emit(self, t: float, kind: str, **detail: Any) -> None:
         plain = {k: float(v) if isinstance(v, np.floating) else v for k, v in detail.items()}
-        self._events.append(TactileEvent(t=float(t), type=kind, detail=plain))  # type: ignore[arg-type]
+        self._events.append(TactileEvent(t=float(t), type=kind, detail=plain))
         self._episode_events += 1
 
     def _enter(self, phase: int, t: float) -> None:
