@@ -28,6 +28,8 @@ LAYERS: tuple[frozenset[str], ...] = (
     # contract of each other; a driver module also holds the device's twin, which drives the world
     frozenset({"sim", "perception", "drivers", "charts"}),
     frozenset({"rig"}),  # the stereo camera as every view of it sees it
+    # whole trials in one process: the world, the twins, perception and the chart together
+    frozenset({"harness"}),
     frozenset({"record", "foxglove", "dashboard"}),
     frozenset({"supervisor", "cli"}),
 )
@@ -48,28 +50,14 @@ HARDWARE = {
     "cormorant.drivers.serial_line",
 }
 
-_HARNESS = "the whole-trial harness moves to a package above the charts (issue 15, 4)"
 _DEADLINE_TABLE = "the configuration reference's table of deadlines is printed outside config"
-_ONE_PATH = "one import path per class (issue 15, 4)"
 #: (importer, imported): why the import is still there
 KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     # the configuration reference (settings_markdown) prints the deadlines the defaults give
     ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
-    ("cormorant.charts.trial", "cormorant.drivers.clamp"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim.clutter"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.drivers.pressure"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.gear_pipeline"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_fitness"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.marker_node"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.rmga"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.perception.tactile"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim"): _HARNESS,
-    ("cormorant.charts.trial", "cormorant.sim.scenarios"): _HARNESS,
 }
 #: import cycles (as sorted module lists) still there, and why
 KNOWN_CYCLES: dict[tuple[str, ...], str] = {
-    # charts.service's lazy __getattr__ hands out ServiceNode, which is built on ChartService
-    ("cormorant.charts.node", "cormorant.charts.service"): _ONE_PATH,
     ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
 }
 
@@ -217,9 +205,10 @@ def test_the_reader_sees_the_imports_it_should() -> None:
     """The reader itself: relative, aliased, function-level and from-a-package imports count."""
     assert "cormorant.bus.keys" in imports_of("cormorant.bus.session")  # in a function, too
     assert "cormorant.sim.geometry" in imports_of("cormorant.sim.render")  # from cormorant.sim
-    assert "cormorant.charts.loader" in imports_of("cormorant.charts")  # the package's __init__
+    assert "cormorant.bus.codec" in imports_of("cormorant.bus")  # the package's __init__
     assert "cormorant.sim" not in imports_of("cormorant.sim.render")  # a submodule, not the init
-    assert "cormorant.charts.service" not in imports_of("cormorant.charts.logic")  # TYPE_CHECKING
+    checklist = "cormorant.dashboard.checklist"
+    assert "cormorant.dashboard.context" not in imports_of(checklist)  # under TYPE_CHECKING
 
 
 def test_no_import_cycles_between_modules() -> None:
