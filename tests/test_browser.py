@@ -74,8 +74,8 @@ def sign_in(b: Browser, token: str, name: str = "tester") -> None:
 
 
 def pressure_moves(b: Browser, timeout: float = 15.0) -> bool:
-    """The trace's data advances: a newer sample comes after the newest one now (the dashboard
-    runs at a low priority, so on a loaded machine its updates come in larger batches)."""
+    """The trace's data advances: a newer sample comes after the newest one now (on a loaded
+    machine the dashboard's updates come in larger batches)."""
     newest = "(window.cormorant.pressure.at(-1) || [null])[0]"
     t0 = b.wait_for(f"{newest} !== null", timeout) and b.eval(newest)
     if t0 is None or t0 is False:

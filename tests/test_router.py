@@ -168,6 +168,28 @@ def test_station_units_restart_and_order_after_the_router() -> None:
         assert any(w.startswith(base) for w in wanted), f"{u.name} not in cormorant.target"
 
 
+def test_station_units_rank_by_cpu_weight_as_by_nice() -> None:
+    """Each station unit is a session of its own, so with the kernel's autogroups on and no CPU
+    weight its ``Nice=`` would rank it only against its own threads. Every unit (and the tactile
+    drop-in) sets ``CPUWeight=``, which gives it a CPU cgroup of its own, and the weights order
+    the units as their nice levels do: a unit nicer than another never weighs more."""
+    systemd = ROOT / "deploy" / "systemd"
+    files = [*sorted(systemd.glob("*.service")), *sorted(systemd.glob("*.service.d/*.conf"))]
+    ranks: dict[str, tuple[int, int]] = {}
+    for f in files:
+        svc = _unit(f)["Service"]
+        assert "Nice" in svc and "CPUWeight" in svc, f.name
+        ranks[f.name] = (int(svc["Nice"][-1]), int(svc["CPUWeight"][-1]))
+    for a, (nice_a, weight_a) in ranks.items():
+        assert 1 <= weight_a <= 10000, a
+        for b, (nice_b, weight_b) in ranks.items():
+            if nice_a < nice_b:
+                assert weight_a > weight_b, (a, b)
+            if nice_a == nice_b:
+                assert weight_a == weight_b, (a, b)
+    assert ranks["cormorant-dashboard.service"][0] == 0  # its page lagged seconds at nice 10
+
+
 def test_deploy_configs_are_valid_settings() -> None:
     import yaml
     from cormorant.config import Settings

@@ -11,7 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
-from cormorant.supervisor.process import ProcessSpec, Supervisor, describe_exit
+from cormorant.supervisor.process import (
+    ProcessSpec,
+    Supervisor,
+    autogroup_nice,
+    describe_exit,
+)
 
 from .conftest import wait_for
 
@@ -208,6 +213,38 @@ def test_nice_levels_apply_and_ps_shows_the_command(tmp_path: Path) -> None:
         assert os.getpriority(os.PRIO_PROCESS, pid) - os.getpriority(os.PRIO_PROCESS, 0) == 7
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         assert cmdline[1].decode() == argv[1]  # `nice` exec'd the node itself
+    finally:
+        sup.stop()
+
+
+@pytest.mark.skipif(
+    not os.path.exists("/proc/self/autogroup"), reason="this kernel has no scheduling autogroups"
+)
+def test_each_node_session_gets_the_node_nice_level(tmp_path: Path) -> None:
+    """With autogroups the kernel shares the CPU between sessions first, and each node is a
+    session of its own: the supervisor gives the node's session (its autogroup) the node's nice
+    level, read back from the kernel, so a CPU-bound process of another session does not get as
+    much of the CPU as any node whatever their nice levels. A node at the default level keeps
+    its group at the supervisor's own level."""
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    sup = Supervisor(
+        [
+            ProcessSpec("nicer", _script(tmp_path, "nicer", LIVE), nice=7, ready_line='"ready"'),
+            ProcessSpec("plain", _script(tmp_path, "plain", LIVE), ready_line='"ready"'),
+        ],
+        on_line=Lines(),
+    )
+    sup.start()
+    try:
+        nicer, plain = sup.pid("nicer"), sup.pid("plain")
+        assert nicer is not None and plain is not None
+        assert os.getsid(nicer) == nicer and os.getsid(plain) == plain  # sessions of their own
+        assert autogroup_nice(nicer) == min(19, own + 7)
+        assert autogroup_nice(plain) == own
+        # the supervisor's own session was left as it was
+        assert (
+            Path("/proc/self/autogroup").read_text() != Path(f"/proc/{nicer}/autogroup").read_text()
+        )
     finally:
         sup.stop()
 

@@ -6,8 +6,11 @@ together; the simulated world once every other node is ready, so a scenario star
 station watches. They stop in reverse order. Priorities
 are nice levels, as on a real station: what keeps the vehicle safe and the data flowing (router,
 world, drivers, tactile, service) runs at the default priority; what may fall behind without harm
-(the stereo perception, the recorder, the dashboard) runs nicer, so that a busy computer slows the
-gear results before it slows the pressure stream or a decision.
+(the stereo perception, the recorder) runs nicer, so that a busy computer slows the gear results
+before it slows the pressure stream or a decision. The dashboard runs at the default priority as
+well: it is light, and at nice 10 beside two CPU-bound processes its page updates lagged seconds
+behind the station. Each node's session gets its nice level too (the kernel's autogroups: see
+:mod:`cormorant.supervisor.process`).
 
 ========== ====== ===================================================================
 node       nice   why
@@ -23,7 +26,7 @@ gear       5      stereo perception: the heaviest load, may drop frames
 marker     5      stereo perception (AUV profile)
 service    0      the statecharts: every decision
 sim        0      the simulated world is the physics the twins sense
-dashboard  10     the operators' view; may lag
+dashboard  0      the operators' view: light, and nicer it lagged seconds behind
 ========== ====== ===================================================================
 """
 
@@ -49,7 +52,7 @@ NICE = {
     "gear": 5,
     "marker": 5,
     "service": 0,
-    "dashboard": 10,
+    "dashboard": 0,
 }
 #: the driver processes of each profile: what its charts and perception read
 DRIVERS = {

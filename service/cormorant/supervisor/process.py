@@ -12,7 +12,12 @@ a hundred lines with these properties, tested (``tests/test_supervisor.py``):
 - **restart with backoff**: ``backoff_s`` doubling to ``backoff_max_s``; a process that ran for
   ``stable_s`` starts again from ``backoff_s``;
 - **priorities**: each process may run at a niceness (``nice`` wraps the command, so ``ps`` still
-  shows the node's own command line after ``exec``);
+  shows the node's own command line after ``exec``). Where the kernel groups processes by session
+  for scheduling (autogroups, ``/proc/sys/kernel/sched_autogroup_enabled``), it shares the CPU
+  between sessions first and a niceness ranks a process only within its own session; since each
+  node is a session of its own, the supervisor also gives the node's session that niceness
+  (:func:`set_autogroup_nice`), else a CPU-bound process of another login would get as much of
+  the CPU as any node, whatever their nice levels;
 - **order**: processes start in the order given, each once the processes it comes ``after`` (by
   default the previous one) printed that they are ready (``ready_line``), so that independent
   ones start together; they stop in reverse order, SIGTERM first and SIGKILL after
@@ -60,6 +65,26 @@ def die_with_parent() -> None:
         return
     if os.getppid() != int(want):
         os._exit(0)
+
+
+def set_autogroup_nice(pid: int, nice: int) -> None:
+    """Give the scheduling autogroup (the session) of process ``pid`` the niceness ``nice``.
+
+    ``/proc/<pid>/autogroup`` takes a nice value for the whole group. Raises ``OSError`` where
+    the file is absent (a kernel without autogroups) or may not be written (a lower niceness
+    than the group has, without the privilege for it)."""
+    with open(f"/proc/{pid}/autogroup", "w") as f:
+        f.write(f"{nice}\n")
+
+
+def autogroup_nice(pid: int) -> int | None:
+    """The niceness of process ``pid``'s autogroup (``/autogroup-17 nice 5``), or None where
+    the kernel has no autogroups."""
+    try:
+        with open(f"/proc/{pid}/autogroup") as f:
+            return int(f.read().split()[-1])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -155,6 +180,7 @@ class Supervisor:
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._nice = shutil.which("nice")
+        self._autogroup_failed = False  # logged once
 
     # -- views ------------------------------------------------------------------------------------
     def view(self, name: str) -> ProcessView:
@@ -261,6 +287,7 @@ class Supervisor:
             self.on_line(spec.name, c.last_exit)
             self._schedule_restart(c)
             return
+        self._set_autogroup(spec, proc.pid)
         with self._lock:
             c.proc = proc
             c.started_mono = time.monotonic()
@@ -270,6 +297,28 @@ class Supervisor:
             target=self._read, args=(c, proc), name=f"log-{spec.name}", daemon=True
         )
         c.reader.start()
+
+    def _set_autogroup(self, spec: ProcessSpec, pid: int) -> None:
+        """The node's session gets the node's niceness (see the module docstring): the
+        supervisor's own plus the spec's, as ``nice -n`` gives the process. Only where the
+        kernel has autogroups; a failure is logged once and the node runs on regardless."""
+        if not os.path.exists(f"/proc/{pid}/autogroup"):
+            return
+        level = max(-20, min(19, os.getpriority(os.PRIO_PROCESS, 0) + spec.nice))
+        try:
+            set_autogroup_nice(pid, level)
+        except (ProcessLookupError, FileNotFoundError):
+            pass  # it has ended already: the watcher reports it
+        except OSError as exc:
+            if not self._autogroup_failed:
+                self._autogroup_failed = True
+                log.warning(
+                    "cannot set the scheduling autogroup's niceness of %s to %d (%s): on a busy "
+                    "computer the nodes' nice levels may not hold",
+                    spec.name,
+                    level,
+                    exc.strerror or exc,
+                )
 
     def _read(self, c: _Child, proc: subprocess.Popen[bytes]) -> None:
         assert proc.stdout is not None
