@@ -268,3 +268,40 @@ def test_sgbm_measures_the_skids_in_the_rendered_pair() -> None:
     truth = 600.0 * 0.06 / (rng_skids * cam.rz)
     err = np.abs(d - truth)[skid & (d > 0)]
     assert np.median(err) < 1.0 and np.percentile(err, 75) < 1.5
+
+
+@pytest.mark.parametrize("scenario", ["uaav-nominal", "uaav-net", "auv-iterative"])
+def test_the_right_image_drawn_beside_the_left_is_the_sequential_pair(scenario: str) -> None:
+    """The right camera is drawn in a worker thread while the caller draws the left; the pair
+    is the same, bit for bit, as drawn one camera after the other (noise included), frame after
+    frame while the world moves, and the compiled kernel lets go of the GIL (``nogil``), so the
+    two really run side by side."""
+    import threading
+
+    from cormorant.sim import render_kernels
+
+    assert render_kernels.capsule_draw.targetoptions.get("nogil") is True
+    w = make_world(scenario, 3)
+    par, seq = w.render_setup.make(), w.render_setup.make()
+    seq.parallel = False
+    drawn_by: dict[int, set[str]] = {0: set(), 1: set()}
+    inner = par._render_one
+
+    def spy(idx, *args):  # type: ignore[no-untyped-def]
+        drawn_by[idx].add(threading.current_thread().name)
+        return inner(idx, *args)
+
+    par._render_one = spy  # type: ignore[method-assign]
+    try:
+        for _ in range(6):
+            for _ in range(int(0.4 / DT)):
+                w.step(DT)
+            pose, scene = w.scene_T_camera(), w.scene()
+            a, b = par.render(pose, scene), seq.render(pose, scene)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+            assert not np.array_equal(a[0], a[1])
+    finally:
+        par.close()
+    me = threading.current_thread().name
+    assert drawn_by[0] == {me}
+    assert len(drawn_by[1]) == 1 and me not in drawn_by[1]

@@ -263,7 +263,9 @@ class RemoteWorld:
         """One renderer per setup (a new world of another seed or camera gets a new one)."""
         hit = self._renderers.get(id(setup))
         if hit is None or hit[0] is not setup:
-            self._renderers = {id(setup): (setup, setup.make())}  # the old world's goes
+            for _, old in self._renderers.values():  # the old world's goes, with its worker
+                old.close()
+            self._renderers = {id(setup): (setup, setup.make())}
             hit = self._renderers[id(setup)]
         return hit[1]
 

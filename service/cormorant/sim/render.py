@@ -18,12 +18,21 @@ Pipeline for one camera:
 4. particles (marine snow, bubble rings) and thin lines (a net) drawn at their projected size;
 5. forward-scattering blur, the lens distortion, then sensor noise from a pre-drawn bank.
 
+The right camera is drawn in a worker thread while the calling thread draws the left
+(:attr:`StereoRenderer.parallel`): what a render spends its time in (the compiled capsule kernel,
+``nogil``; OpenCV's warps, blur, remap and saturating adds; numpy's whole-array operations)
+runs without the GIL, so on two cores a pair takes about the time of one image. The two cameras
+share nothing they write (each has its own caches, keyed by camera), and each image's noise is
+drawn from the generator before either is drawn, in camera order, so a pair is the same, bit
+for bit, as drawn one camera after the other.
+
 Every random choice comes from the generator it is given.
 """
 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -225,15 +234,40 @@ class StereoRenderer:
         self._bg_cache: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
         self._u8_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._last_bg_key: dict[int, bytes] = {}
+        #: draw the right image in a worker thread while this one draws the left (see the
+        #: module docstring); False draws them one after the other, with the same result
+        self.parallel = True
+        self._worker: ThreadPoolExecutor | None = None
 
     # -- public ----------------------------------------------------------------------------
     def render(self, scene_T_camera: np.ndarray, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         """Left and right BGR uint8 images; ``scene_T_camera`` is the LEFT camera's pose."""
-        poses = [scene_T_camera, scene_T_camera @ self.left_T_right]
-        out = []
-        for i, (cam, sTc) in enumerate(zip(self.cams, poses, strict=True)):
-            out.append(self._render_one(i, cam, g.inv(sTc), scene))
-        return out[0], out[1]
+        cTs = [g.inv(scene_T_camera), g.inv(scene_T_camera @ self.left_T_right)]
+        # the noise of each image, drawn here in camera order: the generator is not shared
+        # with the worker, and the pair does not depend on which image finishes first
+        noise = [self._noise_pick(), self._noise_pick()]
+        if not self.parallel:
+            left = self._render_one(0, self.cams[0], cTs[0], scene, noise[0])
+            return left, self._render_one(1, self.cams[1], cTs[1], scene, noise[1])
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="render-right")
+        right = self._worker.submit(self._render_one, 1, self.cams[1], cTs[1], scene, noise[1])
+        try:
+            left = self._render_one(0, self.cams[0], cTs[0], scene, noise[0])
+        finally:
+            right_img = right.result()  # never left running into the next frame
+        return left, right_img
+
+    def close(self) -> None:
+        """Let the worker thread go (a renderer no longer used lets it go when collected)."""
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
+            self._worker = None
+
+    def _noise_pick(self) -> tuple[np.ndarray, np.ndarray] | None:
+        if self._noise is None:
+            return None
+        return self._noise[int(self.rng.integers(len(self._noise)))]
 
     def range_image(self, scene_T_camera: np.ndarray, scene: Scene, which: int = 0) -> np.ndarray:
         """Range along each ray (m, inf = open water) of the pinhole image (tests, truth)."""
@@ -248,7 +282,14 @@ class StereoRenderer:
         return rng_buf
 
     # -- one camera ------------------------------------------------------------------------
-    def _render_one(self, idx: int, cam: _Camera, cTs: np.ndarray, scene: Scene) -> np.ndarray:
+    def _render_one(
+        self,
+        idx: int,
+        cam: _Camera,
+        cTs: np.ndarray,
+        scene: Scene,
+        noise: tuple[np.ndarray, np.ndarray] | None,
+    ) -> np.ndarray:
         # slow solids (the jaws) join the cached background once they stop; while they move
         # they are cast with the moving solids, which spares re-making the whole background
         skey = b"".join(_solid_key(s) for s in scene.background)
@@ -278,8 +319,8 @@ class StereoRenderer:
             out = cv2.remap(
                 out, cam.dist_map[0], cam.dist_map[1], cv2.INTER_LINEAR, cv2.BORDER_REPLICATE
             )
-        if self._noise is not None:  # sensor noise is per published pixel: after the lens
-            pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
+        if noise is not None:  # sensor noise is per published pixel: after the lens
+            pos, neg = noise
             out = cv2.subtract(cv2.add(out, pos), neg)
         return out
 
