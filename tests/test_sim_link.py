@@ -219,3 +219,86 @@ def test_the_camera_twin_opens_on_the_first_scene_not_on_the_first_sample(
         if station is not None:
             station.close()
         twins.close()
+
+
+def test_a_camera_only_twin_takes_no_world_samples(bus_pair: tuple[Bus, Bus]) -> None:
+    """The ``stereo`` node's only twin is the camera: it subscribes to the scene frames and the
+    faults, never to the world's 200 samples a second (decoding them would cost its process CPU
+    beside the renders), and it opens on the first fresh scene frame alone."""
+    world_bus, twin_bus = bus_pair
+    settings = Settings()
+    settings.sim.scenario = "uaav-nominal"
+    clock = WallClock()
+    station = SimStation(world_bus, settings, clock, devices=(), serve_link=True, loop_trials=False)
+    twins = TwinDrivers(twin_bus, settings, clock, ["stereo"])
+    pairs: list[StereoPair] = []
+    alive: dict[str, bool] = {}
+    world_bus.subscribe_stereo(pairs.append)
+    world_bus.watch_alive(lambda d, a: alive.__setitem__(d, a))
+    twins.start()
+    station.start()
+    try:
+        assert wait_for(lambda: len(pairs) >= 5 and alive.get("stereo"), 30)
+        subs = twin_bus.subscriptions()
+        assert twin_bus.keys.key(K.WORLD_SCENE) in subs
+        assert twin_bus.keys.key(K.WORLD_FAULT) in subs
+        assert twin_bus.keys.key(K.WORLD_SAMPLE) not in subs
+        assert station.link is not None and station.link.samples > 100  # the world sent them
+        assert twins.world.samples == 0 and twins.world.frames >= 5
+    finally:
+        twins.close()
+        station.close()
+    both = TwinDrivers(twin_bus, settings, clock, ["stereo", "pressure"])
+    both.start()  # a process with a twin that senses the samples takes them
+    try:
+        assert twin_bus.keys.key(K.WORLD_SAMPLE) in twin_bus.subscriptions()
+    finally:
+        both.close()
+
+
+def test_the_next_world_textures_are_hashed_where_it_is_built(
+    bus_pair: tuple[Bus, Bus], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A new trial's world is built in a thread of its own; its textures (megabytes) are hashed
+    there too, never on the world's stepping thread at its first frame, where the hashing
+    stalled the pressure and truth streams. The old world's textures still answer for its frames
+    on their way."""
+    import threading
+
+    from cormorant.sim import scene_codec
+
+    world_bus, twin_bus = bus_pair
+    settings = Settings()
+    settings.sim.scenario = "uaav-nominal"
+    hashed_in: list[str] = []
+    real = scene_codec.asset_id
+
+    def spy(arr: np.ndarray) -> str:
+        hashed_in.append(threading.current_thread().name)
+        return real(arr)
+
+    monkeypatch.setattr(scene_codec, "asset_id", spy)
+    station = SimStation(
+        world_bus, settings, WallClock(), devices=(), serve_link=True, loop_trials=False
+    )
+    station.start()
+    try:
+        link = station.link
+        assert link is not None
+        assert wait_for(lambda: link.frames >= 3, 30)
+        old = scene_codec.scene_textures(station.world.scene_frame()[0])
+        old_ids = [real(a) for a in old]
+        built = threading.Thread(target=station.restart, kwargs={"seed": 9}, name="builder")
+        built.start()
+        built.join(60)
+        assert not built.is_alive()
+        n = link.frames
+        assert wait_for(lambda: link.frames >= n + 5, 30)  # the new world's frames went out
+        new = scene_codec.scene_textures(station.world.scene_frame()[0])
+        assert {real(a) for a in new}.isdisjoint(old_ids)  # another seed: other textures
+        assert "sim-station" not in hashed_in and "builder" in hashed_in, hashed_in
+        for aid in old_ids[:2]:  # an old world's frame on its way still gets its textures
+            got = twin_bus.query(twin_bus.keys.world_asset(aid), timeout_s=5.0)
+            assert got and scene_codec.asset_id(scene_codec.decode_asset(got[0])) == aid
+    finally:
+        station.close()

@@ -194,8 +194,13 @@ class SimStation:
         for name in self.devices:
             self.nodes[name] = NODE_TYPES[name](bus, settings, clock, self._factory(name))
         self.link: WorldServer | None = WorldServer(bus, self._on_command) if serve_link else None
+        if self.link is not None:  # the first world's textures hashed here, not while stepping
+            self.link.new_world(self.link.prepare(self.world.world.scene()))
         self._samples: list[WorldSample] = []
         self._scene: tuple[float, Scene, np.ndarray, RenderSetup] | None = None
+        #: held while a scene frame is encoded and while a new world (and its textures) comes
+        #: in, so that an old world's frame is never encoded against the new world's textures
+        self._link_lock = threading.Lock()
         self.world_n = 0  # restarts so far: which world the samples are of
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -366,9 +371,10 @@ class SimStation:
         samples, self._samples = self._samples, []
         for sample in samples:
             self.link.publish_sample(sample)
-        scene, self._scene = self._scene, None
-        if scene is not None:
-            self.link.publish_scene(*scene)
+        with self._link_lock:  # not across a new world's arrival: its frame, its textures
+            scene, self._scene = self._scene, None
+            if scene is not None:
+                self.link.publish_scene(*scene)
 
     def _after_step(self, now: float, tick_nodes: bool) -> None:
         self._apply_faults()
@@ -443,7 +449,11 @@ class SimStation:
         self.scenario = scenario or self.scenario
         self.seed = self.seed if seed is None else seed
         new = self._make_world(self.scenario, self.seed)
-        with self.world.lock:
+        # in this (the world-building) thread, not on the stepping thread: hashing the new
+        # world's textures (megabytes) there, at its first frame, stalled the pressure and truth
+        # streams at each new trial
+        assets = None if self.link is None else self.link.prepare(new.scene())
+        with self.world.lock, self._link_lock:
             self.world.world = new
             self.world._held.clear()
             self._m_start = self.clock.monotonic()
@@ -452,10 +462,11 @@ class SimStation:
             self._finished_reported = False
             self.world_n += 1
             self._samples, self._scene = [], None
+            if self.link is not None:  # with the world: its first frame finds them
+                self.link.new_world(assets)
         for name, node in self.nodes.items():
             reset_twin(node, self._twins.get(name))
         if self.link is not None:
-            self.link.new_world()
             self.link.publish_fault(self.clock.now(), "all", "restart")
         self._event("restart", f"scenario {self.scenario} seed {self.seed}", {"seed": self.seed})
 

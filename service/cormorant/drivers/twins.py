@@ -172,8 +172,10 @@ class TwinDrivers:
     """The twins of one driver process, on a world that steps in another (see the module doc).
 
     ``XNode(bus, settings, clock, twin factory)`` for each of ``devices``, all reading one
-    :class:`RemoteWorld`; the pressure twin is pumped by each world sample as it arrives, and the
-    world's faults (``sim/world/fault``) are applied to the devices of this process.
+    :class:`RemoteWorld`; the pressure twin is pumped by each world sample as it arrives, the
+    camera twin draws the world's scene frames (a process with no twin but the camera takes no
+    samples), and the world's faults (``sim/world/fault``) are applied to the devices of this
+    process.
     """
 
     def __init__(self, bus: Bus, settings: Settings, clock: Clock, devices: Iterable[str]) -> None:
@@ -196,15 +198,18 @@ class TwinDrivers:
 
     def _factory(self, name: str) -> Callable[[], Any]:
         def make() -> Any:
-            try:  # no world heard yet: not open, and the token stays down
-                self.world.latest()
-            except WorldUnavailable as exc:
-                raise DeviceError(str(exc)) from exc
-            if name == "stereo" and not self.world.scene_heard():
-                # the world's samples come before its first scene frame: a camera opened on the
-                # samples alone failed its first read and dropped its token at once, and the
-                # chart took that for a lost driver
-                raise DeviceError("no scene from the simulated world yet")
+            if name == "stereo":
+                # the camera opens on a fresh scene frame and needs nothing else (its process
+                # takes no samples when the camera is its only twin). Opened on the world's
+                # samples, which come first, it failed its first read and dropped its token at
+                # once, and the chart took that for a lost driver
+                if not self.world.scene_fresh():
+                    raise DeviceError("no scene from the simulated world yet")
+            else:
+                try:  # no world heard yet: not open, and the token stays down
+                    self.world.latest()
+                except WorldUnavailable as exc:
+                    raise DeviceError(str(exc)) from exc
             twin = make_twin(name, self.world, self.settings, self.clock, self.settings.sim.seed)
             self.twins[name] = twin
             return twin
@@ -215,17 +220,29 @@ class TwinDrivers:
         if self._started:
             return
         self._started = True
-        self.world.on_sample.append(self._pump)
+        # the world's samples only where a twin senses them: a camera-only process (the
+        # ``stereo`` node) needs the scene frames alone, and 200 samples a second decoded for
+        # nothing cost it CPU beside its renders
+        samples = any(d != "stereo" for d in self.devices)
+        if samples:
+            self.world.on_sample.append(self._pump)
         self.world.on_fault.append(self._on_fault)
-        self.world.start()
+        self.world.start(samples=samples)
         if "stereo" in self.devices:
+            self.world.on_frame.append(self._frame_heard)
             self.world.watch_scenes()
         for node in self.nodes.values():
             node.start()
 
+    def _frame_heard(self) -> None:
+        """A scene frame has come: a camera twin waiting for one opens now."""
+        node = self.nodes["stereo"]
+        if node.device is None:
+            node.retry_now()
+
     def _pump(self, s: WorldSample) -> None:
-        for node in self.nodes.values():  # the world is heard: a twin waiting for it opens now
-            if node.device is None:
+        for name, node in self.nodes.items():  # the world is heard: a twin waiting opens now
+            if node.device is None and name != "stereo":
                 node.retry_now()
         twin = self.twins.get("pressure")
         if twin is not None and isinstance(twin.inner, SimPressureArray):

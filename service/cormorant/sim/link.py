@@ -52,6 +52,7 @@ from cormorant.sim.scene_codec import (
     check_frame,
     encode_asset,
     encode_frame,
+    scene_textures,
 )
 
 log = logging.getLogger("cormorant.sim")
@@ -71,6 +72,8 @@ class WorldServer:
     def __init__(self, bus: Bus, apply: Callable[[WorldCommand], None]) -> None:
         self.bus = bus
         self.assets = AssetTable()
+        #: the previous world's textures, for its frames still on their way to a camera twin
+        self._previous = AssetTable()
         self._seq = 0
         self.samples = 0
         self.frames = 0
@@ -80,7 +83,10 @@ class WorldServer:
         ]
 
     def _answer_asset(self, key: str, _payload: bytes) -> bytes | None:
-        arr = self.assets.get(key.rsplit("/", 1)[-1])
+        aid = key.rsplit("/", 1)[-1]
+        arr = self.assets.get(aid)
+        if arr is None:
+            arr = self._previous.get(aid)
         return None if arr is None else encode_asset(arr)
 
     def publish_sample(self, sample: WorldSample) -> None:
@@ -98,9 +104,20 @@ class WorldServer:
     def publish_fault(self, stamp: float, device: str, kind: str) -> None:
         self.bus.publish(K.WORLD_FAULT, WorldFault(stamp=stamp, device=device, kind=kind))  # type: ignore[arg-type]
 
-    def new_world(self) -> None:
-        """A new world's textures replace the old ones (kept only while frames refer to them)."""
-        self.assets.clear()
+    @staticmethod
+    def prepare(scene: Scene) -> AssetTable:
+        """The textures of a new world's ``scene``, hashed: called in the thread that builds the
+        next trial's world, so that its first frame does not hash megabytes of textures on the
+        world's stepping thread (which would stall the pressure and truth streams)."""
+        table = AssetTable()
+        for arr in scene_textures(scene):
+            table.ref(arr)
+        return table
+
+    def new_world(self, assets: AssetTable | None = None) -> None:
+        """A new world's textures (from :meth:`prepare`, else hashed as frames refer to them)
+        replace the old world's, which are kept one world longer for frames on their way."""
+        self._previous, self.assets = self.assets, assets if assets is not None else AssetTable()
 
     def close(self) -> None:
         for h in self._handles:
@@ -137,17 +154,22 @@ class RemoteWorld:
         self._renderers: dict[int, tuple[RenderSetup, StereoRenderer]] = {}
         self.on_sample: list[Callable[[WorldSample], None]] = []
         self.on_fault: list[Callable[[WorldFault], None]] = []
+        self.on_frame: list[Callable[[], None]] = []
         self.samples = 0
         self.frames = 0
         self.rendered = 0
         self._handles: list[Any] = []
 
-    def start(self) -> RemoteWorld:
+    def start(self, samples: bool = True) -> RemoteWorld:
+        """Subscribe to the world's faults and, with ``samples``, to its samples (200 a second:
+        a process whose only twin is the camera needs none of them, and decoding them would
+        cost it CPU for nothing)."""
         if not self._handles:
-            self._handles = [
-                self.bus.subscribe(K.WORLD_SAMPLE, WorldSample, self._on_sample),
-                self.bus.subscribe(K.WORLD_FAULT, WorldFault, self._on_fault),
-            ]
+            self._handles = [self.bus.subscribe(K.WORLD_FAULT, WorldFault, self._on_fault)]
+            if samples:
+                self._handles.append(
+                    self.bus.subscribe(K.WORLD_SAMPLE, WorldSample, self._on_sample)
+                )
         return self
 
     def watch_scenes(self) -> None:
@@ -189,6 +211,8 @@ class RemoteWorld:
             self._frame_n += 1
             self.frames += 1
             self._lock.notify_all()
+        for cb in list(self.on_frame):
+            cb()
 
     def _fetch_asset(self, aid: str) -> bytes | None:
         got = self.bus.query(self.bus.keys.world_asset(aid), timeout_s=2.0)
@@ -199,6 +223,12 @@ class RemoteWorld:
         """A scene frame has come (the camera twin draws nothing before one)."""
         with self._lock:
             return self._frame_bytes is not None
+
+    def scene_fresh(self) -> bool:
+        """A scene frame has come within ``stale_s`` (what the camera twin opens on)."""
+        with self._lock:
+            at = self._frame_at
+        return at is not None and self.clock.monotonic() - at <= self.stale_s
 
     def latest(self) -> WorldSample:
         """The newest sample, or :class:`WorldUnavailable` when there is none fresh."""

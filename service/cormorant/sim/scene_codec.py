@@ -126,6 +126,13 @@ class AssetTable:
             self._by_id.clear()
 
 
+def scene_textures(scene: Scene) -> list[np.ndarray]:
+    """The textures a frame of ``scene`` refers to by hash (planes' images, solids' details)."""
+    out = [p.texture for p in scene.planes]
+    out += [s.detail for s in (*scene.background, *scene.solids) if isinstance(s, Capsule | Box)]
+    return out
+
+
 # -- encoding -----------------------------------------------------------------------------------
 
 
