@@ -24,6 +24,22 @@ all from one run:
    Zenoh shared-memory put of the same payload to a raw subscriber there; and where the rest
    goes (encoding into the buffer, decoding).
 
+**The client must not be the bottleneck.** Silences and rates are measured from the arrival times
+at this client (that is the contract: what an outside subscriber sees). One Python process
+holding the GIL serves every callback of this client, so a callback that decoded or copied the
+30 Hz stereo pairs (1.8 MB each) or the simulator's scene frames delayed the pressure callbacks
+queued behind it: in one run the client then saw a 617 ms longest pressure silence where a client
+subscribed to pressure alone, in the same run, saw 97 ms. So the heavy keys (``sensor/stereo``,
+``sim/world/scene``, ``sim/world/sample``) are only counted, stamped with their arrival and sized
+(``len`` of the payload Zenoh holds: nothing copied, nothing decoded), the other keys are copied
+and parsed only where a figure needs them, and a second client in a process of its own,
+subscribed to ``sensor/pressure`` alone, notes its arrivals too: each window prints its longest
+pressure silence beside this client's, so a reader sees whether the client added to it.
+
+At start it prints each node's nice level and its session's (autogroup's) nice level as the
+kernel has them (``/proc``), so a reader sees that the priorities held. The two CPU-bound
+competitors each run in a session of their own, as a competitor from another login does.
+
 Goals: idle stereo >= 27 Hz, gear >= 10/s, pressure 200 Hz with no silence over 50 ms; loaded
 pressure >= 190 Hz, no silence over 0.2 s, stereo >= 20 Hz, every trial released without an
 emergency; idle latency p50 within 1 ms of the raw round trip and p99 <= 2x raw; stale within
@@ -48,8 +64,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import zenoh
 from cormorant.bus.session import Bus
 from cormorant.config import BusConfig
+from cormorant.supervisor.process import autogroup_nice
 
 try:
     from bench._util import free_port, pct
@@ -58,6 +76,10 @@ except ImportError:  # run as a script: python bench/<name>.py
 
 DOCK = "cormorant/dock1/"
 BURN = ["sh", "-c", "while :; do :; done"]
+#: counted, stamped and sized only: never copied out of Zenoh nor decoded (see the docstring)
+HEAVY = ("sensor/stereo", "sim/world/scene", "sim/world/sample")
+#: the keys whose content a figure needs; every other key is only counted
+PARSED = ("sensor/pressure", "perception/tactile", "actuator/clamp/cmd", "event", "state", "nodes")
 
 
 @dataclass
@@ -73,13 +95,27 @@ class Seen:
     events: list[tuple[float, dict]] = field(default_factory=list)
     alive: list[tuple[float, str, bool]] = field(default_factory=list)
     nodes: dict = field(default_factory=dict)
+    nbytes: dict[str, int] = field(default_factory=lambda: defaultdict(int))
 
-    def on(self, key: str, payload: bytes) -> None:
+    def sample(self, sample: zenoh.Sample) -> None:
+        """A Zenoh subscriber's callback: what it must do and no more (see the docstring)."""
         now = time.monotonic()
+        key = str(sample.key_expr)
+        suffix = key[len(DOCK) :] if key.startswith(DOCK) else key
+        if suffix in HEAVY or suffix not in PARSED:
+            with self.lock:
+                self.times[suffix].append(now)
+                self.nbytes[suffix] += len(sample.payload)
+            return
+        self.on(key, sample.payload.to_bytes(), now)
+
+    def on(self, key: str, payload: bytes, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
         suffix = key[len(DOCK) :] if key.startswith(DOCK) else key
         with self.lock:
             self.times[suffix].append(now)
-        if suffix in ("sensor/stereo", "sim/world/scene", "sim/world/sample"):
+            self.nbytes[suffix] += len(payload)
+        if suffix not in PARSED:
             return  # counted only
         try:
             msg = json.loads(payload)
@@ -107,7 +143,7 @@ class Seen:
                 return sum(1 for t in self.times.get(k, []) if t0 <= t < t1) / (t1 - t0)
 
             p = [t for t in self.times.get("sensor/pressure", []) if t0 <= t < t1]
-            gaps = np.diff(p) if len(p) > 1 else np.array([t1 - t0])
+            gap_ms = longest_silence_ms(p, t0, t1)
             trials = [
                 e
                 for t, e in self.events
@@ -131,12 +167,65 @@ class Seen:
             "stereo_hz": rate("sensor/stereo"),
             "gear_per_s": rate("perception/gear"),
             "pressure_hz": rate("sensor/pressure"),
-            "pressure_max_gap_ms": 1000 * float(gaps.max()),
+            "pressure_max_gap_ms": gap_ms,
             "trials": [e["values"].get("outcome") for e in trials],
             "emergencies": [e.get("reason") for e in emergencies],
             "latency_ms": [1000 * x for x in lat],
             "latency_vision_ms": [1000 * x for x in lat_vision],
         }
+
+
+def longest_silence_ms(arrivals: list[float], t0: float, t1: float) -> float:
+    """The longest interval without an arrival within [t0, t1), ms (the window's length for
+    fewer than two arrivals)."""
+    a = sorted(t for t in arrivals if t0 <= t < t1)
+    return 1000 * float(np.diff(a).max()) if len(a) > 1 else 1000 * (t1 - t0)
+
+
+#: a client subscribed to pressure alone, in a process of its own and joined as the all-keys
+#: client is (a peer meeting the station at its router): the reference that shows whether the
+#: all-keys client delays its own pressure callbacks. Each line on its stdin: it prints the
+#: monotonic arrival times so far (CLOCK_MONOTONIC is one clock for the machine).
+PRESSURE_ONLY = """
+import json, sys, time, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"'); c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+s = zenoh.open(c)
+got = []
+sub = s.declare_subscriber(sys.argv[2], lambda smp: got.append(time.monotonic()))
+print("ready", flush=True)
+for _ in sys.stdin:
+    print(json.dumps(got), flush=True)
+"""
+
+
+def pressure_only_arrivals(proc: subprocess.Popen[str]) -> list[float]:
+    assert proc.stdin is not None and proc.stdout is not None
+    proc.stdin.write("\n")
+    proc.stdin.flush()
+    return list(json.loads(proc.stdout.readline()))
+
+
+def priorities(nodes: dict) -> None:
+    """Each node's nice level and its session's autogroup nice level, read from the kernel."""
+    print("priorities (nice / autogroup nice, from /proc):")
+    for name, n in nodes.items():
+        pid = n.get("pid")
+        if not pid:
+            print(f"  {name:10s} not running")
+            continue
+        try:
+            nice = os.getpriority(os.PRIO_PROCESS, pid)
+        except OSError:
+            print(f"  {name:10s} pid {pid} gone")
+            continue
+        group = autogroup_nice(pid)
+        planned = n.get("nice", 0)
+        print(
+            f"  {name:10s} pid {pid:7d}  nice {nice:3d}  autogroup"
+            f" {'-' if group is None else f'{group:3d}'}  (planned {planned})"
+        )
 
 
 ECHO = """
@@ -206,12 +295,14 @@ def _p(xs: list[float]) -> str:
     return f"p50 {pct(xs, 0.5):.2f} ms, p99 {pct(xs, 0.99):.2f} ms"
 
 
-def report(name: str, w: dict, rtt: list[float]) -> None:
+def report(name: str, w: dict, rtt: list[float], reference_ms: float | None = None) -> None:
     lat = w["latency_ms"]
     print(f"\n{name}")
     print(f"  stereo {w['stereo_hz']:.1f} Hz   gear results {w['gear_per_s']:.1f}/s")
+    ref = "" if reference_ms is None else f" (a pressure-only client: {reference_ms:.0f} ms)"
     print(
-        f"  pressure {w['pressure_hz']:.1f} Hz, longest silence {w['pressure_max_gap_ms']:.0f} ms"
+        f"  pressure {w['pressure_hz']:.1f} Hz,"
+        f" longest silence {w['pressure_max_gap_ms']:.0f} ms{ref}"
     )
     print(f"  trials ended: {w['trials']}   emergencies: {w['emergencies'] or 'none'}")
     if rtt:
@@ -384,35 +475,63 @@ def main() -> None:
         stdout=subprocess.PIPE,
         text=True,
     )
+    pressure_only: subprocess.Popen[str] | None = None
     burners: list[subprocess.Popen[bytes]] = []
     bus = None
+    every_key = None
     try:
         log = tmp / "station.log"
         if not wait(lambda: "Ctrl-C" in log.read_text() or station.poll() is not None, 180):
             raise SystemExit("the station did not start in 180 s")
+        pressure_only = subprocess.Popen(  # once the station's router is up
+            [
+                sys.executable,
+                "-c",
+                PRESSURE_ONLY,
+                f"tcp/127.0.0.1:{zport}",
+                f"{DOCK}sensor/pressure",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         bus = Bus(BusConfig(connect=[f"tcp/127.0.0.1:{zport}"]), dock="dock1")
-        bus.subscribe_raw(f"{DOCK}**", seen.on)
+        # one subscriber for every key, whose callback copies and decodes only what a figure
+        # needs (Seen.sample): the stereo pairs are counted and sized, never copied
+        every_key = bus.session.declare_subscriber(f"{DOCK}**", seen.sample)
         bus.watch_alive(lambda d, a: seen.alive.append((time.monotonic(), d, a)))
         assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+        assert pressure_only.stdout is not None
+        assert pressure_only.stdout.readline().strip() == "ready"
         wait(lambda: bool(seen.times.get("perception/gear")), 60)
         time.sleep(5.0)  # settle
         print(f"station up: {', '.join(seen.nodes) or '?'} ({tmp})")
+        priorities(seen.nodes)
         t0 = time.monotonic()
         rtt_idle = []
         while time.monotonic() - t0 < idle_s:
             rtt_idle += round_trips(bus, 50)
             time.sleep(1.0)
         t1 = time.monotonic()
-        report(f"idle, {idle_s:.0f} s", seen.window(t0, t1), rtt_idle)
+        ref = longest_silence_ms(pressure_only_arrivals(pressure_only), t0, t1)
+        report(f"idle, {idle_s:.0f} s", seen.window(t0, t1), rtt_idle, ref)
 
-        burners = [subprocess.Popen(BURN) for _ in range(2)]
+        # each in a session of its own, as a competitor from another login is (with the
+        # kernel's autogroups, a session's share of the CPU is what counts)
+        burners = [subprocess.Popen(BURN, start_new_session=True) for _ in range(2)]
         t2 = time.monotonic()
         rtt_load = []
         while time.monotonic() - t2 < load_s:
             rtt_load += round_trips(bus, 50)
             time.sleep(1.0)
         t3 = time.monotonic()
-        report(f"two CPU-bound processes beside it, {load_s:.0f} s", seen.window(t2, t3), rtt_load)
+        ref = longest_silence_ms(pressure_only_arrivals(pressure_only), t2, t3)
+        report(
+            f"two CPU-bound processes beside it, {load_s:.0f} s",
+            seen.window(t2, t3),
+            rtt_load,
+            ref,
+        )
         for b in burners:
             b.kill()
         burners = []
@@ -421,9 +540,13 @@ def main() -> None:
     finally:
         for b in burners:
             b.kill()
+        if every_key is not None:
+            every_key.undeclare()
         if bus is not None:
             bus.close()
         echo.kill()
+        if pressure_only is not None:
+            pressure_only.kill()
         station.send_signal(signal.SIGINT)
         try:
             station.wait(60)
