@@ -224,15 +224,25 @@ def test_each_node_session_gets_the_node_nice_level(tmp_path: Path) -> None:
     """With autogroups the kernel shares the CPU between sessions first, and each node is a
     session of its own: the supervisor gives the node's session (its autogroup) the node's nice
     level, read back from the kernel, so a CPU-bound process of another session does not get as
-    much of the CPU as any node whatever their nice levels. A node at the default level keeps
-    its group at the supervisor's own level."""
+    much of the CPU as any node whatever their nice levels; it does so once the node is ready,
+    so that a (re)start is not slowed. A node at the default level keeps its group at the
+    supervisor's own level."""
     own = os.getpriority(os.PRIO_PROCESS, 0)
+    lines = Lines()
+    says_group = LIVE.replace(
+        "print('{\"ready\": true}', flush=True)",
+        "print('group', open('/proc/self/autogroup').read().split()[-1], flush=True)\n"
+        "    print('{\"ready\": true}', flush=True)",
+    )
+    assert "group" in says_group
     sup = Supervisor(
         [
-            ProcessSpec("nicer", _script(tmp_path, "nicer", LIVE), nice=7, ready_line='"ready"'),
+            ProcessSpec(
+                "nicer", _script(tmp_path, "nicer", says_group), nice=7, ready_line='"ready"'
+            ),
             ProcessSpec("plain", _script(tmp_path, "plain", LIVE), ready_line='"ready"'),
         ],
-        on_line=Lines(),
+        on_line=lines,
     )
     sup.start()
     try:
@@ -241,6 +251,9 @@ def test_each_node_session_gets_the_node_nice_level(tmp_path: Path) -> None:
         assert os.getsid(nicer) == nicer and os.getsid(plain) == plain  # sessions of their own
         assert autogroup_nice(nicer) == min(19, own + 7)
         assert autogroup_nice(plain) == own
+        # while it started (imports: a burst, and a restart must be quick) its session was at
+        # the default level; it got the node's level once the node said it was ready
+        assert [ln for ln in lines.of("nicer") if ln.startswith("group")] == [f"group {own}"]
         # the supervisor's own session was left as it was
         assert (
             Path("/proc/self/autogroup").read_text() != Path(f"/proc/{nicer}/autogroup").read_text()

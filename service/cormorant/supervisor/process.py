@@ -16,8 +16,8 @@ a hundred lines with these properties, tested (``tests/test_supervisor.py``):
   for scheduling (autogroups, ``/proc/sys/kernel/sched_autogroup_enabled``), it shares the CPU
   between sessions first and a niceness ranks a process only within its own session; since each
   node is a session of its own, the supervisor also gives the node's session that niceness
-  (:func:`set_autogroup_nice`), else a CPU-bound process of another login would get as much of
-  the CPU as any node, whatever their nice levels;
+  (:func:`set_autogroup_nice`) once the node is ready, else a CPU-bound process of another login
+  would get as much of the CPU as any node, whatever their nice levels;
 - **order**: processes start in the order given, each once the processes it comes ``after`` (by
   default the previous one) printed that they are ready (``ready_line``), so that independent
   ones start together; they stop in reverse order, SIGTERM first and SIGKILL after
@@ -287,7 +287,8 @@ class Supervisor:
             self.on_line(spec.name, c.last_exit)
             self._schedule_restart(c)
             return
-        self._set_autogroup(spec, proc.pid)
+        if spec.ready_line is None:  # else once it is ready (see _set_autogroup)
+            self._set_autogroup(spec, proc.pid)
         with self._lock:
             c.proc = proc
             c.started_mono = time.monotonic()
@@ -301,7 +302,13 @@ class Supervisor:
     def _set_autogroup(self, spec: ProcessSpec, pid: int) -> None:
         """The node's session gets the node's niceness (see the module docstring): the
         supervisor's own plus the spec's, as ``nice -n`` gives the process. Only where the
-        kernel has autogroups; a failure is logged once and the node runs on regardless."""
+        kernel has autogroups; a failure is logged once and the node runs on regardless.
+
+        A process with a ``ready_line`` gets it once ready: its start (imports, compiled
+        kernels loaded from the cache) is a burst, not the steady load the level ranks, and a
+        restarted node must be back within seconds. With its session at nice 5 from the fork, a
+        killed gear node on a machine at load average 45 was not running again after 30 s,
+        where it was with its session at the default level."""
         if not os.path.exists(f"/proc/{pid}/autogroup"):
             return
         level = max(-20, min(19, os.getpriority(os.PRIO_PROCESS, 0) + spec.nice))
@@ -325,6 +332,7 @@ class Supervisor:
         for raw in iter(proc.stdout.readline, b""):
             line = raw.decode(errors="replace").rstrip("\n")
             if c.spec.ready_line is not None and not c.ready.is_set() and c.spec.ready_line in line:
+                self._set_autogroup(c.spec, proc.pid)
                 with self._lock:
                     if c.proc is proc and c.state == "starting":
                         self._set(c, "running")
