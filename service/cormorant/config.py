@@ -225,6 +225,20 @@ class GearConfig(BaseModel):
     band_below_m: float = Field(
         0.02, ge=0, description="deck band: how far below the deck SGBM searches, metres"
     )
+    refine_disparity: bool = Field(
+        True,
+        description="re-match the fused mask's low-contrast pixels with a local cost "
+        "(normalised cross-correlation over the mask) after SGBM, whose smoothness pulls a "
+        "skid's disparity towards the deck's where the matching cost is weak (turbid water); "
+        "False = SGBM's disparity as it is",
+    )
+    refine_contrast_max: float = Field(
+        4.5,
+        ge=0,
+        description="refinement: only pixels whose 7x7 window varies by at most this "
+        "(standard deviation, grey levels, about 1.5 times the sensor noise) are re-matched; "
+        "where the texture is stronger SGBM's disparity is kept",
+    )
     tau: float = Field(0.5, ge=0, le=1, description="DDMF confidence threshold tau of eq 7")
     onnx_model: Path | None = Field(
         None, description="YOLO-seg ONNX model for the learned 2D mask source (None = classical)"

@@ -298,6 +298,11 @@ class GearPipeline:
         if jaws is not None:
             mask &= ~jaws
             xyz[jaws] = np.nan
+        if cfg.refine_disparity:
+            # re-matched over the mask without the jaws: a window takes no jaw's texture
+            depth = self.stereo.refine(depth, mask)
+            mask &= depth.valid
+            xyz = _xyz_image(depth, mask)
         keep = grid_sor(
             xyz,
             mask,

@@ -35,7 +35,8 @@ back-projection (eq 8) gives the same camera-frame points as for the whole frame
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -58,6 +59,9 @@ class DepthFrame:
     #: (x0, y0) of this frame's top-left pixel in the whole rectified image: a window of it
     #: (tracking) has ``K`` with its principal point moved by the same amount
     origin_px: tuple[int, int] = (0, 0)
+    #: the grey pair SGBM matched (a window's with its context) and the (x, y) of this frame's
+    #: pixel (0, 0) in it: what :meth:`StereoDepth.refine` re-matches; None = not kept
+    matched: tuple[np.ndarray, np.ndarray, tuple[int, int]] | None = None
 
     @property
     def valid(self) -> np.ndarray:
@@ -81,6 +85,94 @@ def back_project(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> np.nda
     Kinv = np.linalg.inv(K)
     uv1 = np.stack([u, v, np.ones_like(u)], axis=0).astype(np.float64)
     return (Kinv @ uv1 * z).T
+
+
+REFINE_HALF_PX = 3  # half the side of the refinement's matching window (7 x 7), pixels
+REFINE_REACH_PX = 2  # the refinement searches this far either side of SGBM's disparity, pixels
+REFINE_MIN_ZNCC = 0.5  # a match this poorly correlated is left as SGBM had it
+REFINE_MIN_SUPPORT = 0.5  # share of a refinement window that must lie on the mask
+
+
+def refine_disparity(
+    left: np.ndarray,
+    right: np.ndarray,
+    disparity_px: np.ndarray,
+    mask: np.ndarray,
+    offset_px: np.ndarray | float = 0.0,
+    origin_px: tuple[int, int] = (0, 0),
+    half_px: int = REFINE_HALF_PX,
+    reach_px: int = REFINE_REACH_PX,
+    min_zncc: float = REFINE_MIN_ZNCC,
+    min_support: float = REFINE_MIN_SUPPORT,
+    max_contrast: float = math.inf,
+) -> np.ndarray:
+    """SGBM's disparity re-matched at the ``mask`` pixels with a local cost: a copy of
+    ``disparity_px`` (float32, pixels) where those pixels hold the refined value.
+
+    The pair is rectified: a left pixel (u, v) of matching disparity ``m = d - offset`` shows
+    what the right image has at (u - m, v) (``offset_px``: the deck disparity a banded right
+    image was shifted by, else 0). ``disparity_px``, ``mask`` and ``offset_px`` may cover a
+    part of the images: their pixel (0, 0) is the images' ``origin_px`` (x, y).
+
+    For each masked pixel, the zero-mean normalised cross-correlation of its (2 half + 1)^2
+    window with the right one is taken at the integer shifts within ``reach_px`` of round(m),
+    over the window's masked pixels only (at least ``min_support`` of it): a window at a
+    skid's side then holds no deck beyond its silhouette and no jaw beside it, which would pull
+    the match towards their disparities. The sub-pixel disparity is the vertex of the parabola
+    through the best shift and its two neighbours. It replaces SGBM's where that best shift is
+    inside the search, the curve bends down there and the correlation is at least ``min_zncc``.
+    Only windows whose grey levels vary by at most ``max_contrast`` (standard deviation) are
+    re-matched: where the texture stands well above the noise SGBM's cost is strong and its
+    value stays.
+
+    Why: SGBM's smoothness (eq 5, P1/P2) is weighed against its matching cost, and on a
+    low-contrast pair (turbid water: texture hardly above the sensor noise) the cost is weak,
+    so a narrow raised surface such as a skid is pulled towards the disparity of the deck
+    around it (about 0.7 px low on the simulated murky frames, 2-3 mm of the skid's top, exact
+    on the deck). The normalised correlation of a window is blind to the contrast's scale and
+    offset (backscatter), and nothing pulls it towards a neighbour.
+    """
+    from cormorant.perception import gear_kernels
+
+    d = np.array(disparity_px, dtype=np.float32, copy=True)
+    sel = mask.astype(bool) & np.isfinite(d)
+    v, u = np.nonzero(sel)
+    if v.size == 0:
+        return d
+    off = np.broadcast_to(np.asarray(offset_px, np.float32), d.shape)
+    m = d[v, u] - off[v, u]
+    k0 = np.round(m).astype(np.intp)
+    gl = np.ascontiguousarray(_grey(left), np.float32)
+    gr = np.ascontiguousarray(_grey(right), np.float32)
+    ox, oy = origin_px
+    vv, uu = np.ascontiguousarray(v + oy, np.intp), np.ascontiguousarray(u + ox, np.intp)
+    support = np.zeros(gl.shape, np.bool_)
+    h, w = sel.shape
+    support[oy : oy + h, ox : ox + w] = sel
+    c = gear_kernels.zncc_curve(
+        gl,
+        gr,
+        support,
+        vv,
+        uu,
+        k0,
+        int(half_px),
+        int(reach_px),
+        float(min_support),
+        float(max_contrast),
+    )
+    best = np.argmax(np.where(np.isfinite(c), c, -np.inf), axis=1)
+    inner = (best > 0) & (best < c.shape[1] - 1)
+    b = np.clip(best, 1, c.shape[1] - 2)
+    rows = np.arange(c.shape[0])
+    cm, c0, cp = c[rows, b - 1], c[rows, b], c[rows, b + 1]
+    bend = cm - 2.0 * c0 + cp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = inner & (bend < 0.0) & (c0 >= min_zncc) & np.isfinite(cm + cp)
+        delta = np.where(ok, 0.5 * (cm - cp) / np.where(ok, bend, -1.0), 0.0)
+    refined = k0 + (b - reach_px) + delta
+    d[v[ok], u[ok]] = (refined[ok] + off[v[ok], u[ok]]).astype(np.float32)
+    return d
 
 
 def sgbm_disparity_range(fb: float, depth_min_m: float, depth_max_m: float) -> tuple[int, int]:
@@ -294,8 +386,28 @@ class StereoDepth:
     def measure(self, lr: np.ndarray, rr: np.ndarray) -> DepthFrame:
         """Disparity and depth (eqs 5-6) of a pair from :meth:`rectified`."""
         band = self._band
-        d = self.disparity(lr, rr) if band is None else self._band_disparity(lr, rr, band)
-        return DepthFrame(lr, rr, d, depth_from_disparity(d, self.fb), self.K, self.fb, band)
+        gl, gr = _grey(lr), _grey(rr)
+        d = self.disparity(gl, gr) if band is None else self._band_disparity(gl, gr, band)
+        z = depth_from_disparity(d, self.fb)
+        return DepthFrame(lr, rr, d, z, self.K, self.fb, band, matched=(gl, gr, (0, 0)))
+
+    def refine(self, depth: DepthFrame, mask: np.ndarray) -> DepthFrame:
+        """``depth`` with the disparity and depth of its ``mask`` pixels re-matched with a local
+        cost (:func:`refine_disparity`) in the pair SGBM matched; ``depth`` itself when that
+        pair was not kept or nothing is masked."""
+        if depth.matched is None or not mask.any():
+            return depth
+        gl, gr, origin = depth.matched
+        offset: np.ndarray | float = 0.0
+        if depth.band is not None:
+            x0, y0 = depth.origin_px
+            h, w = depth.disparity_px.shape
+            offset = depth.band.deck_px[y0 : y0 + h, x0 : x0 + w]
+        cfg = self.cfg
+        d = refine_disparity(
+            gl, gr, depth.disparity_px, mask, offset, origin, max_contrast=cfg.refine_contrast_max
+        )
+        return replace(depth, disparity_px=d, depth_m=depth_from_disparity(d, self.fb))
 
     def _span(self, band: DeckBand | None) -> tuple[int, int]:
         """(minDisparity, numDisparities) searched: the band's, or the whole configured range."""
@@ -343,14 +455,14 @@ class StereoDepth:
         cy, cx = y0 - wp.origin_ext[1], x0 - wp.origin_ext[0]
         crop = (slice(cy, cy + (y1 - y0)), slice(cx, cx + (x1 - x0)))
         deck = band.deck_px[y0:y1, x0:x1] if band is not None else None
-        d = self._match(wp.left_ext, wp.right_ext, band, wp.black_cols, crop, deck)
+        gl, gr = _grey(wp.left_ext), _grey(wp.right_ext)
+        d = self._match(gl, gr, band, wp.black_cols, crop, deck)
         K = self.K.copy()
         K[0, 2] -= x0
         K[1, 2] -= y0
         rw = wp.right_ext[cy : cy + (y1 - y0), cx : cx + (x1 - x0)]
-        return DepthFrame(
-            wp.left, rw, d, depth_from_disparity(d, self.fb), K, self.fb, band, (x0, y0)
-        )
+        z = depth_from_disparity(d, self.fb)
+        return DepthFrame(wp.left, rw, d, z, K, self.fb, band, (x0, y0), (gl, gr, (cx, cy)))
 
     def _band_disparity(self, lr: np.ndarray, rr: np.ndarray, band: DeckBand) -> np.ndarray:
         return self._match(lr, rr, band, max(0, band.min_disparity + band.num_disparities))
