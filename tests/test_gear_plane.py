@@ -36,3 +36,28 @@ def test_cached_plane_is_kept_while_it_holds_and_replaced_when_the_scene_changes
     assert moved is not None
     assert np.allclose(moved.abc, b, atol=[1e-3, 1e-3, 0.2])
     assert moved.inlier_ratio > 0.8
+
+
+def test_a_piece_of_skid_beside_a_stereo_shadow_is_not_taken_for_a_thin_strand() -> None:
+    from cormorant.perception.masks.depth import structures_at_least
+
+    f_px, z = 600.0, 0.5
+    width_m = 0.006  # the thinnest skid: 7.2 px at 0.5 m
+    depth = np.full((120, 160), z, np.float32)
+    mask = np.zeros(depth.shape, bool)
+    mask[10:110, 20:40] = True  # a skid 20 px wide ...
+    depth[60:68, 20:40] = np.nan  # ... crossed by the stereo shadow of a strand (no depth)
+    mask[60:68, 20:40] = False
+    mask[100:110, 20:40] = True
+    mask[10:110, 80:84] = True  # a strand 4 px wide, with depth on both sides
+    mask[30:34, 100:150] = True  # and one across the rows
+    kept = structures_at_least(mask, depth, f_px, width_m)
+    # the whole skid is kept on both sides of the shadow, to its edge at the shadow
+    assert kept[10:60, 20:40].all() and kept[68:110, 20:40].all()
+    # a piece of it as short as the strand is thin, between the shadow and its end, too
+    piece = mask.copy()
+    piece[10:56, 20:40] = False  # the skid now ends 4 rows before the shadow
+    kept = structures_at_least(piece, depth, f_px, width_m)
+    assert kept[56:60, 20:40].all()
+    # a strand with depth on both sides is no structure
+    assert not kept[10:110, 80:84].any() and not kept[30:34, 100:150].any()

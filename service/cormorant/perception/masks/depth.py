@@ -223,17 +223,23 @@ def structures_at_least(
 ) -> np.ndarray:
     """The pixels of ``mask`` in structures at least ``width_m`` wide where they stand.
 
-    At depth ``Z`` a structure ``width_m`` wide spans ``width_m f / Z`` pixels. The mask's
-    distance transform (pixels to the nearest pixel outside it) is the half width of the
-    structure around a pixel; the cores at least ``WIDE_SHARE`` of the half width, plus
+    At depth ``Z`` a structure ``width_m`` wide spans ``width_m f / Z`` pixels. The distance
+    transform (pixels to the nearest pixel known to be outside the mask) is the half width of
+    the structure around a pixel; the cores at least ``WIDE_SHARE`` of the half width, plus
     ``margin_px`` (what an outline may still lie outside the structure, as a block matcher's
     fattening), from the outline are kept and grown back to the outline (within the largest
     such distance), so a thin strand crossing a wide structure leaves at most a stub of that
     length on it.
+
+    A pixel without a depth (NaN) does not bound a structure: beside a strand in front of a
+    skid lies the strand's stereo shadow, where only one camera sees the skid and the matcher
+    finds nothing, and the piece of skid between that shadow and its end looked as thin as a
+    strand and was dropped, which shortened the skid and hid the gear's end there.
     """
     if not mask.any():
         return mask.copy()
-    dt = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+    inside = mask | ~np.isfinite(depth_m)
+    dt = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, 3)
     with np.errstate(invalid="ignore", divide="ignore"):
         need = np.float32(0.5 * WIDE_SHARE * width_m * focal_px) / depth_m
         need += np.float32(margin_px)
