@@ -227,8 +227,8 @@ class GearConfig(BaseModel):
     )
     refine_disparity: bool = Field(
         True,
-        description="re-match the fused mask's low-contrast pixels with a local cost "
-        "(normalised cross-correlation over the mask) after SGBM, whose smoothness pulls a "
+        description="re-match the low-contrast points the gear fit takes with a local cost "
+        "(normalised cross-correlation over the fused mask) after SGBM, whose smoothness pulls a "
         "skid's disparity towards the deck's where the matching cost is weak (turbid water); "
         "False = SGBM's disparity as it is",
     )

@@ -298,11 +298,6 @@ class GearPipeline:
         if jaws is not None:
             mask &= ~jaws
             xyz[jaws] = np.nan
-        if cfg.refine_disparity:
-            # re-matched over the mask without the jaws: a window takes no jaw's texture
-            depth = self.stereo.refine(depth, mask)
-            mask &= depth.valid
-            xyz = _xyz_image(depth, mask)
         keep = grid_sor(
             xyz,
             mask,
@@ -323,6 +318,13 @@ class GearPipeline:
                 both[y0:y1, x0:x1] |= f.mask[y0:y1, x0:x1]
         label_img = _structures(wide, depth.disparity_px, both)
         cand = keep & (label_img > 0)
+        if cfg.refine_disparity:
+            # the points the fit takes, re-matched over the mask without the jaws (a window
+            # takes no jaw's texture); the outlier removal and the structures were judged on
+            # SGBM's disparity, as its neighbours' are
+            depth = self.stereo.refine(depth, mask, cand)
+            cand &= depth.valid
+            xyz = _xyz_image(depth, cand)
         P = xyz[cand].astype(np.float64)
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0

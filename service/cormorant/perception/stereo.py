@@ -105,6 +105,7 @@ def refine_disparity(
     min_zncc: float = REFINE_MIN_ZNCC,
     min_support: float = REFINE_MIN_SUPPORT,
     max_contrast: float = math.inf,
+    at: np.ndarray | None = None,
 ) -> np.ndarray:
     """SGBM's disparity re-matched at the ``mask`` pixels with a local cost: a copy of
     ``disparity_px`` (float32, pixels) where those pixels hold the refined value.
@@ -112,7 +113,9 @@ def refine_disparity(
     The pair is rectified: a left pixel (u, v) of matching disparity ``m = d - offset`` shows
     what the right image has at (u - m, v) (``offset_px``: the deck disparity a banded right
     image was shifted by, else 0). ``disparity_px``, ``mask`` and ``offset_px`` may cover a
-    part of the images: their pixel (0, 0) is the images' ``origin_px`` (x, y).
+    part of the images: their pixel (0, 0) is the images' ``origin_px`` (x, y). ``at`` (bool,
+    the shape of ``mask``) chooses which masked pixels are re-matched (default: all; the gear
+    pipeline re-matches only the points its fit takes, at most ``gear.max_points``).
 
     For each masked pixel, the zero-mean normalised cross-correlation of its (2 half + 1)^2
     window with the right one is taken at the integer shifts within ``reach_px`` of round(m),
@@ -136,7 +139,7 @@ def refine_disparity(
 
     d = np.array(disparity_px, dtype=np.float32, copy=True)
     sel = mask.astype(bool) & np.isfinite(d)
-    v, u = np.nonzero(sel)
+    v, u = np.nonzero(sel if at is None else sel & at)
     if v.size == 0:
         return d
     off = np.broadcast_to(np.asarray(offset_px, np.float32), d.shape)
@@ -391,10 +394,12 @@ class StereoDepth:
         z = depth_from_disparity(d, self.fb)
         return DepthFrame(lr, rr, d, z, self.K, self.fb, band, matched=(gl, gr, (0, 0)))
 
-    def refine(self, depth: DepthFrame, mask: np.ndarray) -> DepthFrame:
-        """``depth`` with the disparity and depth of its ``mask`` pixels re-matched with a local
-        cost (:func:`refine_disparity`) in the pair SGBM matched; ``depth`` itself when that
-        pair was not kept or nothing is masked."""
+    def refine(
+        self, depth: DepthFrame, mask: np.ndarray, at: np.ndarray | None = None
+    ) -> DepthFrame:
+        """``depth`` with the disparity and depth of its ``at`` pixels (default: the ``mask``'s)
+        re-matched with a local cost over the ``mask`` (:func:`refine_disparity`) in the pair
+        SGBM matched; ``depth`` itself when that pair was not kept or nothing is masked."""
         if depth.matched is None or not mask.any():
             return depth
         gl, gr, origin = depth.matched
@@ -405,7 +410,14 @@ class StereoDepth:
             offset = depth.band.deck_px[y0 : y0 + h, x0 : x0 + w]
         cfg = self.cfg
         d = refine_disparity(
-            gl, gr, depth.disparity_px, mask, offset, origin, max_contrast=cfg.refine_contrast_max
+            gl,
+            gr,
+            depth.disparity_px,
+            mask,
+            offset,
+            origin,
+            max_contrast=cfg.refine_contrast_max,
+            at=at,
         )
         return replace(depth, disparity_px=d, depth_m=depth_from_disparity(d, self.fb))
 
