@@ -56,6 +56,30 @@ def wait_for(pred: object, timeout: float = 10.0, every: float = 0.02) -> bool:
     return bool(pred())  # type: ignore[operator]
 
 
+def until_routed(bus: Bus, *keys: str, timeout: float = 20.0) -> None:
+    """Until a subscriber in another session matches each key (a suffix of the bus's dock, or a
+    whole key expression), as Zenoh's matching status of a publisher on ``bus`` tells: what
+    ``bus`` publishes on them from then on is routed to it. Waits on the route itself, not on a
+    guess of how long declarations take to cross (a fixed sleep, too short on a loaded machine).
+
+    It says only that one subscriber is known: where several processes subscribe to a key, wait
+    on something of each of them instead (their bus reports, for one)."""
+    import time
+
+    import zenoh
+
+    for key in keys:
+        expr = key if key.startswith("cormorant/") else bus.keys.key(key)
+        pub = bus.session.declare_publisher(expr, allowed_destination=zenoh.Locality.REMOTE)
+        try:
+            end = time.monotonic() + timeout
+            while not pub.matching_status.matching:
+                assert time.monotonic() < end, f"no subscriber matched {expr} in {timeout} s"
+                time.sleep(0.005)
+        finally:
+            pub.undeclare()
+
+
 class SteppedClock(VirtualClock):
     """A virtual clock whose wall time can be stepped (NTP, an operator setting the date)
     while its monotonic time runs on."""

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 from cormorant.bus.codec import CodecError, decode, encode
 from cormorant.bus.keys import Keys, dock_of
 from cormorant.bus.liveliness import AliveWatcher
@@ -26,7 +27,7 @@ from cormorant.msgs.types import MESSAGE_TYPES, ClampCmd, PressureSample
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from .conftest import connect_config
+from .conftest import connect_config, until_routed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,7 +151,7 @@ def test_pub_sub_and_rejections(bus_pair: tuple[Bus, Bus]) -> None:
     a, b = bus_pair
     got: list[PressureSample] = []
     b.subscribe("sensor/pressure", PressureSample, got.append)
-    time.sleep(0.3)
+    until_routed(a, "sensor/pressure")
     a.publish("sensor/pressure", PressureSample(stamp=1.0, forces_n=(1, 2, 3, 4)))
     a.publish_bytes("sensor/pressure", b'{"stamp": "soon"}')
     a.publish_bytes("sensor/pressure", b"\xff\x00")
@@ -171,11 +172,15 @@ def test_each_process_reports_its_rejections_and_the_reader_sums_them(
     reporter = BusReporter(b, "tactile", period_s=0.3, min_gap_s=0.05).start()
     reports = BusReports(a)
     try:
-        time.sleep(0.3)
-        for _ in range(3):
-            a.publish_bytes("sensor/pressure", b"\x00garbage")
-        a.publish_bytes("sensor/pressure", b"x" * (b.cfg.max_message_bytes + 1))
+        until_routed(a, "sensor/pressure")
+        until_routed(b, "bus/report")
         key = "cormorant/test/sensor/pressure"
+        # blocking, not the stream's own congestion control: a stream drops what the link
+        # cannot take at once, and on a loaded machine the 4 MiB payload once went that way
+        block = zenoh.CongestionControl.BLOCK
+        for _ in range(3):
+            a.session.put(key, b"\x00garbage", congestion_control=block)
+        a.session.put(key, b"x" * (b.cfg.max_message_bytes + 1), congestion_control=block)
         assert wait_for(lambda: reports.by_key().get(key, {}).get("count") == 4)
         row = reports.by_key()[key]
         assert row["nodes"] == {"tactile": 4} and "max_message_bytes" in row["last_reason"]
@@ -200,7 +205,7 @@ def test_subscriber_exception_does_not_stop_delivery(bus_pair: tuple[Bus, Bus]) 
         raise RuntimeError("subscriber bug")
 
     b.subscribe("sensor/pressure", PressureSample, bad)
-    time.sleep(0.3)
+    until_routed(a, "sensor/pressure")
     for i in range(3):
         a.publish("sensor/pressure", PressureSample(stamp=float(i), forces_n=(0, 0, 0, 0)))
     assert wait_for(lambda: len(got) == 3)
@@ -265,7 +270,7 @@ def test_threads_publish_concurrently(bus_pair: tuple[Bus, Bus]) -> None:
             got.append(m)
 
     b.subscribe("sensor/pressure", PressureSample, on)
-    time.sleep(0.3)
+    until_routed(a, "sensor/pressure")
 
     def run(k: int) -> None:
         for i in range(50):

@@ -24,7 +24,7 @@ from cormorant.clock import WallClock
 from cormorant.config import BusConfig, Settings
 from cormorant.msgs.types import ClampCmd, ClampStatus
 
-from tests.conftest import free_port, make_pki
+from tests.conftest import free_port, make_pki, until_routed
 
 CLI = str(Path(sys.executable).with_name("cormorant"))
 SERVICE = "cormorant-service"
@@ -104,6 +104,7 @@ def test_only_the_service_may_move_the_clamp(
             DASHBOARD in r.getMessage() and "dropped" in r.getMessage() for r in caplog.records
         )
 
+        until_routed(intruder, "actuator/clamp/cmd")
         for _ in range(10):  # the intruder's commands, concrete and wildcard
             intruder.publish("actuator/clamp/cmd", _clamp_cmd(0.05))
             intruder.session.put("cormorant/dock1/actuator/**", _clamp_cmd(0.04).model_dump_json())
@@ -177,7 +178,8 @@ def test_the_router_forwards_no_command_from_the_shore(pki: Path, tmp_path: Path
         shore_service = client(tls_bus(pki, SERVICE), outside)
         shore_dashboard = client(tls_bus(pki, DASHBOARD), outside)
         shore += [shore_service, shore_dashboard]
-        time.sleep(1.0)  # the station's subscription reaches the shore through the router
+        until_routed(shore_dashboard, "actuator/clamp/cmd")  # through the router: the ACL
+        until_routed(shore_service, "actuator/clamp/cmd")  # drops what it puts, not the route
         for _ in range(5):
             shore_dashboard.publish("actuator/clamp/cmd", _clamp_cmd(0.05))
         for _ in range(5):

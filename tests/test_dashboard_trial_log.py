@@ -19,7 +19,7 @@ from cormorant.record.index import TrialIndex
 from cormorant.record.recorder import RecorderNode
 from mcap.reader import make_reader
 
-from .conftest import free_port
+from .conftest import free_port, until_routed
 from .test_record import PFX, _pair, _trial_event, wait_for
 
 
@@ -53,7 +53,7 @@ def test_log_of_a_trial_being_recorded_is_a_complete_mcap_so_far(
     door.start()
     client = httpx.Client(base_url=door.url, timeout=10.0)
     try:
-        time.sleep(0.3)
+        until_routed(a, "event")
         a.publish("event", _trial_event("start", 100.0, profile="uaav", scenario="s"))
         for i in range(100):
             a.publish(

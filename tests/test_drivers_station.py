@@ -22,7 +22,7 @@ from cormorant.drivers.station import DEVICES, SimStation
 from cormorant.msgs.stereo import decode_stereo
 from cormorant.msgs.types import ClampCmd, ClampStatus, Event, PressureSample, SimTruth
 
-from .conftest import connect_config, listen_config
+from .conftest import connect_config, listen_config, until_routed
 
 
 def wait_for(pred, timeout: float = 5.0) -> bool:
@@ -59,7 +59,6 @@ class Tap:
 def buses(zport: int):
     a = Bus(listen_config(zport), dock="st")
     b = Bus(connect_config(zport), dock="st")
-    time.sleep(0.3)
     yield a, b
     b.close()
     a.close()
@@ -73,6 +72,7 @@ def _settle(tap: Tap, key: str, expect: int, timeout: float = 3.0) -> None:
 def test_station_on_a_virtual_clock_publishes_every_key_at_its_rate(buses) -> None:
     a, b = buses
     tap = Tap(b)
+    until_routed(a, "sensor/pressure")
     watcher = AliveWatcher(b)
     s = Settings()
     s.sim.scenario = "uaav-nominal"
@@ -108,6 +108,7 @@ def test_station_on_a_virtual_clock_publishes_every_key_at_its_rate(buses) -> No
 def test_scenario_fault_stops_the_camera_twin_and_drops_its_token(buses) -> None:
     a, b = buses
     tap = Tap(b)
+    until_routed(a, "sensor/pressure")
     lost: list[str] = []
     watcher = AliveWatcher(b, on_change=lambda d, alive: (not alive) and lost.append(d))
     s = Settings()
@@ -151,7 +152,7 @@ def test_freeze_and_stall_faults(buses) -> None:
     b.subscribe("actuator/clamp/status", ClampStatus, got.append)
     b.subscribe("event", Event, events.append)
     b.subscribe("sensor/pressure", PressureSample, samples.append)
-    time.sleep(0.2)
+    until_routed(a, "actuator/clamp/status", "event", "sensor/pressure")
     s = Settings()
     clock = VirtualClock(0.0)
     station = SimStation(a, s, clock, devices=("pressure", "clamp"))
@@ -195,6 +196,7 @@ def test_sim_clamp_over_the_bus_in_real_time(buses) -> None:
         assert wait_for(lambda: all(tap.snapshot()[k] > n0[k] for k in keys), 5)
         assert station.steps > 0 and station.world.t > 0
         gap0 = got[-1].gap_m
+        until_routed(b, "actuator/clamp/cmd")
         b.publish("actuator/clamp/cmd", ClampCmd(stamp=0, action="move", target_gap_m=0.2))
         assert wait_for(lambda: got[-1].gap_m < gap0 - 0.01, 3)
         b.publish("actuator/clamp/cmd", ClampCmd(stamp=0, action="move", target_gap_m=0.9))
@@ -235,6 +237,7 @@ def test_esp32_nodes_on_the_bus_and_recovery_after_silence(buses, esp32) -> None
     try:
         assert wait_for(lambda: watcher.is_alive("pressure") and watcher.is_alive("clamp"), 3)
         assert wait_for(lambda: tap.snapshot()["sensor/pressure"] > 100, 3)
+        until_routed(b, "actuator/clamp/cmd")
         b.publish("actuator/clamp/cmd", ClampCmd(stamp=0, action="close", target_gap_m=0.06))
         assert wait_for(lambda: emu.mech.moving, 2)
         assert wait_for(lambda: bool(got) and got[-1].moving, 2)
@@ -274,6 +277,7 @@ def test_thruster_node_zeroes_after_the_command_timeout(buses) -> None:
     try:
         watcher = AliveWatcher(b)
         assert wait_for(lambda: watcher.is_alive("thrusters"), 3)
+        until_routed(b, "actuator/thrusters/cmd")
         b.publish("actuator/thrusters/cmd", ThrusterCmd(stamp=0, surge_mps=0.3, yaw_radps=0.1))
         assert wait_for(lambda: emu.current.surge_mps == pytest.approx(0.3), 2)
         assert wait_for(lambda: emu.current.surge_mps == 0.0 and emu.current.mode == 0, 2)

@@ -20,7 +20,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
-from .conftest import connect_config, free_port, listen_config
+from .conftest import connect_config, free_port, listen_config, until_routed
 from .test_record import wait_for
 from .test_record_foxglove import _publish_uaav_trial, _settings
 
@@ -35,7 +35,7 @@ def trial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Counter[str]]
     rec = RecorderNode(b, _settings(folder), WallClock())
     rec.start()
     try:
-        time.sleep(0.3)
+        until_routed(a, "event")
         sent = _publish_uaav_trial(a, time.time())
         idx = TrialIndex(folder)
         assert wait_for(lambda: getattr(idx.get("fx-1"), "outcome", None) == "locked")

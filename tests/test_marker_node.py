@@ -21,6 +21,7 @@ from cormorant.perception.marker_pose import quat_angle_rad, quat_from_rotvec
 from cormorant.perception.marker_synth import render_marker_pair
 from typer.testing import CliRunner
 
+from .conftest import until_routed
 from .test_bus import wait_for
 
 CAL = StereoCalibration.ideal()
@@ -43,7 +44,8 @@ def test_node_publishes_pose_and_projection_and_liveliness(bus_pair: tuple[Bus, 
     node.start()  # idempotent
     try:
         assert wait_for(lambda: alive.get("perception-marker") is True)
-        time.sleep(0.2)
+        until_routed(b, "sensor/stereo")
+        until_routed(a, "perception/marker")
         left, right = render_marker_pair(CAL, MODEL, P, Q, noise_sigma=2)
         for k in range(8):
             b.publish_stereo(StereoPair(stamp=float(k), left=left, right=right, seq=k))
@@ -79,7 +81,8 @@ def test_node_drops_stale_frames(bus_pair: tuple[Bus, Bus]) -> None:
     b.subscribe("perception/marker", MarkerResult, got.append)
     node.start()
     try:
-        time.sleep(0.3)
+        until_routed(b, "sensor/stereo")
+        until_routed(a, "perception/marker")
         left, right = render_marker_pair(CAL, MODEL, P, Q)
         for k in range(30):
             b.publish_stereo(StereoPair(stamp=float(k), left=left, right=right, seq=k))

@@ -41,7 +41,7 @@ from cormorant.record.replay import Replayer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from .conftest import free_port, listen_config, validate_foxglove
+from .conftest import free_port, listen_config, until_routed, validate_foxglove
 
 ROOT = Path(__file__).resolve().parents[1]
 PFX = "cormorant/test"
@@ -187,6 +187,7 @@ def test_recorded_trial_has_exact_counts_and_valid_json(
     rec.start()
     try:
         # messages before the trial are not in the trial file (preroll 0 here)
+        until_routed(a, "sensor/pressure")
         a.publish("sensor/pressure", PressureSample(stamp=1.0, forces_n=(0, 0, 0, 0)))
         time.sleep(0.5)
         a.declare_alive("pressure")
@@ -258,7 +259,7 @@ def test_preroll_and_trial_replay_on_another_dock(
     a, b = bus_pair
     rec = RecorderNode(b, _settings(tmp_path, preroll_s=30.0), WallClock())
     rec.start()
-    time.sleep(0.5)
+    until_routed(a, "sensor/pressure")
     a.publish("sensor/pressure", PressureSample(stamp=99.0, forces_n=(9, 9, 9, 9), seq=99))
     time.sleep(0.1)
     sent = _publish_trial(a)
@@ -284,7 +285,7 @@ def test_preroll_and_trial_replay_on_another_dock(
             got.append((key, payload))
 
     b.subscribe_raw("cormorant/test2/**", on)
-    time.sleep(0.5)
+    until_routed(a, "cormorant/test2/event")
     rep = Replayer(a, path, speed=0.0, dock="test2")
     stats = rep.run()
     n_pairs = sent[f"{PFX}/sensor/stereo/left"]
@@ -389,7 +390,7 @@ def test_sigkilled_recorder_leaves_a_readable_file(tmp_path: Path) -> None:
     )
     try:
         assert wait_for(lambda: watcher.is_alive("recorder"), timeout=30)
-        time.sleep(0.5)
+        until_routed(a, "event")
         a.publish("event", _trial_event("start", 1.0, profile="uaav", scenario="s"))
         n = 0
         t_end = time.monotonic() + 2.5
@@ -530,7 +531,7 @@ def test_repeated_trial_id_keeps_both_trials(bus_pair: tuple[Bus, Bus], tmp_path
     a, b = bus_pair
     rec = RecorderNode(b, _settings(tmp_path), WallClock())
     rec.start()
-    time.sleep(0.5)
+    until_routed(a, "event")
     for n, tid in enumerate(["t:1", "t:1", "other"]):
         start = Event(stamp=10.0 * n, kind="trial", name="start", trial_id=tid)
         a.publish("event", start)
@@ -557,7 +558,7 @@ def test_trial_opened_from_the_state_when_its_start_was_lost(
     a, b = bus_pair
     rec = RecorderNode(b, _settings(tmp_path), WallClock())
     rec.start()
-    time.sleep(0.5)
+    until_routed(a, "event")
 
     def state(tid: str | None, t: float) -> StateMsg:
         return StateMsg(

@@ -24,6 +24,7 @@ from cormorant.record.index import TrialIndex
 from cormorant.record.recorder import RESERVE_NAME, RecorderNode
 from mcap.reader import make_reader
 
+from .conftest import until_routed
 from .test_record import PFX, _settings, _trial_event, wait_for
 
 SIZE = "3m"
@@ -73,7 +74,8 @@ def test_full_disk_ends_the_trial_cleanly_raises_an_alarm_and_recording_goes_on(
     rec.start()
     try:
         assert (small_disk / RESERVE_NAME).stat().st_size > 0
-        time.sleep(0.3)
+        until_routed(a, "event")
+        until_routed(b, "event")
         a.publish("event", _trial_event("start", 100.0, profile="uaav", scenario="s"))
         sent = 0
         for i in range(120):  # ~24 MB of images for a 3 MiB disk: it fills up on the way

@@ -29,7 +29,7 @@ from cormorant.rig import rig_calibration
 from mcap.reader import make_reader
 from pydantic import SecretStr
 
-from .conftest import validate_foxglove
+from .conftest import until_routed, validate_foxglove
 from .test_record import _pair, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,7 +142,7 @@ def test_uaav_trial_validates_against_foxglove_schemas_with_context(
     rec = RecorderNode(b, settings, WallClock())
     rec.start()
     try:
-        time.sleep(0.3)
+        until_routed(a, "event")
         sent = _publish_uaav_trial(a, time.time())
         idx = TrialIndex(tmp_path)
         assert wait_for(lambda: getattr(idx.get("fx-1"), "outcome", None) == "locked")
@@ -223,7 +223,7 @@ def test_the_foxglove_layout_names_channels_a_trial_has(
     rec = RecorderNode(b, _settings(tmp_path), WallClock())
     rec.start()
     try:
-        time.sleep(0.3)
+        until_routed(a, "event")
         _publish_uaav_trial(a, time.time())
         idx = TrialIndex(tmp_path)
         assert wait_for(lambda: getattr(idx.get("fx-1"), "outcome", None) == "locked")

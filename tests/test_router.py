@@ -14,7 +14,7 @@ from cormorant.bus.session import Bus, BusError
 from cormorant.config import BusConfig
 from cormorant.msgs.types import PressureSample
 
-from .conftest import free_port
+from .conftest import free_port, until_routed
 
 ROOT = Path(__file__).resolve().parents[1]
 CORMORANT = str(Path(sys.executable).parent / "cormorant")
@@ -72,7 +72,7 @@ def test_router_relays_between_two_clients_and_keeps_docks_apart(router_port: in
         shore.subscribe_raw(
             "cormorant/dock1/**", lambda k, p: None if "dock1" in k else wrong.append(k)
         )
-        time.sleep(0.5)
+        until_routed(station, "sensor/pressure")
         for i in range(20):
             station.publish(
                 "sensor/pressure", PressureSample(stamp=i, forces_n=(1, 2, 3, 4), seq=i)

@@ -15,6 +15,8 @@ from cormorant.perception.tactile import TactileDetector
 from cormorant.perception.tactile_node import TactileNode
 from cormorant.sim import traces
 
+from .conftest import until_routed
+
 
 def wait_for(cond, timeout: float = 20.0) -> bool:
     end = time.monotonic() + timeout
@@ -63,7 +65,8 @@ def test_node_publishes_every_event_at_50_hz(bus_pair: tuple[Bus, Bus]) -> None:
     node.start()  # idempotent
     try:
         assert wait_for(lambda: ("perception-tactile", True) in alive, 5.0)
-        time.sleep(0.3)
+        until_routed(b, PRESSURE, STATE)
+        until_routed(a, TACTILE)
         tr = traces.fig6(2)
         publish(b, tr)
         assert wait_for(lambda: any(e.type == "detached" for e in col.events()))
@@ -97,7 +100,8 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
     col = Collector(b)
     node.start()
     try:
-        time.sleep(0.3)
+        until_routed(b, PRESSURE, STATE)
+        until_routed(a, TACTILE)
         tr = traces.landing_takeoff(21)
         state = dict(profile="uaav", since=0.0)
         active = ["uaav", "docking", "clamping"]
@@ -139,7 +143,8 @@ def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
     col = Collector(b)
     node.start()
     try:
-        time.sleep(0.3)
+        until_routed(b, PRESSURE, STATE)
+        until_routed(a, TACTILE)
         tr = traces.landing_takeoff(21)
         state = dict(profile="uaav", since=float(tr.truth_time("contact") + 0.05))  # type: ignore[operator]
         # the chart locks after the contact, as it does at a landing (a node that hears "locked"
@@ -180,7 +185,8 @@ def test_a_node_started_under_a_held_vehicle_still_sees_the_release(
     col = Collector(b)
     node.start()
     try:
-        time.sleep(0.3)
+        until_routed(b, PRESSURE, STATE)
+        until_routed(a, TACTILE)
         tr = traces.landing_takeoff(21)
         settled = tr.truth_time("settled") or tr.truth_time("contact") + 3.0  # type: ignore[operator]
         i0 = int((settled + 1.0) * 200)
