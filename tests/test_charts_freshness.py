@@ -292,6 +292,57 @@ def test_locked_holds_when_a_driver_is_lost_and_clears_when_it_is_back(uaav) -> 
     assert svc.leaf == "locked" and not out.clamps[n:]
 
 
+WATCHED = ("stereo", "pressure", "clamp")
+CONFIRM_S = S.charts.driver_lost_confirm_s
+
+
+@pytest.mark.parametrize("phase", ["approach", "locked"])
+def test_a_stopped_service_that_sees_every_token_go_blames_no_driver(uaav, phase: str) -> None:  # type: ignore[no-untyped-def]
+    """SIGSTOP of the service, then SIGCONT: its own side of every link finds the lease expired,
+    so the watcher reports every driver's token gone at once, before the service has ticked
+    again; the tokens come back as the links reconnect. The drivers were fine: no driver is
+    lost, nothing is held for one, no emergency, no clamp command (before, the losses were
+    acted on at once: an emergency in approach, holds while locked)."""
+    svc, feed, out = uaav
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    if phase == "locked":
+        land_and_lock(svc, feed)
+    n = len(out.clamps)
+    svc.clock.advance(3.0)  # type: ignore[attr-defined]  # stopped: no tick, no message
+    for d in WATCHED:  # delivered on resuming, before the service's next tick
+        svc.liveliness(d, False)
+    feed.run(0.2)  # the service runs again, its inputs arriving, the links reconnecting
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    feed.run(2.0)
+    assert svc.leaf == phase
+    assert not named(out, "driver_lost") and not named(out, "emergency")
+    assert not [e for e in named(out, "holding") if e.values.get("input") in WATCHED]
+    assert not out.clamps[n:]
+    assert {e.values["driver"] for e in named(out, "driver_loss_unconfirmed")} == set(WATCHED)
+
+
+def test_a_token_that_stays_gone_is_a_lost_driver_once_confirmed(uaav) -> None:  # type: ignore[no-untyped-def]
+    """The confirmation delays a real loss by ``charts.driver_lost_confirm_s`` of the service's
+    running time, and a stall of the service meanwhile starts that count again."""
+    svc, feed, out = uaav
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    svc.liveliness("stereo", False)
+    feed.run(CONFIRM_S - 0.05)
+    assert svc.leaf == "approach" and not named(out, "driver_lost")
+    svc.clock.advance(1.0)  # type: ignore[attr-defined]  # the service stalled: count again
+    feed.run(CONFIRM_S - 0.05)
+    assert svc.leaf == "approach" and not named(out, "driver_lost")
+    feed.run(0.1)
+    assert svc.leaf == "emergency"
+    assert "stereo" in next(e for e in out.events if e.kind == "emergency").reason
+    assert not svc.command(op("reset")).accepted
+    svc.liveliness("stereo", True)
+    assert svc.command(op("reset")).accepted
+
+
 def test_locked_holds_on_a_clamp_fault_report(uaav) -> None:  # type: ignore[no-untyped-def]
     svc, feed, out = uaav
     land_and_lock(svc, feed)

@@ -96,7 +96,11 @@ def test_uaav_service_over_the_bus(peers: tuple[Bus, Bus]) -> None:
     clk = VirtualClock(500.0)
     tap = Tap(dev)
     tokens = {d: dev.declare_alive(d) for d in ("stereo", "pressure", "clamp")}
-    node = ServiceNode(svc_bus, Settings(dock="test"), clk, profile="uaav").start()
+    settings = Settings(dock="test")
+    # its clock stands still, and a loss is confirmed in the service's running time: taken at
+    # once here (the confirmation: tests/test_charts_freshness.py)
+    settings.charts.driver_lost_confirm_s = 0.0
+    node = ServiceNode(svc_bus, settings, clk, profile="uaav").start()
     try:
         assert wait_for(lambda: node.watcher and node.watcher.is_alive("clamp"))
         assert wait_for(lambda: dev.session.liveliness().get(dev.keys.alive("service")))

@@ -430,6 +430,13 @@ class ChartsConfig(BaseModel):
     )
     state_period_s: float = Field(1.0, gt=0, description="state is republished this often, s")
     tick_period_s: float = Field(0.01, gt=0, description="timer and control loop period, s")
+    driver_lost_confirm_s: float = Field(
+        0.5,
+        ge=0,
+        description="a watched driver's liveliness token must stay gone this long, counted while "
+        "the service runs, before it is lost (a service that was stopped or starved sees every "
+        "token go at once when it runs again, and come back as its links reconnect), s",
+    )
     watched_uaav: list[str] = Field(
         default_factory=lambda: ["stereo", "pressure", "clamp"],
         description="drivers whose liveliness loss is an emergency (uaav)",

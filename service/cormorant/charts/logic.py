@@ -15,6 +15,7 @@ import logging
 import uuid
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from cormorant.charts.losses import LossConfirmation
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.timers import Timers
 from cormorant.clock import Clock
@@ -90,6 +91,10 @@ class ChartLogic:
             stall_s=fcfg.self_stall_s,
         )
         self.holds: dict[str, str] = {}
+        #: liveliness losses not yet confirmed (cormorant.charts.losses); the service ticks them
+        self.losses = LossConfirmation(
+            settings.charts.driver_lost_confirm_s, fcfg.self_stall_s, clock.monotonic()
+        )
 
     # -- wiring --------------------------------------------------------------------------------
     def context(self) -> dict[str, Any]:
@@ -178,7 +183,11 @@ class ChartLogic:
         return not self.why_not_reset()
 
     def why_not_reset(self) -> str:
-        down = [d for d in self.watched if d in self.alive and not self.alive[d]]
+        down = [
+            d
+            for d in self.watched
+            if (d in self.alive and not self.alive[d]) or d in self.losses.pending
+        ]
         return f"cannot reset: {', '.join(down)} still lost" if down else ""
 
     def operator_release(self) -> None:

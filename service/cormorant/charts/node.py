@@ -126,7 +126,7 @@ class ServiceNode:
             self._handles.append(b.subscribe(msg_type.key, msg_type, self._timed(svc.handle)))
         self._handles.append(b.queryable(b.keys.service_command, self._answer))
         self._handles.append(b.queryable(b.keys.service_status, self._on_status))
-        self.watcher = AliveWatcher(b, on_change=svc.driver_alive, clock=self.clock)
+        self.watcher = AliveWatcher(b, on_change=svc.liveliness, clock=self.clock)
         self._handles.append(b.declare_alive("service"))
         self._thread = threading.Thread(target=self._loop, name="cormorant-service", daemon=True)
         self._thread.start()

@@ -134,7 +134,27 @@ class ChartService:
             return None
         return self._send(change.name, stream=change.stream)
 
+    def liveliness(self, driver: str, alive: bool) -> StepOutcome | None:
+        """A liveliness token came or went, as the bus's watcher says: a return counts at once,
+        a loss once confirmed by the ticks (:mod:`cormorant.charts.losses`)."""
+        with self._lock:
+            losses = self.logic.losses
+            if alive:
+                if losses.back(driver):
+                    self.logic.publish_event(
+                        "info",
+                        "driver_loss_unconfirmed",
+                        f"liveliness of {driver} went and came back before it was confirmed",
+                        driver=driver,
+                    )
+                return self.driver_alive(driver, True)
+            if losses.confirm_s <= 0:
+                return self.driver_alive(driver, False)
+            losses.lost(driver, self.clock.monotonic())
+            return None
+
     def driver_alive(self, driver: str, alive: bool) -> StepOutcome | None:
+        """A driver is alive, or confirmed lost (the in-process runner's losses are real)."""
         with self._lock:
             if self.logic.driver_alive(driver, alive):
                 self.logic.publish_event(
@@ -191,6 +211,8 @@ class ChartService:
                 self._freshness(change)
             for name in self.logic.timers.due(mono):
                 self._send(name)
+            for driver in self.logic.losses.due(mono):
+                self.driver_alive(driver, False)
             period = 1.0 / self.settings.control.thruster_rate_hz
             if self.profile == "auv" and mono >= self._next_control:
                 self.logic.control_tick(now)
