@@ -60,8 +60,13 @@ def _o(leaves: str, emergency: bool = False, clamp: str = "") -> Outcome:
 
 
 HELD = _o("locked")  # held all along, no clamp command; alarms while an input is stale
+#: in approach the landing may go on within the row's window (the vehicle comes on): touchdown,
+#: a close confirmed by vision and touch, the lock. Nothing else closes the clamp.
+LANDING = _o("approach touchdown clamping locked", clamp="close stop")
+#: a watched driver's token gone before the lock: an emergency, whose safe state opens the clamp
+DRIVER_LOST = _o("approach touchdown clamping emergency", emergency=True, clamp="close open")
 #: (phase, signal, node) -> its documented outcome (docs/reliability.md, "Faults from outside
-#: the processes"). A row without one has not been run against this station yet: skipped.
+#: the processes"); every row has one.
 OUTCOMES: dict[tuple[str, str, str], Outcome] = {
     ("locked", "SIGKILL", "router"): HELD,
     ("locked", "SIGSTOP", "router"): HELD,
@@ -72,23 +77,55 @@ OUTCOMES: dict[tuple[str, str, str], Outcome] = {
     ("locked", "SIGKILL", "esp32"): HELD,
     ("locked", "SIGSTOP", "esp32"): HELD,
     ("locked", "SIGKILL", "tactile"): HELD,
+    ("locked", "SIGSTOP", "tactile"): HELD,
+    ("locked", "SIGKILL", "gear"): HELD,
+    ("locked", "SIGSTOP", "gear"): HELD,
+    # the drivers' devices are the world's twins: with the world gone they fail, their tokens
+    # go (driver_lost) and the vehicle is held, as for any lost driver
+    ("locked", "SIGKILL", "sim"): HELD,
+    ("locked", "SIGSTOP", "sim"): HELD,
+    ("locked", "SIGKILL", "dashboard"): HELD,
+    ("locked", "SIGSTOP", "dashboard"): HELD,
     # the restarted service hears the clamp first (starting), then resumes the hold
     ("locked", "SIGKILL", "service"): _o("starting locked"),
     # continued, it stops the jaws where they are (the load it missed) and holds on
     ("locked", "SIGSTOP", "service"): _o("locked", clamp="stop"),
+    ("approach", "SIGKILL", "router"): LANDING,
+    ("approach", "SIGSTOP", "router"): LANDING,
+    ("approach", "SIGKILL", "recorder"): LANDING,
+    ("approach", "SIGSTOP", "recorder"): LANDING,
+    ("approach", "SIGKILL", "stereo"): DRIVER_LOST,
+    ("approach", "SIGSTOP", "stereo"): DRIVER_LOST,
+    ("approach", "SIGKILL", "esp32"): DRIVER_LOST,
+    ("approach", "SIGSTOP", "esp32"): DRIVER_LOST,
+    ("approach", "SIGKILL", "tactile"): LANDING,
+    ("approach", "SIGSTOP", "tactile"): LANDING,
+    ("approach", "SIGKILL", "gear"): LANDING,
+    ("approach", "SIGSTOP", "gear"): LANDING,
+    # the restarted service hears the clamp open (starting) and watches for a landing again
+    ("approach", "SIGKILL", "service"): _o(
+        "starting approach touchdown clamping locked", clamp="close stop"
+    ),
+    # continued, it sees every token gone at once; they come back before the loss is
+    # confirmed (charts.driver_lost_confirm_s), so no driver is lost (before: an emergency)
+    ("approach", "SIGSTOP", "service"): LANDING,
+    ("approach", "SIGKILL", "sim"): DRIVER_LOST,
+    ("approach", "SIGSTOP", "sim"): DRIVER_LOST,
+    ("approach", "SIGKILL", "dashboard"): LANDING,
+    ("approach", "SIGSTOP", "dashboard"): LANDING,
 }
 #: the vehicle's own release may come within a row's window: what follows it is no outcome
 RELEASE = _o("opening approach touchdown", clamp="open")
 
 
 def _rows() -> Iterator[object]:
-    for phase in PHASES:
-        for node in NODES:
-            for sig in SIGNALS:
+    # the phase innermost: a locked row, then an approach row in the next trial, then a locked
+    # row in that same trial, so that one trial serves two rows
+    for node in NODES:
+        for sig in SIGNALS:
+            for phase in PHASES:
                 row = (phase, sig, node)
                 marks: tuple[pytest.MarkDecorator, ...] = () if row in FAST else (pytest.mark.slow,)
-                if row not in OUTCOMES:
-                    marks += (pytest.mark.skip(reason="no documented outcome yet"),)
                 yield pytest.param(*row, id=f"{phase}-{sig}-{node}", marks=marks)
 
 
@@ -204,3 +241,8 @@ def test_a_node_killed_or_stopped(station: Station, phase: str, sig: str, node: 
     finally:
         if w.leaf() == "emergency":  # the operator's reset, so that the next row can run
             _reset(station)
+
+
+def test_every_row_has_a_documented_outcome() -> None:
+    """The sweep skips no row: each (phase, signal, node) has its outcome above."""
+    assert set(OUTCOMES) == {(p, s, n) for p in PHASES for s in SIGNALS for n in NODES}
