@@ -385,6 +385,32 @@ def test_locked_slow_gear_results_without_silences_still_count_as_negative(uaav)
     assert not named(out, "sensor_stale")
 
 
+def test_locked_two_results_without_the_gear_spanning_t_v_are_not_enough(uaav) -> None:  # type: ignore[no-untyped-def]
+    """The soak's unasked emergency: after the lock, two results without the gear about a
+    second apart (a loaded station), each within the gear's deadline, spanned T_v from the last
+    frame that saw it, and that was taken for T_v of processed frames. It needs
+    ``charts.vision_lost_frames`` of them: until then the vehicle is held, with the alarm."""
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    n = len(out.clamps)
+    gap = 0.55 * T_V  # within the gear's deadline, and two such gaps make T_v
+    assert gap < DL["gear"]
+    feed.stop("gear")
+    for _ in range(2):
+        feed.run(gap)
+        feed.send(gear(detected=False))
+        feed.stop("gear")
+    feed.run(0.5)
+    assert svc.leaf == "locked" and not out.clamps[n:] and not named(out, "sensor_stale")
+    assert named(out, "holding", input="vision")
+    assert svc.logic.negatives == 2  # type: ignore[attr-defined]
+    # enough processed frames without the gear (results at 10 a second again): released
+    feed.send(gear(detected=False))
+    assert feed.run(1.0, until=lambda: svc.leaf == "emergency")
+    assert svc.logic.negatives >= S.charts.vision_lost_frames  # type: ignore[attr-defined]
+    assert opened(out, n)[-1].source == "emergency"
+
+
 def test_locked_gear_results_with_gaps_past_the_deadline_do_not_add_up_to_a_negative(uaav) -> None:  # type: ignore[no-untyped-def]
     svc, feed, out = uaav
     land_and_lock(svc, feed)

@@ -405,6 +405,12 @@ class ChartsConfig(BaseModel):
         description="T_v: gear results arriving without a gear this long while locked = "
         "emergency release, seconds (no results at all is not a negative: the vehicle is held)",
     )
+    vision_lost_frames: int = Field(
+        5,
+        ge=1,
+        description="and at least this many processed frames without the gear in that time "
+        "(a few results a second apart on a loaded station are no evidence that it has gone)",
+    )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
     )

@@ -79,6 +79,7 @@ class UaavLogic(ChartLogic):
         # a silence of the gear stream, which is no evidence either way
         self.no_gear_since: float | None = None
         self.last_negative_t: float | None = None  # the newest result without the gear
+        self.negatives = 0  # results without the gear since the last one with it
         self.tactile: TactileResult | None = None
         self.contact_t: float | None = None  # monotonic s
         self.clamp_status: ClampStatus | None = None
@@ -114,12 +115,14 @@ class UaavLogic(ChartLogic):
             if self.no_gear_since is None:
                 self.no_gear_since = now
             self.last_negative_t = now
+            self.negatives += 1
             if self.active("locked") and self.vision_negative(record=False):
                 return ["vision_timeout"]  # the frames themselves have shown no gear for T_v
             return []
         self.gear, self.gear_t = msg, now
         self.no_gear_since = now  # a run without the gear starts after this frame
         self.last_negative_t = None
+        self.negatives = 0
         self.clear_hold("vision", "gear seen again")
         return ["gear"]
 
@@ -127,6 +130,7 @@ class UaavLogic(ChartLogic):
         super().on_freshness(change)
         if change.stream == "gear" and change.stale:
             self.no_gear_since = self.last_negative_t = None
+            self.negatives = 0
 
     def on_tactile(self, msg: TactileResult) -> list[str]:
         self.tactile = msg
@@ -254,15 +258,22 @@ class UaavLogic(ChartLogic):
     def vision_negative(self, record: bool = True) -> bool:
         """T_v of processed frames without the gear: results kept arriving (no silence of the
         gear stream longer than its deadline) and none saw the gear, from the last frame that
-        saw it to the newest one that did not. A silence is not a negative, and neither is the
-        time since the last result: a dead gear process or a slow station holds the vehicle."""
+        saw it to the newest one that did not, and there were enough of them
+        (``charts.vision_lost_frames``). A silence is not a negative, and neither is the time
+        since the last result, nor two results a second apart that span T_v: a dead gear
+        process or a slow station holds the vehicle."""
         since, last = self.no_gear_since, self.last_negative_t
         t_v = self.settings.charts.vision_lost_s
         fresh = self.stream_fresh("gear")
         span = None if since is None or last is None else last - since
+        enough = self.negatives >= self.settings.charts.vision_lost_frames
         if record:
-            self.decide(no_gear_s=None if span is None else round(span, 3), gear_fresh=fresh)
-        return fresh and span is not None and span >= t_v - 1e-9
+            self.decide(
+                no_gear_s=None if span is None else round(span, 3),
+                frames=self.negatives,
+                gear_fresh=fresh,
+            )
+        return fresh and enough and span is not None and span >= t_v - 1e-9
 
     def _recent_obstruction(self) -> GearResult | None:
         """The last result reporting something in the jaws' sweep, if within ``sweep_clear_s``."""
@@ -474,7 +485,10 @@ class UaavLogic(ChartLogic):
             heard = "no gear results" if age is None else f"no gear result for {age:.1f} s"
             why = f"vision: {heard} (a silence is not a negative result)"
         else:
-            why = f"vision: gear results without the gear for only {now - since:.1f} s"
+            why = (
+                f"vision: gear results without the gear for only {now - since:.1f} s"
+                f" ({self.negatives} of them)"
+            )
         self.hold_vehicle("vision", why)
         due = since + t_v if since is not None and since + t_v > now else now + t_v
         self.timers.start("vision_timeout", due)
