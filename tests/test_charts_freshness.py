@@ -292,6 +292,57 @@ def test_locked_holds_when_a_driver_is_lost_and_clears_when_it_is_back(uaav) -> 
     assert svc.leaf == "locked" and not out.clamps[n:]
 
 
+WATCHED = ("stereo", "pressure", "clamp")
+CONFIRM_S = S.charts.driver_lost_confirm_s
+
+
+@pytest.mark.parametrize("phase", ["approach", "locked"])
+def test_a_stopped_service_that_sees_every_token_go_blames_no_driver(uaav, phase: str) -> None:  # type: ignore[no-untyped-def]
+    """SIGSTOP of the service, then SIGCONT: its own side of every link finds the lease expired,
+    so the watcher reports every driver's token gone at once, before the service has ticked
+    again; the tokens come back as the links reconnect. The drivers were fine: no driver is
+    lost, nothing is held for one, no emergency, no clamp command (before, the losses were
+    acted on at once: an emergency in approach, holds while locked)."""
+    svc, feed, out = uaav
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    if phase == "locked":
+        land_and_lock(svc, feed)
+    n = len(out.clamps)
+    svc.clock.advance(3.0)  # type: ignore[attr-defined]  # stopped: no tick, no message
+    for d in WATCHED:  # delivered on resuming, before the service's next tick
+        svc.liveliness(d, False)
+    feed.run(0.2)  # the service runs again, its inputs arriving, the links reconnecting
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    feed.run(2.0)
+    assert svc.leaf == phase
+    assert not named(out, "driver_lost") and not named(out, "emergency")
+    assert not [e for e in named(out, "holding") if e.values.get("input") in WATCHED]
+    assert not out.clamps[n:]
+    assert {e.values["driver"] for e in named(out, "driver_loss_unconfirmed")} == set(WATCHED)
+
+
+def test_a_token_that_stays_gone_is_a_lost_driver_once_confirmed(uaav) -> None:  # type: ignore[no-untyped-def]
+    """The confirmation delays a real loss by ``charts.driver_lost_confirm_s`` of the service's
+    running time, and a stall of the service meanwhile starts that count again."""
+    svc, feed, out = uaav
+    for d in WATCHED:
+        svc.liveliness(d, True)
+    svc.liveliness("stereo", False)
+    feed.run(CONFIRM_S - 0.05)
+    assert svc.leaf == "approach" and not named(out, "driver_lost")
+    svc.clock.advance(1.0)  # type: ignore[attr-defined]  # the service stalled: count again
+    feed.run(CONFIRM_S - 0.05)
+    assert svc.leaf == "approach" and not named(out, "driver_lost")
+    feed.run(0.1)
+    assert svc.leaf == "emergency"
+    assert "stereo" in next(e for e in out.events if e.kind == "emergency").reason
+    assert not svc.command(op("reset")).accepted
+    svc.liveliness("stereo", True)
+    assert svc.command(op("reset")).accepted
+
+
 def test_locked_holds_on_a_clamp_fault_report(uaav) -> None:  # type: ignore[no-untyped-def]
     svc, feed, out = uaav
     land_and_lock(svc, feed)
@@ -332,6 +383,32 @@ def test_locked_slow_gear_results_without_silences_still_count_as_negative(uaav)
     feed.send(gear(detected=False))
     assert feed.run(T_V + 0.5, until=lambda: svc.leaf == "emergency")
     assert not named(out, "sensor_stale")
+
+
+def test_locked_two_results_without_the_gear_spanning_t_v_are_not_enough(uaav) -> None:  # type: ignore[no-untyped-def]
+    """The soak's unasked emergency: after the lock, two results without the gear about a
+    second apart (a loaded station), each within the gear's deadline, spanned T_v from the last
+    frame that saw it, and that was taken for T_v of processed frames. It needs
+    ``charts.vision_lost_frames`` of them: until then the vehicle is held, with the alarm."""
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    n = len(out.clamps)
+    gap = 0.55 * T_V  # within the gear's deadline, and two such gaps make T_v
+    assert gap < DL["gear"]
+    feed.stop("gear")
+    for _ in range(2):
+        feed.run(gap)
+        feed.send(gear(detected=False))
+        feed.stop("gear")
+    feed.run(0.5)
+    assert svc.leaf == "locked" and not out.clamps[n:] and not named(out, "sensor_stale")
+    assert named(out, "holding", input="vision")
+    assert svc.logic.negatives == 2  # type: ignore[attr-defined]
+    # enough processed frames without the gear (results at 10 a second again): released
+    feed.send(gear(detected=False))
+    assert feed.run(1.0, until=lambda: svc.leaf == "emergency")
+    assert svc.logic.negatives >= S.charts.vision_lost_frames  # type: ignore[attr-defined]
+    assert opened(out, n)[-1].source == "emergency"
 
 
 def test_locked_gear_results_with_gaps_past_the_deadline_do_not_add_up_to_a_negative(uaav) -> None:  # type: ignore[no-untyped-def]

@@ -424,6 +424,12 @@ class ChartsConfig(BaseModel):
         description="T_v: gear results arriving without a gear this long while locked = "
         "emergency release, seconds (no results at all is not a negative: the vehicle is held)",
     )
+    vision_lost_frames: int = Field(
+        5,
+        ge=1,
+        description="and at least this many processed frames without the gear in that time "
+        "(a few results a second apart on a loaded station are no evidence that it has gone)",
+    )
     vision_confirm_age_s: float = Field(
         0.5, gt=0, description="a gear result older than this does not confirm a clamp, seconds"
     )
@@ -449,6 +455,13 @@ class ChartsConfig(BaseModel):
     )
     state_period_s: float = Field(1.0, gt=0, description="state is republished this often, s")
     tick_period_s: float = Field(0.01, gt=0, description="timer and control loop period, s")
+    driver_lost_confirm_s: float = Field(
+        0.5,
+        ge=0,
+        description="a watched driver's liveliness token must stay gone this long, counted while "
+        "the service runs, before it is lost (a service that was stopped or starved sees every "
+        "token go at once when it runs again, and come back as its links reconnect), s",
+    )
     watched_uaav: list[str] = Field(
         default_factory=lambda: ["stereo", "pressure", "clamp"],
         description="drivers whose liveliness loss is an emergency (uaav)",

@@ -16,6 +16,7 @@ import uuid
 from collections.abc import Callable
 from typing import Any, Protocol, TypeVar
 
+from cormorant.charts.losses import LossConfirmation
 from cormorant.charts.outputs import Outputs
 from cormorant.charts.profile import Profile
 from cormorant.charts.timers import Timers
@@ -111,6 +112,10 @@ class ChartLogic:
             stall_s=fcfg.self_stall_s,
         )
         self.holds: dict[str, str] = {}
+        #: liveliness losses not yet confirmed (cormorant.charts.losses); the service ticks them
+        self.losses = LossConfirmation(
+            settings.charts.driver_lost_confirm_s, fcfg.self_stall_s, clock.monotonic()
+        )
 
     # -- wiring --------------------------------------------------------------------------------
     def context(self) -> dict[str, Any]:
@@ -208,7 +213,11 @@ class ChartLogic:
 
     @guard
     def why_not_reset(self) -> str:
-        down = [d for d in self.watched if d in self.alive and not self.alive[d]]
+        down = [
+            d
+            for d in self.watched
+            if (d in self.alive and not self.alive[d]) or d in self.losses.pending
+        ]
         return f"cannot reset: {', '.join(down)} still lost" if down else ""
 
     def operator_command(self, cmd: OperatorCommand) -> None:
