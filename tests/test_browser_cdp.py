@@ -55,9 +55,12 @@ class Browser:
             f"--window-size={width},{height}",
             "about:blank",
         ]
-        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.proc: subprocess.Popen[bytes] | None = subprocess.Popen(
+            args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         self._ids = itertools.count(1)
         self.console: list[str] = []
+        self.target = ""
         self.ws = self._connect_page()
         self.send("Page.enable")
         self.send("Runtime.enable")
@@ -80,6 +83,26 @@ class Browser:
                 last = exc
             time.sleep(0.2)
         raise RuntimeError(f"chromium DevTools did not come up: {last}")
+
+    def tab(self) -> Browser:
+        """A second page of the same Chromium (another viewer, without another browser's
+        start-up); closing it closes the page only."""
+        req = urllib.request.Request(
+            f"http://127.0.0.1:{self.port}/json/new?about:blank", method="PUT"
+        )
+        with urllib.request.urlopen(req, timeout=10) as r:
+            target = json.load(r)
+        other = object.__new__(Browser)
+        other.port, other.profile, other.proc = self.port, self.profile, None
+        other._ids = itertools.count(1)
+        other.console = []
+        other.ws = websocket.create_connection(
+            target["webSocketDebuggerUrl"], timeout=30, suppress_origin=True
+        )
+        other.target = target["id"]
+        other.send("Page.enable")
+        other.send("Runtime.enable")
+        return other
 
     def send(self, method: str, **params: Any) -> dict[str, Any]:
         i = next(self._ids)
@@ -229,6 +252,14 @@ class Browser:
             self.ws.close()
         except Exception:
             pass
+        if self.proc is None:  # a tab: the page goes, the browser stays
+            try:
+                urllib.request.urlopen(
+                    f"http://127.0.0.1:{self.port}/json/close/{self.target}", timeout=5
+                ).close()
+            except Exception:
+                pass
+            return
         self.proc.terminate()
         try:
             self.proc.wait(timeout=10)

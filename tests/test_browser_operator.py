@@ -8,6 +8,7 @@ the page. Screenshots go to ``docs/img/`` (the operator's guide shows them).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import threading
@@ -125,10 +126,13 @@ class EstopService(FakeService):
         self.bus.publish("state", self._state())
 
 
-@pytest.fixture
-def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, EstopService, list[Event]]]:
-    """The door with open viewing, a recorded trial ``t-1`` in its folder, and the events the
-    bus carried."""
+Door = tuple[DashboardNode, EstopService, list[Event]]
+
+
+@contextlib.contextmanager
+def open_door(tmp_path: Path, zport: int, viser: bool = False) -> Iterator[Door]:
+    """The door with open viewing (and its 3D scenes when ``viser``), a recorded trial ``t-1``
+    in its folder, and the events the bus carried."""
     trials = tmp_path / "trials"
     trials.mkdir()
     write_trial(trials / "t-1.mcap", dock="test", t0=T0, trial_id="t-1")
@@ -138,7 +142,12 @@ def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, EstopServi
     index.finish("t-1", T0 + TRIAL_SPAN_S, "released", {}, size, {})
     settings = Settings(
         dock="test",
-        dashboard=DashboardConfig(port=free_port(), operator_token=OP, viser_enabled=False),
+        dashboard=DashboardConfig(
+            port=free_port(),
+            operator_token=OP,
+            viser_enabled=viser,
+            viser_port=free_port(),
+        ),
         record=RecordConfig(directory=trials),
     )
     bus = Bus(listen_config(zport), dock="test")
@@ -154,11 +163,20 @@ def door(tmp_path: Path, zport: int) -> Iterator[tuple[DashboardNode, EstopServi
     node = DashboardNode(bus, settings, WallClock())
     node.start()
     svc = EstopService(peer)
-    yield node, svc, events
-    svc.close()
-    node.close()
-    peer.close()
-    bus.close()
+    try:
+        yield node, svc, events
+    finally:
+        svc.close()
+        node.close()
+        peer.close()
+        bus.close()
+
+
+@pytest.fixture
+def door(tmp_path: Path, zport: int) -> Iterator[Door]:
+    """:func:`open_door` without the 3D scenes."""
+    with open_door(tmp_path, zport) as d:
+        yield d
 
 
 def test_an_estop_raises_the_alarm_banner_and_an_operator_acknowledges_it(
@@ -350,3 +368,165 @@ def test_a_replay_scrubbed_shows_the_state_recorded_then(
         b.screenshot(DOCS_IMG / "operator-replay.png")
     finally:
         b.close()
+
+
+def test_replay_plays_at_each_speed_pauses_and_jumps_to_the_next_event(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    """The playhead advances by the time on its clock times the speed: the page's clock is
+    swapped for one the test moves (``window.vt``, milliseconds), so the positions reached are
+    exact whatever the machine's load and however often the page's timer fires."""
+    node, _svc, _events = door
+    b = Browser()
+    try:
+        open_page(b, node.url + "/trials/t-1")
+        rp = "window.cormorant.replay"
+        assert b.wait_for(f"!!{rp} && !!{rp}.tl && {rp}.moments > 0", 30), b.console
+        b.eval(f"window.vt = 0; {rp}.now = () => window.vt")
+        at = f"Math.abs({rp}.t - %r) < 1e-6"
+
+        def speed(x: str) -> None:
+            b.eval(
+                "(() => { const s = document.getElementById('speed');"
+                f" s.value = '{x}'; s.dispatchEvent(new Event('change')); }})()"
+            )
+
+        assert b.eval(at % T0)
+        speed("0.5")
+        b.click("#play")
+        assert b.wait_for(f"{rp}.timer !== null", 10)
+        assert b.eval("document.getElementById('play').getAttribute('aria-label')") == "pause"
+        want = T0
+        for x, dt in (("0.5", 1.0), ("1", 2.0), ("2", 4.0), ("4", 8.0)):
+            speed(x)  # what played so far counted at the speed before
+            b.eval("window.vt += 2000")  # two seconds on the replay's clock
+            want += dt
+            assert b.wait_for(at % want, 10), (x, want, b.eval(f"{rp}.t"))
+        assert want == T0 + 15.0
+        # paused, time on the clock moves the playhead no further; played again, it goes on
+        # from where it stood
+        b.click("#play")
+        assert b.wait_for(f"{rp}.timer === null", 10)
+        assert b.eval("document.getElementById('play').getAttribute('aria-label')") == "play"
+        b.eval("window.vt += 10000")
+        assert b.eval(at % want)
+        b.click("#play")
+        assert b.wait_for(f"{rp}.timer !== null", 10)
+        b.eval("window.vt += 500")
+        want += 2.0  # half a second at 4x
+        assert b.wait_for(at % want, 10), (want, b.eval(f"{rp}.t"))
+        b.click("#play")
+        assert b.wait_for(f"{rp}.timer === null", 10)
+        assert b.eval(at % want)
+        # the views show the moment at the playhead: its state and camera frame
+        settled = (
+            f"!{rp}.inflight && {rp}.pending === null && Math.abs({rp}.moment.t - {rp}.t) < 1e-3"
+        )
+        assert b.wait_for(settled, 20), b.eval(f"[{rp}.t, {rp}.moment.t]")
+        assert b.eval("document.getElementById('leaf').textContent") == trial_leaf_at(17.0)
+        assert b.eval(f"Math.abs({rp}.moment.image.t - {T0 + 17.0}) <= 0.5")
+        text = b.eval("document.getElementById('scrub').getAttribute('aria-valuetext')")
+        assert text.startswith("t+17.0 s of 40.0 s"), text
+        # next event: the first recorded event after the playhead, shown with its state
+        events = b.eval(f"{rp}.tl.events.map((e) => [e.t, e.name, e.target || ''])")
+        ahead = [e for e in events if e[0] > want + 0.05]
+        assert ahead, events
+        t_ev, _name, target = ahead[0]
+        b.click("#nextev")
+        assert b.wait_for(at % t_ev, 10), (t_ev, b.eval(f"{rp}.t"))
+        assert b.wait_for(settled, 20)
+        assert target and b.eval("document.getElementById('leaf').textContent") == target
+        assert b.eval("document.getElementById('leaf').textContent") == trial_leaf_at(t_ev - T0)
+        # played to the end, the replay stops there
+        b.click("#play")
+        assert b.wait_for(f"{rp}.timer !== null", 10)
+        b.eval("window.vt += 60000")
+        assert b.wait_for(f"{rp}.timer === null && {rp}.t === {rp}.tl.end_s", 10)
+    finally:
+        b.close()
+
+
+def test_a_replays_3d_view_is_its_viewers_own(tmp_path: Path, zport: int) -> None:
+    """Two viewers in one browser: one watches the live 3D scene, the other replays the trial
+    and drags its playhead. Each page's scene is served by its own viser server (the live one,
+    and the replay session's), with that page's client connected; the replay's jaws follow
+    the recorded clamp at the playhead while the live jaws stay where the live clamp is."""
+    from cormorant.frames import jaw_boxes
+    from cormorant.msgs.types import ClampStatus
+
+    with open_door(tmp_path, zport, viser=True) as (node, svc, _events):
+        assert node.scene is not None, "viser did not start"
+        dash = node.app.state.dash
+        live_gap = 0.061  # a gap no recorded moment has
+        c = node.settings.clamp
+
+        def left_jaw(gap: float) -> tuple[float, ...]:
+            centre = jaw_boxes(gap, c.jaw_thickness_m, 2 * c.l_m, c.jaw_height_m)[0][0]
+            return tuple(float(v) for v in centre)
+
+        def live_jaw_at(gap: float) -> bool:
+            h = node.scene.handles.get("/platform/jaw_left")
+            return h is not None and tuple(h.position) == pytest.approx(left_jaw(gap))
+
+        svc.bus.publish("actuator/clamp/status", ClampStatus(stamp=time.time(), gap_m=live_gap))
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not live_jaw_at(live_gap):
+            time.sleep(0.1)
+        assert live_jaw_at(live_gap)
+
+        live = Browser()
+        replay: Browser | None = None
+        try:
+            open_page(live, node.url + "/")
+            # (a click in script: the pointer's input goes to the page in front only)
+            live.eval("document.getElementById('showscene').click()")
+            assert live.wait_for("!!document.querySelector('#scenewrap iframe')", 10)
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not node.scene.server.get_clients():
+                time.sleep(0.2)
+            assert len(node.scene.server.get_clients()) == 1
+            # the second viewer's page, in front (a page behind does not draw: viser's client
+            # starts on its first frame)
+            replay = live.tab()
+            open_page(replay, node.url + "/trials/t-1")
+            rp = "window.cormorant.replay"
+            assert replay.wait_for(f"!!{rp} && !!{rp}.tl && {rp}.moments > 0", 30)
+            session = replay.eval(f"{rp}.session")
+            replay.eval("document.getElementById('showscene').click()")
+            src = replay.wait_for("document.querySelector('#scenewrap iframe').src", 10)
+            assert src.endswith(f"/viser-replay/{session}/"), src
+            assert live.eval("document.querySelector('#scenewrap iframe').src").endswith("/viser/")
+            scenes = dash.replay_scenes
+            sc = scenes.get(session)
+            assert len(scenes) == 1
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not sc.server.get_clients():
+                time.sleep(0.2)
+            assert len(sc.server.get_clients()) == 1, "the replay page's 3D view did not connect"
+            assert sc.server.get_port() != node.scene.server.get_port()
+
+            scrub = "document.getElementById('scrub')"
+            for dt in (4.0, 20.0, 32.0):  # open, closed on the vehicle, opening
+                before = replay.eval(f"{rp}.moments")
+                replay.eval(
+                    f"(() => {{ const s = {scrub}; s.value = '{T0 + dt}';"
+                    " s.dispatchEvent(new Event('input', {bubbles: true})); })()"
+                )
+                assert replay.wait_for(
+                    f"{rp}.moments > {before} && !{rp}.inflight && {rp}.pending === null"
+                    f" && Math.abs({rp}.moment.t - {T0 + dt}) < 1e-3",
+                    20,
+                )
+                gap = float(replay.eval(f"{rp}.moment.clamp.gap_m"))
+                assert sc.shown_t == pytest.approx(T0 + dt, abs=1e-3)
+                jaw = sc.drawer.handles["/platform/jaw_left"]
+                assert tuple(jaw.position) == pytest.approx(left_jaw(gap)), dt
+                # the live view did not move: its jaws stay at the live clamp's gap
+                assert live_jaw_at(live_gap), dt
+            assert len(scenes) == 1  # the live page opened no replay scene
+            assert len(node.scene.server.get_clients()) == 1
+            assert len(sc.server.get_clients()) == 1
+        finally:
+            if replay is not None:
+                replay.close()
+            live.close()

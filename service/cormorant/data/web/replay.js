@@ -42,6 +42,12 @@ export class Replay {
     /** @type {TrialMoment | null} */
     this.moment = null;
     this.moments = 0;
+    /** The clock the playhead advances on, in milliseconds: the page's own, or one a test
+     * (or a future synchronised replay) sets, so the positions reached depend on the time that
+     * passed on that clock and the speed, not on how often the timer fired. @type {() => number} */
+    this.now = () => performance.now();
+    /** the clock's reading when the playhead last advanced @type {number} */
+    this.last = 0;
   }
 
   async load() {
@@ -60,7 +66,7 @@ export class Replay {
     s.addEventListener("input", () => this.seek(Number(s.value), false));
     button("play").addEventListener("click", () => (this.timer === null ? this.play() : this.pause()));
     const sp = /** @type {HTMLSelectElement} */ ($("speed"));
-    sp.addEventListener("change", () => { this.speed = Number(sp.value); });
+    sp.addEventListener("change", () => this.setSpeed(Number(sp.value)));
     button("nextev").addEventListener("click", () => this.nextEvent());
     button("bmadd").addEventListener("click", () => this.addBookmark());
     const link = /** @type {HTMLAnchorElement} */ ($("rlog"));
@@ -119,21 +125,41 @@ export class Replay {
   play() {
     const tl = this.tl;
     if (!tl) return;
+    if (this.timer !== null) return;
     if (this.t >= tl.end_s) this.seek(tl.start_s);
     button("play").textContent = "❚❚ pause";
     button("play").setAttribute("aria-label", "pause");
-    let last = performance.now();
-    this.timer = window.setInterval(() => {
-      const now = performance.now();
-      const t = this.t + ((now - last) / 1000) * this.speed;
-      last = now;
-      this.seek(t);
-      if (this.t >= tl.end_s) this.pause();
-    }, TICK_MS);
+    this.last = this.now();
+    this.timer = window.setInterval(() => this.tick(), TICK_MS);
     announce(`playing at ${this.speed}×`);
   }
 
+  /** Advance the playhead by the clock's time since the last advance, times the speed. */
+  tick() {
+    const tl = this.tl;
+    if (!tl || this.timer === null) return;
+    this.advance();
+    if (this.t >= tl.end_s) this.pause();
+  }
+
+  /** The playhead moved on by the clock's time since the last advance, while playing. */
+  advance() {
+    if (this.timer === null) return;
+    const now = this.now();
+    const dt = ((now - this.last) / 1000) * this.speed;
+    this.last = now;
+    if (dt > 0) this.seek(this.t + dt);
+  }
+
+  /** A new speed from now on: the time played so far counts at the old one. @param {number} x */
+  setSpeed(x) {
+    this.advance();
+    this.speed = x;
+    if (this.timer !== null) announce(`playing at ${x}×`);
+  }
+
   pause() {
+    this.advance(); // the time since the last tick counts
     if (this.timer !== null) clearInterval(this.timer);
     this.timer = null;
     button("play").textContent = "▶ play";
