@@ -34,7 +34,7 @@ from tests.conftest import (
     trial_leaf_at,
     write_trial,
 )
-from tests.test_browser import OP, FakeService, open_page, sign_in
+from tests.test_browser import OP, FakeService, open_page, pressure_moves, sign_in
 from tests.test_browser_cdp import Browser, needs_chromium
 
 pytestmark = [pytest.mark.browser, needs_chromium]
@@ -530,3 +530,103 @@ def test_a_replays_3d_view_is_its_viewers_own(tmp_path: Path, zport: int) -> Non
             if replay is not None:
                 replay.close()
             live.close()
+
+
+#: the live pressure plot (uPlot) and its time scale, seconds
+PLOT = "window.cormorantView.traces.get('pressure').plot"
+SCALE = f"[{PLOT}.scales.x.min, {PLOT}.scales.x.max]"
+NEWEST = "window.cormorantView.traces.get('pressure').cols[0].at(-1)"
+
+
+def test_plots_are_sharp_pause_show_values_on_hover_zoom_and_take_a_window(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    node, _svc, _events = door
+    b = Browser()
+    try:
+        b.viewport(1400, 1200, 2.0)
+        open_page(b, node.url + "/")
+        assert pressure_moves(b), b.console
+        # sharp: the canvas has a device pixel for each of the screen's
+        canvas = b.eval(
+            f"(() => {{ const c = {PLOT}.ctx.canvas;"
+            " return [c.width, c.getBoundingClientRect().width, devicePixelRatio]; })()"
+        )
+        assert canvas[2] == 2.0 and abs(canvas[0] - canvas[1] * 2.0) <= 2, canvas
+        # a chosen window: 10 s, ending at the newest sample
+        b.eval(
+            "(() => { const s = document.getElementById('window'); s.value = '10';"
+            " s.dispatchEvent(new Event('change')); })()"
+        )
+        assert b.wait_for(f"Math.abs({SCALE}[1] - {SCALE}[0] - 10) < 1e-6", 10), b.eval(SCALE)
+        # paused, the window holds still while samples keep coming
+        b.click("#pause")
+        assert b.eval("document.getElementById('pause').getAttribute('aria-pressed')") == "true"
+        held = b.eval(SCALE)
+        assert b.wait_for(f"{NEWEST} > {held[1]!r} + 0.5", 15), (held, b.eval(NEWEST))
+        b.eval("window.cormorantView.traces.redraw()")
+        assert b.eval(SCALE) == held
+        # hover: the legend shows the values of the sample under the pointer
+        b.eval(f"{PLOT}.over.scrollIntoView({{block: 'center'}})")
+        box = b.eval(
+            f"(() => {{ const r = {PLOT}.over.getBoundingClientRect();"
+            " return [r.left, r.top, r.width, r.height]; })()"
+        )
+        x, y = box[0] + box[2] * 0.6, box[1] + box[3] / 2
+        b.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+        assert b.wait_for(f"{PLOT}.cursor.idx != null", 5)
+        shown = b.eval(
+            f"(() => {{ const u = {PLOT}, i = u.cursor.idx;"
+            " const vals = [...u.root.querySelectorAll('.u-legend .u-series .u-value')]"
+            "   .map((e) => e.textContent);"
+            " return {i, t: u.data[0][i], at: u.posToVal(u.cursor.left, 'x'),"
+            "   want: u.data[1][i] == null ? '–' : u.data[1][i].toFixed(2), vals}; })()"
+        )
+        assert shown["vals"][1] == shown["want"], shown
+        assert abs(shown["t"] - shown["at"]) <= 0.5, shown  # the sample nearest the pointer
+        assert held[0] + 5.0 < shown["at"] < held[1], (held, shown)
+        # zoom: dragging across a plot narrows every plot to that span and pauses
+        x0, x1 = box[0] + box[2] * 0.2, box[0] + box[2] * 0.5
+        lo, hi = b.eval(
+            f"[{PLOT}.posToVal({x0 - box[0]!r}, 'x'), {PLOT}.posToVal({x1 - box[0]!r}, 'x')]"
+        )
+        b.send("Input.dispatchMouseEvent", type="mouseMoved", x=x0, y=y)
+        b.send(
+            "Input.dispatchMouseEvent", type="mousePressed", x=x0, y=y, button="left", clickCount=1
+        )
+        for k in range(1, 11):
+            b.send(
+                "Input.dispatchMouseEvent",
+                type="mouseMoved",
+                x=x0 + (x1 - x0) * k / 10,
+                y=y,
+                button="left",
+                buttons=1,
+            )
+        b.send(
+            "Input.dispatchMouseEvent", type="mouseReleased", x=x1, y=y, button="left", clickCount=1
+        )
+        assert b.wait_for("window.cormorantView.traces._zoom !== null", 5)
+        zoom = b.eval("window.cormorantView.traces._zoom")
+        assert zoom == pytest.approx([lo, hi], abs=0.05), (zoom, lo, hi)
+        b.eval("window.cormorantView.traces.redraw()")
+        assert b.eval(SCALE) == pytest.approx(zoom, abs=1e-6)
+        clamp = "window.cormorantView.traces.get('clamp').plot"
+        assert b.eval(f"[{clamp}.scales.x.min, {clamp}.scales.x.max]") == pytest.approx(zoom)
+        assert b.eval("window.cormorantView.traces.paused") is True
+        # double-click: zoomed out, live again, the chosen window ending at the newest sample
+        for n in (1, 2):
+            for kind in ("mousePressed", "mouseReleased"):
+                b.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=n)
+        assert b.wait_for("window.cormorantView.traces.paused === false", 5)
+        assert b.eval("window.cormorantView.traces._zoom") is None
+        assert b.eval("document.getElementById('pause').getAttribute('aria-pressed')") == "false"
+        end = b.eval(  # in one script, so no sample comes between the redraw and the reading
+            "(() => { const T = window.cormorantView.traces; T.redraw();"
+            " const ends = [...T.traces.values()].map((t) => t.cols[0].at(-1) || 0);"
+            f" return [{SCALE}, Math.max(...ends)]; }})()"
+        )
+        assert end[0][1] == pytest.approx(end[1], abs=1e-6), end
+        assert end[0][1] - end[0][0] == pytest.approx(10.0), end
+    finally:
+        b.close()

@@ -169,6 +169,7 @@ export class Traces {
     /** @type {((paused: boolean) => void) | null} */
     this.onPause = null;
     this._zoom = /** @type {[number, number] | null} */ (null);
+    this._zooming = false;
     for (const t of this.traces.values()) t.build();
     new ResizeObserver(() => { for (const t of this.traces.values()) t.resize(); }).observe(host);
   }
@@ -210,6 +211,11 @@ export class Traces {
 
   /** The user dragged across a plot: the same span on every plot, and the traces pause. @param {uPlot} u */
   zoomed(u) {
+    // the plots are synced, so each one's select fires after the dragged one's: only the first
+    // (the dragged plot) counts; the others' select is read on a scale this call has changed
+    if (this._zooming) return;
+    this._zooming = true;
+    queueMicrotask(() => { this._zooming = false; });
     const lo = u.posToVal(u.select.left, "x"), hi = u.posToVal(u.select.left + u.select.width, "x");
     this._zoom = /** @type {[number, number]} */ ([lo, hi]);
     u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
