@@ -6,8 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.calibration import StereoCalibration
 from cormorant.perception.stereo import StereoDepth, refine_disparity
 
 W, H = 640, 480
