@@ -153,7 +153,7 @@ def test_auv_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
     world = make_world("auv-iterative", 1, s, start_distance_m=0.68, auv__dockings=1)
     tap = Tap(station_bus)
     svc = ServiceNode(service_bus, s, clk, profile="auv", scenario="auv-iterative")
-    marker = MarkerNode(station_bus, s, clk, calibration=world.calibration)
+    marker = MarkerNode(station_bus, s, clk)  # the camera twin tells it the world's camera
     station = SimStation(station_bus, s, clk, world=world)
     nodes = [svc, marker, station]
     try:
