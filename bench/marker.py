@@ -33,16 +33,16 @@ import numpy as np
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.camera.marker_model import MarkerModel, load_marker_model
 from cormorant.config import MarkerConfig
-from cormorant.perception.marker_baseline import BlobBaseline
-from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
-from cormorant.perception.marker_node import FINISH_RESERVE_S
-from cormorant.perception.marker_pose import (
+from cormorant.perception.marker.baseline import BlobBaseline
+from cormorant.perception.marker.fitness import HueGates, StereoGeometry, prepare_frame
+from cormorant.perception.marker.node import FINISH_RESERVE_S
+from cormorant.perception.marker.pose import (
     quat_angle_rad,
     quat_from_rotvec,
     quat_multiply,
     quat_to_rot,
 )
-from cormorant.perception.rmga import RMGA
+from cormorant.perception.marker.rmga import RMGA
 from cormorant.sim import geometry as sg
 from cormorant.sim.render import Box, Capsule, Particles, Scene, Sphere, StereoRenderer, WaterOptics
 from cormorant.sim.textures import detail_texture
@@ -182,7 +182,7 @@ def timing(model, cal, geom, n=60):
     """CPU time per frame on one core (thread time, so other load on the machine does not count),
     split into image preparation, one generation and the finish, beside the blob baseline on the
     same frames; then the bus node's wall-clock time box as it runs here."""
-    from cormorant.perception.marker_refine import refine_pose
+    from cormorant.perception.marker.refine import refine_pose
 
     renderer = StereoRenderer(cal, CONDITIONS["clean"], np.random.default_rng(5))
     ms = MarkerScene(model, "clean", np.random.default_rng(5))

@@ -69,7 +69,7 @@ def sweep_truth(w) -> list[str]:
     item, "strand" per net thread."""
     from cormorant.config import ClampConfig
     from cormorant.control.clamp import JawSweep, closure_target_m
-    from cormorant.perception.gear_clutter import JAW_CLEAR_M, SKID_CLEAR_M
+    from cormorant.perception.gear.clutter import JAW_CLEAR_M, SKID_CLEAR_M
     from cormorant.sim.clutter import items_in_sweep
 
     t = w.truth()
@@ -205,7 +205,7 @@ def frame_of(scenario: str, overrides: dict, seed: int, gear: bool, rng=None, he
 
 def run(frames: int, seed: int) -> dict[str, Row]:
     import cv2
-    from cormorant.perception.gear_pipeline import GearPipeline
+    from cormorant.perception.gear.pipeline import GearPipeline
 
     rows: dict[str, Row] = {}
     pipes: dict[int, GearPipeline] = {}
@@ -297,7 +297,7 @@ def landing_sequence(scenario: str, seed: int, rng: np.random.Generator):
 def run_tracking(sequences: int, seed: int) -> dict[str, TrackRow]:
     """Each landing sequence through a fresh pipeline, in order (tracking on, the default)."""
     import cv2
-    from cormorant.perception.gear_pipeline import GearPipeline
+    from cormorant.perception.gear.pipeline import GearPipeline
 
     rows: dict[str, TrackRow] = {}
     for name, scenario in TRACK_CONDITIONS.items():

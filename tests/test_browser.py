@@ -281,8 +281,8 @@ FULL_STACK = all(
     for m in (
         "cormorant.drivers.station",
         "cormorant.charts.service",
-        "cormorant.perception.gear_node",
-        "cormorant.perception.tactile_node",
+        "cormorant.perception.gear.node",
+        "cormorant.perception.tactile.node",
         "cormorant.record.recorder",
     )
 )

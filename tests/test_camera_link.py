@@ -22,7 +22,7 @@ from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import GearResult, StereoCameraInfo
-from cormorant.perception.gear_node import GearNode
+from cormorant.perception.gear.node import GearNode
 
 from .conftest import wait_for
 from .test_gear_synth import Scene

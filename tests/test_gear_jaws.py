@@ -10,8 +10,8 @@ from cormorant.bus.keys import CLAMP_STATUS
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.types import ClampCmd, ClampStatus
-from cormorant.perception.gear_node import GearNode
-from cormorant.perception.gear_pipeline import GearPipeline
+from cormorant.perception.gear.node import GearNode
+from cormorant.perception.gear.pipeline import GearPipeline
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import importlib.util
 
 import numba
 import numpy as np
-from cormorant.perception import gear_kernels as kernels
-from cormorant.perception.gear import _joint_gn, fit_cylinder, grid_sor
+from cormorant.perception.gear import kernels as kernels
+from cormorant.perception.gear.fit import _joint_gn, fit_cylinder, grid_sor
 
 
 def _cylinder_points(rng, axis_pt, u, radius, n, noise_m, half_len=0.06, arc=(-2.2, 2.2)):

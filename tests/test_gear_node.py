@@ -11,7 +11,7 @@ from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import GearResult, PointCloud
-from cormorant.perception.gear_node import GearNode, decimate
+from cormorant.perception.gear.node import GearNode, decimate
 
 from tests.conftest import wait_for
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.gear_pipeline import GearPipeline
+from cormorant.perception.gear.pipeline import GearPipeline
 
 
 def look_at(eye, target) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from cormorant.config import GearConfig
-from cormorant.perception.gear_pipeline import GearPipeline
+from cormorant.perception.gear.pipeline import GearPipeline
 from cormorant.perception.masks.depth import Plane, height_map
 from cormorant.perception.stereo import DepthFrame, back_project
 
@@ -41,7 +41,7 @@ def elsewhere() -> tuple:
 
 def _rests(truth) -> bool:
     """The gear of ``truth`` rests on the deck, or is about to, as the pipeline tells it."""
-    from cormorant.perception.gear_pipeline import LANDED_M
+    from cormorant.perception.gear.pipeline import LANDED_M
 
     z = truth.gear_center_platform_m[2]
     return z <= 0.008 + LANDED_M  # the scenario's skid radius

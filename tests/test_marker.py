@@ -11,8 +11,8 @@ from cormorant.camera.marker_model import (
     parse_marker_model,
 )
 from cormorant.config import MarkerConfig
-from cormorant.perception.marker_baseline import BlobBaseline, kabsch
-from cormorant.perception.marker_fitness import (
+from cormorant.perception.marker.baseline import BlobBaseline, kabsch
+from cormorant.perception.marker.fitness import (
     Fitness,
     StereoGeometry,
     hue_lut,
@@ -21,7 +21,7 @@ from cormorant.perception.marker_fitness import (
     prepare_frame,
     project_model,
 )
-from cormorant.perception.marker_pose import (
+from cormorant.perception.marker.pose import (
     nlerp,
     normalize_quat,
     perturb_quat,
@@ -31,8 +31,8 @@ from cormorant.perception.marker_pose import (
     quat_to_rot,
     rot_to_quat,
 )
-from cormorant.perception.marker_synth import render_marker_pair
-from cormorant.perception.rmga import RMGA
+from cormorant.perception.marker.rmga import RMGA
+from cormorant.perception.marker.synth import render_marker_pair
 
 CAL = StereoCalibration.ideal()
 MODEL = load_marker_model("seed001")
@@ -209,7 +209,7 @@ def test_tracker_prepares_only_around_the_marker_it_holds() -> None:
     """While the marker is held, the next frame's masks are made only in a window around it
     (the same masks as the whole-image preparation there, none elsewhere) and tracking is as
     good; nothing held (the start, a reset) means the whole image."""
-    from cormorant.perception.marker_fitness import NONE
+    from cormorant.perception.marker.fitness import NONE
 
     ga = RMGA(MODEL, GEOM, MarkerConfig(generations_per_frame=12, seed=3))
     assert ga.roi() is None
@@ -335,7 +335,7 @@ def test_the_finish_fits_the_limb_of_balls_sunk_into_the_face() -> None:
     the cut ball's centre is pulled off by more than 0.1 px (1 mm of range at 0.8 m)."""
     from dataclasses import replace
 
-    from cormorant.perception.marker_refine import measure_balls, predict_views
+    from cormorant.perception.marker.refine import measure_balls, predict_views
 
     q = quat_from_rotvec(np.radians([4.0, -9.0, 2.0]))
     free = replace(MODEL, face_z_m=None, face_half_m=None)

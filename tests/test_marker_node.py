@@ -16,9 +16,9 @@ from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import MarkerResult
-from cormorant.perception.marker_node import MarkerNode
-from cormorant.perception.marker_pose import quat_angle_rad, quat_from_rotvec
-from cormorant.perception.marker_synth import render_marker_pair
+from cormorant.perception.marker.node import MarkerNode
+from cormorant.perception.marker.pose import quat_angle_rad, quat_from_rotvec
+from cormorant.perception.marker.synth import render_marker_pair
 from typer.testing import CliRunner
 
 from .conftest import until_routed

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from cormorant.camera.marker_model import load_marker_model
 from cormorant.config import MarkerConfig
-from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
-from cormorant.perception.marker_pose import perturb_quat, quat_angle_rad
-from cormorant.perception.rmga import RMGA
+from cormorant.perception.marker.fitness import HueGates, StereoGeometry, prepare_frame
+from cormorant.perception.marker.pose import perturb_quat, quat_angle_rad
+from cormorant.perception.marker.rmga import RMGA
 from cormorant.sim import make_world
 
 

@@ -89,8 +89,8 @@ def two_peers() -> Any:
 
 def test_uaav_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
     from cormorant.drivers.station import SimStation
-    from cormorant.perception.gear_node import GearNode
-    from cormorant.perception.tactile_node import TactileNode
+    from cormorant.perception.gear.node import GearNode
+    from cormorant.perception.tactile.node import TactileNode
 
     station_bus, service_bus = two_peers
     s = Settings(dock="e2e")
@@ -131,7 +131,7 @@ def test_uaav_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
 
 def test_auv_end_to_end_over_the_bus(two_peers: tuple[Bus, Bus]) -> None:
     from cormorant.drivers.station import SimStation
-    from cormorant.perception.marker_node import MarkerNode
+    from cormorant.perception.marker.node import MarkerNode
     from cormorant.sim import make_world
 
     station_bus, service_bus = two_peers

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
-from cormorant.perception.gear_pipeline import GearPipeline, _calibrated_deck
+from cormorant.perception.gear.pipeline import GearPipeline, _calibrated_deck
 from cormorant.perception.stereo import StereoDepth
 
 from .test_stereo import _textured

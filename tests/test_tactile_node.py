@@ -12,7 +12,7 @@ from cormorant.clock import VirtualClock
 from cormorant.config import Settings, TactileConfig
 from cormorant.msgs.types import PressureSample, StateMsg, TactileResult
 from cormorant.perception.tactile import TactileDetector
-from cormorant.perception.tactile_node import TactileNode
+from cormorant.perception.tactile.node import TactileNode
 from cormorant.sim import traces
 
 from tests.conftest import until_routed, wait_for

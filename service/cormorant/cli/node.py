@@ -104,7 +104,7 @@ def _warmup() -> None:
     import time
 
     from cormorant.jit import cache_report
-    from cormorant.perception import gear_kernels
+    from cormorant.perception.gear import kernels as gear_kernels
     from cormorant.sim import render_kernels
 
     t0 = time.monotonic()

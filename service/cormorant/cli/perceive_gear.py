@@ -47,7 +47,7 @@ def gear_command(
     from cormorant.camera.calibration import CalibrationError, StereoCalibration
     from cormorant.cli import fail
     from cormorant.config import ConfigError, load_settings
-    from cormorant.perception.gear_pipeline import GearPipeline
+    from cormorant.perception.gear.pipeline import GearPipeline
     from cormorant.perception.masks.onnx_seg import OnnxModelError
 
     try:
@@ -114,7 +114,7 @@ def clamp_map_command(
     """Draw the max clampable landing angle over (x, y), shovel vs flat clamper (Fig. 4)."""
     from cormorant.cli import fail
     from cormorant.config import ConfigError, load_settings
-    from cormorant.perception.clamp_map import draw_clamp_map
+    from cormorant.perception.gear.clamp_map import draw_clamp_map
 
     try:
         settings = load_settings()

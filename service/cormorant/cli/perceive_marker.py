@@ -89,9 +89,9 @@ def register(app: typer.Typer) -> None:
         from cormorant.camera.marker_model import MarkerModelError, load_marker_model
         from cormorant.cli import fail
         from cormorant.config import ConfigError, load_settings
-        from cormorant.perception.marker_baseline import BlobBaseline
-        from cormorant.perception.marker_fitness import HueGates, StereoGeometry, prepare_frame
-        from cormorant.perception.rmga import RMGA
+        from cormorant.perception.marker.baseline import BlobBaseline
+        from cormorant.perception.marker.fitness import HueGates, StereoGeometry, prepare_frame
+        from cormorant.perception.marker.rmga import RMGA
 
         try:
             settings = load_settings()

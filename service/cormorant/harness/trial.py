@@ -167,7 +167,7 @@ class TrialRunner:
         self.tactile = TactileDetector(s.tactile)
         self._locked_told: bool | None = None
         if self.vision == "pipeline":
-            from cormorant.perception.gear_pipeline import GearPipeline
+            from cormorant.perception.gear.pipeline import GearPipeline
 
             self.gear = GearPipeline(self.world.calibration, s.gear, s.clamp)
 
@@ -175,8 +175,8 @@ class TrialRunner:
         self.marker_tracker = None
         if self.vision == "pipeline":
             from cormorant.camera.marker_model import load_marker_model
-            from cormorant.perception.marker_fitness import HueGates, StereoGeometry
-            from cormorant.perception.rmga import RMGA
+            from cormorant.perception.marker.fitness import HueGates, StereoGeometry
+            from cormorant.perception.marker.rmga import RMGA
 
             s = self.settings
             cfg = s.marker
@@ -353,8 +353,8 @@ class TrialRunner:
 
     def _marker_result(self, now: float) -> MarkerResult:
         if self.marker_tracker is not None:
-            from cormorant.perception.marker_fitness import prepare_frame
-            from cormorant.perception.marker_node import estimate_to_result
+            from cormorant.perception.marker.fitness import prepare_frame
+            from cormorant.perception.marker.node import estimate_to_result
 
             left, right = self.world.render_stereo()
             frame = prepare_frame(

@@ -135,7 +135,7 @@ def refine_disparity(
     on the deck). The normalised correlation of a window is blind to the contrast's scale and
     offset (backscatter), and nothing pulls it towards a neighbour.
     """
-    from cormorant.perception import gear_kernels
+    from cormorant.perception.gear import kernels as gear_kernels
 
     d = np.array(disparity_px, dtype=np.float32, copy=True)
     sel = mask.astype(bool) & np.isfinite(d)

@@ -81,15 +81,15 @@ def build_node(
 
         return [SimStation(bus, settings, clock, devices=(), serve_link=True, loop_trials=True)]
     if name == "gear":
-        from cormorant.perception.gear_node import GearNode
+        from cormorant.perception.gear.node import GearNode
 
         return [GearNode(bus, settings, clock)]
     if name == "tactile":
-        from cormorant.perception.tactile_node import TactileNode
+        from cormorant.perception.tactile.node import TactileNode
 
         return [TactileNode(bus, settings, clock)]
     if name == "marker":
-        from cormorant.perception.marker_node import MarkerNode
+        from cormorant.perception.marker.node import MarkerNode
 
         return [MarkerNode(bus, settings, clock)]
     if name == "service":

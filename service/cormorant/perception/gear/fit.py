@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cormorant.config import GearConfig
-from cormorant.perception import gear_kernels as kernels
+from cormorant.perception.gear import kernels as kernels
 from cormorant.perception.masks.depth import Plane
 
 

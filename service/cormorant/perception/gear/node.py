@@ -26,10 +26,10 @@ from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import ClampStatus, GearResult, PointCloud
-from cormorant.perception.gear_pipeline import GearPipeline
+from cormorant.perception.gear.pipeline import GearPipeline
 from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
 
-log = logging.getLogger("cormorant.perception.gear")
+log = logging.getLogger("cormorant.perception.gear.fit")
 LIVELINESS = "perception-gear"
 
 

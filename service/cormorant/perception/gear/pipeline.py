@@ -42,10 +42,10 @@ from cormorant.control.clamp import (
     target_gap,
 )
 from cormorant.msgs.types import GearResult
-from cormorant.perception import gear_kernels
 from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
-from cormorant.perception.gear import GearFit, grid_sor, reconstruct
-from cormorant.perception.gear_clutter import find_obstructions
+from cormorant.perception.gear import kernels as gear_kernels
+from cormorant.perception.gear.clutter import find_obstructions
+from cormorant.perception.gear.fit import GearFit, grid_sor, reconstruct
 from cormorant.perception.masks.appearance import AppearanceMaskSource
 from cormorant.perception.masks.base import InstanceMask
 from cormorant.perception.masks.depth import (

@@ -29,9 +29,9 @@ from cormorant.clock import Clock
 from cormorant.config import Settings
 from cormorant.msgs.stereo import StereoPair
 from cormorant.msgs.types import Event, MarkerResult
-from cormorant.perception.marker_fitness import HueGates, StereoGeometry
+from cormorant.perception.marker.fitness import HueGates, StereoGeometry
+from cormorant.perception.marker.rmga import RMGA, MarkerEstimate
 from cormorant.perception.newest_frame import NewestFrameNode, NewestFrameWorker
-from cormorant.perception.rmga import RMGA, MarkerEstimate
 
 log = logging.getLogger("cormorant.perception.marker")
 FRAME_PERIOD_S = 1.0 / 30.0

@@ -25,7 +25,7 @@ Two things about the outline the circle fit must respect, both from the geometry
   disparity (1-1.6 mm of range at 0.8 m). The rays whose limb point lies behind the face (or
   within a twentieth of the radius of it) are left out; the visible limb arc is fitted.
 * the silhouette is an ellipse stretched along the radial direction from the principal point
-  (:func:`~cormorant.perception.marker_fitness.silhouette_axes`); once part of the outline is left
+  (:func:`~cormorant.perception.marker.fitness.silhouette_axes`); once part of the outline is left
   out a circle fit is no longer symmetric, so edge points are squashed along that direction to the
   circle of the tangential half-axis before the fit and the centre is stretched back after.
 
@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cormorant.camera.marker_model import MarkerModel
-from cormorant.perception.marker_fitness import (
+from cormorant.perception.marker.fitness import (
     CAMERAS,
     GLARE,
     HUE,
@@ -52,7 +52,7 @@ from cormorant.perception.marker_fitness import (
     project_model,
     silhouette_axes,
 )
-from cormorant.perception.marker_pose import (
+from cormorant.perception.marker.pose import (
     normalize_quat,
     quat_from_rotvec,
     quat_multiply,

@@ -41,7 +41,7 @@ import numpy as np
 
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.camera.marker_model import MarkerModel, hue_in_range
-from cormorant.perception.marker_pose import transform_points
+from cormorant.perception.marker.pose import transform_points
 
 CAMERAS = ("left", "right")
 

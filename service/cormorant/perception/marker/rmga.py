@@ -8,7 +8,7 @@ arithmetic, orientations by normalised lerp), Gaussian mutation at several scale
 immigrants drawn fresh from the volume each generation so a second peak is never out of reach. The
 budget is either a time box on a clock (the bus node: wall clock, 33 ms frame period minus the
 image preparation) or a fixed number of generations (tests and benchmarks: deterministic). The best
-individual is then polished by :mod:`cormorant.perception.marker_refine`. The marker is recognised
+individual is then polished by :mod:`cormorant.perception.marker.refine`. The marker is recognised
 when the fitness is >= the threshold (0.3); after ``lost_frames`` frames below it the population is
 re-seeded from the whole volume.
 
@@ -33,7 +33,7 @@ import numpy as np
 from cormorant.camera.marker_model import MarkerModel
 from cormorant.clock import Clock
 from cormorant.config import MarkerConfig
-from cormorant.perception.marker_fitness import (
+from cormorant.perception.marker.fitness import (
     Fitness,
     HueGates,
     MarkerFrame,
@@ -42,14 +42,14 @@ from cormorant.perception.marker_fitness import (
     prepare_frame,
     project_model,
 )
-from cormorant.perception.marker_pose import (
+from cormorant.perception.marker.pose import (
     nlerp,
     normalize_quat,
     perturb_quat,
     quat_to_rot,
     random_quat_near_identity,
 )
-from cormorant.perception.marker_refine import FaceShare, refine_pose
+from cormorant.perception.marker.refine import FaceShare, refine_pose
 
 #: the window of :meth:`RMGA.roi`: ball image radii around each ball, and pixels for the motion
 ROI_RADII = 2.5

@@ -7,8 +7,8 @@ is only about the method) gives a centroid; the two centroids of a ball are tria
 found by Kabsch (SVD). It is fast and exact on clean frames, and it fails the way blobs fail: a
 bubble or a reflection of the same hue, a ball cut by an occluder (the centroid moves), or turbid
 water that washes a ball out or merges it with its halo. The output uses the same
-:class:`~cormorant.perception.rmga.MarkerEstimate`, with the fitness of eq 1 at the found pose so
-the two are judged on one scale.
+:class:`~cormorant.perception.marker.rmga.MarkerEstimate`, with the fitness of eq 1 at the found
+pose so the two are judged on one scale.
 """
 
 from __future__ import annotations
@@ -20,15 +20,15 @@ import numpy as np
 
 from cormorant.camera.marker_model import MarkerModel
 from cormorant.config import MarkerConfig
-from cormorant.perception.marker_fitness import (
+from cormorant.perception.marker.fitness import (
     HUE,
     Fitness,
     MarkerFrame,
     StereoGeometry,
     project_model,
 )
-from cormorant.perception.marker_pose import rot_to_quat
-from cormorant.perception.rmga import MarkerEstimate
+from cormorant.perception.marker.pose import rot_to_quat
+from cormorant.perception.marker.rmga import MarkerEstimate
 
 MIN_AREA_PX = 6
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.camera.marker_model import MarkerModel
-from cormorant.perception.marker_pose import transform_points
+from cormorant.perception.marker.pose import transform_points
 
 BACKGROUND_BGR = (38, 26, 8)  # dark blue-green water
 
