@@ -365,6 +365,9 @@ def test_a_replay_scrubbed_shows_the_state_recorded_then(
             # the recorded camera frame of that moment is the one shown
             assert b.eval(f"Math.abs({rp}.moment.image.t - {T0 + dt}) <= 0.5")
             assert b.eval(f"{scrub}.getAttribute('aria-valuetext')").startswith(f"t+{dt:.1f} s")
+        # health and latency are the live station's, and say so (not the trial's)
+        now = b.eval("document.getElementById('healthnow').textContent")
+        assert now == "live: the station now, not the recorded trial", now
         b.screenshot(DOCS_IMG / "operator-replay.png")
     finally:
         b.close()
@@ -629,4 +632,117 @@ def test_plots_are_sharp_pause_show_values_on_hover_zoom_and_take_a_window(
         assert end[0][1] == pytest.approx(end[1], abs=1e-6), end
         assert end[0][1] - end[0][0] == pytest.approx(10.0), end
     finally:
+        b.close()
+
+
+#: every browser notification the page made (title, body, tag): the real Notification, with a
+#: record kept of each, installed before the page's scripts run
+NOTIFIED = """
+(() => { const N = window.Notification; window.notified = []; if (!N) return;
+  class Kept extends N { constructor(title, opts) { super(title, opts);
+    window.notified.push([title, (opts || {}).body || '', (opts || {}).tag || '']); } }
+  Object.defineProperty(Kept, 'permission', { get: () => N.permission });
+  Kept.requestPermission = (...a) => N.requestPermission(...a);
+  window.Notification = Kept; })()
+"""
+#: where the page's panels lie (document coordinates, CSS pixels)
+LAYOUT = """
+(() => { const y = (id) => document.getElementById(id).getBoundingClientRect().top + scrollY;
+  return [y('main'), y('p-camera'), y('p-plots'), y('p-alarms')]; })()
+"""
+
+
+def test_disk_low_alarm_notified_overlaid_and_kept_cleared_until_acknowledged(
+    door: tuple[DashboardNode, EstopService, list[Event]],
+) -> None:
+    """The recorder's free-space report below its threshold raises the disk alarm: a browser
+    notification (permission granted), a banner over the page's foot that moves nothing, the
+    health panel's note. When the space comes back the alarm stays, cleared, until an operator
+    acknowledges it (ISA-18.2: return to normal, unacknowledged); then it leaves the board."""
+    from cormorant.msgs.types import RecorderStatus
+
+    node, svc, _events = door
+    gib = 1024**3
+    stop = threading.Event()
+    b = Browser()
+    try:
+        b.send("Browser.grantPermissions", origin=node.url, permissions=["notifications"])
+        b.send("Page.addScriptToEvaluateOnNewDocument", source=NOTIFIED)
+        open_page(b, node.url + "/")
+        # the header settled (the state shown) before a click on it
+        assert b.wait_for("document.getElementById('leaf').textContent === 'locked'", 20)
+        sign_in(b, OP, "eva")
+        assert b.eval("Notification.permission") == "granted"
+        assert b.eval("document.getElementById('notify').textContent") == "notifications on"
+        b.eval("window.scrollTo(0, 0)")
+        before = b.eval(LAYOUT)
+        bar = "document.getElementById('alarmbar')"
+        disk = "#alarmbar [data-alarm=disk_low]"
+
+        free = [2 * gib]
+
+        def recorder() -> None:
+            """The recorder's report, twice a second (it sends one a second)."""
+            while not stop.is_set():
+                svc.bus.publish(
+                    "recorder/status",
+                    RecorderStatus(
+                        stamp=time.time(),
+                        free_bytes=free[0],
+                        total_bytes=100 * gib,
+                        low_free_bytes=5 * gib,
+                        disk_low=free[0] < 5 * gib,
+                    ),
+                )
+                stop.wait(0.5)
+
+        reporter = threading.Thread(target=recorder, daemon=True)
+        reporter.start()
+        assert b.wait_for(f"!!document.querySelector('{disk}')", 20), b.eval(f"{bar}.textContent")
+        text = b.eval(f"document.querySelector('{disk}').textContent")
+        assert "ALARM: Trial disk nearly full" in text and "2.00 GiB free, below 5.00 GiB" in text
+        assert b.eval("document.title").startswith("⚠")
+        assert b.wait_for("window.notified.some((n) => n[2] === 'disk_low')", 10), b.eval(
+            "window.notified"
+        )
+        n = b.eval("window.notified.find((n) => n[2] === 'disk_low')")
+        assert n[0] == "Cormorant: Trial disk nearly full" and "below 5.00 GiB" in n[1], n
+        # the banner lies over the page: nothing moved, and the E-STOP is still on top
+        assert b.eval(LAYOUT) == before
+        box = b.eval(
+            f"(() => {{ const r = {bar}.getBoundingClientRect(); return [r.top, r.bottom,"
+            " innerHeight]; })()"
+        )
+        assert box[0] > 0 and box[1] == pytest.approx(box[2], abs=1), box
+        hit = b.eval(
+            "(() => { const r = document.getElementById('estop').getBoundingClientRect();"
+            " const h = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);"
+            " return h && h.id; })()"
+        )
+        assert hit == "estop"
+        assert b.wait_for(
+            "document.getElementById('health').textContent.includes('2.0 GiB free (nearly full)')",
+            10,
+        )
+        # space again: cleared, but on the banner and the board until acknowledged
+        free[0] = 50 * gib
+        assert b.wait_for(
+            "(document.querySelector('#alarms li[data-alarm=disk_low] .chip') || {}).textContent"
+            " === 'cleared'",
+            20,
+        )
+        assert "CLEARED: Trial disk nearly full" in b.eval(
+            f"document.querySelector('{disk}').textContent"
+        )
+        assert not b.eval(f"{bar}.hidden")
+        assert b.eval("document.title").startswith("⚠")
+        b.click(f"{disk} [data-ack=disk_low]")
+        assert b.wait_for("!document.querySelector('#alarms li[data-alarm=disk_low]')", 10)
+        assert b.wait_for(f"{bar}.hidden", 10), b.eval(f"{bar}.textContent")
+        assert not b.eval("document.title").startswith("⚠")
+        b.eval("window.scrollTo(0, 0)")
+        assert b.eval(LAYOUT) == before
+        assert svc.commands == []
+    finally:
+        stop.set()
         b.close()

@@ -512,6 +512,8 @@ async function startReplay() {
   $("mode").hidden = false;
   $("replaybar").hidden = false;
   document.title = `Replay ${id} — Cormorant dashboard`;
+  // health, latency and alarms stay the live station's: said so, not shown as the trial's
+  $("healthnow").textContent = "live: the station now, not the recorded trial";
   alarms.baseTitle = document.title;
   const rp = new Replay(id, {
     onTimeline: (tl) => {
