@@ -163,8 +163,9 @@ class TrialTimeline:
             return []
         return self._reader.iter_messages(
             topics=topics,
-            start_time=None if start_s is None else max(0, int(start_s * NS)),
-            end_time=None if end_s is None else int(end_s * NS) + 1,
+            # both ends inclusive (mcap's start_time/end_time, exclusive at the end, are deprecated)
+            starting_at=None if start_s is None else max(0, int(start_s * NS)),
+            ending_at=None if end_s is None else int(end_s * NS),
             log_time_order=in_order,
             reverse=reverse,
         )
