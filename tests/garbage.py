@@ -1,7 +1,7 @@
 """Garbage for every key the station subscribes to: malformed, oversized and wrong-schema payloads
 (hypothesis strategies), each one checked to be something the key's codec rejects.
 
-Used by ``tests/test_bus_garbage.py`` (a bounded count against a running station) and
+Used by ``tests/integration/test_bus_garbage.py`` (a bounded count against a running station) and
 ``bench/bus_garbage.py`` (the streams' rates while it comes)."""
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from cormorant.msgs.types import (
     StateMsg,
 )
 
-from .conftest import Demo, connect_config, wait_for
+from tests.conftest import Demo, connect_config, wait_for
 
 #: nine processes, the gear's kernels loaded from their cache, on two cores that other work shares
 STARTUP_S = 240.0

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 from cormorant.dashboard.auth import Lease, Sessions
 
-from .conftest import SteppedClock
+from tests.conftest import SteppedClock
 
 STEPS = [3600.0, -3600.0]
 

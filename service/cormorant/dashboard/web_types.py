@@ -4,7 +4,7 @@ The bus's messages (every type of :data:`cormorant.msgs.types.MESSAGE_TYPES`) an
 own answers the page reads (alarms, the health, the replay, the checklist), from the JSON Schemas
 their pydantic models declare (:func:`cormorant.msgs.schema.jsdoc_typedefs`). The page's scripts
 start with ``// @ts-check`` and import these with ``@typedef {import("./types.gen.js").X}``, so a
-TypeScript checker (``make web-check``) holds them to the shapes; ``tests/test_bus.py`` fails
+TypeScript checker (``make web-check``) holds them to the shapes; ``tests/bus/test_bus.py`` fails
 when the file is stale. Regenerate with ``cormorant config --web-types >
 service/cormorant/data/web/types.gen.js``.
 """
@@ -30,7 +30,7 @@ from cormorant.record.index import TrialInfo
 HEADER = """// @ts-check
 // GENERATED FILE, do not edit: `cormorant config --web-types > types.gen.js` (the page's folder)
 // (from the JSON Schemas of service/cormorant/msgs/types.py and the dashboard's answers;
-// tests/test_bus.py fails when it is stale).
+// tests/bus/test_bus.py fails when it is stale).
 """
 #: the dashboard's answers the page reads, beside the bus's messages
 PAGE_MODELS = (

@@ -3,7 +3,7 @@ its name, restart it with backoff when it dies, stop them all in order on reques
 
 Why not a library: supervisord and circus are daemons with their own configuration files and
 control sockets; honcho and its kin prefix and start but do not restart. What a station needs is
-a hundred lines with these properties, tested (``tests/test_supervisor.py``):
+a hundred lines with these properties, tested (``tests/supervisor/test_supervisor.py``):
 
 - **no orphans**: a child runs in a session of its own (so a terminal's Ctrl-C reaches only the
   supervisor, which then stops the nodes in order) and is told to die with the supervisor

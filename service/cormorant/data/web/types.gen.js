@@ -1,7 +1,7 @@
 // @ts-check
 // GENERATED FILE, do not edit: `cormorant config --web-types > types.gen.js` (the page's folder)
 // (from the JSON Schemas of service/cormorant/msgs/types.py and the dashboard's answers;
-// tests/test_bus.py fails when it is stale).
+// tests/bus/test_bus.py fails when it is stale).
 
 /**
  * @typedef {Object} Alarm
