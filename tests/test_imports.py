@@ -19,7 +19,9 @@ SERVICE = Path(__file__).resolve().parents[1] / "service"
 #: the layers, lowest first: a module imports its own package, lower layers, and within its own
 #: layer only the packages of ALLOWED_PEERS. ``cormorant`` is the package's own __init__.
 LAYERS: tuple[frozenset[str], ...] = (
-    frozenset({"cormorant", "clock", "frames", "config", "freshness", "msgs", "jit"}),
+    frozenset(
+        {"cormorant", "clock", "frames", "config", "freshness", "config_reference", "msgs", "jit"}
+    ),
     frozenset({"bus", "control"}),
     # the stereo camera as its driver describes it (calibration, the marker it looks for), and
     # how that description travels on the bus: below everything that films or looks
@@ -35,6 +37,8 @@ LAYERS: tuple[frozenset[str], ...] = (
 )
 ALLOWED_PEERS = {
     ("freshness", "config"),  # the deadlines come from the settings
+    ("config_reference", "config"),  # the reference prints the settings
+    ("config_reference", "freshness"),  # and the deadlines they give
     ("drivers", "sim"),  # the twins read and command the world (sim.interface.WorldPort)
     ("record", "foxglove"),  # a trial file carries the Foxglove channels (foxglove.view)
     ("foxglove", "record"),  # the live Foxglove server taps the bus as the recorder does
@@ -50,16 +54,10 @@ HARDWARE = {
     "cormorant.drivers.serial_line",
 }
 
-_DEADLINE_TABLE = "the configuration reference's table of deadlines is printed outside config"
-#: (importer, imported): why the import is still there
-KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
-    # the configuration reference (settings_markdown) prints the deadlines the defaults give
-    ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
-}
-#: import cycles (as sorted module lists) still there, and why
-KNOWN_CYCLES: dict[tuple[str, ...], str] = {
-    ("cormorant.config", "cormorant.freshness"): _DEADLINE_TABLE,
-}
+#: (importer, imported): why the import is still there (none is left; a new one needs its reason)
+KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {}
+#: import cycles (as sorted module lists) still there, and why (none is left)
+KNOWN_CYCLES: dict[tuple[str, ...], str] = {}
 
 
 @cache

@@ -20,7 +20,7 @@ from cormorant.bus.keys import Keys, dock_of
 from cormorant.bus.liveliness import AliveWatcher
 from cormorant.bus.report import BusReporter, BusReports
 from cormorant.bus.session import Bus
-from cormorant.config import settings_markdown
+from cormorant.config_reference import settings_markdown
 from cormorant.msgs.schema import BEGIN, END, bus_markdown, json_schema
 from cormorant.msgs.stereo import StereoDecodeError, StereoPair, decode_stereo, encode_stereo
 from cormorant.msgs.types import MESSAGE_TYPES, ClampCmd, PressureSample

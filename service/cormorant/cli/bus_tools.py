@@ -11,7 +11,8 @@ import typer
 
 from cormorant.bus.codec import CodecError, decode
 from cormorant.bus.session import Bus, BusError
-from cormorant.config import ConfigError, Settings, load_settings, settings_markdown
+from cormorant.config import ConfigError, Settings, load_settings
+from cormorant.config_reference import settings_markdown
 from cormorant.msgs.stereo import StereoDecodeError, decode_stereo_header
 from cormorant.msgs.types import MESSAGE_TYPES
 
