@@ -104,8 +104,8 @@ def test_bookmarks_live_in_the_index_and_in_the_downloaded_copy(tmp_path: Path, 
     ``cormorant.bookmarks``) in the copy a download serves; the copy reads back whole."""
     import hashlib
 
-    from .conftest import TRIAL_SPAN_S, listen_config, write_trial
-    from .test_browser import OP
+    from tests.conftest import TRIAL_SPAN_S, listen_config, write_trial
+    from tests.integration.test_browser import OP
 
     trials = tmp_path / "trials"
     trials.mkdir()
