@@ -582,11 +582,14 @@ def test_plots_are_sharp_pause_show_values_on_hover_zoom_and_take_a_window(
             f"(() => {{ const u = {PLOT}, i = u.cursor.idx;"
             " const vals = [...u.root.querySelectorAll('.u-legend .u-series .u-value')]"
             "   .map((e) => e.textContent);"
-            " return {i, t: u.data[0][i], at: u.posToVal(u.cursor.left, 'x'),"
+            " const at = u.posToVal(u.cursor.left, 'x');"
+            " const gap = Math.min(...u.data[0].map((t) => Math.abs(t - at)));"
+            " return {i, t: u.data[0][i], at, gap,"
             "   want: u.data[1][i] == null ? '–' : u.data[1][i].toFixed(2), vals}; })()"
         )
         assert shown["vals"][1] == shown["want"], shown
-        assert abs(shown["t"] - shown["at"]) <= 0.5, shown  # the sample nearest the pointer
+        # the sample nearest the pointer (the trace may have gaps: a busy machine drops samples)
+        assert abs(shown["t"] - shown["at"]) <= shown["gap"] + 1e-6, shown
         assert held[0] + 5.0 < shown["at"] < held[1], (held, shown)
         # zoom: dragging across a plot narrows every plot to that span and pauses
         x0, x1 = box[0] + box[2] * 0.2, box[0] + box[2] * 0.5

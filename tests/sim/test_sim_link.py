@@ -252,7 +252,9 @@ def test_a_camera_only_twin_takes_no_world_samples(bus_pair: tuple[Bus, Bus]) ->
         assert twin_bus.keys.key(K.WORLD_SCENE) in subs
         assert twin_bus.keys.key(K.WORLD_FAULT) in subs
         assert twin_bus.keys.key(K.WORLD_SAMPLE) not in subs
-        assert station.link is not None and station.link.samples > 100  # the world sent them
+        link = station.link
+        assert link is not None
+        assert wait_for(lambda: link.samples > 100, 30)  # the world sent them
         assert twins.world.samples == 0 and twins.world.frames >= 5
     finally:
         twins.close()
