@@ -266,6 +266,13 @@ class RecorderNode:
         t = self._trial
         return t.id if t else None
 
+    def trial_counts(self) -> Counter[str] | None:
+        """Messages written so far into the trial being recorded, per topic (None between trials):
+        what a caller waits on before it ends a trial it needs something in."""
+        with self._lock:
+            t = self._trial
+            return Counter(dict.copy(t.log.counts)) if t else None
+
     def stats(self) -> dict[str, Any]:
         t = self._trial
         return {
