@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	$(BIN)/cormorant warmup  # the gear kernels compiled once, loaded by every node start after
+	$(BIN)/cormorant warmup  # the perception and renderer kernels compiled once, loaded by every node start after
 	touch $(STAMP)
 
 install: $(STAMP)

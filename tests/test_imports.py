@@ -54,6 +54,15 @@ HARDWARE = {
     "cormorant.drivers.serial_line",
 }
 
+#: perception's pipeline subpackages, each with its own node: perception's shared modules (stereo,
+#: masks, DDMF, the newest-frame worker, the shared kernels) import none of them, and no pipeline
+#: imports another
+PIPELINES = (
+    "cormorant.perception.gear",
+    "cormorant.perception.marker",
+    "cormorant.perception.tactile",
+)
+
 #: (importer, imported): why the import is still there (none is left; a new one needs its reason)
 KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {}
 #: import cycles (as sorted module lists) still there, and why (none is left)
@@ -132,6 +141,26 @@ def layer_of(package: str) -> int:
     raise AssertionError(f"package cormorant.{package} is in no layer of {__name__}.LAYERS")
 
 
+def pipeline_of(module: str) -> str | None:
+    """The perception pipeline subpackage ``module`` belongs to, or None (shared or elsewhere)."""
+    for p in PIPELINES:
+        if module == p or module.startswith(p + "."):
+            return p
+    return None
+
+
+def perception_breach(module: str, target: str) -> str | None:
+    """Why an import inside perception breaks its split into shared modules and pipelines."""
+    if package_of(module) != "perception" or package_of(target) != "perception":
+        return None
+    src, dst = pipeline_of(module), pipeline_of(target)
+    if dst is None or src == dst:
+        return None
+    if src is None:
+        return f"perception's shared layer imports the pipeline {dst}"
+    return f"the pipeline {src} imports its sibling pipeline {dst}"
+
+
 def violations() -> dict[tuple[str, str], str]:
     """(importer, imported) -> the rule it breaks."""
     found = {}
@@ -140,6 +169,8 @@ def violations() -> dict[tuple[str, str], str]:
         for target in imports_of(module):
             dst = package_of(target)
             if dst == src:
+                if why := perception_breach(module, target):
+                    found[(module, target)] = why
                 continue
             if layer_of(dst) > layer_of(src):
                 found[(module, target)] = f"{src} (layer {layer_of(src)}) imports {dst} (above)"
@@ -207,6 +238,21 @@ def test_the_reader_sees_the_imports_it_should() -> None:
     assert "cormorant.sim" not in imports_of("cormorant.sim.render")  # a submodule, not the init
     checklist = "cormorant.dashboard.checklist"
     assert "cormorant.dashboard.context" not in imports_of(checklist)  # under TYPE_CHECKING
+
+
+def test_the_perception_rule_tells_shared_modules_from_pipelines() -> None:
+    """The rule itself, on imports that would break it and on ones that keep it."""
+    assert perception_breach("cormorant.perception.stereo", "cormorant.perception.gear.kernels")
+    assert perception_breach("cormorant.perception.masks.depth", "cormorant.perception.gear")
+    assert perception_breach("cormorant.perception.gear.node", "cormorant.perception.marker.node")
+    assert (
+        perception_breach("cormorant.perception.gear.fit", "cormorant.perception.kernels") is None
+    )
+    assert (
+        perception_breach("cormorant.perception.gear.node", "cormorant.perception.gear.fit") is None
+    )
+    assert perception_breach("cormorant.perception.stereo", "cormorant.perception.kernels") is None
+    assert set(PIPELINES) <= set(modules()), "a pipeline named here is gone"
 
 
 def test_no_import_cycles_between_modules() -> None:

@@ -22,8 +22,9 @@ import typer
 def register(app: typer.Typer) -> None:
     app.command(
         "warmup",
-        help="Compile the gear kernels into the on-disk cache (run once after installing), so "
-        "that a perception node starting or restarting loads them instead of compiling.",
+        help="Compile the perception and renderer kernels into the on-disk cache (run once after "
+        "installing), so that a perception node starting or restarting loads them instead of "
+        "compiling.",
     )(_warmup)
 
     @app.command()
@@ -99,18 +100,20 @@ def register(app: typer.Typer) -> None:
 
 
 def _warmup() -> None:
-    """Compile the gear pipeline's and the renderer's kernels into the on-disk cache (once per
-    installation)."""
+    """Compile perception's shared kernels, the gear pipeline's and the renderer's into the on-disk
+    cache (once per installation)."""
     import time
 
     from cormorant.jit import cache_report
+    from cormorant.perception import kernels as shared_kernels
     from cormorant.perception.gear import kernels as gear_kernels
     from cormorant.sim import render_kernels
 
     t0 = time.monotonic()
+    shared_kernels.warm_up()
     gear_kernels.warm_up()
     render_kernels.warm_up()
-    kernels = {**gear_kernels.kernels(), **render_kernels.kernels()}
+    kernels = {**shared_kernels.kernels(), **gear_kernels.kernels(), **render_kernels.kernels()}
     report = {**cache_report(kernels), "seconds": round(time.monotonic() - t0, 2)}
     typer.echo(json.dumps(report))
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.config import GearConfig
+from cormorant.perception import kernels
 
 
 @dataclass
@@ -135,8 +136,6 @@ def refine_disparity(
     on the deck). The normalised correlation of a window is blind to the contrast's scale and
     offset (backscatter), and nothing pulls it towards a neighbour.
     """
-    from cormorant.perception.gear import kernels as gear_kernels
-
     d = np.array(disparity_px, dtype=np.float32, copy=True)
     sel = mask.astype(bool) & np.isfinite(d)
     v, u = np.nonzero(sel if at is None else sel & at)
@@ -152,7 +151,7 @@ def refine_disparity(
     support = np.zeros(gl.shape, np.bool_)
     h, w = sel.shape
     support[oy : oy + h, ox : ox + w] = sel
-    c = gear_kernels.zncc_curve(
+    c = kernels.zncc_curve(
         gl,
         gr,
         support,

@@ -221,7 +221,9 @@ def test_a_restarted_process_loads_the_kernels_from_the_cache() -> None:
     assert first.returncode == 0, first.stderr
     again = subprocess.run([exe, "warmup"], capture_output=True, text=True, timeout=120)
     report = json.loads(again.stdout)
+    from cormorant.perception import kernels as shared_kernels
     from cormorant.sim import render_kernels
 
-    every = [*kernels.kernels(), *render_kernels.kernels()]  # the gear fits and the renderer
+    # perception's shared kernels, the gear fits and the renderer
+    every = [*shared_kernels.kernels(), *kernels.kernels(), *render_kernels.kernels()]
     assert report["compiled"] == [] and sorted(report["loaded"]) == sorted(every)

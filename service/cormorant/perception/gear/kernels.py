@@ -23,6 +23,7 @@ import numpy as np
 
 from cormorant.jit import cache_report as _cache_report
 from cormorant.jit import jit as _jit
+from cormorant.perception import kernels as shared_kernels
 
 
 @_jit
@@ -332,69 +333,6 @@ def grid_mean_distance(xyz, v, u, radius_px, k):
     return mean_d, cnt
 
 
-@_jit
-def zncc_curve(left, right, support, v, u, k0, half, reach, min_share, max_std):
-    """Zero-mean normalised cross-correlation of the (2 half + 1)^2 window around each left
-    pixel (v[i], u[i]) with the right window ``k0[i] + j`` columns to its left, for
-    j = -reach..reach: (N, 2 reach + 1), NaN where a window leaves an image, has no contrast or
-    holds too little support. Only the window's pixels where ``support`` (a bool image of the
-    left one's size) is set take part, in both images at the same offsets, and at least
-    ``min_share`` of the window must be such; a left window whose grey levels vary by more
-    than ``max_std`` (standard deviation) is not matched either (NaN). ``left`` and ``right``
-    are float32 grey images of one size (a rectified pair). For
-    :func:`stereo.refine_disparity`."""
-    H, W = left.shape
-    m = v.size
-    nj = 2 * reach + 1
-    out = np.full((m, nj), np.nan)
-    side = 2 * half + 1
-    need = min_share * side * side
-    dys = np.empty(side * side, np.int64)
-    dxs = np.empty(side * side, np.int64)
-    for i in range(m):
-        vi, ui = v[i], u[i]
-        if vi - half < 0 or vi + half >= H or ui - half < 0 or ui + half >= W:
-            continue
-        c = 0
-        sl = 0.0
-        sll = 0.0
-        for dy in range(-half, half + 1):
-            for dx in range(-half, half + 1):
-                if support[vi + dy, ui + dx]:
-                    x = left[vi + dy, ui + dx]
-                    sl += x
-                    sll += x * x
-                    dys[c] = dy
-                    dxs[c] = dx
-                    c += 1
-        if c < need:
-            continue
-        n = float(c)
-        ml = sl / n
-        vl = sll / n - ml * ml
-        if vl <= 1e-6 or vl > max_std * max_std:
-            continue
-        for j in range(nj):
-            k = k0[i] + j - reach
-            if ui - half - k < 0 or ui + half - k >= W:
-                continue
-            sr = 0.0
-            srr = 0.0
-            slr = 0.0
-            for q in range(c):
-                x = left[vi + dys[q], ui + dxs[q]]
-                y = right[vi + dys[q], ui + dxs[q] - k]
-                sr += y
-                srr += y * y
-                slr += x * y
-            mr = sr / n
-            vr = srr / n - mr * mr
-            if vr <= 1e-6:
-                continue
-            out[i, j] = (slr / n - ml * mr) / math.sqrt(vl * vr)
-    return out
-
-
 _warm = False
 
 
@@ -412,8 +350,7 @@ def warm_up() -> None:
     xyz = np.zeros((3, 3, 3), np.float32)
     idx = np.array([1], np.intp)
     grid_mean_distance(xyz, idx, idx, 1, 8)
-    img = np.zeros((3, 3), np.float32)
-    zncc_curve(img, img, np.ones((3, 3), np.bool_), idx, idx, idx, 1, 1, 0.5, 1.0)
+    shared_kernels.warm_up()  # stereo's re-match, which the pipeline runs on every frame
     _warm = True
 
 
@@ -423,7 +360,6 @@ def kernels() -> dict[str, object]:
         "cylinder_gn": cylinder_gn,
         "joint_gn": joint_gn,
         "grid_mean_distance": grid_mean_distance,
-        "zncc_curve": zncc_curve,
     }
 
 
