@@ -25,6 +25,7 @@ import logging
 from collections import deque
 from typing import Any
 
+from cormorant.bus.handles import undeclare_all
 from cormorant.bus.keys import COMMAND_KEYS, every_dock
 from cormorant.config import BusConfig
 
@@ -114,9 +115,5 @@ class LinkAudit:
             )
 
     def close(self) -> None:
-        if self._listener is not None:
-            try:
-                self._listener.undeclare()
-            except Exception:
-                pass
-            self._listener = None
+        listener, self._listener = self._listener, None
+        undeclare_all([listener], "link audit")

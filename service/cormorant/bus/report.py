@@ -87,6 +87,7 @@ class BusReports:
     """The newest report of every process of the dock, summed per key (see the module doc)."""
 
     def __init__(self, bus: Bus, clock: Clock | None = None) -> None:
+        self.bus = bus
         self.clock = clock or WallClock()
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[float, BusReport]] = {}  # node -> (arrival, report)
@@ -156,7 +157,4 @@ class BusReports:
         return out
 
     def close(self) -> None:
-        try:
-            self._handle.undeclare()
-        except Exception:
-            pass
+        self.bus.undeclare([self._handle])

@@ -12,7 +12,7 @@ import logging
 import os
 import re
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -20,6 +20,7 @@ import zenoh
 
 from cormorant.bus import access
 from cormorant.bus.codec import CodecError, Rejections, decode, encode
+from cormorant.bus.handles import Declared, undeclare_all
 from cormorant.bus.keys import Keys
 from cormorant.config import BusConfig
 from cormorant.msgs.stereo import (
@@ -414,6 +415,19 @@ class Bus:
         return sub
 
     # -- lifetime -----------------------------------------------------------------------------
+    def undeclare(self, handles: Iterable[Declared | None]) -> None:
+        """Undeclare ``handles`` (subscribers, queryables, publishers, liveliness tokens this bus
+        declared; None skipped) and forget them: each failure is logged, none raised
+        (:func:`~cormorant.bus.handles.undeclare_all`). Once the bus is closed there is nothing
+        left to do: its close undeclared every handle it held."""
+        todo = [h for h in handles if h is not None]
+        gone = {id(h) for h in todo}
+        with self._lock:
+            if self._closed:
+                return
+            self._handles = [h for h in self._handles if id(h) not in gone]
+        undeclare_all(todo, self.node_name or "bus")
+
     def close(self) -> None:
         if self._closed:
             return
@@ -421,11 +435,9 @@ class Bus:
         with self._lock:
             handles, self._handles = self._handles, []
             pubs, self._publishers = list(self._publishers.values()), {}
-        for h in handles + pubs:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
+        # what the owners left; a handle an owner undeclared without :meth:`undeclare` fails
+        # here again, harmlessly: written at debug only
+        undeclare_all(handles + pubs, self.node_name or "bus", logging.DEBUG)
         if self.audit is not None:
             self.audit.close()
         if self._own_session:

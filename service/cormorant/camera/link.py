@@ -249,11 +249,7 @@ class CalibrationFollower:
 
     def close(self) -> None:
         handles, self._handles = self._handles, []
-        for h in handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
+        self.bus.undeclare(handles)
         self._stop.set()
         self._ask.set()
         if self._thread is not None:

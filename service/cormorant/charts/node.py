@@ -196,12 +196,8 @@ class ServiceNode:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
-        self._handles = []
+        handles, self._handles = self._handles, []
+        self.bus.undeclare(handles)
 
 
 def send_command(bus: Bus, cmd: OperatorCommand, timeout_s: float = 3.0) -> CommandReply | None:

@@ -307,9 +307,5 @@ class Hub:
 
     def close(self) -> None:
         self.rig.close()
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
-        self._subs = []
+        subs, self._subs = self._subs, []
+        self.bus.undeclare(subs)

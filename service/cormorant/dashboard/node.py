@@ -131,9 +131,5 @@ class DashboardNode:
         if self.hub is not None:
             self.hub.close()
             self.hub = None
-        if self._token is not None:
-            try:
-                self._token.undeclare()
-            except Exception:
-                pass
-            self._token = None
+        token, self._token = self._token, None
+        self.bus.undeclare([token])

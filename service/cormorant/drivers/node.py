@@ -145,12 +145,8 @@ class DeviceNode:
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
-        self._subs = []
+        subs, self._subs = self._subs, []
+        self.bus.undeclare(subs)
         self._drop_token()
         with self._dev_lock:
             self._close_device()
@@ -170,11 +166,7 @@ class DeviceNode:
 
     def _drop_token(self) -> None:
         tok, self._token = self._token, None
-        if tok is not None:
-            try:
-                tok.undeclare()
-            except Exception:
-                pass
+        self.bus.undeclare([tok])
 
     @property
     def alive(self) -> bool:

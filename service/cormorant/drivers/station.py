@@ -274,12 +274,8 @@ class SimStation:
             node.close()
         if self.link is not None:
             self.link.close()
-        if self._token is not None:
-            try:
-                self._token.undeclare()
-            except Exception:
-                pass
-            self._token = None
+        token, self._token = self._token, None
+        self.bus.undeclare([token])
 
     # -- stepping --------------------------------------------------------------------------------
     def _run(self) -> None:

@@ -18,6 +18,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from cormorant.bus.handles import undeclare_all
 from cormorant.bus.session import Bus
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.camera.link import CalibrationFollower
@@ -37,6 +38,7 @@ class NewestFrameWorker:
         self._stop = False
         self._thread: threading.Thread | None = None
         self._handles: list[Any] = []
+        self._undeclare: Callable[[list[Any]], object] = undeclare_all
         self.received = 0
         self.dropped = 0
         self.last_received_stamp: float | None = None
@@ -57,14 +59,20 @@ class NewestFrameWorker:
         with self._cond:
             return self._pending is not None
 
-    def start(self, declare: Callable[[], list[Any]] = list) -> None:
+    def start(
+        self,
+        declare: Callable[[], list[Any]] = list,
+        undeclare: Callable[[list[Any]], object] | None = None,
+    ) -> None:
         """Start the thread, then ``declare()`` the node's subscriptions and tokens (idempotent).
 
         The handles ``declare`` returns are undeclared by :meth:`close` before the thread stops,
-        so no pair arrives once closing has begun.
+        so no pair arrives once closing has begun: with ``undeclare`` (a node passes its bus's
+        :meth:`~cormorant.bus.session.Bus.undeclare`), else one by one, each failure logged.
         """
         if self._thread is not None:
             return
+        self._undeclare = undeclare or (lambda hs: undeclare_all(hs, self._name))
         self._stop = False
         self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
         self._thread.start()
@@ -72,11 +80,7 @@ class NewestFrameWorker:
 
     def close(self, timeout_s: float = 5.0) -> None:
         handles, self._handles = self._handles, []
-        for h in handles:
-            try:
-                h.undeclare()
-            except Exception:  # the session may already be closed
-                pass
+        self._undeclare(handles)
         with self._cond:
             self._stop = True
             self._cond.notify_all()

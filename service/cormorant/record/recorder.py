@@ -254,11 +254,8 @@ class RecorderNode:
             if self._trial is not None:
                 self._finish(self._trial, self.clock.now(), INTERRUPTED, {})
                 self._trial = None
-        if self._token is not None:
-            try:
-                self._token.undeclare()
-            except Exception:
-                pass
+        token, self._token = self._token, None
+        self.bus.undeclare([token])
 
     # -- status (dashboard) -------------------------------------------------------------------
     @property

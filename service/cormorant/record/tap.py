@@ -171,12 +171,8 @@ class BusTap:
         if self._closed:
             return
         self._closed = True
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
-        self._handles.clear()
+        handles, self._handles = self._handles, []
+        self.bus.undeclare(handles)
         self._stop.set()
         with self.queue._cond:
             self.queue._cond.notify_all()

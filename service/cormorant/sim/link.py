@@ -121,12 +121,8 @@ class WorldServer:
         self._previous, self.assets = self.assets, assets if assets is not None else AssetTable()
 
     def close(self) -> None:
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
-        self._handles = []
+        handles, self._handles = self._handles, []
+        self.bus.undeclare(handles)
 
 
 class RemoteWorld:
@@ -181,11 +177,7 @@ class RemoteWorld:
 
     def close(self) -> None:
         handles, self._handles = self._handles, []
-        for h in handles:
-            try:
-                h.undeclare()
-            except Exception:
-                pass
+        self.bus.undeclare(handles)
         with self._lock:
             self._lock.notify_all()
 

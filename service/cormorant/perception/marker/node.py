@@ -104,7 +104,8 @@ class MarkerNode(NewestFrameNode):
                 self.bus.subscribe_stereo(self._on_pair),
                 self.bus.subscribe(EVENT, Event, self._on_event),
                 self.bus.declare_alive(LIVELINESS),
-            ]
+            ],
+            undeclare=self.bus.undeclare,
         )
 
     def close(self) -> None:

@@ -113,12 +113,8 @@ class TactileNode:
             self._cv.notify_all()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        for h in self._handles:
-            try:
-                h.undeclare()
-            except Exception:  # the bus may already be closed
-                pass
-        self._handles = []
+        handles, self._handles = self._handles, []
+        self.bus.undeclare(handles)
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_sample(self, msg: PressureSample) -> None:
