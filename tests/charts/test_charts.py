@@ -16,79 +16,17 @@ from cormorant.charts.service import ChartService
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
 from cormorant.msgs.types import (
-    ClampStatus,
     GearResult,
     MarkerResult,
     NavPose,
     Obstruction,
-    OperatorCommand,
     PressureSample,
-    TactileEvent,
-    TactileResult,
 )
 
+from tests.charts.helpers import clamp, gear, land_and_lock, op, tactile
 from tests.conftest import Feed
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "statecharts"
-
-
-def gear(in_zone: bool = True, feasible: bool | None = True, **kw: object) -> GearResult:
-    kw.setdefault("sweep_checked", True)  # the jaws' sweep seen, nothing in it
-    return GearResult(
-        stamp=0.0,
-        detected=True,
-        in_touchdown_zone=in_zone,
-        feasible=feasible,
-        spacing_m=0.2,
-        phi_m=-0.01 if feasible else 0.02,
-        **kw,  # type: ignore[arg-type]
-    )
-
-
-def tactile(*events: str, state: str = "stable", total: float = 9.0) -> TactileResult:
-    return TactileResult(
-        stamp=0.0,
-        state=state,
-        total_n=total,
-        baseline_n=9.0,  # type: ignore[arg-type]
-        events=[TactileEvent(t=0.0, type=e) for e in events],  # type: ignore[arg-type]
-    )
-
-
-def clamp(gap: float, moving: bool = False, load: float = 0.0, **kw: object) -> ClampStatus:
-    return ClampStatus(stamp=0.0, gap_m=gap, moving=moving, load_n=load, **kw)  # type: ignore[arg-type]
-
-
-def op(command: str, **kw: object) -> OperatorCommand:
-    return OperatorCommand(stamp=0.0, command=command, **kw)  # type: ignore[arg-type]
-
-
-@pytest.fixture
-def uaav() -> tuple[ChartService, Feed, ListOutputs]:
-    """A uaav service whose inputs keep arriving: pressure, an empty platform, the clamp open."""
-    clk = VirtualClock(1000.0)
-    out = ListOutputs()
-    svc = ChartService(Settings(), clk, out, "uaav")
-    feed = Feed(svc, clk)
-    feed.send(PressureSample(stamp=0.0, forces_n=(0.0, 0.0, 0.0, 0.0)))
-    feed.send(tactile(state="empty", total=0.0))
-    feed.send(clamp(0.36, limit_open=True))
-    feed.run(0.1)
-    return svc, feed, out
-
-
-def land_and_lock(svc: ChartService, feed: Feed) -> None:
-    feed.send(gear())
-    assert svc.leaf == "touchdown"
-    feed.run(0.1)
-    feed.send(tactile("contact", state="contact"))
-    assert svc.leaf == "clamping"
-    for g in (0.33, 0.28, 0.24):
-        feed.run(0.5)
-        feed.send(clamp(g, moving=g > 0.24))
-    feed.run(0.5)
-    feed.send(clamp(0.215, load=22.0))
-    assert svc.leaf == "locked"
 
 
 def test_uaav_nominal_clamps_after_vision_and_touch_then_releases(uaav) -> None:  # type: ignore[no-untyped-def]
@@ -558,3 +496,4 @@ def test_a_started_service_with_the_clamp_open_goes_to_approach() -> None:
     svc = ChartService(Settings(), clk, out, "uaav")
     svc.handle(clamp(0.36, limit_open=True))
     assert svc.leaf == "approach" and not out.clamps  # open already: nothing to command
+

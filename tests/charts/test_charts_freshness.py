@@ -18,16 +18,12 @@ from cormorant.config import Settings
 from cormorant.freshness import deadlines
 from cormorant.msgs.types import (
     ClampStatus,
-    Event,
-    GearResult,
     MarkerResult,
     NavPose,
-    OperatorCommand,
-    PressureSample,
-    TactileEvent,
-    TactileResult,
 )
 
+from tests.charts import helpers
+from tests.charts.helpers import clamp, gear, land, named, op, tactile
 from tests.conftest import Feed, SteppedClock
 
 S = Settings()
@@ -36,72 +32,9 @@ DL = {name: d.deadline_s for name, d in deadlines(S).items()}  # every stream's
 T_V = S.charts.vision_lost_s
 
 
-def gear(in_zone: bool = True, detected: bool = True) -> GearResult:
-    return GearResult(
-        stamp=0.0,
-        detected=detected,
-        in_touchdown_zone=in_zone,
-        feasible=True,
-        spacing_m=0.2,
-        phi_m=-0.01,
-        sweep_checked=detected,  # the jaws' sweep seen, nothing in it
-    )
-
-
-def tactile(*events: str, state: str = "stable", total: float = 9.0) -> TactileResult:
-    return TactileResult(
-        stamp=0.0,
-        state=state,  # type: ignore[arg-type]
-        total_n=total,
-        baseline_n=9.0,
-        events=[TactileEvent(t=0.0, type=e) for e in events],  # type: ignore[misc]
-    )
-
-
-def clamp(gap: float, moving: bool = False, load: float = 0.0, **kw: object) -> ClampStatus:
-    return ClampStatus(stamp=0.0, gap_m=gap, moving=moving, load_n=load, **kw)  # type: ignore[arg-type]
-
-
-def op(command: str) -> OperatorCommand:
-    return OperatorCommand(stamp=0.0, command=command)  # type: ignore[arg-type]
-
-
-def named(out: ListOutputs, name: str, **values: object) -> list[Event]:
-    return [
-        e
-        for e in out.events
-        if e.name == name and all(e.values.get(k) == v for k, v in values.items())
-    ]
-
-
-@pytest.fixture
-def uaav() -> tuple[ChartService, Feed, ListOutputs]:
-    clk = SteppedClock(1000.0)
-    out = ListOutputs()
-    svc = ChartService(S, clk, out, "uaav")
-    feed = Feed(svc, clk)
-    feed.send(PressureSample(stamp=0.0, forces_n=(0.0, 0.0, 0.0, 0.0)))
-    feed.send(tactile(state="empty", total=0.0))
-    feed.send(clamp(0.36, limit_open=True))
-    feed.run(0.1)
-    return svc, feed, out
-
-
-def land(svc: ChartService, feed: Feed) -> None:
-    feed.send(gear())
-    assert svc.leaf == "touchdown"
-    feed.run(0.1)
-    feed.send(tactile("contact", state="contact"))
-    assert svc.leaf == "clamping"
-
-
 def land_and_lock(svc: ChartService, feed: Feed) -> None:
-    land(svc, feed)
-    feed.run(0.5)
-    feed.send(clamp(0.3, moving=True))
-    feed.run(0.5)
-    feed.send(clamp(0.215, load=22.0))
-    assert svc.leaf == "locked"
+    """Landed and locked with one closing step (:func:`tests.charts.helpers.land_and_lock`)."""
+    helpers.land_and_lock(svc, feed, gaps_m=(0.3,))
 
 
 def opened(out: ListOutputs, since: int = 0) -> list[ClampStatus]:
