@@ -17,6 +17,8 @@ Frames (REP-103 and OpenCV optical, as in ``docs/bus.md``):
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 PLATFORM = "platform"
@@ -29,10 +31,16 @@ VEHICLE = "vehicle"
 SKID_LENGTH_M = 0.3
 
 
-def default_camera_pose(profile: str) -> np.ndarray:
-    """platform_T_camera when no calibration says otherwise (4x4)."""
+#: how a station's stereo camera sits when no calibration gives its pose: ``up`` at the platform's
+#: centre looking up (the clamp platform), ``forward`` looking along the dock's +x (the underwater
+#: dock); each profile declares its own (``cormorant.charts.profile.Profile.camera_mount``)
+CameraMount = Literal["up", "forward"]
+
+
+def default_camera_pose(mount: CameraMount) -> np.ndarray:
+    """platform_T_camera (4x4) of a camera mounted ``mount``, when no calibration gives it."""
     t = np.eye(4)
-    if profile == "auv":
+    if mount == "forward":
         # optical z forward = +x, optical x right = -y, optical y down = -z
         t[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     else:

@@ -68,12 +68,13 @@ class RigCalibration:
         self.follower.close()
 
 
-def platform_T_camera(cal: StereoCalibration, profile: str) -> np.ndarray:
-    """The left camera's pose on the platform: the calibration's, else the profile's default."""
+def platform_T_camera(cal: StereoCalibration, mount: frames.CameraMount) -> np.ndarray:
+    """The left camera's pose on the platform: the calibration's, else the default of the
+    camera's ``mount`` (a profile's :attr:`~cormorant.charts.profile.Profile.camera_mount`)."""
     ptc = getattr(cal, "platform_T_camera", None)
     if ptc is not None:
         return np.asarray(ptc, dtype=float)
-    return frames.default_camera_pose(profile)
+    return frames.default_camera_pose(mount)
 
 
 def camera_model(cal: StereoCalibration, source: str) -> dict[str, Any]:

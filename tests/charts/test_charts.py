@@ -497,3 +497,15 @@ def test_a_started_service_with_the_clamp_open_goes_to_approach() -> None:
     svc.handle(clamp(0.36, limit_open=True))
     assert svc.leaf == "approach" and not out.clamps  # open already: nothing to command
 
+
+def test_each_profile_declares_the_result_it_perceives_by_and_its_camera_mount() -> None:
+    """The views (page, replay, Foxglove) ask the declaration, not the profile's name."""
+    from cormorant.charts.profile import Profile
+
+    assert profile_of("uaav").streams[profile_of("uaav").vision] is GearResult
+    assert profile_of("auv").streams[profile_of("auv").vision] is MarkerResult
+    assert (profile_of("uaav").camera_mount, profile_of("auv").camera_mount) == ("up", "forward")
+    uaav = profile_of("uaav")
+    fields = {f: getattr(uaav, f) for f in uaav.__dataclass_fields__}
+    with pytest.raises(ValueError, match="vision 'marker' is none of its streams"):
+        Profile(**{**fields, "vision": "marker"})

@@ -11,6 +11,7 @@ import pytest
 from cormorant.bus.session import Bus
 from cormorant.camera.calibration import StereoCalibration
 from cormorant.camera.link import CalibrationServer
+from cormorant.charts.profiles import profile_of
 from cormorant.clock import WallClock
 from cormorant.config import Settings
 from cormorant.dashboard.hub import Hub
@@ -129,9 +130,9 @@ def test_the_scene_cannot_be_shared_around_the_door(scene: Scene) -> None:
 
 
 def test_frames_and_segments() -> None:
-    t = default_camera_pose("uaav")
+    t = default_camera_pose(profile_of("uaav").camera_mount)
     assert np.allclose(t[:3, :3] @ np.array([0, 0, 1.0]), (0, 0, 1))  # looks up
-    t = default_camera_pose("auv")
+    t = default_camera_pose(profile_of("auv").camera_mount)
     assert np.allclose(t[:3, :3] @ np.array([0, 0, 1.0]), (1, 0, 0))  # looks forward
     assert np.allclose(wxyz_of(np.eye(3)), (1, 0, 0, 0))
     segs = skid_segments(np.zeros(3), np.array([0, 1.0, 0]), 0.1, np.array([0, 0, 1.0]), 0.3)

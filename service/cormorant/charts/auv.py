@@ -283,5 +283,7 @@ AUV: Profile[AuvLogic] = Profile(
     devices=("stereo", "nav", "thrusters"),
     perception=("marker",),
     scenario="auv-iterative",
+    vision="marker",
+    camera_mount="forward",
     control_period_s=lambda s: 1.0 / s.control.thruster_rate_hz,
 )

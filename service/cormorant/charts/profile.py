@@ -17,6 +17,7 @@ from typing import Any, Generic, TypeVar
 from cormorant.charts.outputs import Outputs
 from cormorant.clock import Clock
 from cormorant.config import Settings
+from cormorant.frames import CameraMount
 from cormorant.freshness import deadlines
 from cormorant.msgs.types import Message, ProfileName
 
@@ -48,9 +49,19 @@ class Profile(Generic[L]):
     perception: tuple[str, ...]
     #: the scenario a simulated station of this profile runs when none is named
     scenario: str
+    #: the stream (a key of ``streams``) of the perception result its approach is judged by: the
+    #: docking envelope the page, the replay and Foxglove show is this result's
+    vision: str
+    #: how its stereo camera sits when no calibration gives the pose
+    #: (:func:`cormorant.frames.default_camera_pose`)
+    camera_mount: CameraMount
     #: the period of the logic's control tick (``ChartLogic.control_tick``), seconds, from the
     #: settings; None: the profile has no periodic outputs
     control_period_s: Callable[[Settings], float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.vision not in self.streams:
+            raise ValueError(f"profile {self.name}: vision {self.vision!r} is none of its streams")
 
     def deadlines_s(self, settings: Settings) -> dict[str, float]:
         """Each stream's freshness deadline, seconds (:func:`cormorant.freshness.deadlines`)."""

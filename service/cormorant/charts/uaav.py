@@ -614,4 +614,6 @@ UAAV: Profile[UaavLogic] = Profile(
     devices=("stereo", "pressure", "clamp"),
     perception=("tactile", "gear"),
     scenario="uaav-nominal",
+    vision="gear",
+    camera_mount="up",
 )

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cormorant.charts.profiles import profile_of
 from cormorant.config import Settings
 from cormorant.dashboard.hub import Hub
 from cormorant.frames import (
@@ -58,7 +59,7 @@ class SceneDrawer:
         ptc = self.camera["platform_T_camera"]
         if ptc is not None:
             return np.asarray(ptc, dtype=float)
-        return default_camera_pose(self.settings.sim.profile)
+        return default_camera_pose(profile_of(self.settings.sim.profile).camera_mount)
 
     def static(self) -> None:
         sc = self.scene

@@ -31,6 +31,7 @@ from pydantic import ValidationError
 from cormorant import rig
 from cormorant.bus.keys import CLAMP_STATUS, EVENT, GEAR, GEAR_CLOUD, MARKER, NAV
 from cormorant.camera.calibration import StereoCalibration
+from cormorant.charts.profiles import profile_or
 from cormorant.config import Settings
 from cormorant.foxglove import convert
 from cormorant.msgs.types import ClampStatus, Event, GearResult, MarkerResult, NavPose, PointCloud
@@ -71,10 +72,14 @@ class FoxgloveView:
     ) -> None:
         self.settings = settings
         self.profile = profile
+        declared = profile_or(profile, settings.sim.profile)
+        #: the stream of the result its envelope comes from (a profile's ``vision``)
+        self.vision = declared.vision
+        self.camera_mount = declared.camera_mount
         self.period = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self._set_rig(calibration, camera_source)
         self._marker_model: Any = None
-        if profile == "auv":
+        if self.vision == "marker":
             try:
                 from cormorant.camera.marker_model import load_marker_model
 
@@ -105,7 +110,7 @@ class FoxgloveView:
         self._calibration = calibration
         self._camera = rig.camera_model(calibration, source)
         self._rig = convert.camera_transforms(
-            calibration, rig.platform_T_camera(calibration, self.profile)
+            calibration, rig.platform_T_camera(calibration, self.camera_mount)
         )
 
     def _rig_messages(self, t: float) -> Out:
@@ -180,7 +185,7 @@ class FoxgloveView:
     def _envelope(self) -> dict[str, Any] | None:
         from cormorant.control.envelope import auv_envelope, uaav_envelope
 
-        if self.profile == "auv":
+        if self.vision == "marker":
             return None if self.marker is None else auv_envelope(self.marker, self.settings.control)
         return None if self.gear is None else uaav_envelope(self.gear)
 

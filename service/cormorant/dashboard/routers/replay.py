@@ -19,6 +19,7 @@ import numpy as np
 from fastapi import APIRouter, Depends, Query
 from fastapi import Path as PathParam
 
+from cormorant.charts.profiles import profile_or
 from cormorant.dashboard.auth import Principal
 from cormorant.dashboard.context import Dashboard
 from cormorant.dashboard.hub import envelope_of
@@ -155,8 +156,8 @@ def router(dash: Dashboard) -> APIRouter:
                     msgs[name] = mtype.model_validate(raw[name])
                 except ValueError:
                     pass  # a malformed recorded message: shown as absent
-        profile = tl.overview().get("profile") or dash.settings.sim.profile
-        result = msgs.get("marker") if profile == "auv" else msgs.get("gear")
+        profile = profile_or(tl.overview().get("profile"), dash.settings.sim.profile)
+        result = msgs.get(profile.vision)
         env = envelope_of(result, dash.settings.control) if result is not None else None
         image = None
         if img is not None:
