@@ -102,7 +102,8 @@ def parse_marker_model(data: object, source: str = "marker model") -> MarkerMode
         p = s["position_m"]
         if not isinstance(p, list | tuple) or len(p) != 3:
             raise MarkerModelError(f"{where}: position_m must be [x, y, z] metres")
-        spheres.append(Sphere(str(s["color"]), hl, hr, float(r), tuple(float(v) for v in p)))
+        x, y, z = (float(v) for v in p)
+        spheres.append(Sphere(str(s["color"]), hl, hr, float(r), (x, y, z)))
     if len(spheres) < 3:
         raise MarkerModelError(f"{source}: a 6-DOF pose needs at least 3 spheres")
     face = data.get("face_z_m")
