@@ -10,7 +10,9 @@ from __future__ import annotations
 import importlib
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import NoReturn
 
@@ -50,6 +52,23 @@ def fail(message: str, code: int = 2) -> NoReturn:
     """Print a one-line error for the user and exit non-zero."""
     typer.echo(f"cormorant: error: {message}", err=True)
     raise typer.Exit(code)
+
+
+def stop_on_sigterm(done: threading.Event | None = None) -> threading.Event:
+    """``done`` (a new event if None), set by SIGTERM from now on: a long-running command installs
+    this before it says it is up, so that a stop right after that line ends it cleanly."""
+    event = threading.Event() if done is None else done
+    signal.signal(signal.SIGTERM, lambda *_: event.set())
+    return event
+
+
+def run_until_stopped(done: threading.Event, duration_s: float) -> None:
+    """Block until ``done`` is set (SIGTERM, or the command's own reason), Ctrl-C, or
+    ``duration_s`` seconds have passed (0: no limit): how a long-running command ends."""
+    try:
+        done.wait(duration_s if duration_s > 0 else None)
+    except KeyboardInterrupt:
+        pass
 
 
 @app.callback()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import signal
 import threading
 import time
 
@@ -70,6 +69,8 @@ def register(app: typer.Typer) -> None:
         duration: float = typer.Option(0.0, "--duration", help="stop after S seconds (0 = never)"),
     ) -> None:
         """Print every message on KEY as one JSON line (images are summarised)."""
+        from cormorant.cli import run_until_stopped, stop_on_sigterm
+
         bus = open_bus(connect, dock)
         expr = key if key.startswith("cormorant/") else bus.keys.key(key)
         done = threading.Event()
@@ -82,11 +83,8 @@ def register(app: typer.Typer) -> None:
                 done.set()
 
         bus.subscribe_raw(expr, on)
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
-        try:
-            done.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
+        stop_on_sigterm(done)
+        run_until_stopped(done, duration)
         bus.close()
 
     @app.command()

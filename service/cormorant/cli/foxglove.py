@@ -9,8 +9,6 @@ trial file holds, over the Foxglove WebSocket protocol on ``127.0.0.1:<foxglove.
 from __future__ import annotations
 
 import json
-import signal
-import threading
 
 import typer
 
@@ -26,7 +24,7 @@ def register(app: typer.Typer) -> None:
         duration: float = typer.Option(0.0, "--duration", help="stop after S seconds (0 = never)"),
     ) -> None:
         """Serve the trial channels live over the Foxglove WebSocket protocol (loopback)."""
-        from cormorant.cli import fail
+        from cormorant.cli import fail, run_until_stopped, stop_on_sigterm
         from cormorant.cli.bus_tools import _settings, open_bus
         from cormorant.foxglove.node import FoxgloveNode
 
@@ -41,11 +39,7 @@ def register(app: typer.Typer) -> None:
             bus.close()
             fail(f"cannot start the Foxglove server on 127.0.0.1:{settings.foxglove.port}: {exc}")
         typer.echo(json.dumps({"foxglove": f"ws://127.0.0.1:{node.port}", "dock": bus.keys.dock}))
-        done = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
-        try:
-            done.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
+        done = stop_on_sigterm()
+        run_until_stopped(done, duration)
         node.close()
         bus.close()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -67,7 +66,7 @@ def register(app: typer.Typer) -> None:
         wait: float = typer.Option(5.0, "--wait", help="seconds to wait for the bus to answer"),
     ) -> None:
         """Record the bus to one MCAP file (images decimated and JPEG-compressed)."""
-        from cormorant.cli import fail
+        from cormorant.cli import fail, run_until_stopped, stop_on_sigterm
         from cormorant.cli.bus_tools import _settings
         from cormorant.record.recorder import Capture
 
@@ -84,13 +83,9 @@ def register(app: typer.Typer) -> None:
         except OSError as exc:
             bus.close()
             fail(f"cannot write {out}: {exc.strerror or exc}")
-        done = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        done = stop_on_sigterm()
         cap.start()
-        try:
-            done.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
+        run_until_stopped(done, duration)
         cap.close()
         bus.close()
         total = sum(cap.counts.values())
@@ -182,7 +177,7 @@ def register(app: typer.Typer) -> None:
         duration: float = typer.Option(0.0, "--duration", help="stop after S seconds (0 = never)"),
     ) -> None:
         """Run the trial recorder (one MCAP file per trial + index) until interrupted."""
-        from cormorant.cli import fail
+        from cormorant.cli import fail, run_until_stopped, stop_on_sigterm
         from cormorant.cli.bus_tools import _settings, open_bus
         from cormorant.record.recorder import RecorderNode
 
@@ -200,12 +195,8 @@ def register(app: typer.Typer) -> None:
             bus.close()
             fail(f"cannot start the recorder: {exc}")
         typer.echo(json.dumps({"recorder": str(folder), "dock": bus.keys.dock}))
-        done = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
-        try:
-            done.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
+        done = stop_on_sigterm()
+        run_until_stopped(done, duration)
         node.close()
         bus.close()
         typer.echo(json.dumps({"trials_recorded": node.trials_recorded, **node.stats()}))

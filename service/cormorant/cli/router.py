@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import json
 import re
-import signal
-import threading
 from pathlib import Path
 
 import typer
@@ -44,7 +42,7 @@ def register(app: typer.Typer) -> None:
         from cormorant.bus.access import LinkAudit
         from cormorant.bus.session import zenoh_config as make_config
         from cormorant.bus.session import zenoh_log_from_env
-        from cormorant.cli import fail
+        from cormorant.cli import fail, run_until_stopped, stop_on_sigterm
         from cormorant.config import ConfigError, load_settings
         from cormorant.supervisor.process import die_with_parent
 
@@ -84,16 +82,12 @@ def register(app: typer.Typer) -> None:
             if settings.bus.command_publishers is not None
             else None
         )
-        done = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        done = stop_on_sigterm()
         locators = [str(x) for x in _locators(session)]
         typer.echo(
             json.dumps({"router": str(session.info.zid()), "listening": locators or where}),
         )
-        try:
-            done.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
+        run_until_stopped(done, duration)
         if audit is not None:
             audit.close()
         session.close()
