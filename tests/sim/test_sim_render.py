@@ -305,3 +305,54 @@ def test_the_right_image_drawn_beside_the_left_is_the_sequential_pair(scenario: 
     me = threading.current_thread().name
     assert drawn_by[0] == {me}
     assert len(drawn_by[1]) == 1 and me not in drawn_by[1]
+
+
+def test_a_capsule_cast_in_its_rectangles_draws_what_one_whole_image_cast_draws() -> None:
+    """The skids are cast in a few rectangles along their length (their ``_rois``, computed in
+    one pass), which must cover every pixel the capsule hits: the image and the range buffer are
+    the same, bit for bit, as a cast of each capsule over the whole image."""
+    w = landed(water__noise_dn=0.0, water__snow_per_m3=0.0)
+    scene = w.scene()
+    r = w.renderer
+    cam = r.cams[0]
+    cTs = g.inv(w.platform_T_camera)
+    up_c = cTs[:3, 2].copy()
+    caps = [s for s in scene.solids if type(s).__name__ == "Capsule"]
+    assert len(caps) >= 2  # the two skids
+    parts = (np.zeros((cam.h, cam.w, 3), np.uint8), np.full((cam.h, cam.w), np.inf, np.float32))
+    whole = (parts[0].copy(), parts[1].copy())
+    for s in caps:
+        r._solid(cam, cTs, s, parts[0], parts[1], attenuate=True)
+        a, b = g.apply(cTs, s.a), g.apply(cTs, s.b)
+        assert min(a[2], b[2]) > 0.05  # in front of the camera: cast in six rectangles
+        frame = r._capsule_frame(a, b, s, up_c)
+        r._capsule(cam, (0, 0, cam.w, cam.h), a, b, s, frame, whole[0], whole[1], True)
+    assert np.isfinite(whole[1]).sum() > 1000  # the skids are in view
+    assert np.array_equal(parts[0], whole[0]) and np.array_equal(parts[1], whole[1])
+
+
+def test_the_rectangles_of_a_group_of_points_are_those_of_each_group_alone() -> None:
+    """``_rois`` (all groups in one pass) gives each group the rectangle it gives that group
+    alone: in view, partly behind the camera (the whole image), wholly behind (empty); and a
+    group in view gets the bounds of its projected points, padded."""
+    w = landed()
+    r = w.renderer
+    cam = r.cams[0]
+    rng = np.random.default_rng(5)
+    groups = rng.uniform([-0.3, -0.3, 0.1], [0.3, 0.3, 0.8], (6, 16, 3))
+    groups[1, 3, 2] = -0.2  # one corner behind the camera
+    groups[2, :, 2] = -0.5  # all behind
+    groups[3] *= 40.0  # far outside the image on some sides
+    got = r._rois(cam, groups)
+    assert got == [r._roi(cam, p) for p in groups]
+    assert got[1] == (0, 0, cam.w, cam.h) and got[2] == (0, 0, 0, 0)
+    uv = np.array([project(cam.K, p) for p in groups[0]])
+    u0, v0, u1, v1 = got[0]
+    assert (u0, v0) == (
+        max(0, int(np.floor(uv[:, 0].min())) - 3),
+        max(0, int(np.floor(uv[:, 1].min())) - 3),
+    )
+    assert (u1, v1) == (
+        min(cam.w, int(np.ceil(uv[:, 0].max())) + 4),
+        min(cam.h, int(np.ceil(uv[:, 1].max())) + 4),
+    )

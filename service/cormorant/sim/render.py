@@ -384,17 +384,34 @@ class StereoRenderer:
     # -- solids ----------------------------------------------------------------------------
     def _roi(self, cam: _Camera, pts_c: np.ndarray, pad: int = 3) -> tuple[int, int, int, int]:
         """Image rectangle (u0, v0, u1, v1) covering camera-frame points; empty if behind."""
-        z = pts_c[:, 2]
-        if np.all(z <= 0.005):
-            return 0, 0, 0, 0
-        if np.any(z <= 0.005):
-            return 0, 0, cam.w, cam.h
-        uv = (pts_c[:, :2] / z[:, None]) * np.diag(cam.K)[:2] + cam.K[:2, 2]
-        u0 = int(max(0, np.floor(uv[:, 0].min()) - pad))
-        v0 = int(max(0, np.floor(uv[:, 1].min()) - pad))
-        u1 = int(min(cam.w, np.ceil(uv[:, 0].max()) + pad + 1))
-        v1 = int(min(cam.h, np.ceil(uv[:, 1].max()) + pad + 1))
-        return u0, v0, max(u0, u1), max(v0, v1)
+        return self._rois(cam, pts_c[None], pad)[0]
+
+    def _rois(
+        self, cam: _Camera, pts_c: np.ndarray, pad: int = 3
+    ) -> list[tuple[int, int, int, int]]:
+        """The image rectangle (u0, v0, u1, v1) covering each group of camera-frame points
+        ``pts_c[i]`` (groups x points x 3): empty when the group is wholly behind the camera, the
+        whole image when partly. One vectorised pass for all groups: a capsule is cast in six
+        rectangles, in both images at 30 Hz, and numpy's overhead per call was most of it."""
+        z = pts_c[..., 2]
+        behind = z <= 0.005
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = (pts_c[..., :2] / z[..., None]) * np.diag(cam.K)[:2] + cam.K[:2, 2]
+        lo = np.floor(uv.min(axis=1)) - pad
+        hi = np.ceil(uv.max(axis=1)) + pad + 1
+        out = []
+        for i in range(pts_c.shape[0]):
+            if behind[i].all():
+                out.append((0, 0, 0, 0))
+            elif behind[i].any():
+                out.append((0, 0, cam.w, cam.h))
+            else:
+                u0 = int(max(0, lo[i, 0]))
+                v0 = int(max(0, lo[i, 1]))
+                u1 = int(min(cam.w, hi[i, 0]))
+                v1 = int(min(cam.h, hi[i, 1]))
+                out.append((u0, v0, max(u0, u1), max(v0, v1)))
+        return out
 
     def _solid(
         self,
@@ -414,18 +431,14 @@ class StereoRenderer:
         elif isinstance(s, Capsule):
             a, b = g.apply(cTs, s.a), g.apply(cTs, s.b)
             # a long, slanted capsule: cast in a few boxes along its length, not in one big one
-            rois = []
             n = 6 if min(a[2], b[2]) > 0.05 else 1
-            for i in range(n):
-                p0, p1 = a + (b - a) * (i / n), a + (b - a) * ((i + 1) / n)
-                rois.append(
-                    self._roi(
-                        cam, np.concatenate([p0 + s.radius_m * _CUBE, p1 + s.radius_m * _CUBE])
-                    )
-                )
+            ends = a + (b - a) * (np.arange(n + 1) / n)[:, None]
+            cube = s.radius_m * _CUBE
+            pts = np.concatenate([ends[:-1, None] + cube, ends[1:, None] + cube], axis=1)
             up_c = cTs[:3, 2].copy()  # the scene's z axis in the camera frame
-            for roi in rois:
-                self._capsule(cam, roi, a, b, s, up_c, col, rng_buf, attenuate)
+            frame = self._capsule_frame(a, b, s, up_c)
+            for roi in self._rois(cam, pts):
+                self._capsule(cam, roi, a, b, s, frame, col, rng_buf, attenuate)
             return
         else:
             cTb = cTs @ s.scene_T_box
@@ -474,24 +487,43 @@ class StereoRenderer:
         j = np.floor(b / texel).astype(np.int64) % n1
         return detail[i, j]
 
-    def _capsule(
-        self, cam: _Camera, roi, a, b, s: Capsule, up_c: np.ndarray, col, rng_buf, attenuate: bool
-    ) -> None:
-        """A capsule in one rectangle: a ray-capsule quadratic (body, then the hemispherical
-        caps), z-tested, Lambert-shaded with the light at the camera, textured in the surface's
-        own coordinates (length along the axis, arc about it from a reference fixed in the
-        scene, so both cameras see the same surface), attenuated at its range. Compiled
-        (:mod:`cormorant.sim.render_kernels`): a numpy cast of the skids held the stereo
-        twin's process at a whole core."""
-        u0, v0, u1, v1 = roi
-        if u1 <= u0 or v1 <= v0:
-            return
+    def _capsule_frame(
+        self, a: np.ndarray, b: np.ndarray, s: Capsule, up_c: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
+        """What every rectangle of one capsule's cast shares: the unit vectors across its axis
+        the texture angle is measured from (``e1``, ``e2``, fixed in the scene: ``up_c`` is the
+        scene's z axis in the camera frame), its detail map and its colour."""
         ba = b - a
         ax = ba / math.sqrt(float(ba @ ba))
         up = up_c if abs(float(ax @ up_c)) < 0.9 else np.array([up_c[1], up_c[2], up_c[0]])
         e1 = _cross3(ax, up)
         e1 /= math.sqrt(float(e1 @ e1))
         e2 = _cross3(ax, e1)
+        detail = np.ascontiguousarray(s.detail, np.float32)
+        return e1, e2, detail, np.asarray(s.color_bgr, np.float64)
+
+    def _capsule(
+        self,
+        cam: _Camera,
+        roi,
+        a,
+        b,
+        s: Capsule,
+        frame: tuple[np.ndarray, ...],
+        col,
+        rng_buf,
+        attenuate: bool,
+    ) -> None:
+        """A capsule in one rectangle: a ray-capsule quadratic (body, then the hemispherical
+        caps), z-tested, Lambert-shaded with the light at the camera, textured in the surface's
+        own coordinates (length along the axis, arc about it from a reference fixed in the
+        scene, so both cameras see the same surface: ``frame`` from :meth:`_capsule_frame`),
+        attenuated at its range. Compiled (:mod:`cormorant.sim.render_kernels`): a numpy cast
+        of the skids held the stereo twin's process at a whole core."""
+        u0, v0, u1, v1 = roi
+        if u1 <= u0 or v1 <= v0:
+            return
+        e1, e2, detail, colour = frame
         render_kernels.capsule_draw(
             cam.rx[v0:v1, u0:u1],
             cam.ry[v0:v1, u0:u1],
@@ -501,10 +533,10 @@ class StereoRenderer:
             float(s.radius_m),
             e1,
             e2,
-            np.ascontiguousarray(s.detail, np.float32),
+            detail,
             float(s.texel_m),
             float(s.contrast),
-            np.asarray(s.color_bgr, np.float64),
+            colour,
             col[v0:v1, u0:u1],
             rng_buf[v0:v1, u0:u1],
             attenuate,
