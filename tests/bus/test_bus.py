@@ -202,6 +202,35 @@ def test_subscriber_exception_does_not_stop_delivery(bus_pair: tuple[Bus, Bus]) 
     assert wait_for(lambda: len(got) == 3)
 
 
+def test_a_raw_subscriber_admits_samples_by_key_before_their_payload_is_taken(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    """``admit(key)`` is asked for every sample, in arrival order; a sample it turns down (or
+    that it fails on) never reaches the callback, and the others arrive with their payloads."""
+    a, b = bus_pair
+    asked: list[str] = []
+    got: list[tuple[str, bytes]] = []
+
+    def admit(key: str) -> bool:
+        asked.append(key)
+        if key.endswith("/bug"):
+            raise RuntimeError("admit bug")
+        return not key.endswith("/skip")
+
+    b.subscribe_raw("cormorant/test/**", lambda k, p: got.append((k, p)), admit=admit)
+    until_routed(a, "cormorant/test/x/skip", "cormorant/test/x/keep")
+    sent = ["skip", "keep", "bug", "skip", "keep", "end"]
+    for i, name in enumerate(sent):
+        a.publish_bytes(f"x/{name}", f"{name}{i}".encode())
+    assert wait_for(lambda: got and got[-1][0].endswith("/end"))
+    assert asked == [f"cormorant/test/x/{n}" for n in sent]
+    assert got == [
+        ("cormorant/test/x/keep", b"keep1"),
+        ("cormorant/test/x/keep", b"keep4"),
+        ("cormorant/test/x/end", b"end5"),
+    ]
+
+
 CHILD = textwrap.dedent(
     """
     import sys, time

@@ -288,13 +288,28 @@ class Bus:
 
         return self._declare(key_expr, handler)
 
-    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Any:
-        """Every sample under ``key_expr`` as (key, payload bytes), unvalidated."""
+    def subscribe_raw(
+        self,
+        key_expr: str,
+        callback: Callable[[str, bytes], None],
+        admit: Callable[[str], bool] | None = None,
+    ) -> Any:
+        """Every sample under ``key_expr`` as (key, payload bytes), unvalidated.
+
+        ``admit(key)``, when given, is asked first, and a sample it turns down is passed over
+        before its payload is copied out of Zenoh's buffer: a recorder that keeps 5 of the 30
+        stereo pairs (1.8 MB each) a second copies those 5 only."""
 
         def handler(sample: zenoh.Sample) -> None:
-            self._call(
-                callback, (str(sample.key_expr), sample.payload.to_bytes()), key_expr, star=True
-            )
+            key = str(sample.key_expr)
+            if admit is not None:
+                try:
+                    if not admit(key):
+                        return
+                except Exception:  # a subscriber's bug must not kill Zenoh's callback thread
+                    log.exception("subscriber admit on %s failed", key_expr)
+                    return
+            self._call(callback, (key, sample.payload.to_bytes()), key_expr, star=True)
 
         return self._declare(key_expr, handler)
 

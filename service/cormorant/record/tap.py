@@ -2,8 +2,9 @@
 
 Zenoh calls subscribers on its own threads; a recorder that compressed images or wrote files there
 would stall the whole session. :class:`BusTap` only stamps the sample, decimates stereo pairs
-(cheap: the header is parsed, not the images) and appends it to a queue bounded in bytes; a
-writer thread does the rest. When the queue is full the sample is dropped and counted per key.
+(by key and arrival time, before their payload is even copied out of Zenoh's buffer) and appends
+it to a queue bounded in bytes; a writer thread does the rest. When the queue is full the sample
+is dropped and counted per key.
 """
 
 from __future__ import annotations
@@ -121,7 +122,9 @@ class BusTap:
         self._lock = threading.Lock()
 
     # -- Zenoh side ---------------------------------------------------------------------------
-    def _on_sample(self, key: str, payload: bytes) -> None:
+    def _admit(self, key: str) -> bool:
+        """Count a sample and decimate the stereo pairs, before the payload is copied out of
+        Zenoh's buffer (:meth:`Bus.subscribe_raw`): a pair passed over costs no copy."""
         t = self.clock.now()
         with self._lock:
             self.received += 1
@@ -133,7 +136,12 @@ class BusTap:
                     dec = self._decimators[key] = Decimator(self._image_rate_hz)
                 if not dec.keep(t):
                     self.decimated += 1
-                    return
+                    return False
+        return True
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        """An admitted sample, stamped on arrival, into the queue (or counted as dropped)."""
+        t = self.clock.now()
         if not self.queue.put(Item(key, payload, t), force=self._is_control(key)):
             with self._lock:
                 self.dropped[key] += 1
@@ -162,7 +170,9 @@ class BusTap:
             return
         self._started = True
         self._thread.start()
-        self._handles.append(self.bus.subscribe_raw(self.key_expr, self._on_sample))
+        self._handles.append(
+            self.bus.subscribe_raw(self.key_expr, self._on_sample, admit=self._admit)
+        )
         if self._watch_alive:
             self._handles.append(self.bus.watch_alive(self._on_alive))
 
