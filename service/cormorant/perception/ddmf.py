@@ -58,8 +58,8 @@ def fuse(
     if not v2 and not v3:
         return out
     overlap = np.zeros((len(v2), len(v3)), dtype=bool)
-    box2 = [m.bbox or _bbox(m.mask) for m in v2]
-    box3 = [m.bbox or _bbox(m.mask) for m in v3]
+    box2 = [m.bbox or mask_bbox(m.mask) for m in v2]
+    box3 = [m.bbox or mask_bbox(m.mask) for m in v3]
     for i, a in enumerate(v2):
         for j, b in enumerate(v3):
             (ay0, ay1, ax0, ax1), (by0, by1, bx0, bx1) = box2[i], box3[j]
@@ -99,7 +99,7 @@ def _union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, i
     )
 
 
-def _bbox(m: np.ndarray) -> tuple[int, int, int, int]:
+def mask_bbox(m: np.ndarray) -> tuple[int, int, int, int]:
     """(y0, y1, x0, x1), end exclusive; empty masks give an empty box."""
     rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
     if rows.size == 0:

@@ -42,7 +42,7 @@ from cormorant.control.clamp import (
     target_gap,
 )
 from cormorant.msgs.types import GearResult
-from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask
+from cormorant.perception.ddmf import FusedInstance, fuse, fused_mask, mask_bbox
 from cormorant.perception.gear import kernels as gear_kernels
 from cormorant.perception.gear.clutter import find_obstructions
 from cormorant.perception.gear.fit import GearFit, grid_sor, reconstruct
@@ -293,14 +293,19 @@ class GearPipeline:
             if f.confidence_2d is None:  # an outline from depth alone (eq 7's union branch)
                 f.mask = drawn_in(f.mask, self.source_3d.fattening_px)
         mask = fused_mask(fused, depth.depth_m.shape) & depth.valid
-        xyz = _xyz_image(depth, mask)
-        jaws = self._jaws_in_xyz(xyz, mask)
+        # the points exist only inside the mask's box: the point image, the jaws' test and the
+        # outlier removal (whose neighbours are masked pixels) need no more than that box
+        box = mask_bbox(mask)
+        crop = (slice(box[0], box[1]), slice(box[2], box[3]))
+        xyz = _xyz_image(depth, mask, box)
+        jaws = self._jaws_in_xyz(xyz, mask[crop], depth.K, box)
         if jaws is not None:
-            mask &= ~jaws
+            mask[crop] &= ~jaws
             xyz[jaws] = np.nan
-        keep = grid_sor(
+        keep = np.zeros_like(mask)
+        keep[crop] = grid_sor(
             xyz,
-            mask,
+            mask[crop],
             cfg.sor_neighbours,
             cfg.sor_std,
             max_points=cfg.max_points,
@@ -324,8 +329,9 @@ class GearPipeline:
             # SGBM's disparity, as its neighbours' are
             depth = self.stereo.refine(depth, mask, cand)
             cand &= depth.valid
-            xyz = _xyz_image(depth, cand)
-        P = xyz[cand].astype(np.float64)
+            P = back_project(depth.depth_m, cand, depth.K)
+        else:
+            P = xyz[cand[crop]].astype(np.float64)
         t4 = time.perf_counter()
         ms["fuse_sor"] = (t4 - t3) * 1000.0
         end_slack = None if plane is None else _EndProbe(depth, plane)
@@ -427,22 +433,73 @@ class GearPipeline:
         if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
         sel = pixels & np.isfinite(depth.depth_m)
-        return self._jaws_at(sel, lambda: back_project(depth.depth_m, sel, depth.K))
+        return self._jaws_at(
+            sel, depth.K, (0, 0), lambda m: back_project(depth.depth_m, m, depth.K)
+        )
 
-    def _jaws_in_xyz(self, xyz: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
-        """The same for the points of an (H, W, 3) image already back-projected."""
+    def _jaws_in_xyz(
+        self, xyz: np.ndarray, mask: np.ndarray, K: np.ndarray, box: tuple[int, int, int, int]
+    ) -> np.ndarray | None:
+        """The same for the points of an (h, w, 3) image already back-projected: the part of
+        the frame (intrinsics ``K``) from row ``box[0]``, column ``box[2]`` on."""
         if self.calibration.platform_T_camera is None or self._frame_gap is None:
             return None
         sel = mask & np.isfinite(xyz[..., 2])
-        return self._jaws_at(sel, lambda: xyz[sel].astype(np.float64))
+        return self._jaws_at(sel, K, (box[0], box[2]), lambda m: xyz[m].astype(np.float64))
 
-    def _jaws_at(self, sel: np.ndarray, points: Callable[[], np.ndarray]) -> np.ndarray:
-        """(H, W) bool: which of the ``sel`` pixels show a point inside a jaw; ``points()`` gives
-        their rectified-camera points (N, 3) in the row-major order of ``sel``."""
+    def _jaws_at(
+        self,
+        sel: np.ndarray,
+        K: np.ndarray,
+        origin: tuple[int, int],
+        points: Callable[[np.ndarray], np.ndarray],
+    ) -> np.ndarray:
+        """(h, w) bool: which of the ``sel`` pixels show a point inside a jaw; ``points(m)``
+        gives the rectified-camera points (N, 3) of the pixels ``m`` in their row-major order.
+        ``sel``'s pixel (0, 0) is pixel ``origin`` (row, column) of the frame whose intrinsics
+        are ``K``. Only the pixels where a jaw's box can appear in the image are tested."""
         out = np.zeros(sel.shape, bool)
-        if sel.any():
-            out[sel] = self._jaw_test(points())
+        near = sel & self._jaw_region(sel.shape, K, origin)
+        if near.any():
+            out[near] = self._jaw_test(points(near))
         return out
+
+    def _jaw_region(
+        self, shape: tuple[int, ...], K: np.ndarray, origin: tuple[int, int]
+    ) -> np.ndarray:
+        """(h, w) bool: the pixels (as in :meth:`_jaws_at`) inside the image boxes of the
+        jaws' boxes (with ``jaw_margin_m``), where alone a point can lie in a jaw. A box is
+        convex, so its picture lies inside the box around its corners' pictures; all pixels
+        when a corner is not in front of the camera."""
+        h, w = shape[0], shape[1]
+        T = self._platform_T_rect
+        region = np.zeros((h, w), bool)
+        if T is None or self._frame_gap is None:
+            return region
+        c, m = self.clamp, self.cfg.jaw_margin_m
+        x_in, x_out = 0.5 * self._frame_gap - m, 0.5 * self._frame_gap + c.jaw_thickness_m + m
+        y_max, z_top = c.l_m + m, c.jaw_height_m + m
+        z_low = -0.5  # far below the deck: the test has no lower bound
+        for sx in (-1.0, 1.0):
+            corners = np.array(
+                [
+                    [sx * x, y, z]
+                    for x in (x_in, x_out)
+                    for y in (-y_max, y_max)
+                    for z in (z_low, z_top)
+                ]
+            )
+            P = (corners - T[:3, 3]) @ T[:3, :3]  # platform -> rectified camera
+            if (P[:, 2] <= 1e-3).any():
+                region[:] = True
+                return region
+            u = K[0, 0] * P[:, 0] / P[:, 2] + K[0, 2] - origin[1]
+            v = K[1, 1] * P[:, 1] / P[:, 2] + K[1, 2] - origin[0]
+            u0, u1 = max(0, int(np.floor(u.min())) - 1), min(w, int(np.ceil(u.max())) + 2)
+            v0, v1 = max(0, int(np.floor(v.min())) - 1), min(h, int(np.ceil(v.max())) + 2)
+            if u0 < u1 and v0 < v1:
+                region[v0:v1, u0:u1] = True
+        return region
 
     def _sweep_box(self, res: GearResult) -> tuple[float, float, float, float] | None:
         """(u0, v0, u1, v1): the box of the jaws' sweep in the whole rectified image."""
@@ -724,10 +781,15 @@ def _structures(mask: np.ndarray, d: np.ndarray, outlined: np.ndarray) -> np.nda
     return labels
 
 
-def _xyz_image(depth: DepthFrame, mask: np.ndarray) -> np.ndarray:
-    """(H, W, 3) camera-frame points (eq 8) at masked pixels, NaN elsewhere."""
-    H, W = mask.shape
-    xyz = np.full((H, W, 3), np.nan, np.float32)
-    sel = mask & np.isfinite(depth.depth_m)
-    xyz[sel] = back_project(depth.depth_m, sel, depth.K)  # same row-major order as sel
+def _xyz_image(depth: DepthFrame, mask: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w, 3) camera-frame points (eq 8) at masked pixels, NaN elsewhere, over the ``box``
+    (y0, y1, x0, x1) of the frame."""
+    y0, y1, x0, x1 = box
+    sub = mask[y0:y1, x0:x1]
+    xyz = np.full((y1 - y0, x1 - x0, 3), np.nan, np.float32)
+    sel = sub & np.isfinite(depth.depth_m[y0:y1, x0:x1])
+    K = depth.K.copy()
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    xyz[sel] = back_project(depth.depth_m[y0:y1, x0:x1], sel, K)  # row-major order, as sel
     return xyz
