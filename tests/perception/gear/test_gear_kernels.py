@@ -7,7 +7,7 @@ import importlib.util
 import numba
 import numpy as np
 from cormorant.perception.gear import kernels as kernels
-from cormorant.perception.gear.fit import _joint_gn, fit_cylinder, grid_sor
+from cormorant.perception.gear.fit import _angle_hist, _joint_gn, fit_cylinder, grid_sor
 
 
 def _cylinder_points(rng, axis_pt, u, radius, n, noise_m, half_len=0.06, arc=(-2.2, 2.2)):
@@ -138,6 +138,28 @@ def test_grid_mean_distance_matches_brute_force() -> None:
                 assert mean_d[i] == np.inf
 
 
+def test_angle_hist_matches_the_numpy_histograms() -> None:
+    """The compiled offset histograms of the strip vote: the counts numpy's bincount gives over
+    the same offsets (points kept off the bins' edges, where rounding may differ)."""
+    rng = np.random.default_rng(12)
+    q = rng.uniform(-0.1, 0.1, (500, 2))
+    th = np.linspace(0.0, np.pi, 36, endpoint=False)
+    bin_m = 0.002
+    rho = q[:, :1] * -np.sin(th) + q[:, 1:] * np.cos(th)  # (N, directions), as the loop
+    lo = float(rho.min())
+    frac = ((rho - lo) / bin_m) % 1.0
+    edge = ((frac < 1e-6) | (frac > 1.0 - 1e-6)).any(axis=1) & (rho.min(axis=1) > lo)
+    q, rho = q[~edge], rho[~edge]
+    hist, lo_k = kernels.angle_hist(np.ascontiguousarray(q), th, bin_m)
+    assert lo_k == float(rho.min())
+    nb = int(np.ceil((rho.max() - lo_k) / bin_m)) + 1
+    idx = np.clip(((rho - lo_k) / bin_m).astype(np.int64), 0, nb - 1)
+    for a in range(th.size):
+        assert np.array_equal(hist[a], np.bincount(idx[:, a], minlength=nb).astype(float))
+    th_f, hist_f, lo_f = _angle_hist(q, bin_m, angles=36)  # the fit's wrapper: the same
+    assert np.array_equal(th_f, th) and np.array_equal(hist_f, hist) and lo_f == lo_k
+
+
 def test_grid_sor_drops_a_flying_pixel_and_keeps_the_surface() -> None:
     H, W = 20, 20
     vv, uu = np.mgrid[0:H, 0:W]
@@ -195,7 +217,9 @@ def test_every_call_uses_the_one_signature_warmed_up() -> None:
         0.01,
     )
     _joint_gn(P[:200], sign, pose, 0.003, 0.015)
-    for name in ("cylinder_gn", "joint_gn", "grid_mean_distance"):
+    _angle_hist(P[::3, :2], 0.002)  # a strided view
+    _angle_hist(P[:50, :2].astype(np.float32), 0.002)
+    for name in ("cylinder_gn", "joint_gn", "grid_mean_distance", "angle_hist"):
         assert len(getattr(kernels, name).signatures) == 1, (
             name,
             getattr(kernels, name).signatures,

@@ -302,14 +302,8 @@ def _strips(h: np.ndarray, lo: float, bin_m: float, wbin: int, rmax_bins: int) -
 def _angle_hist(q: np.ndarray, bin_m: float, angles: int = 180):
     """Offset histograms of plane points across every direction: (angles, hist, lo)."""
     th = np.linspace(0.0, np.pi, angles, endpoint=False)
-    m = np.stack([-np.sin(th), np.cos(th)], axis=1)
-    rho = q @ m.T
-    lo, hi = float(rho.min()), float(rho.max())
-    nb = int(np.ceil((hi - lo) / bin_m)) + 1
-    idx = np.clip(((rho - lo) / bin_m).astype(np.int64), 0, nb - 1)
-    flat = (np.arange(angles)[None, :] * nb + idx).ravel()
-    hist = np.bincount(flat, minlength=angles * nb).reshape(angles, nb).astype(np.float64)
-    return th, hist, lo
+    hist, lo = kernels.angle_hist(_f64(q), th, float(bin_m))
+    return th, hist, float(lo)
 
 
 def split_strips(

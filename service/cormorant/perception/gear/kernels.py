@@ -291,6 +291,33 @@ def joint_gn(P, sign, c0, u0, v0, s0, r0, rlo, rhi, iters, tol):
 
 
 @_jit
+def angle_hist(q, th, bin_m):
+    """Offset histograms of in-plane points ``q`` (N, 2) across every direction ``th``
+    (radians): (len(th), nb) counts of ``q . (-sin th, cos th)`` in bins of ``bin_m`` from
+    the least offset over all directions, and that offset. For :func:`fit._angle_hist`: with
+    numpy it took three (directions x points) temporaries, the fit's largest cost on frames
+    full of clutter."""
+    n = q.shape[0]
+    na = th.size
+    lo = np.inf
+    hi = -np.inf
+    for a in range(na):
+        s, c = -math.sin(th[a]), math.cos(th[a])
+        for i in range(n):
+            r = q[i, 0] * s + q[i, 1] * c
+            lo = min(lo, r)
+            hi = max(hi, r)
+    nb = int(math.ceil((hi - lo) / bin_m)) + 1
+    hist = np.zeros((na, nb))
+    for a in range(na):
+        s, c = -math.sin(th[a]), math.cos(th[a])
+        for i in range(n):
+            k = int((q[i, 0] * s + q[i, 1] * c - lo) / bin_m)
+            hist[a, min(max(k, 0), nb - 1)] += 1.0
+    return hist, lo
+
+
+@_jit
 def grid_mean_distance(xyz, v, u, radius_px, k):
     """For each pixel (v[i], u[i]) of the (H, W, 3) point image ``xyz``: the mean distance to
     its ``k`` nearest finite neighbours in the (2 radius + 1)^2 window around it (inf when it
@@ -409,6 +436,7 @@ def warm_up() -> None:
     a, u, w = np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
     cylinder_gn(P, a, u, 0.01, 0.003, 0.015, 1, 1e-5)
     joint_gn(P, np.array([-1.0, -1.0, 1.0, 1.0]), a, u, w, 0.1, 0.01, 0.003, 0.015, 1, 1e-5)
+    angle_hist(P[:, :2].copy(), np.array([0.0, 1.0]), 0.002)
     xyz = np.zeros((3, 3, 3), np.float32)
     idx = np.array([1], np.intp)
     grid_mean_distance(xyz, idx, idx, 1, 8)
@@ -422,6 +450,7 @@ def kernels() -> dict[str, object]:
     return {
         "cylinder_gn": cylinder_gn,
         "joint_gn": joint_gn,
+        "angle_hist": angle_hist,
         "grid_mean_distance": grid_mean_distance,
         "zncc_curve": zncc_curve,
     }
