@@ -414,6 +414,7 @@ class GearPipeline:
             & (ax <= 0.5 * self._frame_gap + c.jaw_thickness_m + m)
             & (np.abs(P[:, 1]) <= c.l_m + m)
             & (P[:, 2] <= c.jaw_height_m + m)
+            & (P[:, 2] >= -DECK_DEPTH_M)
         )
 
     def _skid_place(self, a: np.ndarray, b: np.ndarray, radius_m: float) -> str | None:
@@ -479,7 +480,7 @@ class GearPipeline:
         c, m = self.clamp, self.cfg.jaw_margin_m
         x_in, x_out = 0.5 * self._frame_gap - m, 0.5 * self._frame_gap + c.jaw_thickness_m + m
         y_max, z_top = c.l_m + m, c.jaw_height_m + m
-        z_low = -0.5  # far below the deck: the test has no lower bound
+        z_low = -DECK_DEPTH_M
         for sx in (-1.0, 1.0):
             corners = np.array(
                 [
@@ -608,6 +609,8 @@ MIN_DECK_SHARE = 0.5  # the platform plane steers the next band while it holds t
 WINDOW_DECK_SHARE = 0.3  # a window's deck refines the whole frame's plane while it holds this
 WINDOW_MAX_SHARE = 0.6  # a window this large a share of the image: measure the whole frame
 TRACK_EDGE_PX = 4  # the gear's points keep this far from a window's side, pixels
+#: a point this far under the deck is no jaw's (nothing is seen through the deck), metres
+DECK_DEPTH_M = 0.5
 
 
 def _calibrated_deck(calib: StereoCalibration, K: np.ndarray, fb: float) -> np.ndarray | None:
