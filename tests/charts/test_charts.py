@@ -15,6 +15,7 @@ from cormorant.charts.profiles import profile_of
 from cormorant.charts.service import ChartService
 from cormorant.clock import VirtualClock
 from cormorant.config import Settings
+from cormorant.freshness import deadlines
 from cormorant.msgs.types import (
     ClampStatus,
     GearResult,
@@ -558,3 +559,100 @@ def test_a_started_service_with_the_clamp_open_goes_to_approach() -> None:
     svc = ChartService(Settings(), clk, out, "uaav")
     svc.handle(clamp(0.36, limit_open=True))
     assert svc.leaf == "approach" and not out.clamps  # open already: nothing to command
+
+
+# -- the clamp test (the pre-trial checklist's clamp step) ----------------------------------------
+def test_uaav_clamp_test_closes_the_empty_clamp_to_its_limit_and_opens_it_again(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    c = Settings().clamp
+    trial = svc.logic.trial_id
+    r = svc.command(op("clamp_test", operator="ana"))
+    assert r.accepted and svc.leaf == "test_closing", r
+    close = out.clamps[-1]
+    assert close.action == "close" and close.source == "operator"
+    assert close.target_gap_m == pytest.approx(c.gap_min_m)
+    assert close.max_load_n == pytest.approx(c.hold_load_n)
+    feed.send(clamp(0.2, moving=True))
+    feed.run(0.5)
+    assert svc.leaf == "test_closing"
+    feed.send(clamp(c.gap_min_m, limit_closed=True))
+    assert svc.leaf == "test_opening" and out.clamps[-1].action == "open"
+    feed.run(0.5)
+    feed.send(clamp(0.2, moving=True))
+    assert svc.leaf == "test_opening"
+    feed.send(clamp(c.gap_open_m, limit_open=True))
+    assert svc.leaf == "approach"
+    moves = [(e.target, e.reason) for e in out.events if e.kind == "transition"]
+    assert ("test_opening", "clamp test - closed limit reached") in moves, moves
+    assert ("approach", "clamp test - open limit reached") in moves, moves
+    # the trial being watched for is the same one: the test neither ends nor starts a trial
+    assert svc.logic.trial_id == trial
+    assert not [e for e in out.events if e.kind == "trial" and e.name == "end"]
+    assert svc.logic.closed_without_confirmation == 0
+
+
+@pytest.mark.parametrize(
+    "setup, why",
+    [
+        ("contact", "the platform is not empty"),
+        ("loaded", "the platform is not empty"),
+        ("gear", "a gear is in the touchdown zone"),
+        ("no_tactile", "no fresh tactile result"),
+    ],
+)
+def test_uaav_clamp_test_is_refused_unless_the_platform_is_empty(
+    uaav, setup: str, why: str
+) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    if setup == "contact":  # touched, no gear seen: the chart stays in approach
+        feed.send(tactile("contact", state="contact"))
+    elif setup == "loaded":
+        feed.send(tactile(state="stable", total=9.0))
+    elif setup == "gear":  # seen in the zone, yet infeasible: approach, a gear on the deck
+        feed.send(gear(feasible=False))
+    else:
+        feed.stop("tactile")
+        feed.run(deadlines(Settings())["tactile"].deadline_s + 0.1)
+    assert svc.leaf == "approach"
+    n = len(out.clamps)
+    r = svc.command(op("clamp_test", operator="ana"))
+    assert not r.accepted and why in r.reason, r
+    assert svc.leaf == "approach" and len(out.clamps) == n
+    assert not [c for c in out.clamps if c.action == "close"]
+
+
+def test_uaav_clamp_test_is_refused_with_a_vehicle_held(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    land_and_lock(svc, feed)
+    n = len(out.clamps)
+    r = svc.command(op("clamp_test"))
+    assert not r.accepted and "not allowed in locked" in r.reason, r
+    assert svc.leaf == "locked" and len(out.clamps) == n
+
+
+def test_uaav_clamp_test_stops_and_opens_on_a_contact_or_a_load(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    assert svc.command(op("clamp_test")).accepted
+    feed.send(clamp(0.25, moving=True))
+    feed.run(0.3)
+    feed.send(tactile("contact", state="contact"))
+    assert svc.leaf == "test_opening" and out.clamps[-1].action == "open"
+    assert any(e.kind == "refusal" and "contact on the platform" in e.reason for e in out.events)
+    feed.send(tactile("detached", state="empty", total=0.0))
+    feed.send(clamp(0.36, limit_open=True))
+    assert svc.leaf == "approach"
+    assert svc.command(op("clamp_test")).accepted
+    feed.send(clamp(0.2, moving=True))
+    feed.run(0.3)
+    feed.send(clamp(0.12, moving=False, load=25.0))
+    assert svc.leaf == "test_opening" and out.clamps[-1].action == "open"
+    assert any(e.kind == "refusal" and "load on the jaws" in e.reason for e in out.events)
+
+
+def test_uaav_clamp_test_that_never_reaches_its_limit_times_out_to_approach(uaav) -> None:  # type: ignore[no-untyped-def]
+    svc, feed, out = uaav
+    assert svc.command(op("clamp_test")).accepted
+    feed.send(clamp(0.3, moving=True))  # moving, never arriving
+    limit = Settings().charts.clamp_timeout_s
+    assert feed.run(limit + 0.5, until=lambda: svc.leaf == "approach")
+    assert any(e.kind == "refusal" and "did not reach its limit" in e.reason for e in out.events)

@@ -19,7 +19,7 @@ from cormorant.charts.outputs import Outputs
 from cormorant.charts.profile import Profile
 from cormorant.clock import Clock
 from cormorant.config import Settings
-from cormorant.control.clamp import closure_target_m, feasibility
+from cormorant.control.clamp import at_open_limit, closure_target_m, feasibility
 from cormorant.freshness import Change
 from cormorant.msgs.types import (
     ClampCmd,
@@ -31,7 +31,6 @@ from cormorant.msgs.types import (
 )
 
 _REACH_TOL_M = 0.003
-_OPEN_TOL_M = 0.005
 
 
 class UaavLogic(ChartLogic):
@@ -142,7 +141,7 @@ class UaavLogic(ChartLogic):
         return events
 
     def _is_open(self, st: ClampStatus) -> bool:
-        return st.limit_open or st.gap_m >= self.settings.clamp.gap_open_m - _OPEN_TOL_M
+        return at_open_limit(st, self.settings.clamp)
 
     # -- guards ----------------------------------------------------------------------------------
     def _gear_fresh(self) -> bool:

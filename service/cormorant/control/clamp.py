@@ -1,5 +1,6 @@
 """Clamp decisions of seed 000, in one place: feasibility (eqs 1-4, vectorised), the closure
-target from the gear, the touchdown zone, and the volume the jaws sweep on their way there.
+target from the gear, the touchdown zone, the volume the jaws sweep on their way there, and when
+the jaws count as at their open or closed limit.
 
 The gear pipeline normally reports ``feasible``/``phi_m``/``target_gap_m`` itself; these functions
 are what the service falls back to when a result lacks them, and what the tests pin down.
@@ -9,11 +10,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cormorant.config import ClampConfig, GearConfig
+
+if TYPE_CHECKING:
+    from cormorant.msgs.types import ClampStatus
+
+#: a gap this close to ``gap_open_m`` is open, metres (the switch may sit a little short of it)
+OPEN_TOL_M = 0.005
+#: and this close to ``gap_min_m`` is at the closed limit, metres
+CLOSED_TOL_M = 0.003
+
+
+def at_open_limit(st: ClampStatus, cfg: ClampConfig) -> bool:
+    """The jaws are open: the open limit switch, or a gap within :data:`OPEN_TOL_M` of
+    ``gap_open_m``."""
+    return st.limit_open or st.gap_m >= cfg.gap_open_m - OPEN_TOL_M
+
+
+def at_closed_limit(st: ClampStatus, cfg: ClampConfig) -> bool:
+    """The jaws are at their closed limit: its switch, or a gap within :data:`CLOSED_TOL_M` of
+    ``gap_min_m`` (what the clamp test must reach with nothing between them)."""
+    return st.limit_closed or st.gap_m <= cfg.gap_min_m + CLOSED_TOL_M
 
 
 @dataclass(frozen=True)
