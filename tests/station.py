@@ -102,12 +102,19 @@ class Station:
 
 
 @contextmanager
-def watched_station(tmp: Path, scenario: str = LONG_HOLD) -> Iterator[Station]:
-    """A demo station running ``scenario`` (YAML, looped by the world), watched (see module)."""
+def watched_station(
+    tmp: Path, scenario: str = LONG_HOLD, env: dict[str, str] | None = None
+) -> Iterator[Station]:
+    """A demo station running ``scenario`` (YAML, looped by the world), watched (see module);
+    ``env`` adds to the demo's environment (settings, the operator token)."""
     name = next(line.split(":", 1)[1].strip() for line in scenario.splitlines() if "name:" in line)
     (tmp / "scenarios").mkdir()
     (tmp / "scenarios" / f"{name}.yaml").write_text(scenario)
-    demo = Demo(tmp, ["--scenario", name], {"CORMORANT_SIM__SCENARIOS_DIR": str(tmp / "scenarios")})
+    demo = Demo(
+        tmp,
+        ["--scenario", name],
+        {"CORMORANT_SIM__SCENARIOS_DIR": str(tmp / "scenarios"), **(env or {})},
+    )
     w = Watch()
     bus = Bus(connect_config(demo.zport), dock="dock1")
 

@@ -12,9 +12,13 @@ few seconds (the clamp check a few more). It checks, in order:
    aggregate that is valid and an empty-platform offset within ``selftest.tare_max_n``;
 4. **disk**: the recorder's disk has room for the planned trials (the largest trial of the index,
    else ``selftest.trial_bytes``, each) and stays above its nearly-full threshold;
-5. **clamp** (uaav, when the operator asks for it): the statechart service closes the empty clamp
-   to its closed limit and opens it again (``clamp_test``, refused with a vehicle on the
-   platform); each way must take at most ``selftest.clamp_margin`` times its nominal time.
+5. **clamp** (uaav, when the operator asks for it, holding the control lease): the statechart
+   service closes the empty clamp to its closed limit and opens it again (the ``clamp_test``
+   command, through the chart like any other: refused with a vehicle, a contact or a load on the
+   platform, or a gear in the touchdown zone); the gap the clamp reports on
+   ``actuator/clamp/status`` must reach ``clamp.gap_min_m`` and then ``clamp.gap_open_m``, each
+   way within ``selftest.clamp_margin`` times its nominal time at full speed (on the service's
+   clock).
 
 The result is published as an event (``kind: selftest``), so it is in the event log, and the
 recorder keeps it with the trial being recorded or, between trials, with the next one.
@@ -33,6 +37,9 @@ from pydantic import BaseModel, Field
 
 from cormorant.bus import keys as K
 from cormorant.charts.profiles import profile_of
+from cormorant.clock import Clock
+from cormorant.config import ClampConfig
+from cormorant.control.clamp import at_closed_limit, at_open_limit
 from cormorant.msgs.types import ClampStatus, Event, RecorderStatus, TactileResult
 
 if TYPE_CHECKING:
@@ -41,8 +48,6 @@ if TYPE_CHECKING:
 log = logging.getLogger("cormorant.dashboard")
 #: the stream that shows each driver talking (thrusters take commands: their token is all)
 DRIVER_STREAM = {"stereo": "image", "pressure": "pressure", "clamp": "clamp", "nav": "nav"}
-_CLOSED_TOL_M = 0.004
-_OPEN_TOL_M = 0.006
 
 
 class Check(BaseModel):
@@ -77,6 +82,8 @@ class Checklist:
         self._lock = threading.Lock()
         self.latest: ChecklistResult | None = None
         self._thread: threading.Thread | None = None
+        self._watch: ClampWatch | None = None  # a clamp run under way
+        dash.hub.listen(self._heard)
 
     def result(self) -> ChecklistResult | None:
         with self._lock:
@@ -273,46 +280,133 @@ class Checklist:
         c = s.clamp
         nominal = (c.gap_open_m - c.gap_min_m) / c.speed_max_mps
         limit = nominal * s.selftest.clamp_margin + 1.0
-        vals: dict[str, Any] = {"nominal_s": round(nominal, 2), "limit_s": round(limit, 2)}
-        out = send_command(dash.bus, dash.clock, "clamp_test", operator, dash.cfg.command_timeout_s)
-        if out.status != 200:
-            return Check(name="clamp", ok=False, detail=out.reason, values=vals)
-        t0 = time.monotonic()
-        closed_at = self._wait_clamp(
-            lambda st: st.limit_closed or st.gap_m <= c.gap_min_m + _CLOSED_TOL_M, t0 + limit
-        )
-        if closed_at is None:
-            gap = self._gap()
-            vals["gap_m"] = gap
-            why = f"the clamp did not reach its closed limit in {limit:.1f} s"
-            return Check(name="clamp", ok=False, detail=f"{why} (gap {gap})", values=vals)
-        vals["close_s"] = round(closed_at - t0, 2)
-        opened_at = self._wait_clamp(
-            lambda st: st.limit_open or st.gap_m >= c.gap_open_m - _OPEN_TOL_M, closed_at + limit
-        )
-        if opened_at is None:
-            vals["gap_m"] = self._gap()
-            return Check(
-                name="clamp",
-                ok=False,
-                detail=f"the clamp did not open again in {limit:.1f} s",
-                values=vals,
+        vals: dict[str, Any] = {
+            "nominal_s": round(nominal, 2),
+            "limit_s": round(limit, 2),
+            "gap_min_m": c.gap_min_m,
+            "gap_open_m": c.gap_open_m,
+        }
+        # the clamp moves: the lease is renewed as for any command (it may have been taken
+        # since the run was asked for)
+        ok, why = dash.lease.acquire(operator)
+        if not ok:
+            return Check(name="clamp", ok=False, detail=f"not run: {why}", values=vals)
+        watch = ClampWatch(c, dash.clock)
+        with self._lock:
+            self._watch = watch
+        try:
+            out = send_command(
+                dash.bus, dash.clock, "clamp_test", operator, dash.cfg.command_timeout_s
             )
-        vals["open_s"] = round(opened_at - closed_at, 2)
+            if out.status != 200:
+                return Check(name="clamp", ok=False, detail=f"refused: {out.reason}", values=vals)
+            return self._judge_clamp(watch, nominal, limit, vals)
+        finally:
+            with self._lock:
+                self._watch = None
+
+    def _judge_clamp(
+        self, watch: ClampWatch, nominal: float, limit: float, vals: dict[str, Any]
+    ) -> Check:
+        t0 = watch.started
+        closed = watch.wait(lambda w: w.closed_at is not None, limit)
+        vals.update(watch.figures())
+        if not closed:
+            why = watch.stopped or f"the clamp did not reach its closed limit in {limit:.1f} s"
+            return Check(
+                name="clamp", ok=False, detail=f"{why} (gap {watch.last_gap()})", values=vals
+            )
+        opened = watch.wait(lambda w: w.opened_at is not None, limit)
+        vals.update(watch.figures())
+        if not opened:
+            why = watch.stopped or f"the clamp did not open again in {limit:.1f} s"
+            return Check(
+                name="clamp", ok=False, detail=f"{why} (gap {watch.last_gap()})", values=vals
+            )
+        assert watch.closed_at is not None and watch.opened_at is not None
+        vals["close_s"] = round(watch.closed_at - t0, 2)
+        vals["open_s"] = round(watch.opened_at - watch.closed_at, 2)
         detail = (
-            f"closed in {vals['close_s']} s and opened in {vals['open_s']} s "
-            f"(nominal {nominal:.1f} s each way)"
+            f"closed to {vals['min_gap_m'] * 1000:.0f} mm in {vals['close_s']} s and opened to "
+            f"{vals['open_gap_m'] * 1000:.0f} mm in {vals['open_s']} s "
+            f"(nominal {nominal:.1f} s each way, at most {limit:.1f} s)"
         )
         return Check(name="clamp", ok=True, detail=detail, values=vals)
 
-    def _gap(self) -> float | None:
-        item = self.dash.hub.latest("clamp")
-        return None if item is None else round(item.msg.gap_m, 4)
+    def _heard(self, stream: str, msg: Any) -> None:
+        """The hub's listener: while a clamp run watches, every clamp status and event."""
+        watch = self._watch
+        if watch is None:
+            return
+        if stream == "clamp":
+            watch.status(msg)
+        elif stream == "event":
+            watch.event(msg)
 
-    def _wait_clamp(self, reached: Callable[[ClampStatus], bool], until: float) -> float | None:
-        while time.monotonic() < until:
-            item = self.dash.hub.latest("clamp")
-            if item is not None and reached(item.msg):
-                return time.monotonic()
-            time.sleep(0.02)
-        return None
+
+class ClampWatch:
+    """What the clamp said during one clamp run, from every ``actuator/clamp/status`` the
+    dashboard hears (not a polled latest value: the jaws rest at their closed limit for only a
+    status or two before the chart opens them), and the chart's word if it stopped the test."""
+
+    def __init__(self, cfg: ClampConfig, clock: Clock) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.started = clock.monotonic()
+        self._cond = threading.Condition()
+        self.closed_at: float | None = None  # clock.monotonic() seconds
+        self.opened_at: float | None = None
+        self.closed_gap_m: float | None = None
+        self.open_gap_m: float | None = None
+        self.min_gap_m: float | None = None
+        self.gap_m: float | None = None
+        self.stopped: str | None = None  # the chart's reason, when it ended the test early
+
+    def status(self, st: ClampStatus) -> None:
+        with self._cond:
+            now = self.clock.monotonic()
+            self.gap_m = st.gap_m
+            self.min_gap_m = st.gap_m if self.min_gap_m is None else min(self.min_gap_m, st.gap_m)
+            if self.closed_at is None and at_closed_limit(st, self.cfg):
+                self.closed_at, self.closed_gap_m = now, st.gap_m
+            elif (
+                self.closed_at is not None
+                and self.opened_at is None
+                and at_open_limit(st, self.cfg)
+            ):
+                self.opened_at, self.open_gap_m = now, st.gap_m
+            self._cond.notify_all()
+
+    def event(self, ev: Event) -> None:
+        """The chart ends a test early with a refusal (load, contact, its timeout) or an
+        operator's stop; both say ``clamp test`` first."""
+        if not ev.reason.startswith("clamp test") or "refused" in ev.reason:
+            return
+        if ev.kind == "refusal" or "stopped" in ev.reason:
+            with self._cond:
+                self.stopped = ev.reason
+                self._cond.notify_all()
+
+    def wait(self, reached: Callable[[ClampWatch], bool], seconds: float) -> bool:
+        """Until ``reached(self)``, the chart stopping the test, or ``seconds`` (on the
+        service's clock) have passed since the last step was reached."""
+        since = self.closed_at if self.closed_at is not None else self.started
+        with self._cond:
+            while not reached(self):
+                left = since + seconds - self.clock.monotonic()
+                if self.stopped is not None or left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.2))
+            return True
+
+    def last_gap(self) -> str:
+        return "never heard" if self.gap_m is None else f"{self.gap_m * 1000:.0f} mm"
+
+    def figures(self) -> dict[str, Any]:
+        """The gaps it saw (metres, rounded to 0.1 mm), for the check's values."""
+        out: dict[str, Any] = {}
+        for name in ("closed_gap_m", "open_gap_m", "min_gap_m"):
+            v = getattr(self, name)
+            if v is not None:
+                out[name] = round(v, 4)
+        return out
