@@ -11,9 +11,9 @@ Printed: bytes per demo second and per hour with the ``foxglove.*`` channels off
 the channels on, as demo seconds exported per wall second and against reading the file alone
 (the same run, so the ratio holds on a shared machine).
 
-Run: ``python -m bench record_size`` (``--seconds N``, default 60). To compare with another
-checkout, run it with ``PYTHONPATH=<checkout>/service``: a writer without the Foxglove view is
-measured once, as "off".
+Run: ``python -m bench record_size`` (``--seconds N``, default 60; ``--quick``: 5). To compare
+with another checkout, run it with ``PYTHONPATH=<checkout>/service``: a writer without the
+Foxglove view is measured once, as "off".
 """
 
 from __future__ import annotations
@@ -131,7 +131,9 @@ def write(path: Path, seconds_of: list[list[tuple[str, bytes, float]]], foxglove
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
-    seconds = int(argv[argv.index("--seconds") + 1]) if "--seconds" in argv else 60
+    seconds = 5 if "--quick" in argv else 60
+    if "--seconds" in argv:
+        seconds = int(argv[argv.index("--seconds") + 1])
     has_view = "view" in inspect.signature(McapLog.__init__).parameters
     data = traffic(seconds)
     with tempfile.TemporaryDirectory() as d:

@@ -3,13 +3,12 @@
 ``TRIAL_OR_FILE`` is an MCAP file, or the id of a trial in the trial index (``--dir``, default
 ``record.directory``). ``ros2`` writes a rosbag2 directory at ``DIR`` (which must not exist yet);
 ``csv`` writes one CSV per topic into ``DIR``. A progress bar (bytes of the file read) is shown
-on a terminal; the summary is one JSON line on stdout.
+on a terminal, not with ``--json``; the summary is one JSON line on stdout.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -41,6 +40,9 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option(..., "--format", "-f", help="ros2 (rosbag2 directory) or csv"),
         out: Path = typer.Option(..., "--out", "-o", help="output directory"),
         directory: Path = typer.Option(None, "--dir", help="trial folder (default from config)"),
+        as_json: bool = typer.Option(
+            False, "--json", help="no progress bar, only the JSON summary (JSON either way)"
+        ),
     ) -> None:
         """Export a trial as a ROS 2 bag or as CSV files (one per topic)."""
         from cormorant.cli import fail
@@ -61,23 +63,17 @@ def register(app: typer.Typer) -> None:
             from cormorant.record.export_csv import export_csv as run
         size = src.stat().st_size
         t0 = time.perf_counter()
-        with typer.progressbar(
-            length=size, label=f"{src.name} -> {fmt}", file=sys.stderr, show_eta=True
-        ) as bar:
-            done = [0]
+        from cormorant.cli.progress import progress, wanted
 
-            def on_bytes(offset: int) -> None:
-                if offset > done[0]:
-                    bar.update(offset - done[0])
-                    done[0] = offset
-
+        label = f"{src.name} -> {fmt}"
+        with progress(label, size, enabled=wanted(as_json), unit="MiB", scale=1024**2) as bar:
             try:
-                counts, status = run(src, out, on_bytes)
+                counts, status = run(src, out, bar.update)
             except LogReadError as exc:
                 fail(str(exc))
             except OSError as exc:
                 fail(f"cannot write {out}: {exc.strerror or exc}")
-            bar.update(size - done[0])
+            bar.update(size)
         dt = time.perf_counter() - t0
         typer.echo(
             json.dumps(

@@ -123,8 +123,12 @@ def register(app: typer.Typer) -> None:
             False, "--sensors-only", help="only sensor/* and sim/truth: re-run the station's code"
         ),
         wait: float = typer.Option(5.0, "--wait", help="seconds to wait for the bus to answer"),
+        as_json: bool = typer.Option(
+            False, "--json", help="no progress bar, only the JSON summary (JSON either way)"
+        ),
     ) -> None:
-        """Republish a recorded trial onto the bus, preserving its timing."""
+        """Republish a recorded trial onto the bus, preserving its timing (a progress bar on a
+        terminal; the summary is one JSON line)."""
         from cormorant.bus.keys import Keys
         from cormorant.cli import fail
         from cormorant.record.reader import LogReadError, iter_messages
@@ -148,15 +152,27 @@ def register(app: typer.Typer) -> None:
                 fail(str(exc))
         bus = _connected_bus(connect, None, wait)
         time.sleep(0.3)  # let the subscribers' declarations reach us before the first put
-        rep = Replayer(bus, file, speed=speed, dock=dock, include=only, exclude=exclude)
-        signal.signal(signal.SIGTERM, lambda *_: rep.stop())
-        rep.start()
-        try:
-            while not rep.wait(0.2):
-                pass
-        except KeyboardInterrupt:
-            rep.stop()
-            rep.wait(2.0)
+        from cormorant.cli.progress import progress, wanted
+
+        size = file.stat().st_size
+        with progress(file.name, size, enabled=wanted(as_json), unit="MiB", scale=1024**2) as bar:
+            rep = Replayer(
+                bus,
+                file,
+                speed=speed,
+                dock=dock,
+                include=only,
+                exclude=exclude,
+                on_bytes=bar.update,
+            )
+            signal.signal(signal.SIGTERM, lambda *_: rep.stop())
+            rep.start()
+            try:
+                while not rep.wait(0.2):
+                    pass
+            except KeyboardInterrupt:
+                rep.stop()
+                rep.wait(2.0)
         time.sleep(0.2)  # let the last samples leave
         bus.close()
         s = rep.stats

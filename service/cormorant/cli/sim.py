@@ -1,6 +1,7 @@
 """``cormorant sim --until-done``: one whole trial of a scenario in this process, as fast as it
 computes, on a virtual clock (the world, the twins, the perception and the charts): its summary,
-or JSON. A live simulated station on the bus is ``cormorant demo``, one process per node."""
+or JSON. On a terminal a progress bar follows the scenario's time (not with ``--json``). A live
+simulated station on the bus is ``cormorant demo``, one process per node."""
 
 from __future__ import annotations
 
@@ -95,7 +96,11 @@ def register(app: typer.Typer) -> None:
                 )
             except (ValueError, OSError) as exc:
                 fail(str(exc).splitlines()[0])
-            d = runner.run().as_dict()
+            from cormorant.cli.progress import progress, wanted
+
+            label = f"{profile} {spec.name}"
+            with progress(label, runner.duration_s, enabled=wanted(as_json), unit="s") as bar:
+                d = runner.run(on_time=bar.update).as_dict()
             if as_json:
                 typer.echo(json.dumps(d, indent=2, default=str))
             else:

@@ -17,6 +17,7 @@ summary, for when the question is the decision logic rather than perception.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -238,7 +239,9 @@ class TrialRunner:
         wanted = self.dockings_wanted or getattr(self.spec.auv, "dockings", 1) or 1
         return lg.dockings >= wanted and self.svc.leaf not in ("locked",)
 
-    def run(self) -> TrialSummary:
+    def run(self, on_time: Callable[[float], None] | None = None) -> TrialSummary:
+        """The whole trial; ``on_time(t)`` hears the world's time (seconds) after each step
+        (a progress bar's)."""
         wall0 = time.perf_counter()
         s = self.settings
         press_period = 1.0 / s.tactile.publish_rate_hz
@@ -275,6 +278,8 @@ class TrialRunner:
                     if "stereo" not in self.dead:
                         self._vision(now)
                 self.svc.tick()
+                if on_time is not None:
+                    on_time(self.world.t)
                 if self.done():
                     break
         except Exception as exc:  # the summary reports it; a CLI never shows a traceback

@@ -67,6 +67,7 @@ class Replayer:
         exclude: list[str] | None = None,
         clock: Clock | None = None,
         on_publish: Callable[[str, bytes], None] | None = None,
+        on_bytes: Callable[[int], None] | None = None,
     ) -> None:
         if speed < 0:
             raise ValueError("speed must be >= 0 (0 = as fast as possible)")
@@ -79,6 +80,7 @@ class Replayer:
         self.clock = clock or WallClock()
         self.stats = ReplayStats()
         self._on_publish = on_publish
+        self._on_bytes = on_bytes  # how far into the file it has read (a progress bar's)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._decode = ProtobufDecoder()
@@ -115,7 +117,7 @@ class Replayer:
         log0: int | None = None
         pending: dict[str, tuple[LoggedMessage, float, str, str, bytes]] = {}
         try:
-            for m in iter_messages(self.path, status):
+            for m in iter_messages(self.path, status, self._on_bytes):
                 if self._stop.is_set():
                     break
                 target = self._target(m.topic)
