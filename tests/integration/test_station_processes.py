@@ -1,11 +1,13 @@
 """The station as one OS process per node, hit from outside: a perception process killed, a
-driver process stopped and continued. What the supervisor and the charts did is read on the bus.
+driver process stopped and continued, a clamp test asked for with a vehicle held. What the
+supervisor and the charts did is read on the bus.
 
 One demo station runs for the whole module (its start costs tens of seconds on two cores)."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 from collections.abc import Iterator
@@ -13,13 +15,18 @@ from collections.abc import Iterator
 import pytest
 
 from tests.conftest import wait_for
+from tests.integration.test_browser import OP
 from tests.integration.test_browser_cdp import HAVE_CHROMIUM, Browser
+from tests.integration.test_checklist_clamp import rest
 from tests.station import Station, watched_station
 
 
 @pytest.fixture(scope="module")
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
-    with watched_station(tmp_path_factory.mktemp("station")) as s:
+    # the checklist listens half a second before it judges: its clamp step reaches the chart
+    # while the vehicle is still held
+    env = {"CORMORANT_DASHBOARD__OPERATOR_TOKEN": OP, "CORMORANT_SELFTEST__LISTEN_S": "0.5"}
+    with watched_station(tmp_path_factory.mktemp("station"), env=env) as s:
         yield s
 
 
@@ -87,6 +94,41 @@ def test_a_stopped_driver_while_locked_holds_the_vehicle(station: Station) -> No
     end = next(e for e in w.events_since(t0) if e.kind == "trial" and e.name == "end")
     assert end.values["outcome"] == "released", end
     assert not [e for e in w.events_since(t0) if e.kind == "emergency"]
+
+
+def test_a_clamp_test_with_a_vehicle_held_is_refused(station: Station) -> None:
+    """The checklist's clamp step asked for while a vehicle is on the clamp: the chart refuses
+    the clamp test and says why, the jaws get no command, and the checklist fails its clamp step
+    (and its tare: the platform is loaded)."""
+    w, url = station.watch, station.url
+    assert wait_for(lambda: w.leaf() == "locked", 150), w.leaves_since(0)
+    t0 = time.monotonic()
+    status, res = rest(url, "POST", "/api/checklist", "lee", {"clamp": True})
+    assert status == 202, res
+    run_id = res["id"]
+
+    def finished() -> dict | None:  # type: ignore[type-arg]
+        got = rest(url, "GET", "/api/checklist", "lee")[1]
+        return got if got["id"] == run_id and not got["running"] else None
+
+    res = wait_for(finished, 60, poll=0.5)
+    assert res, rest(url, "GET", "/api/checklist", "lee")
+    assert res["ok"] is False
+    checks = {c["name"]: c for c in res["checks"]}
+    assert checks["clamp"]["ok"] is False, checks["clamp"]
+    # held, or (on a very busy machine) already being released: refused because of the vehicle
+    why = (
+        r"^refused: ('clamp_test' is not allowed in (locked|opening|detaching)"
+        r"|clamp test refused: (the platform is not empty|a gear is in the touchdown zone))"
+    )
+    assert re.search(why, checks["clamp"]["detail"]), checks["clamp"]
+    assert checks["tare"]["ok"] is False and "not empty" in checks["tare"]["detail"]
+    refused = wait_for(lambda: [e for e in w.named(t0, "clamp_test") if e.kind == "refusal"], 10)
+    assert refused and refused[0].reason in checks["clamp"]["detail"], w.named(t0, "clamp_test")
+    with w.lock:
+        tested = [c for t, c in w.clamp_cmds if t >= t0 and "clamp test" in c.reason]
+    assert not tested, tested
+    assert not {"test_closing", "test_opening"} & set(w.leaves_since(t0))
 
 
 def test_a_stopped_driver_in_approach_closes_nothing(station: Station) -> None:
