@@ -80,7 +80,8 @@ class GearNode(NewestFrameNode):
                 *self._follow(),
                 self.bus.subscribe_stereo(self._on_pair),
                 self.bus.declare_alive(LIVELINESS),
-            ]
+            ],
+            undeclare=self.bus.undeclare,
         )
 
     def _on_clamp(self, st: ClampStatus) -> None:
