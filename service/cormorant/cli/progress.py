@@ -68,12 +68,9 @@ class Bar:
         """Set how much is done (in the bar's own unit), and optionally its total or label."""
         if self._progress is None or self._task is None:
             return
-        kw: dict[str, object] = {"completed": completed}
-        if total is not None:
-            kw["total"] = total
-        if description is not None:
-            kw["description"] = description
-        self._progress.update(self._task, **kw)  # type: ignore[arg-type]
+        self._progress.update(
+            self._task, completed=completed, total=total, description=description
+        )  # rich leaves the total and the label as they were when given None
 
     def advance(self, amount: float = 1.0) -> None:
         if self._progress is not None and self._task is not None:
