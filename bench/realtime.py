@@ -9,10 +9,11 @@ all from one run:
    samples per second and the longest silence; the trials that ended, their outcomes and any
    emergency;
 2. the **contact-to-clamp-command latency** over the bus in both conditions: from the arrival of
-   the pressure sample on which the tactile node decided ``contact`` (the stamp of the tactile
-   result carrying the event) to the arrival of the clamp's close command the chart sent for it,
-   beside a **raw Zenoh round trip** between this client and an echo process of our own, in the
-   same run and condition (the latency crosses the same two inter-process hops more). Counted
+   the tactile result carrying ``contact`` to the arrival of the clamp's close command the chart
+   sent for it (the service's decision and one hop more), beside a **raw Zenoh round trip**
+   between this client and an echo process of our own, in the same run and condition; and, as
+   a second figure, the same close from the arrival of the pressure sample the tactile result is
+   stamped with (what the tactile node's detection window and its hops add). Counted
    apart: contacts that came while the chart was still in ``approach`` (the gear not yet seen in
    the touchdown zone), whose close waited for a gear result as well (vision and touch must
    both confirm);
@@ -126,7 +127,7 @@ class Seen:
                 self.pressure[msg["stamp"]] = now
             elif suffix == "perception/tactile":
                 if any(e["type"] == "contact" for e in msg.get("events", [])):
-                    self.contacts.append(msg["stamp"])
+                    self.contacts.append((msg["stamp"], now))
             elif suffix == "actuator/clamp/cmd" and msg.get("action") == "close":
                 self.closes.append(now)
             elif suffix == "event":
@@ -150,19 +151,23 @@ class Seen:
                 if t0 <= t < t1 and e["kind"] == "trial" and e["name"] == "end"
             ]
             emergencies = [e for t, e in self.events if t0 <= t < t1 and e["kind"] == "emergency"]
-            lat, lat_vision = [], []
-            for stamp in self.contacts:
-                arrived = self.pressure.get(stamp)
-                if arrived is None or not t0 <= arrived < t1:
+            lat, lat_sensed, lat_vision = [], [], []
+            for stamp, heard in self.contacts:
+                if not t0 <= heard < t1:
                     continue
-                after = [c for c in self.closes if c >= arrived]
-                if not after or after[0] - arrived >= 5.0:
+                after = [c for c in self.closes if c >= heard]
+                if not after or after[0] - heard >= 5.0:
                     continue
-                before = [leaf for t, leaf in self.leaves if t <= arrived]
+                before = [leaf for t, leaf in self.leaves if t <= heard]
                 # the chart already in touchdown: vision had confirmed, the contact was all it
                 # waited for; else the close waited for a gear result too
-                waited_only_for_touch = bool(before) and before[-1] == "touchdown"
-                (lat if waited_only_for_touch else lat_vision).append(after[0] - arrived)
+                if bool(before) and before[-1] == "touchdown":
+                    lat.append(after[0] - heard)  # the tactile result -> the close
+                    sensed = self.pressure.get(stamp)  # the sample the contact is stamped with
+                    if sensed is not None:
+                        lat_sensed.append(after[0] - sensed)
+                else:
+                    lat_vision.append(after[0] - heard)
         return {
             "stereo_hz": rate("sensor/stereo"),
             "gear_per_s": rate("perception/gear"),
@@ -171,6 +176,7 @@ class Seen:
             "trials": [e["values"].get("outcome") for e in trials],
             "emergencies": [e.get("reason") for e in emergencies],
             "latency_ms": [1000 * x for x in lat],
+            "latency_sensed_ms": [1000 * x for x in lat_sensed],
             "latency_vision_ms": [1000 * x for x in lat_vision],
         }
 
@@ -315,6 +321,12 @@ def report(name: str, w: dict, rtt: list[float], reference_ms: float | None = No
             f" ({l50 - r50:+.2f} ms vs raw), p99 {l99:.2f} ms ({l99 / r99:.2f}x raw)"
             f" (n={len(lat)})"
         )
+        ls = w["latency_sensed_ms"]
+        if ls:
+            print(
+                "  the same from the pressure sample the contact is stamped with (the tactile"
+                f" detector's window included): p50 {pct(ls, 0.5):.0f} ms, max {max(ls):.0f} ms"
+            )
     else:
         print("  contact -> clamp command (vision had confirmed): no such contact in this window")
     lv = w["latency_vision_ms"]
