@@ -167,9 +167,15 @@ def latency(n: int) -> None:
         feasible=True,
         spacing_m=0.12,
         target_gap_m=0.13,
+        sweep_checked=True,  # the jaws' sweep looked at, nothing in it: the chart may close
     )
     contact = TactileResult(
         stamp=0.0, state="contact", total_n=9.0, events=[TactileEvent(t=0.0, type="contact")]
+    )
+    # the last sample's vehicle is gone: a contact still standing would confirm the next gear
+    # result by itself, and the chart would close before this sample's contact
+    detached = TactileResult(
+        stamp=0.0, state="empty", total_n=0.0, events=[TactileEvent(t=0.0, type="detached")]
     )
     # raw zenoh round trip of the same bytes between the same two sessions, interleaved
     payload = encode(contact)
@@ -184,6 +190,7 @@ def latency(n: int) -> None:
     for i in range(n + 5):
         # back to touchdown: emergency, reset, gear in the zone
         send_command(b, OperatorCommand(stamp=clk.now(), command="estop"))
+        b.publish(K.TACTILE, detached)
         send_command(b, OperatorCommand(stamp=clk.now(), command="reset"))
         clk.advance(0.01)
         for _ in range(100):
