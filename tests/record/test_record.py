@@ -577,3 +577,43 @@ def test_trial_opened_from_the_state_when_its_start_was_lost(
     counts, _ = count_messages(idx.path_of("lost"))  # type: ignore[arg-type]
     assert counts[f"{PFX}/state"] == 2 and counts[f"{PFX}/event"] == 2
     assert counts[f"{PFX}/sensor/pressure"] == 1
+
+
+def test_json_nested_past_the_recursion_limit_is_logged_raw_and_loses_nothing(
+    tmp_path: Path,
+) -> None:
+    """``json.loads`` raises RecursionError, not a JSON error, for arrays nested a hundred
+    thousand deep; the garbage test's payloads on ``event`` and ``state`` once made the recorder
+    lose the whole batch they came in. Now such a payload is kept as raw bytes like any other
+    payload that is not JSON, and the messages beside it are logged."""
+    from cormorant.bus.codec import CodecError, parse_json
+    from cormorant.msgs.types import PressureSample
+    from cormorant.record.recorder import _event_kind, _operator_of
+
+    deep = b"[" * 100_000
+    with pytest.raises(CodecError, match="not JSON"):
+        parse_json(deep)
+    assert _event_kind(deep) is None and _operator_of(deep) is None
+    assert RecorderNode._trial_event(deep) is None
+    path = tmp_path / "deep.mcap"
+    mlog = McapLog(path)
+    sample = encode(PressureSample(stamp=1.0, forces_n=(1.0, 2.0, 3.0, 4.0)))
+    for i, (key, payload) in enumerate(
+        [
+            ("cormorant/d/event", deep),
+            ("cormorant/d/sensor/pressure", sample),
+            ("cormorant/d/state", deep),
+            ("cormorant/d/sensor/pressure", sample),
+        ]
+    ):
+        mlog.write(key, payload, 1.0 + i * 0.01)
+    mlog.close()
+    got = [(m.topic, m.encoding, m.data) for m in iter_messages(path)]
+    assert [t for t, _, _ in got] == [
+        "cormorant/d/event",
+        "cormorant/d/sensor/pressure",
+        "cormorant/d/state",
+        "cormorant/d/sensor/pressure",
+    ]
+    assert got[0][1] == "application/octet-stream" and got[0][2] == deep
+    assert got[1][1] == "json" and got[1][2] == sample

@@ -11,7 +11,7 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from pydantic import ValidationError
 
@@ -29,6 +29,16 @@ def encode(msg: Message) -> bytes:
     return msg.model_dump_json(exclude_none=False).encode()
 
 
+def parse_json(payload: bytes | bytearray | memoryview) -> Any:
+    """The JSON value of a payload of unknown shape, or :class:`CodecError`: bad UTF-8, bad JSON,
+    or nested deeper than Python's recursion limit (``json.loads`` raises RecursionError for
+    that, which a reader catching only JSON errors lets through)."""
+    try:
+        return json.loads(bytes(payload))
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError, JSONDecodeError are these
+        raise CodecError(f"not JSON: {str(exc)[:200]}") from exc
+
+
 def decode(payload: bytes | bytearray | memoryview, msg_type: type[M]) -> M:
     """Parse and validate one JSON message, or raise :class:`CodecError` with the reason."""
     raw = bytes(payload)
@@ -36,10 +46,7 @@ def decode(payload: bytes | bytearray | memoryview, msg_type: type[M]) -> M:
         return msg_type.model_validate_json(raw)
     except ValidationError:
         pass  # the slow path below says precisely what is wrong
-    try:
-        data = json.loads(raw)
-    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, or nested too deep
-        raise CodecError(f"not JSON: {str(exc)[:200]}") from exc
+    data = parse_json(raw)
     if not isinstance(data, dict):
         raise CodecError(f"not a JSON object but {type(data).__name__}")
     try:

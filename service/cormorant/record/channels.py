@@ -24,6 +24,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
+from cormorant.bus.codec import CodecError, parse_json
 from cormorant.bus.keys import ROOT, STEREO
 from cormorant.foxglove.view import FoxgloveView
 from cormorant.msgs.schema import json_schema_bytes
@@ -144,8 +145,8 @@ class Translator:
         if parsed is not None and parsed[1] == STEREO and payload[:4] == images.MAGIC:
             return self._stereo(key, payload, log_ns)
         try:
-            obj = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError, ValueError, OverflowError):
+            obj = parse_json(payload)
+        except CodecError:
             return [Record(key, "application/octet-stream", None, payload, log_ns, log_ns)]
         pub_ns = log_ns
         if isinstance(obj, dict) and isinstance(obj.get("stamp"), int | float):

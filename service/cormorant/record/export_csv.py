@@ -23,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from cormorant.bus.codec import CodecError, parse_json
 from cormorant.bus.keys import PRESSURE
 from cormorant.foxglove.view import PREFIX as FOXGLOVE_PREFIX
 from cormorant.msgs.types import MESSAGE_TYPES
@@ -155,8 +156,8 @@ def export_csv(
             if parsed is None or m.encoding != "json" or parsed[1].startswith(FOXGLOVE_PREFIX):
                 continue
             try:
-                obj = json.loads(m.data)
-            except (UnicodeDecodeError, json.JSONDecodeError):
+                obj = parse_json(m.data)
+            except CodecError:
                 continue
             if not isinstance(obj, dict):
                 continue

@@ -22,7 +22,6 @@ message is stamped with its own stamp (the log's publish time). What goes where
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from cormorant.bus.codec import CodecError, parse_json
 from cormorant.bus.keys import CLAMP_STATUS, EVENT, GEAR_CLOUD, NAV, STEREO, THRUSTERS_CMD
 from cormorant.foxglove import view as fv
 from cormorant.record.channels import split_key
@@ -177,8 +177,8 @@ class Ros2Exporter:
         ns = m.publish_time_ns
         topic = f"{base}/{suffix.replace('-', '_')}"
         try:
-            obj = json.loads(m.data)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            obj = parse_json(m.data)
+        except CodecError:
             return
         if suffix == GEAR_CLOUD and isinstance(obj, dict):
             self._cloud(topic, obj, ns)

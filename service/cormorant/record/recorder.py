@@ -39,6 +39,7 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 
+from cormorant.bus.codec import CodecError, parse_json
 from cormorant.bus.keys import EVENT, RECORDER_STATUS
 from cormorant.bus.session import Bus
 from cormorant.clock import Clock
@@ -91,8 +92,8 @@ def _open_log(
 
 def _operator_of(payload: bytes) -> str | None:
     try:
-        obj = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        obj = parse_json(payload)
+    except CodecError:
         return None
     name = obj.get("operator") if isinstance(obj, dict) else None
     return name if isinstance(name, str) and name else None
@@ -100,8 +101,8 @@ def _operator_of(payload: bytes) -> str | None:
 
 def _event_kind(payload: bytes) -> str | None:
     try:
-        obj = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        obj = parse_json(payload)
+    except CodecError:
         return None
     kind = obj.get("kind") if isinstance(obj, dict) else None
     return kind if isinstance(kind, str) else None
@@ -365,8 +366,8 @@ class RecorderNode:
     def _check_selftest(self, payload: bytes) -> None:
         """A checklist result: kept with the trial being recorded, else with the next one."""
         try:
-            obj = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            obj = parse_json(payload)
+        except CodecError:
             return
         if not isinstance(obj, dict) or obj.get("kind") != "selftest":
             return
@@ -444,8 +445,8 @@ class RecorderNode:
     @staticmethod
     def _trial_event(payload: bytes) -> dict[str, Any] | None:
         try:
-            obj = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            obj = parse_json(payload)
+        except CodecError:
             return None
         if not isinstance(obj, dict) or obj.get("kind") != "trial":
             return None
@@ -473,8 +474,8 @@ class RecorderNode:
         """Open a trial the state names when its start event never arrived (lost on a congested
         link, or the recorder started mid-trial), so no trial goes unrecorded."""
         try:
-            obj = json.loads(it.payload)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            obj = parse_json(it.payload)
+        except CodecError:
             return
         if isinstance(obj, dict) and "lease_holder" in obj:
             holder = obj.get("lease_holder")
