@@ -309,20 +309,17 @@ class Checklist:
         self, watch: ClampWatch, nominal: float, limit: float, vals: dict[str, Any]
     ) -> Check:
         t0 = watch.started
-        closed = watch.wait(lambda w: w.closed_at is not None, limit)
-        vals.update(watch.figures())
-        if not closed:
-            why = watch.stopped or f"the clamp did not reach its closed limit in {limit:.1f} s"
-            return Check(
-                name="clamp", ok=False, detail=f"{why} (gap {watch.last_gap()})", values=vals
-            )
-        opened = watch.wait(lambda w: w.opened_at is not None, limit)
-        vals.update(watch.figures())
-        if not opened:
-            why = watch.stopped or f"the clamp did not open again in {limit:.1f} s"
-            return Check(
-                name="clamp", ok=False, detail=f"{why} (gap {watch.last_gap()})", values=vals
-            )
+        for reached, missed in (
+            (lambda w: w.closed_at is not None, "did not reach its closed limit"),
+            (lambda w: w.opened_at is not None, "did not open again"),
+        ):
+            ok = watch.wait(reached, limit)
+            vals.update(watch.figures())
+            if not ok:
+                why = watch.stopped or f"the clamp {missed} in {limit:.1f} s"
+                return Check(
+                    name="clamp", ok=False, detail=f"{why} (gap {watch.last_gap()})", values=vals
+                )
         assert watch.closed_at is not None and watch.opened_at is not None
         vals["close_s"] = round(watch.closed_at - t0, 2)
         vals["open_s"] = round(watch.opened_at - watch.closed_at, 2)

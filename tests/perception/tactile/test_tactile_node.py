@@ -62,6 +62,12 @@ def started(bus_pair: tuple[Bus, Bus]) -> Iterator[tuple[TactileNode, Bus, Colle
         node.close()
 
 
+def assert_a_whole_landing(col: Collector) -> None:
+    """Once the detachment has crossed the bus: the landing's events, each once, in order."""
+    assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
+    assert [e.type for e in col.events()] == ["contact", "settled", "release_intent", "detached"]
+
+
 def test_node_publishes_every_event_at_50_hz(bus_pair: tuple[Bus, Bus]) -> None:
     a, b = bus_pair
     settings = Settings(dock="test")
@@ -118,13 +124,7 @@ def test_node_takes_the_lock_from_the_chart_and_resets_on_restart(
     b.publish(STATE, StateMsg(stamp=1.0, active=["uaav", "locked"], leaf="locked", **state))
     assert wait_for(lambda: node.states_seen == 2, 5.0)
     publish(b, tr, i_lock)
-    assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
-    assert [e.type for e in col.events()] == [
-        "contact",
-        "settled",
-        "release_intent",
-        "detached",
-    ]
+    assert_a_whole_landing(col)
     settled = next(e for e in col.events() if e.type == "settled")
     assert settled.t >= tr.t[i_lock] + TactileConfig().settle_s  # stable since the lock
     # a source restarting from zero: the detector resets instead of failing
@@ -155,13 +155,7 @@ def test_a_wall_clock_step_during_a_hold_keeps_the_detector(
     assert wait_for(lambda: [e.type for e in col.events()] == ["contact", "settled"], 5.0)
     shifted = traces.Trace(t=tr.t + step_s, forces=tr.forces, truth=tr.truth)
     publish(b, shifted, i_step)
-    assert wait_for(lambda: any(e.type == "detached" for e in col.events()), 20.0)
-    assert [e.type for e in col.events()] == [
-        "contact",
-        "settled",
-        "release_intent",
-        "detached",
-    ]
+    assert_a_whole_landing(col)
     assert node.resets == 0 and node.clock_steps == 1
     # results keep the samples' own (stepped) stamps
     assert node.last is not None and abs(node.last.stamp - (tr.t[-1] + step_s)) < 1.0
